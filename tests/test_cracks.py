@@ -182,3 +182,33 @@ def test_local_axis_matches_eigendecomposition():
             continue
         axis = np.linalg.eigh(q.T @ q)[1][:, 1]
         assert abs(got[a] - float(axis @ radial[a]) ** 2) < 1e-9
+
+
+def test_bfs_forest_matches_scipy_breadth_first_order():
+    """The one-pass breadth-first trees equal scipy's, component by component:
+    same visiting order, predecessors and hop counts (random forest of graphs)."""
+    import scipy.sparse as sp
+    from scipy.sparse import csgraph
+
+    from woodgen import _kernels as K
+
+    rng = np.random.default_rng(3)
+    n = 400
+    a = rng.integers(0, n, 500)
+    b = np.minimum(a + rng.integers(1, 6, 500), n - 1)
+    g = sp.coo_matrix((np.ones(500), (a, b)), shape=(n, n)).tocsr()
+    g = (g + g.T).tocsr()
+    g.sort_indices()
+    ncomp, labels = csgraph.connected_components(g, directed=False)
+    assert ncomp > 20  # several components, some singletons
+    sources = np.array([rng.choice(np.flatnonzero(labels == c)) for c in range(ncomp)], dtype=np.int64)
+    ip, ix = g.indptr.astype(np.int64), g.indices.astype(np.int64)
+    order, pred, dist, offs = K.bfs_forest(ip, ix, sources)
+    order2, pred2, dist2, offs2 = K.bfs_forest_np(ip, ix, sources)
+    assert np.array_equal(order, order2) and np.array_equal(offs, offs2)
+    assert np.array_equal(pred, pred2) and np.array_equal(dist, dist2)
+    assert sorted(order.tolist()) == list(range(n))
+    for c, s in enumerate(sources):
+        bfs, pr = csgraph.breadth_first_order(g, int(s), directed=False, return_predecessors=True)
+        assert np.array_equal(order[offs[c]:offs[c + 1]], bfs)
+        assert np.array_equal(pred[bfs[1:]], pr[bfs[1:]])

@@ -363,3 +363,62 @@ def relax_patch_np(u, patch, ptr, spr, springs, n, k, g, ground, sweeps):
                 continue
             u[a] += np.linalg.solve(kk, f)
     return u
+
+
+# --- crack grouping: breadth-first trees of the cracks ----------------------
+
+@nb.njit(cache=True)
+def bfs_forest(indptr, indices, sources):
+    """Breadth-first trees of a graph's components, one from each source (one
+    source per component): neighbours are visited in CSR order, like
+    ``scipy.sparse.csgraph.breadth_first_order``. Returns ``order`` (visiting
+    order, component after component), ``pred`` (-1 at the roots and unvisited
+    nodes), ``dist`` (hops from the root) and ``offsets`` (component c is
+    ``order[offsets[c]:offsets[c + 1]]``)."""
+    nv = len(indptr) - 1
+    order = np.empty(nv, dtype=np.int64)
+    pred = np.full(nv, -1, dtype=np.int64)
+    dist = np.zeros(nv, dtype=np.int64)
+    seen = np.zeros(nv, dtype=np.bool_)
+    offsets = np.empty(len(sources) + 1, dtype=np.int64)
+    cnt = 0
+    for c in range(len(sources)):
+        offsets[c] = cnt
+        s = sources[c]
+        seen[s] = True
+        order[cnt] = s
+        cnt += 1
+        head = offsets[c]
+        while head < cnt:
+            a = order[head]
+            head += 1
+            for e in range(indptr[a], indptr[a + 1]):
+                b = indices[e]
+                if not seen[b]:
+                    seen[b] = True
+                    pred[b] = a
+                    dist[b] = dist[a] + 1
+                    order[cnt] = b
+                    cnt += 1
+    offsets[len(sources)] = cnt
+    return order[:cnt].copy(), pred, dist, offsets
+
+
+def bfs_forest_np(indptr, indices, sources):
+    """Twin of :func:`bfs_forest` built on scipy's breadth_first_order."""
+    from scipy.sparse import csgraph
+
+    nv = len(indptr) - 1
+    g = sp.csr_matrix((np.ones(len(indices)), indices, indptr), shape=(nv, nv))
+    pred = np.full(nv, -1, dtype=np.int64)
+    dist = np.zeros(nv, dtype=np.int64)
+    parts, offsets = [], [0]
+    for s in sources:
+        bfs, pr = csgraph.breadth_first_order(g, int(s), directed=True, return_predecessors=True)
+        for v in bfs[1:]:
+            pred[v] = pr[v]
+            dist[v] = dist[pr[v]] + 1
+        parts.append(bfs)
+        offsets.append(offsets[-1] + len(bfs))
+    order = np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, dtype=np.int64)
+    return order, pred, dist, np.array(offsets, dtype=np.int64)

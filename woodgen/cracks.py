@@ -51,6 +51,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
+from . import _kernels as K
 from .lattice import Lattice
 from .moisture import triangle_springs
 from .states import CRACK_KINDS, Crack
@@ -149,6 +150,36 @@ def _local_axis_cos2(mg: np.ndarray, win2: float, radial: np.ndarray,
     return out
 
 
+def _mouths(tr: CrackTracker, idx: np.ndarray, gidx: np.ndarray, ngroups: int,
+            opening: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per crack: whether it opens at the surface, and its mouth (module
+    docstring), as an index into ``idx`` (the broken springs); ``gidx`` is each
+    broken spring's crack. A crack opens at the surface through a broken outline
+    edge, or else through a boundary node that two of its springs share."""
+    lat = tr.lattice
+    surf_spring = tr.outline[idx].copy()
+    group_surf = np.zeros(ngroups, dtype=bool)
+    group_surf[gidx[surf_spring]] = True
+    loc = np.flatnonzero(~group_surf[gidx])
+    if len(loc):
+        ends = lat.springs[idx[loc]].ravel()
+        own = np.repeat(loc, 2)
+        onb = tr.on_boundary[ends]
+        own, key = own[onb], gidx[own[onb]] * lat.n_nodes + ends[onb]
+        _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+        surf_spring[own[cnt[inv] >= 2]] = True
+        group_surf[gidx[surf_spring]] = True
+    # the widest surface spring, else the spring nearest the bark; ties: the
+    # smallest spring index
+    value = np.where(group_surf[gidx], np.where(surf_spring, opening[idx], -np.inf),
+                     tr.mid_radius[idx])
+    local = np.arange(len(idx))
+    o = np.lexsort((local, -value, gidx))
+    first = np.ones(len(o), dtype=bool)
+    first[1:] = gidx[o[1:]] != gidx[o[:-1]]
+    return group_surf, o[first].astype(np.int64)
+
+
 def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
                 positions: np.ndarray, opening: np.ndarray) -> list[Crack]:
     """Group, order and classify the broken springs (module docstring)."""
@@ -156,8 +187,6 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
     idx = np.flatnonzero(broken)
     if len(idx) == 0:
         return []
-    local = np.full(lat.n_springs, -1, dtype=np.int64)
-    local[idx] = np.arange(len(idx))
     # Adjacent: the two springs' triangles share a node. This joins springs of one
     # triangle, springs meeting at a node (a wide crack can run through a node)
     # and a crack bridged by a single intact spring (a ligament one cell long).
@@ -174,6 +203,7 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
     graph = sp.coo_matrix((np.ones(len(ea)), (ea, eb)), shape=(nb, nb)).tocsr()
     graph = graph + graph.T
     ncomp, labels = csgraph.connected_components(graph, directed=False)
+    graph.sort_indices()
     sp_ = lat.springs
     mids = 0.5 * (positions[sp_[idx, 0]] + positions[sp_[idx, 1]]).astype(np.float64)
     # components in order of their oldest spring: stable ids, stable list order
@@ -181,48 +211,39 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
     order = np.lexsort((key_age, labels))
     bounds = np.flatnonzero(np.diff(labels[order])) + 1
     groups = np.split(order, bounds)
+    comp_of = labels[order[np.concatenate([[0], bounds])]]  # label of each group
+    rank_of = np.empty(ncomp, dtype=np.int64)
+    rank_of[comp_of] = np.arange(ncomp)
+    gidx = rank_of[labels]                                  # group of each broken spring
+    surf, mouths = _mouths(tr, idx, gidx, len(groups), opening)
+    # breadth-first tree of every crack from its mouth, all at once
+    bfs_all, pred_all, dist_all, offs = K.bfs_forest(graph.indptr.astype(np.int64),
+                                                     graph.indices.astype(np.int64), mouths)
     cracks = []
     R = lat.outer_radius
-    for grp in groups:
+    for gi, grp in enumerate(groups):
         grp = np.sort(grp)  # local indices, ascending spring index
         gs = idx[grp]
         oldest = grp[np.argmin(key_age[grp])]
         cid = int(idx[oldest])
-        surf = tr.outline[gs].copy()
-        if not surf.any():
-            # the crack may open at the surface through a boundary node
-            ends = lat.springs[gs].ravel()
-            onb = tr.on_boundary[ends]
-            if onb.any():
-                vals, cnt = np.unique(ends[onb], return_counts=True)
-                hit = vals[cnt >= 2]
-                if len(hit):
-                    surf = np.isin(lat.springs[gs], hit).any(axis=1)
-        if surf.any():
-            cand = grp[surf]
-            mouth = cand[np.argmax(opening[idx[cand]])]
-        else:
-            mouth = grp[np.argmax(tr.mid_radius[gs])]
-        sub = graph[grp][:, grp]
-        start = int(np.searchsorted(grp, mouth))
-        bfs, pred = csgraph.breadth_first_order(sub, start, directed=False, return_predecessors=True)
-        dist = np.zeros(len(grp), dtype=np.int64)
-        for v in bfs[1:]:
-            dist[v] = dist[pred[v]] + 1
-        ordered = np.lexsort((gs, dist))
-        far = int(ordered[-1])
+        reaches = bool(surf[gi])
+        start = int(mouths[gi])
+        bfs = bfs_all[offs[gi]:offs[gi + 1]]
+        dist = dist_all[grp]
+        ordered = np.lexsort((gs, dist))      # positions in grp
+        far = int(grp[ordered[-1]])
         path = [far]
         while path[-1] != start:
-            path.append(int(pred[path[-1]]))
-        path = np.array(path[::-1])
-        poly = mids[grp[path]]
-        width = opening[gs[path]].astype(np.float64)
+            path.append(int(pred_all[path[-1]]))
+        path = np.array(path[::-1])           # local indices
+        poly = mids[path]
+        width = opening[idx[path]].astype(np.float64)
         seg = np.diff(poly, axis=0)
         length = float(np.hypot(seg[:, 0], seg[:, 1]).sum()) if len(seg) else 0.0
         # classification over all tree edges
         child = bfs[1:]
-        parent = pred[child]
-        step = mids[grp[child]] - mids[grp[parent]]
+        parent = pred_all[child]
+        step = mids[child] - mids[parent]
         dl = np.hypot(step[:, 0], step[:, 1])
         total_length = float(dl.sum())
         if len(grp) >= 3:
@@ -239,7 +260,6 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
             radial_frac = 1.0 if c2s <= 1.0 - _COS2_30 else 0.0
             tang_frac = 1.0 if c2s >= _COS2_30 else 0.0
         depth = float(R - tr.min_radius[gs].min())
-        reaches = bool(surf.any())
         inner = float(tr.min_radius[gs].min() / R)
         if tang_frac > max(radial_frac, SHAKE_FRACTION):
             kind = "ring_shake"
@@ -256,7 +276,7 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
                   reaches_surface=reaches)
         rank = np.empty(len(ordered), dtype=np.int64)
         rank[ordered] = np.arange(len(ordered))
-        c.path = rank[path]          # indices into c.springs of the polyline's springs
+        c.path = rank[np.searchsorted(grp, path)]          # indices into c.springs of the polyline's springs
         c.total_length = total_length
         c.radial_fraction = radial_frac
         c.tangential_fraction = tang_frac
