@@ -165,9 +165,10 @@ def test_anisotropic_shrink_cracks_radially_and_wider_outside(thesis_run):
     total = sum(c.total_length for c in last.cracks)
     radial = sum(c.total_length * c.radial_fraction for c in last.cracks)
     tangential = sum(c.total_length * c.tangential_fraction for c in last.cracks)
-    # more of the broken length runs within 30 degrees of the rays than along rings
-    assert radial > 0.4 * total, (radial, total)
-    assert radial > 1.2 * tangential, (radial, tangential)
+    # most of the broken length runs within 30 degrees of the rays (measured 0.76
+    # of it here, 0.11 within 30 degrees of the rings)
+    assert radial > 0.5 * total, (radial, total)
+    assert radial > 2.0 * tangential, (radial, tangential)
     # the main check opens at the bark and is wider towards the bark
     main = max(last.cracks, key=lambda c: c.total_length)
     assert main.reaches_surface
