@@ -66,6 +66,50 @@ def test_assembled_matrix_is_the_force_operator(small):
     assert abs(a - a.T).max() < 1e-6 * abs(a).max()
 
 
+def test_csr_assembly_and_load_vector_are_bit_identical_to_their_twins(small):
+    """The numba CSR assembly equals the BSR assembly converted to CSR, and the
+    numba load vector the bincount one, bit for bit (with broken springs)."""
+    lat, solver, k, g = small
+    k = k.copy()
+    k[::17] = 0.0
+    a1 = solver.pattern.assemble(k, solver.reg).tocsr()
+    a2 = solver.pattern.assemble_csr(k, solver.reg)
+    for name in ("indptr", "indices", "data"):
+        assert np.array_equal(getattr(a1, name), getattr(a2, name)), name
+    assert np.array_equal(K.load_vector(lat.springs, solver.n, k, g, lat.n_nodes),
+                          K.load_vector_np(lat.springs, solver.n, k, g, lat.n_nodes))
+
+
+def test_next_event_matches_twin_and_finds_the_first_break(small):
+    """The fused event search equals its numpy twin, in both modes: the ramp step
+    to the first spring reaching its limit (it sits exactly at ratio 1 there), and
+    the batch at a fixed over-limit load."""
+    lat, solver, k, g = small
+    rng = np.random.default_rng(4)
+    nn, ms = lat.n_nodes, lat.n_springs
+    u_a = rng.normal(0, 1e-8, (nn, 2))
+    du = rng.normal(0, 1e-5, (nn, 2))
+    g_prev = rng.normal(0, 1e-8, ms)
+    dg = rng.normal(0, 1e-6, ms)
+    den = lat.rest_length * lat.break_strain
+    broken = rng.uniform(size=ms) < 0.05
+    args = (u_a, du, lat.springs, solver.n, g_prev, dg, 0.1, den, broken, 0.9)
+    r1, s1, sel1 = K.next_event(*args)
+    r2, s2, sel2 = K.next_event_np(*args)
+    assert r1 == r2 and s1 == s2 and np.array_equal(sel1, sel2)
+    assert r1 < 1.0 and 0.0 < s1 < np.inf and len(sel1) >= 1 and not broken[sel1].any()
+    ratio = (K.spring_extension(u_a + s1 * du, lat.springs, solver.n) - g_prev - (0.1 + s1) * dg) / den
+    assert abs(ratio[sel1[0]] - 1.0) < 1e-9
+    assert ratio[~broken].max() < 1.0 + 1e-9
+    # over the limit at this load: the batch rule
+    args = (u_a * 4000.0,) + args[1:]
+    r1, s1, sel1 = K.next_event(*args)
+    r2, s2, sel2 = K.next_event_np(*args)
+    assert r1 == r2 and s1 == s2 == 0.0 and np.array_equal(sel1, sel2)
+    ratio = (K.spring_extension(u_a * 4000.0, lat.springs, solver.n) - g_prev - 0.1 * dg) / den
+    assert r1 > 1.0 and np.array_equal(sel1, np.flatnonzero(~broken & (ratio >= max(1.0, 0.9 * r1))))
+
+
 @pytest.mark.parametrize("direct", [True, False], ids=["cholesky", "amg"])
 def test_fast_solvers_match_explicit_relaxation(small, direct):
     """Both preconditioners (sparse Cholesky factor below DIRECT_MAX_NODES, AMG

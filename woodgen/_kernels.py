@@ -233,6 +233,34 @@ class StiffnessPattern:
         self.nn = np.stack([n[:, 0] * n[:, 0], n[:, 0] * n[:, 1],
                             n[:, 1] * n[:, 0], n[:, 1] * n[:, 1]], axis=1)
         self.springs = springs
+        # scalar CSR of the same matrix: entry (q, r) of block e (row a, p-th
+        # block of the row, L blocks in it) sits at 4 ptr[a] + q 2L + 2p + r
+        ptr = self.indptr.astype(np.int64)
+        rows = np.repeat(np.arange(n_nodes), np.diff(ptr))
+        lens = np.diff(ptr)[rows]
+        self.csr_base = 4 * ptr[rows] + 2 * (np.arange(len(self.indices)) - ptr[rows])
+        self.csr_rowlen = 2 * lens
+        sptr = np.empty(2 * n_nodes + 1, dtype=np.int64)
+        sptr[0:-1:2] = 4 * ptr[:-1]
+        sptr[1::2] = 4 * ptr[:-1] + 2 * np.diff(ptr)
+        sptr[-1] = 4 * ptr[-1]
+        sidx = np.empty(4 * len(self.indices), dtype=np.int32)
+        col = self.indices.astype(np.int64)
+        for q in range(2):
+            for r in range(2):
+                sidx[self.csr_base + q * self.csr_rowlen + r] = 2 * col + r
+        self.csr_indptr = sptr.astype(np.int32)
+        self.csr_indices = sidx
+
+    def assemble_csr(self, k: np.ndarray, reg: float = 0.0) -> sp.csr_matrix:
+        """The matrix of :meth:`assemble` as scalar CSR, written straight into its
+        data array (bit for bit ``assemble(k, reg).tocsr()``)."""
+        data = _assemble_csr(k, self.springs, self.nn, self.pos_ij, self.pos_ji, self.pos_diag,
+                             self.csr_base, self.csr_rowlen, float(reg), self.n_nodes)
+        nd = 2 * self.n_nodes
+        a = sp.csr_matrix((data, self.csr_indices, self.csr_indptr), shape=(nd, nd))
+        a.has_sorted_indices = True
+        return a
 
     def assemble(self, k: np.ndarray, reg: float = 0.0) -> sp.bsr_matrix:
         """BSR stiffness matrix for spring constants ``k`` (0 = broken), plus
@@ -253,6 +281,33 @@ class StiffnessPattern:
                              shape=(2 * nb2, 2 * nb2))
 
 
+@nb.njit(cache=True)
+def _assemble_csr(k, springs, nn, pos_ij, pos_ji, pos_diag, base, rowlen, reg, n_nodes):
+    data = np.zeros(4 * len(base))
+    m = springs.shape[0]
+    d0 = np.zeros((n_nodes, 4))
+    d1 = np.zeros((n_nodes, 4))
+    for s in range(m):
+        for c in range(4):
+            b = k[s] * nn[s, c]
+            q, r = c // 2, c % 2
+            e = pos_ij[s]
+            data[base[e] + q * rowlen[e] + r] = -b
+            e = pos_ji[s]
+            data[base[e] + q * rowlen[e] + r] = -b
+            d0[springs[s, 0], c] += b
+            d1[springs[s, 1], c] += b
+    for a in range(n_nodes):
+        e = pos_diag[a]
+        for c in range(4):
+            v = d0[a, c] + d1[a, c]
+            if c == 0 or c == 3:
+                v += reg
+            q, r = c // 2, c % 2
+            data[base[e] + q * rowlen[e] + r] = v
+    return data
+
+
 def load_vector(springs: np.ndarray, n: np.ndarray, k: np.ndarray, g: np.ndarray,
                 n_nodes: int) -> np.ndarray:
     """Right-hand side ``B^T (k g)`` of ``K u = B^T k g``, (2N,) float64, N per m.
@@ -260,6 +315,25 @@ def load_vector(springs: np.ndarray, n: np.ndarray, k: np.ndarray, g: np.ndarray
     Equilibrium of the linearised springs: tension ``k (B u - g) `` summed at the
     nodes is zero, so ``B^T k B u = B^T k g``."""
     # The net force at u = 0 is exactly B^T k g (F(u) = B^T k g - K u).
+    return _load_vector(springs, n, k, g, n_nodes).ravel()
+
+
+@nb.njit(cache=True)
+def _load_vector(springs, n, k, g, n_nodes):
+    # the same sums in the same order as nodal_forces_np at u = 0 (the node-0
+    # and node-1 sums apart, then their difference), so the bits agree
+    f0 = np.zeros((n_nodes, 2))
+    f1 = np.zeros((n_nodes, 2))
+    for s in range(springs.shape[0]):
+        t = k[s] * (0.0 - g[s])
+        for c in range(2):
+            f0[springs[s, 0], c] += t * n[s, c]
+            f1[springs[s, 1], c] += t * n[s, c]
+    return f0 - f1
+
+
+def load_vector_np(springs, n, k, g, n_nodes):
+    """numpy twin of :func:`load_vector`."""
     return nodal_forces_np(np.zeros((n_nodes, 2)), springs, n, k, g).ravel()
 
 
@@ -422,3 +496,93 @@ def bfs_forest_np(indptr, indices, sources):
         offsets.append(offsets[-1] + len(bfs))
     order = np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, dtype=np.int64)
     return order, pred, dist, np.array(offsets, dtype=np.int64)
+
+
+# --- the break-event search of the load ramp --------------------------------
+
+@nb.njit(cache=True)
+def next_event(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q):
+    """One step of the event-driven ramp (:func:`woodgen.simulation.simulate`).
+
+    Stress/strength ratios at load level ``lam``: ``r = (ext(u_a) - g_prev - lam dg)
+    / den`` (-inf for broken springs). If the largest, ``rmax``, is >= 1 the
+    springs with ``r >= max(1, batch_q rmax)`` break at this load; otherwise the
+    ramp goes on: each intact spring whose ratio grows (``dr = (ext(du) - dg) /
+    den > 0``) reaches 1 after a further ``(1 - r) / dr`` of load, and the first
+    to do so (ties within 1e-9) break there. Returns ``(rmax, smin, sel)``:
+    ``smin`` the load step to the next event (inf if none; 0 when rmax >= 1) and
+    ``sel`` the indices of the springs to break (empty if smin is inf)."""
+    m = springs.shape[0]
+    r_a = np.empty(m)
+    rmax = -np.inf
+    for s in range(m):
+        if broken[s]:
+            r_a[s] = -np.inf
+            continue
+        i = springs[s, 0]
+        j = springs[s, 1]
+        ext = n[s, 0] * (u_a[j, 0] - u_a[i, 0]) + n[s, 1] * (u_a[j, 1] - u_a[i, 1])
+        r = (ext - (g_prev[s] + lam * dg[s])) / den[s]
+        r_a[s] = r
+        if r > rmax:
+            rmax = r
+    if rmax >= 1.0:
+        thr = max(1.0, batch_q * rmax)
+        cnt = 0
+        for s in range(m):
+            if r_a[s] >= thr:
+                cnt += 1
+        sel = np.empty(cnt, dtype=np.int64)
+        cnt = 0
+        for s in range(m):
+            if r_a[s] >= thr:
+                sel[cnt] = s
+                cnt += 1
+        return rmax, 0.0, sel
+    step = np.full(m, np.inf)
+    smin = np.inf
+    amin = -1
+    for s in range(m):
+        if broken[s]:
+            continue
+        i = springs[s, 0]
+        j = springs[s, 1]
+        ext = n[s, 0] * (du[j, 0] - du[i, 0]) + n[s, 1] * (du[j, 1] - du[i, 1])
+        dr = (ext - dg[s]) / den[s]
+        if dr > 0.0:
+            st = (1.0 - r_a[s]) / dr
+            step[s] = st
+            if st < smin:
+                smin = st
+                amin = s
+    if amin < 0:
+        return rmax, np.inf, np.empty(0, dtype=np.int64)
+    lim = smin * (1.0 + 1e-9) + 1e-12
+    cnt = 0
+    for s in range(m):
+        if step[s] <= lim or s == amin:
+            cnt += 1
+    sel = np.empty(cnt, dtype=np.int64)
+    cnt = 0
+    for s in range(m):
+        if step[s] <= lim or s == amin:
+            sel[cnt] = s
+            cnt += 1
+    return rmax, smin, sel
+
+
+def next_event_np(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q):
+    """numpy twin of :func:`next_event`."""
+    r_a = np.where(broken, -np.inf, (spring_extension_np(u_a, springs, n) - (g_prev + lam * dg)) / den)
+    rmax = float(r_a.max())
+    if rmax >= 1.0:
+        return rmax, 0.0, np.flatnonzero(r_a >= max(1.0, batch_q * rmax)).astype(np.int64)
+    dr = (spring_extension_np(du, springs, n) - dg) / den
+    with np.errstate(divide="ignore", invalid="ignore"):
+        step = np.where((dr > 0) & ~broken, (1.0 - r_a) / dr, np.inf)
+    smin = float(step.min())
+    if not np.isfinite(smin):
+        return rmax, np.inf, np.zeros(0, dtype=np.int64)
+    sel = step <= smin * (1.0 + 1e-9) + 1e-12
+    sel[int(np.argmin(step))] = True
+    return rmax, smin, np.flatnonzero(sel).astype(np.int64)

@@ -203,8 +203,11 @@ class EquilibriumSolver:
     def set_stiffness(self, k: np.ndarray, rebuild: bool) -> None:
         """Assemble K for spring constants k; rebuild the AMG hierarchy if asked
         (or if there is none)."""
-        a = self.pattern.assemble(k, self.reg)
-        self.matrix = a.tocsr()
+        if self.direct:
+            self.matrix = self.pattern.assemble_csr(k, self.reg)
+        else:
+            a = self.pattern.assemble(k, self.reg)  # BSR: AMG aggregates 2x2 blocks
+            self.matrix = a.tocsr()
         if rebuild or self._prec is None:
             self.n_builds += 1
             self._rate_built = None
@@ -526,17 +529,11 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         exact = False
         dirty = False
         for _round in range(rounds):
-            g_a = g_prev + lam * dg
-            r_a = np.where(broken, -np.inf, (K.spring_extension(u_a, lattice.springs, solver.n) - g_a) / den)
-            rmax = float(r_a.max())
-            if rmax >= 1.0:
-                # over the limit at the current level: break at fixed load (batch rule)
-                sel = r_a >= max(1.0, batch_q * rmax)
-            else:
-                dr = (K.spring_extension(du, lattice.springs, solver.n) - dg) / den
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    step = np.where((dr > 0) & ~broken, (1.0 - r_a) / dr, np.inf)
-                smin = float(step.min())
+            # ratios at the current level; over the limit there: break at fixed
+            # load (batch rule); else the load step to the next break event
+            rmax, smin, sel = K.next_event(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
+                                           broken, batch_q)
+            if rmax < 1.0:
                 if lam + smin >= 1.0:
                     if not exact:
                         # the event states were inexact updates: verify with exact
@@ -558,13 +555,11 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 # limit first break there (ties within 1e-9 of the load level)
                 u_a = u_a + smin * du
                 lam += smin
-                sel = step <= smin * (1.0 + 1e-9) + 1e-12
-                sel[int(np.argmin(step))] = True
-            broken |= sel
+            broken[sel] = True
             break_section[sel] = s
             k[sel] = 0.0
             k_eff[sel] = 0.0
-            n_breaks += int(sel.sum())
+            n_breaks += len(sel)
             dirty = True
             # Inexact update after a break: block Gauss-Seidel sweeps over the
             # nodes within PATCH_DEPTH hops of the broken springs capture the local
