@@ -8,8 +8,10 @@ import numpy as np
 
 #: Lattices up to this many nodes precondition CG with a sparse Cholesky factor
 #: of a recent stiffness matrix (:class:`CholeskyPreconditioner`); larger ones, whose
-#: factor would not fit comfortably in memory, with AMG.
-DIRECT_MAX_NODES = 400_000
+#: factor would not fit comfortably in memory, with AMG. The factor of a
+#: 1,000,000-node lattice's stiffness matrix (2M unknowns) peaks at 4.7 GB with
+#: the lattice, and refactorises in 9-17 s (AMG: ~30 s setup, 7 s a solve).
+DIRECT_MAX_NODES = 1_200_000
 
 
 def use_direct(n_nodes: int) -> bool:
@@ -18,33 +20,96 @@ def use_direct(n_nodes: int) -> bool:
     return n_nodes <= DIRECT_MAX_NODES
 
 
+_KVX_THREADS_SET = False
+
+
+def _kvxopt_single_thread() -> None:
+    """Pin the OpenBLAS bundled with kvxopt (CHOLMOD's dense kernels) to one
+    thread, once: the supernodal factorisation's sums then have one order whatever
+    the machine (byte-identical results on any number of workers), and two
+    simulations on a 2-core machine do not fight over threads."""
+    global _KVX_THREADS_SET
+    if _KVX_THREADS_SET:
+        return
+    _KVX_THREADS_SET = True
+    try:
+        import ctypes
+        import glob
+        import os
+
+        import kvxopt
+
+        libdir = os.path.join(os.path.dirname(kvxopt.__file__), "..", "kvxopt.libs")
+        for path in sorted(glob.glob(os.path.join(libdir, "*openblas*"))):
+            fn = getattr(ctypes.CDLL(path), "openblas_set_num_threads", None)
+            if fn is not None:
+                fn(1)
+    except Exception:  # pragma: no cover - a kvxopt build without bundled OpenBLAS
+        pass
+
+
 class CholeskyPreconditioner:
-    """``P @ r = K0^-1 r`` with K0 the stiffness matrix when it was built: a sparse
-    Cholesky factor (CHOLMOD, nested-dissection ordering, through cholespy, whose
-    wheel bundles a single-threaded reference BLAS, so results do not depend on
-    the thread count). Used as CG's preconditioner while the lattice's matrix
-    drifts from K0: creep softens springs smoothly and breaks remove a few, so
-    ``K0^-1 K`` stays close to the identity plus a low-rank term and CG needs a
-    handful of iterations (measured on a cracked 20k lattice: 12 iterations from
-    zero, against 39 V-cycles for smoothed-aggregation AMG, 0.21 vs 1.5 s)."""
+    """``P @ r = K0^-1 r`` with K0 the matrix of the last (re)factorisation: a
+    supernodal sparse Cholesky factor (CHOLMOD through kvxopt, its OpenBLAS on one
+    thread). The symbolic analysis (fill-reducing ordering, supernodes) is done
+    once for the fixed sparsity pattern of a lattice's matrices (broken springs
+    stay as explicit zeros); :meth:`refactor` redoes only the numeric
+    factorisation, about 10 solves' worth of work (measured: 0.016 s / 1.6 ms at 10k
+    nodes, 0.13 s / 16 ms at 50k, 0.89 s / 78 ms at 200k), against 0.82 s for
+    analysis and factorisation together at 50k with cholespy, used before.
 
-    def __init__(self, a):
-        import cholespy
+    Used as CG's preconditioner while the matrix drifts from K0: creep softens
+    springs smoothly and breaks remove a few, so ``K0^-1 K`` stays close to the
+    identity plus a low-rank term and CG needs a handful of iterations.
 
-        a = a.tocsr()
-        a.sort_indices()
-        self.shape = a.shape
-        self._f = cholespy.CholeskySolverD(a.shape[0], a.indptr.astype(np.int32),
-                                           a.indices.astype(np.int32),
-                                           np.ascontiguousarray(a.data, dtype=np.float64),
-                                           cholespy.MatrixType.CSR)
+    Parameters
+    ----------
+    a : scipy.sparse matrix, symmetric positive definite
+    """
 
     dtype = np.dtype(np.float64)
 
+    def __init__(self, a):
+        from kvxopt import cholmod, spmatrix
+
+        _kvxopt_single_thread()
+        a = a.tocsr()
+        a.sort_indices()
+        n = a.shape[0]
+        self.shape = a.shape
+        self._indptr = a.indptr.copy()
+        self._indices = a.indices.copy()
+        rows = np.repeat(np.arange(n), np.diff(a.indptr))
+        # the lower triangle in compressed columns is the upper part of each CSR
+        # row (symmetry), in the same order
+        self._upper = a.indices >= rows
+        self._a = spmatrix(a.data[self._upper], a.indices[self._upper].astype(np.int64),
+                           rows[self._upper].astype(np.int64), size=a.shape)
+        if len(self._a.V) != int(self._upper.sum()):
+            raise RuntimeError("CHOLMOD matrix lost entries")  # pragma: no cover
+        cholmod.options["supernodal"] = 2
+        cholmod.options["postorder"] = True
+        self._f = cholmod.symbolic(self._a)
+        self.refactor(a)
+
+    def refactor(self, a) -> None:
+        """Numeric factorisation of ``a``, on the pattern given at construction."""
+        from kvxopt import cholmod, matrix
+
+        a = a.tocsr()
+        if not a.has_sorted_indices:
+            a.sort_indices()
+        if not (np.array_equal(a.indptr, self._indptr) and np.array_equal(a.indices, self._indices)):
+            raise ValueError("refactor needs the sparsity pattern of the first matrix")
+        self._a.V = matrix(np.ascontiguousarray(a.data[self._upper], dtype=np.float64))
+        cholmod.numeric(self._a, self._f)
+
     def matvec(self, r):
-        x = np.zeros_like(r, dtype=np.float64)
-        self._f.solve(np.ascontiguousarray(r, dtype=np.float64), x)
-        return x
+        from kvxopt import cholmod, matrix
+
+        x = matrix(np.ascontiguousarray(r, dtype=np.float64))
+        cholmod.solve(self._f, x)
+        return np.array(x, dtype=np.float64).reshape(np.shape(r))
 
     __matmul__ = matvec
 

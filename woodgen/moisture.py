@@ -161,6 +161,7 @@ class MoistureField:
         self.cg_iterations = 0
         self.n_builds = 0
         self._prec = None
+        self._stale = False
 
     def operator(self, dt: float, m_lag: np.ndarray) -> sp.csr_matrix:
         """``A + dt (L(D(m_lag)) + S_B)``, (N, N) CSR, m^2 per m of log."""
@@ -188,18 +189,21 @@ class MoistureField:
             t = t0 + k * dt_y
             a = self.operator(dt, self.m)
             rhs = self.area * self.m + dt * self.surface * emc_at(t, self.emc_mean, self.emc_amp)
-            if self._prec is None:
+            if self._prec is None or self._stale:
                 # A preconditioner of this operator, reused while D(m) drifts (it
                 # stays spectrally equivalent within FREE_WATER_FACTOR) and rebuilt
                 # when CG slows down: the sparse Cholesky factor up to
                 # DIRECT_MAX_NODES nodes (a few iterations per sub-step), AMG above.
-                if direct:
+                if direct and self._prec is not None:
+                    self._prec.refactor(a)  # same pattern: numeric refactorisation
+                elif direct:
                     self._prec = LA.CholeskyPreconditioner(a)
                 else:
                     self._prec = LA.seeded(pyamg.smoothed_aggregation_solver,
                                          a, symmetry="symmetric", max_coarse=500,
                                          coarse_solver="splu").aspreconditioner()
                 self.n_builds += 1
+                self._stale = False
             its = [0]
 
             def count(_x):
@@ -207,7 +211,7 @@ class MoistureField:
             m_new, info = spla.cg(a, rhs, x0=self.m, rtol=CG_RTOL, atol=0.0, M=self._prec,
                                   maxiter=5000, callback=count)
             if its[0] > (REBUILD_ITERATIONS if direct else REBUILD_ITERATIONS_AMG):
-                self._prec = None
+                self._stale = True
             if info != 0:
                 raise RuntimeError(f"moisture solve did not converge (info={info})")
             self.cg_iterations += its[0]

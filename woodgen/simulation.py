@@ -22,7 +22,8 @@ section shrinks about the mean of its node positions.
 
 Solver: conjugate gradients, warm-started from the previous solution,
 preconditioned up to :data:`woodgen._linalg.DIRECT_MAX_NODES` nodes by a sparse Cholesky factor
-(CHOLMOD via cholespy) of a recent stiffness matrix, above it by pyamg
+(CHOLMOD via kvxopt; the ordering and symbolic analysis once per lattice,
+numeric refactorisations after) of a recent stiffness matrix, above it by pyamg
 smoothed-aggregation multigrid (2x2 blocks, the three rigid modes as near-null
 space). Creep softens the springs a little every Section and breaks remove a few,
 so the old factor (or hierarchy) stays an excellent preconditioner. It is
@@ -140,11 +141,11 @@ EVENT_ITERATIONS = 4
 #: Rebuild the AMG hierarchy when CG needs this many times the iterations per
 #: decade of residual it needed after the last build (EquilibriumSolver.stale).
 STALE_FACTOR = 1.5
-#: A sparse Cholesky factorisation costs about this many preconditioned CG
-#: iterations up to 50k nodes, and REFACTOR_ITERATIONS * sqrt(nodes / 50k) above
-#: (measured factor vs solve: 0.22 s / 4.7 ms = 47 at 20k nodes, 0.86 s / 14 ms = 61
-#: at 50k, 8.7 s / 89 ms = 97 at 200k, 104 s / 0.41 s = 257 at 1M).
-REFACTOR_ITERATIONS = 50
+#: A numeric Cholesky refactorisation costs about this many preconditioned CG
+#: iterations up to 200k nodes, and REFACTOR_ITERATIONS * (nodes / 200k)^0.4 above
+#: (measured refactorisation vs solve: 0.016 s / 1.6 ms = 10 at 10k nodes, 0.13 s /
+#: 16 ms = 8 at 50k, 0.89 s / 78 ms = 11 at 200k, 8.8 s / 0.48 s = 18 at 1M).
+REFACTOR_ITERATIONS = 10
 #: Safety cap on solve/break rounds per Section.
 MAX_ROUNDS = 5000
 
@@ -174,7 +175,7 @@ class EquilibriumSolver:
     def __init__(self, lattice: Lattice, tolerance: float = TOLERANCE, direct: bool | None = None):
         self.lattice = lattice
         self.direct = LA.use_direct(lattice.n_nodes) if direct is None else bool(direct)
-        self.refactor_iterations = REFACTOR_ITERATIONS * max(1.0, np.sqrt(lattice.n_nodes / 50_000))
+        self.refactor_iterations = REFACTOR_ITERATIONS * max(1.0, (lattice.n_nodes / 200_000) ** 0.4)
         self.springs = lattice.springs
         d = lattice.positions[lattice.springs[:, 1]] - lattice.positions[lattice.springs[:, 0]]
         self.n = d / lattice.rest_length[:, None]
@@ -213,7 +214,10 @@ class EquilibriumSolver:
             self._rate_built = None
             self._excess = 0
             if self.direct:
-                self._prec = LA.CholeskyPreconditioner(self.matrix)
+                if self._prec is None:
+                    self._prec = LA.CholeskyPreconditioner(self.matrix)
+                else:  # same pattern: numeric refactorisation only
+                    self._prec.refactor(self.matrix)
                 return
             ml = LA.seeded(pyamg.smoothed_aggregation_solver,
                 a, B=self.near_null, symmetry="symmetric", strength=("symmetric", {"theta": 0.02}),
