@@ -162,26 +162,37 @@ def test_preview_draws_the_three_thesis_patterns(lat, tracker):
 
 
 def test_local_axis_matches_eigendecomposition():
-    """The closed-form, blocked principal axis equals numpy's eigh, point by point."""
+    """The closed-form principal axis equals numpy's eigh, point by point: the
+    blocked numpy version on one crack, and the grid kernel on two cracks that
+    cross (each spring sees only its own crack's midpoints)."""
+    from woodgen import _kernels as K
     from woodgen.cracks import _local_axis_cos2
 
     rng = np.random.default_rng(5)
     t = np.linspace(0.0, 0.05, 300)
-    mg = np.stack([0.02 + t + 0.001 * rng.standard_normal(300),
-                   0.5 * t + 0.001 * rng.standard_normal(300)], axis=1)  # a noisy line
-    ang = rng.uniform(0, 2 * np.pi, 300)
+    line1 = np.stack([0.02 + t + 0.001 * rng.standard_normal(300),
+                      0.5 * t + 0.001 * rng.standard_normal(300)], axis=1)  # a noisy line
+    line2 = np.stack([0.045 - 0.5 * t + 0.001 * rng.standard_normal(300),
+                      t + 0.001 * rng.standard_normal(300)], axis=1)        # crossing it
+    mg = np.concatenate([line1, line2])
+    group = np.repeat([0, 1], 300)
+    ang = rng.uniform(0, 2 * np.pi, 600)
     radial = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    fallback = rng.uniform(size=300)
+    fallback = rng.uniform(size=600)
     win2 = 0.004 ** 2
-    got = _local_axis_cos2(mg, win2, radial, fallback, block=64)
-    for a in range(300):
-        near = ((mg - mg[a]) ** 2).sum(axis=1) <= win2
+    one = _local_axis_cos2(mg[:300], win2, radial[:300], fallback[:300], block=64)
+    both = K.local_axis_cos2(mg, group, win2, radial, fallback)
+    for a in range(600):
+        near = (((mg - mg[a]) ** 2).sum(axis=1) <= win2) & (group == group[a])
         q = mg[near] - mg[near].mean(axis=0)
         if near.sum() < 3:
-            assert got[a] == fallback[a]
+            assert both[a] == fallback[a]
             continue
         axis = np.linalg.eigh(q.T @ q)[1][:, 1]
-        assert abs(got[a] - float(axis @ radial[a]) ** 2) < 1e-9
+        want = float(axis @ radial[a]) ** 2
+        assert abs(both[a] - want) < 1e-9
+        if a < 300:
+            assert abs(one[a] - want) < 1e-9
 
 
 def test_bfs_forest_matches_scipy_breadth_first_order():

@@ -586,3 +586,69 @@ def next_event_np(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q):
     sel = step <= smin * (1.0 + 1e-9) + 1e-12
     sel[int(np.argmin(step))] = True
     return rmax, smin, np.flatnonzero(sel).astype(np.int64)
+
+
+# --- crack direction: principal axis of nearby crack midpoints ---------------
+
+@nb.njit(cache=True)
+def local_axis_cos2(mids, group, win2, radial, fallback):
+    """cos^2 of the angle between a crack's local direction and the local radial
+    at each broken spring: the principal axis of the midpoints ``mids`` (B, 2) of
+    the same crack (``group``) within ``sqrt(win2)`` of it, from their 2x2
+    covariance in closed form; ``fallback`` where fewer than 3 are near or they
+    coincide. Neighbours are found on a grid of cells ``sqrt(win2)`` wide (the
+    3 x 3 cells around a point hold every midpoint within the window)."""
+    nb_ = mids.shape[0]
+    out = np.empty(nb_)
+    if nb_ == 0:
+        return out
+    h = np.sqrt(win2)
+    x0 = mids[:, 0].min()
+    y0 = mids[:, 1].min()
+    cx = np.empty(nb_, dtype=np.int64)
+    cy = np.empty(nb_, dtype=np.int64)
+    for a in range(nb_):
+        cx[a] = int((mids[a, 0] - x0) / h)
+        cy[a] = int((mids[a, 1] - y0) / h)
+    ny = cy.max() + 3
+    key = (cx + 1) * ny + (cy + 1)
+    order = np.argsort(key, kind="mergesort")
+    skey = key[order]
+    for a in range(nb_):
+        px = mids[a, 0]
+        py = mids[a, 1]
+        cnt = 0.0
+        sx = 0.0
+        sy = 0.0
+        sxx = 0.0
+        syy = 0.0
+        sxy = 0.0
+        for ddx in range(-1, 2):
+            for ddy in range(-1, 2):
+                kk = (cx[a] + 1 + ddx) * ny + (cy[a] + 1 + ddy)
+                lo = np.searchsorted(skey, kk)
+                for q in range(lo, nb_):
+                    if skey[q] != kk:
+                        break
+                    b = order[q]
+                    if group[b] != group[a]:
+                        continue
+                    dx = mids[b, 0] - px
+                    dy = mids[b, 1] - py
+                    if dx * dx + dy * dy <= win2:
+                        cnt += 1.0
+                        sx += dx
+                        sy += dy
+                        sxx += dx * dx
+                        syy += dy * dy
+                        sxy += dx * dy
+        cxx = sxx - sx * sx / cnt
+        cyy = syy - sy * sy / cnt
+        cxy = sxy - sx * sy / cnt
+        if cnt < 3.0 or cxx + cyy <= 0.0:
+            out[a] = fallback[a]
+            continue
+        phi = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
+        c = np.cos(phi) * radial[a, 0] + np.sin(phi) * radial[a, 1]
+        out[a] = c * c
+    return out

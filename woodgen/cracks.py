@@ -219,6 +219,9 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
     # breadth-first tree of every crack from its mouth, all at once
     bfs_all, pred_all, dist_all, offs = K.bfs_forest(graph.indptr.astype(np.int64),
                                                      graph.indices.astype(np.int64), mouths)
+    # local crack direction at every broken spring, all cracks at once
+    c2_all = K.local_axis_cos2(mids, gidx, (WINDOW * tr.spacing) ** 2, tr.radial[idx],
+                               1.0 - lat.cos2_theta[idx])
     cracks = []
     R = lat.outer_radius
     for gi, grp in enumerate(groups):
@@ -250,8 +253,7 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
             # Local direction at each broken spring: principal axis of the crack's
             # midpoints within WINDOW spacings (robust to the ~30 degree zig-zag
             # of a crack across triangles), compared with the local radial.
-            c2 = _local_axis_cos2(mids[grp], (WINDOW * tr.spacing) ** 2, tr.radial[gs],
-                                  1.0 - lat.cos2_theta[gs])
+            c2 = c2_all[grp]
             radial_frac = float(np.mean(c2 >= _COS2_30))
             tang_frac = float(np.mean(c2 <= 1.0 - _COS2_30))
         else:
