@@ -146,6 +146,8 @@ STALE_FACTOR = 1.5
 #: (measured refactorisation vs solve: 0.016 s / 1.6 ms = 10 at 10k nodes, 0.13 s /
 #: 16 ms = 8 at 50k, 0.89 s / 78 ms = 11 at 200k, 8.8 s / 0.48 s = 18 at 1M).
 REFACTOR_ITERATIONS = 10
+#: ...or once this many springs have broken since the factor (EquilibriumSolver.stale).
+REFACTOR_BREAKS = 10
 #: Safety cap on solve/break rounds per Section.
 MAX_ROUNDS = 5000
 
@@ -200,6 +202,8 @@ class EquilibriumSolver:
         self._rate_built = None
         self._rate_last = None
         self._excess = 0  # CG iterations beyond one per solve since the last factor
+        self._broken_built = 0  # broken springs in the matrix last factorised
+        self._broken_now = 0
 
     def set_stiffness(self, k: np.ndarray, rebuild: bool) -> None:
         """Assemble K for spring constants k; rebuild the AMG hierarchy if asked
@@ -209,10 +213,12 @@ class EquilibriumSolver:
         else:
             a = self.pattern.assemble(k, self.reg)  # BSR: AMG aggregates 2x2 blocks
             self.matrix = a.tocsr()
+        self._broken_now = int(np.count_nonzero(k == 0.0))
         if rebuild or self._prec is None:
             self.n_builds += 1
             self._rate_built = None
             self._excess = 0
+            self._broken_built = self._broken_now
             if self.direct:
                 if self._prec is None:
                     self._prec = LA.CholeskyPreconditioner(self.matrix)
@@ -246,7 +252,12 @@ class EquilibriumSolver:
             # ski-rental rule: never more than twice the best choice in hindsight).
             # Counted in iterations, not seconds, so the choice, and the result,
             # do not depend on the machine's load.
-            return self._excess > self.refactor_iterations
+            # The next solve can also be foreseen: each spring broken since the
+            # factor adds an eigenvalue outlier CG must resolve (measured at 50k
+            # nodes: ~25 new breaks cost 8-20 extra iterations a solve, more than
+            # a refactorisation), so refactor once REFACTOR_BREAKS have broken.
+            return (self._excess > self.refactor_iterations
+                    or self._broken_now - self._broken_built >= REFACTOR_BREAKS)
         if self._rate_built is None:
             return False
         return self._rate_last > STALE_FACTOR * self._rate_built + 1.0
