@@ -7,7 +7,7 @@ import pytest
 
 import woodgen
 from woodgen import _kernels as K
-from woodgen.lattice import build_lattice
+from woodgen.lattice import build_lattice, lattice_for
 from woodgen.moisture import emc_at
 from woodgen.simulation import TOLERANCE, EquilibriumSolver, directional_shrinkage
 from woodgen.spec import Spec
@@ -93,8 +93,9 @@ def test_next_event_matches_twin_and_finds_the_first_break(small):
     dg = rng.normal(0, 1e-6, ms)
     den = lat.rest_length * lat.break_strain
     broken = rng.uniform(size=ms) < 0.05
+    every = np.arange(ms, dtype=np.int64)
     args = (u_a, du, lat.springs, solver.n, g_prev, dg, 0.1, den, broken, 0.9)
-    r1, s1, sel1 = K.next_event(*args)
+    r1, s1, sel1 = K.next_event(*args, rng.permutation(every))   # any order
     r2, s2, sel2 = K.next_event_np(*args)
     assert r1 == r2 and s1 == s2 and np.array_equal(sel1, sel2)
     assert r1 < 1.0 and 0.0 < s1 < np.inf and len(sel1) >= 1 and not broken[sel1].any()
@@ -102,12 +103,44 @@ def test_next_event_matches_twin_and_finds_the_first_break(small):
     assert abs(ratio[sel1[0]] - 1.0) < 1e-9
     assert ratio[~broken].max() < 1.0 + 1e-9
     # over the limit at this load: the batch rule
+    # a subset of candidates: the same as the twin restricted to it
+    sub = np.sort(rng.choice(ms, ms // 3, replace=False))
+    r1, s1, sel1 = K.next_event(*args, sub)
+    r2, s2, sel2 = K.next_event_np(*args, sub)
+    assert r1 == r2 and s1 == s2 and np.array_equal(sel1, sel2) and np.isin(sel1, sub).all()
     args = (u_a * 4000.0,) + args[1:]
-    r1, s1, sel1 = K.next_event(*args)
+    r1, s1, sel1 = K.next_event(*args, every)
     r2, s2, sel2 = K.next_event_np(*args)
     assert r1 == r2 and s1 == s2 == 0.0 and np.array_equal(sel1, sel2)
     ratio = (K.spring_extension(u_a * 4000.0, lat.springs, solver.n) - g_prev - 0.1 * dg) / den
     assert r1 > 1.0 and np.array_equal(sel1, np.flatnonzero(~broken & (ratio >= max(1.0, 0.9 * r1))))
+
+
+def test_pruned_event_search_gives_the_full_search_result(monkeypatch):
+    """Leaving out of the break-event search the springs that cannot reach their
+    limit on the current ramp (K.ramp_candidates, grown by K.activate around each
+    local update) changes nothing: the same states, bit for bit, as searching
+    every spring."""
+    import woodgen.simulation as sim
+
+    spec = Spec(nodes=3000, sections=8, years=5, seed=3)
+    lat = lattice_for(spec)
+    pruned = woodgen.simulate(spec, lattice=lat)
+    sizes = []
+
+    def everything(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active):
+        out = real(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active)
+        sizes.append(len(out) / len(springs))
+        active[:] = True
+        return np.arange(len(springs), dtype=np.int64)
+
+    real = K.ramp_candidates
+    monkeypatch.setattr(sim.K, "ramp_candidates", everything)
+    full = woodgen.simulate(spec, lattice=lat)
+    assert pruned.states[-1].broken.sum() > 50
+    assert sizes and max(sizes) < 0.5  # the search was pruned
+    for a, b in zip(pruned.states, full.states):
+        assert np.array_equal(a.broken, b.broken) and np.array_equal(a.positions, b.positions)
 
 
 @pytest.mark.parametrize("direct", [True, False], ids=["cholesky", "amg"])

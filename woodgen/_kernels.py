@@ -501,48 +501,55 @@ def bfs_forest_np(indptr, indices, sources):
 # --- the break-event search of the load ramp --------------------------------
 
 @nb.njit(cache=True)
-def next_event(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q):
-    """One step of the event-driven ramp (:func:`woodgen.simulation.simulate`).
+def next_event(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q, cand):
+    """One step of the event-driven ramp (:func:`woodgen.simulation.simulate`),
+    over the candidate springs ``cand`` (indices, any order; see
+    :func:`ramp_candidates`: the others cannot reach their limit before the end
+    of the ramp).
 
     Stress/strength ratios at load level ``lam``: ``r = (ext(u_a) - g_prev - lam dg)
     / den`` (-inf for broken springs). If the largest, ``rmax``, is >= 1 the
     springs with ``r >= max(1, batch_q rmax)`` break at this load; otherwise the
     ramp goes on: each intact spring whose ratio grows (``dr = (ext(du) - dg) /
     den > 0``) reaches 1 after a further ``(1 - r) / dr`` of load, and the first
-    to do so (ties within 1e-9) break there. Returns ``(rmax, smin, sel)``:
-    ``smin`` the load step to the next event (inf if none; 0 when rmax >= 1) and
-    ``sel`` the indices of the springs to break (empty if smin is inf)."""
-    m = springs.shape[0]
+    to do so (ties within 1e-9; exact ties: the smallest index) break there.
+    Returns ``(rmax, smin, sel)``: ``smin`` the load step to the next event (inf if
+    none; 0 when rmax >= 1) and ``sel`` the sorted indices of the springs to
+    break (empty if smin is inf)."""
+    m = len(cand)
     r_a = np.empty(m)
     rmax = -np.inf
-    for s in range(m):
+    for q in range(m):
+        s = cand[q]
         if broken[s]:
-            r_a[s] = -np.inf
+            r_a[q] = -np.inf
             continue
         i = springs[s, 0]
         j = springs[s, 1]
         ext = n[s, 0] * (u_a[j, 0] - u_a[i, 0]) + n[s, 1] * (u_a[j, 1] - u_a[i, 1])
         r = (ext - (g_prev[s] + lam * dg[s])) / den[s]
-        r_a[s] = r
+        r_a[q] = r
         if r > rmax:
             rmax = r
     if rmax >= 1.0:
         thr = max(1.0, batch_q * rmax)
         cnt = 0
-        for s in range(m):
-            if r_a[s] >= thr:
+        for q in range(m):
+            if r_a[q] >= thr:
                 cnt += 1
         sel = np.empty(cnt, dtype=np.int64)
         cnt = 0
-        for s in range(m):
-            if r_a[s] >= thr:
-                sel[cnt] = s
+        for q in range(m):
+            if r_a[q] >= thr:
+                sel[cnt] = cand[q]
                 cnt += 1
+        sel.sort()
         return rmax, 0.0, sel
     step = np.full(m, np.inf)
     smin = np.inf
     amin = -1
-    for s in range(m):
+    for q in range(m):
+        s = cand[q]
         if broken[s]:
             continue
         i = springs[s, 0]
@@ -550,29 +557,82 @@ def next_event(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q):
         ext = n[s, 0] * (du[j, 0] - du[i, 0]) + n[s, 1] * (du[j, 1] - du[i, 1])
         dr = (ext - dg[s]) / den[s]
         if dr > 0.0:
-            st = (1.0 - r_a[s]) / dr
-            step[s] = st
-            if st < smin:
+            st = (1.0 - r_a[q]) / dr
+            step[q] = st
+            if st < smin or (st == smin and s < amin):
                 smin = st
                 amin = s
     if amin < 0:
         return rmax, np.inf, np.empty(0, dtype=np.int64)
     lim = smin * (1.0 + 1e-9) + 1e-12
     cnt = 0
-    for s in range(m):
-        if step[s] <= lim or s == amin:
+    for q in range(m):
+        if step[q] <= lim or cand[q] == amin:
             cnt += 1
     sel = np.empty(cnt, dtype=np.int64)
     cnt = 0
-    for s in range(m):
-        if step[s] <= lim or s == amin:
-            sel[cnt] = s
+    for q in range(m):
+        if step[q] <= lim or cand[q] == amin:
+            sel[cnt] = cand[q]
             cnt += 1
+    sel.sort()
     return rmax, smin, sel
 
 
-def next_event_np(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q):
-    """numpy twin of :func:`next_event`."""
+@nb.njit(cache=True)
+def ramp_candidates(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active):
+    """The springs that can reach their limit before the end of the ramp: intact,
+    with ``max(r(lam), r(1)) >= 1 - margin`` (the ratio is linear in the load
+    level while the displacement is ``u_a + (lam' - lam) du``). Marks them in
+    ``active`` (cleared first) and returns their indices. Springs whose
+    neighbourhood a local update later changes are added by :func:`activate`."""
+    m = springs.shape[0]
+    cnt = 0
+    out = np.empty(m, dtype=np.int64)
+    for s in range(m):
+        active[s] = False
+        if broken[s]:
+            continue
+        i = springs[s, 0]
+        j = springs[s, 1]
+        e0 = n[s, 0] * (u_a[j, 0] - u_a[i, 0]) + n[s, 1] * (u_a[j, 1] - u_a[i, 1])
+        e1 = n[s, 0] * (du[j, 0] - du[i, 0]) + n[s, 1] * (du[j, 1] - du[i, 1])
+        r = (e0 - (g_prev[s] + lam * dg[s])) / den[s]
+        r1 = r + (1.0 - lam) * (e1 - dg[s]) / den[s]
+        if max(r, r1) >= 1.0 - margin:
+            active[s] = True
+            out[cnt] = s
+            cnt += 1
+    return out[:cnt].copy()
+
+
+@nb.njit(cache=True)
+def activate(cand, patch, ptr, spr, active):
+    """``cand`` plus the springs at the ``patch`` nodes not yet in it (marked in
+    ``active``)."""
+    total = 0
+    for q in range(len(patch)):
+        total += ptr[patch[q] + 1] - ptr[patch[q]]
+    out = np.empty(len(cand) + total, dtype=np.int64)
+    out[:len(cand)] = cand
+    cnt = len(cand)
+    for q in range(len(patch)):
+        a = patch[q]
+        for e in range(ptr[a], ptr[a + 1]):
+            s = spr[e]
+            if not active[s]:
+                active[s] = True
+                out[cnt] = s
+                cnt += 1
+    return out[:cnt].copy()
+
+
+def next_event_np(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q, cand=None):
+    """numpy twin of :func:`next_event` (``cand`` None: every spring)."""
+    if cand is not None:
+        keep = np.zeros(len(springs), dtype=bool)
+        keep[cand] = True
+        broken = broken | ~keep
     r_a = np.where(broken, -np.inf, (spring_extension_np(u_a, springs, n) - (g_prev + lam * dg)) / den)
     rmax = float(r_a.max())
     if rmax >= 1.0:

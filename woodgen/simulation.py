@@ -146,8 +146,13 @@ STALE_FACTOR = 1.5
 #: (measured refactorisation vs solve: 0.016 s / 1.6 ms = 10 at 10k nodes, 0.13 s /
 #: 16 ms = 8 at 50k, 0.89 s / 78 ms = 11 at 200k, 8.8 s / 0.48 s = 18 at 1M).
 REFACTOR_ITERATIONS = 10
-#: ...or once this many springs have broken since the factor (EquilibriumSolver.stale).
+#: ...or once this many springs have broken since the factor (EquilibriumSolver.stale;
+#: scaled like REFACTOR_ITERATIONS above 200k nodes).
 REFACTOR_BREAKS = 10
+#: A spring whose stress/strength ratio stays below 1 - CANDIDATE_MARGIN over the
+#: rest of a load ramp (it is linear in the load level) is left out of the break
+#: event search until a local update changes its neighbourhood.
+CANDIDATE_MARGIN = 1e-6
 #: Safety cap on solve/break rounds per Section.
 MAX_ROUNDS = 5000
 
@@ -178,6 +183,9 @@ class EquilibriumSolver:
         self.lattice = lattice
         self.direct = LA.use_direct(lattice.n_nodes) if direct is None else bool(direct)
         self.refactor_iterations = REFACTOR_ITERATIONS * max(1.0, (lattice.n_nodes / 200_000) ** 0.4)
+        # a break costs about the same extra iterations at any size; a refactor
+        # costs more solves on a bigger lattice
+        self.refactor_breaks = REFACTOR_BREAKS * self.refactor_iterations / REFACTOR_ITERATIONS
         self.springs = lattice.springs
         d = lattice.positions[lattice.springs[:, 1]] - lattice.positions[lattice.springs[:, 0]]
         self.n = d / lattice.rest_length[:, None]
@@ -257,7 +265,7 @@ class EquilibriumSolver:
             # nodes: ~25 new breaks cost 8-20 extra iterations a solve, more than
             # a refactorisation), so refactor once REFACTOR_BREAKS have broken.
             return (self._excess > self.refactor_iterations
-                    or self._broken_now - self._broken_built >= REFACTOR_BREAKS)
+                    or self._broken_now - self._broken_built >= self.refactor_breaks)
         if self._rate_built is None:
             return False
         return self._rate_last > STALE_FACTOR * self._rate_built + 1.0
@@ -497,6 +505,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     du = np.zeros((nn, 2))
     nptr, nspr, nnbr = K.node_spring_index(lattice.springs, nn)
     mark = np.zeros(nn, dtype=np.int64)
+    active = np.zeros(ms, dtype=bool)  # the ramp's candidate springs (K.ramp_candidates)
     stamp = 0
     n_local = 0
     substeps = max(1, int(np.ceil(spec.years / n_sec * 365.25 / MOISTURE_SUBSTEP_DAYS - 1e-9)))
@@ -541,13 +550,16 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             du = u1 - u_a
             n_solves += 1
             rounds = MAX_ROUNDS
+            # only springs that can reach their limit on this ramp are searched
+            cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den,
+                                     broken, CANDIDATE_MARGIN, active)
         exact = False
         dirty = False
         for _round in range(rounds):
             # ratios at the current level; over the limit there: break at fixed
             # load (batch rule); else the load step to the next break event
             rmax, smin, sel = K.next_event(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                           broken, batch_q)
+                                           broken, batch_q, cand)
             if rmax < 1.0:
                 if lam + smin >= 1.0:
                     if not exact:
@@ -563,6 +575,8 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                         lam = 1.0
                         n_solves += 1
                         exact = True
+                        cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam,
+                                                 den, broken, CANDIDATE_MARGIN, active)
                         continue
                     u = u_a + (1.0 - lam) * du
                     break
@@ -586,6 +600,8 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 du, _ = solver.solve(k_eff, dg, du, max_iter=EVENT_ITERATIONS)
                 n_solves += 2
                 exact = False
+                cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
+                                         broken, CANDIDATE_MARGIN, active)
                 continue
             stamp += 1
             seeds = np.unique(lattice.springs[sel].ravel()).astype(np.int64)
@@ -597,6 +613,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             if lam < 1.0:  # past the end of the ramp du is no longer used
                 K.relax_patch(du, patch, nptr, nspr, lattice.springs, solver.n, k_eff, dg,
                               solver.reg, PATCH_SWEEPS)
+            cand = K.activate(cand, patch, nptr, nspr, active)
             n_local += 1
             exact = False
         else:
