@@ -30,7 +30,8 @@ so the old factor (or hierarchy) stays an excellent preconditioner. It is
 rebuilt only when stale (:meth:`EquilibriumSolver.stale`), checked at the start
 of each Section and before each verification solve in its break loop: a factor
 once the CG iterations it has cost beyond a fresh one's add up to a
-factorisation (counted in iterations, so results do not depend on load), a
+refactorisation, or once :data:`REFACTOR_BREAKS` springs have broken since it
+(counted in iterations and springs, so results do not depend on load), a
 hierarchy once CG's iterations per decade of residual have grown 1.5x.
 The stopping rule is the thesis's eq. (4.5) made relative: the largest nodal force
 imbalance divided by the typical spring force ``F_typ`` (the median force at which
@@ -49,7 +50,10 @@ break strain. Within a Section the load is ramped from the previous free
 elongations (lam = 0) to the new ones (lam = 1); by linearity the displacement is
 ``u_a + (lam - lam_a) du`` between events, so the next break event (the load level
 at which the first intact spring reaches its limit) is found exactly, without
-re-solving. There that spring breaks (ties break together), the state is updated
+re-solving (``_kernels.next_event``; after each exact solve only the springs that
+can reach their limit on the rest of the ramp are searched, plus those around each
+later local update, ``_kernels.ramp_candidates``: the same result as searching all).
+There that spring breaks (ties break together), the state is updated
 locally (:data:`PATCH_SWEEPS` block Gauss-Seidel sweeps over the nodes within
 :data:`PATCH_DEPTH` hops, ``_kernels.relax_patch``: the redistribution around a
 break is local), and if springs are then over their limit at that fixed load (an
