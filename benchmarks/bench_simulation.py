@@ -99,7 +99,7 @@ def main() -> None:
         elif item == "200k":
             run(200_000, 120, "200k")
         elif item == "1m":
-            run(1_000_000, 60, "1m")
+            run(1_000_000, 24, "1m")  # the default 24 Sections: a run that completes
 
 
 if __name__ == "__main__":

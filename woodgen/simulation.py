@@ -157,7 +157,9 @@ REFACTOR_BREAKS = 10
 #: rest of a load ramp (it is linear in the load level) is left out of the break
 #: event search until a local update changes its neighbourhood.
 CANDIDATE_MARGIN = 1e-6
-#: Safety cap on solve/break rounds per Section.
+#: Safety cap on solve/break rounds per Section, beyond the natural bound: every
+#: round breaks a spring or runs an exact verification solve, which is followed
+#: by breaks or the end, so a Section takes at most 2 * (intact springs) + 1 rounds.
 MAX_ROUNDS = 5000
 
 
@@ -553,7 +555,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             u_a, _ = solver.solve(k_eff, g_prev, u)
             du = u1 - u_a
             n_solves += 1
-            rounds = MAX_ROUNDS
+            rounds = MAX_ROUNDS + 2 * int(ms - broken.sum()) + 1
             # only springs that can reach their limit on this ramp are searched
             cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den,
                                      broken, CANDIDATE_MARGIN, active)
@@ -622,7 +624,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             exact = False
         else:
             if rounds:
-                raise RuntimeError(f"Section {s}: breaking did not settle in {MAX_ROUNDS} rounds")
+                raise RuntimeError(f"Section {s}: breaking did not settle in {rounds} rounds")
         if dirty:
             solver.set_stiffness(k_eff, rebuild=False)
             dirty = False
