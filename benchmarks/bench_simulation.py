@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/bench_simulation.py            # speed-up + 50k x 60 + 200k x 120
-    python benchmarks/bench_simulation.py --million  # also the 1,000,000-node run
+    python benchmarks/bench_simulation.py --million  # also 1,000,000 nodes x 24 Sections (hours)
     python benchmarks/bench_simulation.py --only speedup
 
 Figures: wall and CPU seconds, peak resident memory (resource.getrusage), crack
@@ -99,7 +99,7 @@ def main() -> None:
         elif item == "200k":
             run(200_000, 120, "200k")
         elif item == "1m":
-            run(1_000_000, 24, "1m")  # the default 24 Sections: a run that completes
+            run(1_000_000, 24, "1m")  # the default 24 Sections
 
 
 if __name__ == "__main__":
