@@ -1,0 +1,48 @@
+"""The sparse Cholesky preconditioner: numeric refactorisation on a fixed pattern."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import woodgen
+from woodgen import _linalg as LA
+from woodgen.lattice import build_lattice
+from woodgen.simulation import EquilibriumSolver
+
+
+@pytest.fixture(scope="module")
+def matrices():
+    lat = build_lattice(woodgen.load_species("hinoki"), 0.1, 2000, 5)
+    solver = EquilibriumSolver(lat)
+    rng = np.random.default_rng(0)
+    k1 = lat.stiffness.copy()
+    k2 = k1 * rng.uniform(0.5, 1.0, lat.n_springs)
+    k2[rng.random(lat.n_springs) < 0.05] = 0.0  # broken: explicit zeros, same pattern
+    a1 = solver.pattern.assemble_csr(k1, solver.reg)
+    a2 = solver.pattern.assemble_csr(k2, solver.reg)
+    return a1, a2
+
+
+def test_factor_solves_and_refactor_equals_a_fresh_factor(matrices):
+    a1, a2 = matrices
+    b = np.random.default_rng(1).standard_normal(a1.shape[0])
+    p = LA.CholeskyPreconditioner(a1)
+    x1 = p @ b
+    assert np.linalg.norm(a1 @ x1 - b) < 1e-8 * np.linalg.norm(b)
+    p.refactor(a2)
+    x2 = p @ b
+    assert np.linalg.norm(a2 @ x2 - b) < 1e-8 * np.linalg.norm(b)
+    fresh = LA.CholeskyPreconditioner(a2) @ b
+    assert np.abs(x2 - fresh).max() <= 1e-10 * np.abs(fresh).max()
+    # the same factorisation twice gives the same bits
+    p.refactor(a2)
+    assert np.array_equal(p @ b, x2)
+
+
+def test_refactor_rejects_another_pattern(matrices):
+    a1, _ = matrices
+    p = LA.CholeskyPreconditioner(a1)
+    other = (a1 + sp.eye(a1.shape[0], format="csr") + sp.eye(a1.shape[0], k=7, format="csr")
+             + sp.eye(a1.shape[0], k=-7, format="csr")).tocsr()
+    with pytest.raises(ValueError):
+        p.refactor(other)
