@@ -83,6 +83,13 @@ def run(nodes: int, sections: int, label: str) -> None:
           f"top-8 share of crack length {sum(tl[:8]) / max(sum(tl), 1e-12):.2f}, widest {widest * 1e3:.2f} mm, "
           f"broken per m^2 sapwood {density(~lat.heartwood):.0f} / heartwood {density(lat.heartwood):.0f}, "
           f"max residual {max(s.residual for s in res.states):.1e}, mean MC {last.mc_mean * 100:.1f} %")
+    secs = res.states[1:]
+    quiet = [s.seconds for s in secs if s.n_breaks == 0]
+    slow = sorted(secs, key=lambda s: -s.seconds)[:3]
+    print(f"[{label}] Sections with no break: {len(quiet)}, median {np.median(quiet) if quiet else float('nan'):.2f} s; "
+          f"slowest: " + ", ".join(f"S{s.index} {s.seconds:.1f} s ({s.n_breaks} breaks, {s.n_solves} solves)"
+                                   for s in slow) +
+          f"; Sections with breaks hold {sum(s.seconds for s in secs if s.n_breaks) / max(sum(s.seconds for s in secs), 1e-12):.0%} of the time")
 
 
 def main() -> None:
