@@ -220,8 +220,9 @@ class EquilibriumSolver:
         self._broken_now = 0
 
     def set_stiffness(self, k: np.ndarray, rebuild: bool) -> None:
-        """Assemble K for spring constants k; rebuild the AMG hierarchy if asked
-        (or if there is none)."""
+        """Assemble K for spring constants k; rebuild the preconditioner if asked
+        (or if there is none): a numeric refactorisation of the Cholesky factor
+        (the first build also analyses the pattern), or a new AMG hierarchy."""
         if self.direct:
             self.matrix = self.pattern.assemble_csr(k, self.reg)
         else:
