@@ -4,23 +4,18 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-import woodgen
 from woodgen import _linalg as LA
-from woodgen.lattice import build_lattice
-from woodgen.simulation import EquilibriumSolver
 
 
 @pytest.fixture(scope="module")
-def matrices():
-    lat = build_lattice(woodgen.load_species("hinoki"), 0.1, 2000, 5)
-    solver = EquilibriumSolver(lat)
+def matrices(small):
+    """The stiffness matrix of the shared small lattice, and one on the same
+    pattern with springs softened (creep) and 5 % more broken (explicit zeros)."""
+    lat, solver, k1, _ = small
     rng = np.random.default_rng(0)
-    k1 = lat.stiffness.copy()
     k2 = k1 * rng.uniform(0.5, 1.0, lat.n_springs)
-    k2[rng.random(lat.n_springs) < 0.05] = 0.0  # broken: explicit zeros, same pattern
-    a1 = solver.pattern.assemble_csr(k1, solver.reg)
-    a2 = solver.pattern.assemble_csr(k2, solver.reg)
-    return a1, a2
+    k2[rng.random(lat.n_springs) < 0.05] = 0.0
+    return solver.pattern.assemble_csr(k1, solver.reg), solver.pattern.assemble_csr(k2, solver.reg)
 
 
 def test_factor_solves_and_refactor_equals_a_fresh_factor(matrices):

@@ -9,7 +9,7 @@ import woodgen
 from woodgen import _kernels as K
 from woodgen.lattice import build_lattice, lattice_for
 from woodgen.moisture import emc_at
-from woodgen.simulation import TOLERANCE, EquilibriumSolver, directional_shrinkage
+from woodgen.simulation import TOLERANCE, EquilibriumSolver
 from woodgen.spec import Spec
 
 
@@ -28,16 +28,7 @@ def _rigid_fit_residual(lat, du):
 
 # ---------------------------------------------------------------- kernels ----
 
-@pytest.fixture(scope="module")
-def small():
-    lat = build_lattice(woodgen.load_species("hinoki"), 0.1, 2000, 5)
-    solver = EquilibriumSolver(lat)
-    rng = np.random.default_rng(0)
-    k = lat.stiffness.copy()
-    k[rng.random(lat.n_springs) < 0.02] = 0.0      # a few broken springs
-    full = directional_shrinkage(lat, 0.034, 0.064)
-    g = -0.3 * full * lat.rest_length                # anisotropic shrink, some heterogeneity
-    return lat, solver, k, g
+# (the `small` lattice fixture is in conftest.py)
 
 
 def test_numba_kernels_match_numpy_twins(small):

@@ -1,0 +1,22 @@
+"""Fixtures shared by the solver tests."""
+
+import numpy as np
+import pytest
+
+import woodgen
+from woodgen.lattice import build_lattice
+from woodgen.simulation import EquilibriumSolver, directional_shrinkage
+
+
+@pytest.fixture(scope="module")
+def small():
+    """A 2,000-node lattice, its solver, spring constants with 2 % broken, and an
+    anisotropic shrink load: (lattice, solver, k, g)."""
+    lat = build_lattice(woodgen.load_species("hinoki"), 0.1, 2000, 5)
+    solver = EquilibriumSolver(lat)
+    rng = np.random.default_rng(0)
+    k = lat.stiffness.copy()
+    k[rng.random(lat.n_springs) < 0.02] = 0.0      # a few broken springs
+    full = directional_shrinkage(lat, 0.034, 0.064)
+    g = -0.3 * full * lat.rest_length                # anisotropic shrink, some heterogeneity
+    return lat, solver, k, g
