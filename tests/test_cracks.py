@@ -162,11 +162,10 @@ def test_preview_draws_the_three_thesis_patterns(lat, tracker):
 
 
 def test_local_axis_matches_eigendecomposition():
-    """The closed-form principal axis equals numpy's eigh, point by point: the
-    blocked numpy version on one crack, and the grid kernel on two cracks that
-    cross (each spring sees only its own crack's midpoints)."""
+    """The closed-form principal axis equals numpy's eigh, point by point, on two
+    cracks that cross (each spring sees only its own crack's midpoints): the grid
+    kernel and its blocked all-pairs numpy twin."""
     from woodgen import _kernels as K
-    from woodgen.cracks import _local_axis_cos2
 
     rng = np.random.default_rng(5)
     t = np.linspace(0.0, 0.05, 300)
@@ -180,7 +179,7 @@ def test_local_axis_matches_eigendecomposition():
     radial = np.stack([np.cos(ang), np.sin(ang)], axis=1)
     fallback = rng.uniform(size=600)
     win2 = 0.004 ** 2
-    one = _local_axis_cos2(mg[:300], win2, radial[:300], fallback[:300], block=64)
+    twin = K.local_axis_cos2_np(mg, group, win2, radial, fallback, block=64)
     both = K.local_axis_cos2(mg, group, win2, radial, fallback)
     for a in range(600):
         near = (((mg - mg[a]) ** 2).sum(axis=1) <= win2) & (group == group[a])
@@ -191,8 +190,7 @@ def test_local_axis_matches_eigendecomposition():
         axis = np.linalg.eigh(q.T @ q)[1][:, 1]
         want = float(axis @ radial[a]) ** 2
         assert abs(both[a] - want) < 1e-9
-        if a < 300:
-            assert abs(one[a] - want) < 1e-9
+        assert abs(twin[a] - want) < 1e-9
 
 
 def test_bfs_forest_matches_scipy_breadth_first_order():

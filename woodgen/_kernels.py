@@ -712,3 +712,43 @@ def local_axis_cos2(mids, group, win2, radial, fallback):
         c = np.cos(phi) * radial[a, 0] + np.sin(phi) * radial[a, 1]
         out[a] = c * c
     return out
+
+
+def local_axis_cos2_np(mids, group, win2, radial, fallback, block=1024):
+    """numpy twin of :func:`local_axis_cos2`: per crack, all pairs of its
+    midpoints, ``block`` rows at a time."""
+    out = np.empty(len(mids))
+    for gval in np.unique(group):
+        sel = np.flatnonzero(group == gval)
+        out[sel] = _axis_cos2_one(mids[sel], win2, radial[sel], fallback[sel], block)
+    return out
+
+
+def _axis_cos2_one(mg, win2, radial, fallback, block):
+    """cos^2 of the angle between a crack's local direction and the local radial,
+    at each of its broken springs.
+
+    The local direction at a spring is the principal axis of the crack's spring
+    midpoints ``mg`` (B, 2) within ``sqrt(win2)`` of it (closed form for the 2x2
+    covariance, all springs at once, ``block`` rows at a time); ``fallback``
+    where fewer than 3 midpoints are near or they coincide."""
+    n = len(mg)
+    out = np.empty(n)
+    x, y = mg[:, 0], mg[:, 1]
+    for a0 in range(0, n, block):
+        p = mg[a0:a0 + block]
+        # moments about each row's own point (keeps the sums small)
+        dx = x[None, :] - p[:, 0:1]
+        dy = y[None, :] - p[:, 1:2]
+        w = (dx * dx + dy * dy <= win2).astype(float)
+        cnt = w.sum(axis=1)
+        sx, sy = (w * dx).sum(axis=1), (w * dy).sum(axis=1)
+        cxx = (w * dx * dx).sum(axis=1) - sx * sx / cnt
+        cyy = (w * dy * dy).sum(axis=1) - sy * sy / cnt
+        cxy = (w * dx * dy).sum(axis=1) - sx * sy / cnt
+        phi = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
+        r = radial[a0:a0 + block]
+        c2 = (np.cos(phi) * r[:, 0] + np.sin(phi) * r[:, 1]) ** 2
+        bad = (cnt < 3) | (cxx + cyy <= 0.0)
+        out[a0:a0 + block] = np.where(bad, fallback[a0:a0 + block], c2)
+    return out
