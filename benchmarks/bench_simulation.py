@@ -5,6 +5,7 @@ Usage::
     python benchmarks/bench_simulation.py            # speed-up + 50k x 60 + 200k x 120
     python benchmarks/bench_simulation.py --million  # also 1,000,000 nodes x 24 Sections (hours)
     python benchmarks/bench_simulation.py --only speedup
+    python benchmarks/bench_simulation.py --only resolution  # 10k/20k/50k x 24, cohesive and brittle
 
 Figures: wall and CPU seconds, peak resident memory (resource.getrusage), crack
 statistics of each run, and the speed-up of the AMG-CG equilibrium solve over the
@@ -59,8 +60,9 @@ def speedup(nodes: int = 5000) -> None:
           f"{np.abs(u_fast - u_ref).max() / np.abs(u_ref).max():.2e}")
 
 
-def run(nodes: int, sections: int, label: str) -> None:
-    spec = Spec(species="hinoki", diameter=0.3, years=5, sections=sections, nodes=nodes, seed=1)
+def run(nodes: int, sections: int, label: str, fracture: str | None = None) -> None:
+    spec = Spec(species="hinoki", diameter=0.3, years=5, sections=sections, nodes=nodes, seed=1,
+                fracture=fracture)
     w0, c0 = time.perf_counter(), time.process_time()
     res = woodgen.simulate(spec)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
@@ -79,6 +81,12 @@ def run(nodes: int, sections: int, label: str) -> None:
     print(f"[{label}] {lat.n_nodes} nodes x {sections} Sections: wall {wall:.1f} s, CPU {cpu:.1f} s "
           f"(simulate() {res.seconds:.1f} s), peak RSS {peak_mb():.0f} MB; solves "
           f"{sum(s.n_solves for s in res.states)}, {res.solver_stats}")
+    length = {}
+    for c in last.cracks:
+        length[c.kind] = length.get(c.kind, 0.0) + c.total_length
+    total = sum(length.values())
+    print(f"[{label}] crack length {total:.2f} m (" + ", ".join(
+        f"{k} {v / max(total, 1e-12):.0%}" for k, v in sorted(length.items())) + ")")
     print(f"[{label}] broken {int(last.broken.sum())}, cracks {len(last.cracks)} {kinds}, "
           f"top-8 share of crack length {sum(tl[:8]) / max(sum(tl), 1e-12):.2f}, widest {widest * 1e3:.2f} mm, "
           f"broken per m^2 sapwood {density(~lat.heartwood):.0f} / heartwood {density(lat.heartwood):.0f}, "
@@ -95,7 +103,7 @@ def run(nodes: int, sections: int, label: str) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--million", action="store_true")
-    ap.add_argument("--only", choices=("speedup", "50k", "200k", "1m"))
+    ap.add_argument("--only", choices=("speedup", "50k", "200k", "1m", "resolution"))
     a = ap.parse_args()
     todo = [a.only] if a.only else ["speedup", "50k", "200k"] + (["1m"] if a.million else [])
     for item in todo:
@@ -105,6 +113,11 @@ def main() -> None:
             run(50_000, 60, "50k")
         elif item == "200k":
             run(200_000, 120, "200k")
+        elif item == "resolution":
+            # crack statistics against lattice resolution, cohesive and brittle springs
+            for fracture in ("cohesive", "brittle"):
+                for nodes in (10_000, 20_000, 50_000):
+                    run(nodes, 24, f"{fracture} {nodes // 1000}k", fracture)
         elif item == "1m":
             run(1_000_000, 24, "1m")  # the default 24 Sections
 

@@ -17,7 +17,7 @@ from woodgen.states import CRACK_KINDS
 from .common import add_spec_flags, spec_from_args
 
 _FLAGS = ("species", "diameter", "years", "sections", "nodes", "seed", "schedule", "climate",
-          "emc", "ring_boundary_strength")
+          "emc", "ring_boundary_strength", "fracture")
 
 
 def register(sub):

@@ -20,6 +20,7 @@ SPEC_FLAGS = {
     "--emc": ("emc", float, "mean equilibrium moisture content of the air, fraction"),
     "--ring-boundary-strength": ("ring_boundary_strength", float,
                                  "strength factor of ring boundaries (1 sound, <1 ring shakes)"),
+    "--fracture": ("fracture", str, "fracture law: cohesive (softening, default) or brittle (thesis)"),
     "--topology": ("topology", str, "mesh topology over time: varying or stable"),
     "--segments": ("segments", int, "outline segments of the extruded section"),
     "--up-axis": ("up_axis", str, "USD up axis: Y or Z"),

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import Delaunay
 
+from .softening import spring_facets
 from .species import Species
 
 #: Cell-size contrast between earlywood and latewood rows: spacing is
@@ -81,6 +82,15 @@ class Lattice:
         ``(1 + break_strain)`` times its free length).
     crosses_ring : (M,) bool
         The spring joins two different growth rings.
+    facet : (M,) float64
+        The spring's share of a crack surface, m per m of log (``2 A / L``,
+        :func:`woodgen.softening.spring_facets`).
+    toughness : (M,) float64
+        Fracture energy of the spring, J/m^2: the species' figure times the square
+        of the earlywood/latewood, sapwood/heartwood and ring-boundary factors of its
+        strength (not the Weibull scatter). Squared as in linear elastic fracture
+        (``G = K^2 / E``, ``K`` proportional to strength): a weaker ring boundary
+        keeps the wood's characteristic length ``E G / f_t^2`` and is as brittle.
     ring_radii : (R + 1,) float64
         Ring-coordinate radii of the ring boundaries, m (0 first, outer_radius last).
     pith : (2,) float64
@@ -108,6 +118,8 @@ class Lattice:
     stiffness: np.ndarray
     break_strain: np.ndarray
     crosses_ring: np.ndarray
+    facet: np.ndarray
+    toughness: np.ndarray
     ring_radii: np.ndarray
     pith: np.ndarray
     outer_radius: float
@@ -235,6 +247,7 @@ def build_lattice(species: Species, diameter: float, nodes: int, seed: int,
     # Strength perpendicular to the grain is given for the weaker (radial-tangential)
     # plane; the break strain is strength over the spring's own modulus.
     break_strain = species.tensile_perp * strength * weibull / e_dir
+    facet = spring_facets(pos, springs, triangles)
 
     return Lattice(
         positions=pos, springs=springs, triangles=triangles, boundary=boundary,
@@ -242,7 +255,8 @@ def build_lattice(species: Species, diameter: float, nodes: int, seed: int,
         ring_index=ring_index.astype(np.int32), ring_phase=ring_phase,
         latewood=latewood, heartwood=heartwood, node_area=node_area,
         rest_length=rest, cos2_theta=cos2, stiffness=stiffness, break_strain=break_strain,
-        crosses_ring=crosses_ring, ring_radii=geom["ring_radii"], pith=geom["pith"],
+        crosses_ring=crosses_ring, facet=facet, toughness=species.fracture_energy * strength ** 2,
+        ring_radii=geom["ring_radii"], pith=geom["pith"],
         outer_radius=float(R), seed=int(seed), species=species.key,
         meta={"spacing": float(h), "rows": int(len(rows)), "diameter": float(diameter),
               "ring_boundary_strength": float(ring_boundary_strength)},

@@ -113,6 +113,7 @@ import pyamg
 
 from . import _kernels as K
 from . import _linalg as LA
+from . import softening as SW
 from .cracks import CrackTracker
 from .errors import WoodgenError
 from .lattice import Lattice, lattice_for
@@ -128,7 +129,7 @@ REGULARISATION = 3e-7
 #: Latewood shrinkage factor (earlywood factor follows from the ring average = 1).
 LATEWOOD_SHRINK = 0.9
 #: Mechano-sorptive relaxation coefficient, per unit moisture-content change.
-MECHANOSORPTIVE = 60.0
+MECHANOSORPTIVE = 20.0
 #: Longest moisture sub-step, days (backward Euler): a Section is split into
 #: ceil(Section length / this) sub-steps, 4 for the default 5 years in 24 Sections,
 #: 2 for 60 Sections, 1 for 120.
@@ -216,8 +217,8 @@ class EquilibriumSolver:
         self._rate_built = None
         self._rate_last = None
         self._excess = 0  # CG iterations beyond one per solve since the last factor
-        self._broken_built = 0  # broken springs in the matrix last factorised
-        self._broken_now = 0
+        self._events_built = 0  # stiffness events (breaks, softening steps) at the last factor
+        self.events = 0  # stiffness events so far (:meth:`changed`)
 
     def set_stiffness(self, k: np.ndarray, rebuild: bool) -> None:
         """Assemble K for spring constants k; rebuild the preconditioner if asked
@@ -228,12 +229,11 @@ class EquilibriumSolver:
         else:
             a = self.pattern.assemble(k, self.reg)  # BSR: AMG aggregates 2x2 blocks
             self.matrix = a.tocsr()
-        self._broken_now = int(np.count_nonzero(k == 0.0))
         if rebuild or self._prec is None:
             self.n_builds += 1
             self._rate_built = None
             self._excess = 0
-            self._broken_built = self._broken_now
+            self._events_built = self.events
             if self.direct:
                 if self._prec is None:
                     self._prec = LA.CholeskyPreconditioner(self.matrix)
@@ -272,10 +272,17 @@ class EquilibriumSolver:
             # nodes: ~25 new breaks cost 8-20 extra iterations a solve, more than
             # a refactorisation), so refactor once REFACTOR_BREAKS have broken.
             return (self._excess > self.refactor_iterations
-                    or self._broken_now - self._broken_built >= self.refactor_breaks)
+                    or self.events - self._events_built >= self.refactor_breaks)
         if self._rate_built is None:
             return False
         return self._rate_last > STALE_FACTOR * self._rate_built + 1.0
+
+    def changed(self, n: float) -> None:
+        """Record stiffness drops since the last :meth:`set_stiffness`, ``n`` in
+        intact springs' worth: the sum over the springs that broke or stepped down
+        a softening tooth of their stiffness drop over their intact stiffness
+        (see :meth:`stale`)."""
+        self.events += float(n)
 
     def residual(self, u: np.ndarray, k: np.ndarray, g: np.ndarray) -> float:
         """Relative residual: max |nodal force| / f_typ of the system solved, the
@@ -416,7 +423,7 @@ def directional_shrinkage(lattice: Lattice, alpha_r: float, alpha_t: float,
 def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
              lattice: Lattice | None = None, batch_q: float = BATCH_Q,
              tolerance: float = TOLERANCE, mechanosorptive: float | None = None,
-             latewood_shrink: float = LATEWOOD_SHRINK) -> SimulationResult:
+             latewood_shrink: float = LATEWOOD_SHRINK, teeth: int | None = None) -> SimulationResult:
     """Dry and crack a log's cross-section over ``spec.years`` in ``spec.sections``
     Sections.
 
@@ -438,6 +445,9 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
         Override :data:`MECHANOSORPTIVE` (0 disables creep).
     latewood_shrink : float
         Latewood shrinkage factor (1.0: earlywood and latewood shrink alike).
+    teeth : int, optional
+        Softening teeth per spring (:mod:`woodgen.softening`; 1 = brittle).
+        Default: ``spec.fracture`` ('cohesive': :data:`woodgen.softening.TEETH`).
 
     Returns
     -------
@@ -448,10 +458,11 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
     if not 0.0 < batch_q <= 1.0:
         raise WoodgenError(f"batch_q must be in (0, 1], got {batch_q}")
     with _SingleThreadBLAS():
-        return _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, latewood_shrink)
+        return _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, latewood_shrink,
+                         teeth)
 
 
-def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, latewood_shrink):
+def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, latewood_shrink, teeth):
     t_start = time.perf_counter()
     sp_ = spec.resolved_species()
     if lattice is None:
@@ -463,7 +474,19 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
 
     solver = EquilibriumSolver(lattice, tolerance)
     L0 = lattice.rest_length
-    k = lattice.stiffness.copy()
+    k0 = lattice.stiffness
+    k = k0.copy()
+    bs = lattice.break_strain
+    if teeth is None:
+        teeth = SW.TEETH if spec.resolved_fracture() == "cohesive" else 1
+    if int(teeth) < 1:
+        raise WoodgenError(f"teeth must be >= 1, got {teeth}")
+    # softening: work to break over the brittle spring's F_c D_c = k (bs L0)^2
+    tooth_d, tooth_k, n_teeth = SW.sawtooth(lattice.toughness * lattice.facet / (k0 * (bs * L0) ** 2),
+                                            int(teeth))
+    stage = np.zeros(ms, dtype=np.int32)  # current tooth of each intact spring
+    d_now = tooth_d[0].copy()  # its peak elongation over the brittle one's
+    n_soft = 0
     broken = np.zeros(ms, dtype=bool)
     break_section = np.full(ms, -1, dtype=np.int32)
     creep = np.zeros(ms)
@@ -530,6 +553,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         # effective stiffness k / (1 + a), a = MECHANOSORPTIVE * |dMC|.
         if moisture is not None and ms_coef > 0.0:
             a_ms = ms_coef * np.abs(mc - mc_prev)
+            a_ms[stage > 0] = 0.0  # a softening (cracking) spring does not creep
         else:
             a_ms = np.zeros(ms)
         k_eff = k / (1.0 + a_ms)
@@ -537,7 +561,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         solver.set_stiffness(k_eff, rebuild=solver.stale())
         dg = g - g_prev
         # stress / strength = k_eff (ext - g) / (k bs (L0 + g))
-        den = (L0 + g) * lattice.break_strain * (1.0 + a_ms)
+        den = (L0 + g) * bs * (1.0 + a_ms) * d_now
         # Ramp the load from g_prev (lam = 0) to g (lam = 1); u_a is the equilibrium
         # at the current level lam, du the response to the whole increment dg, so
         # u(lam') = u_a + (lam' - lam) du while no spring breaks (linearity).
@@ -591,11 +615,24 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 # limit first break there (ties within 1e-9 of the load level)
                 u_a = u_a + smin * du
                 lam += smin
-            broken[sel] = True
-            break_section[sel] = s
-            k[sel] = 0.0
-            k_eff[sel] = 0.0
-            n_breaks += len(sel)
+            # each spring steps to its next softening tooth, or breaks after its last
+            k_before = k[sel] / k0[sel]
+            stage[sel] += 1
+            last = stage[sel] >= n_teeth[sel]
+            done, soft = sel[last], sel[~last]
+            broken[done] = True
+            break_section[done] = s
+            k[done] = 0.0
+            k_eff[done] = 0.0
+            if len(soft):
+                st_ = stage[soft]
+                k[soft] = k0[soft] * tooth_k[st_, soft]
+                k_eff[soft] = k[soft] / (1.0 + a_ms[soft])
+                d_now[soft] = tooth_d[st_, soft]
+                den[soft] = (L0[soft] + g[soft]) * bs[soft] * (1.0 + a_ms[soft]) * d_now[soft]
+                n_soft += len(soft)
+            n_breaks += len(done)
+            solver.changed(float((k_before - k[sel] / k0[sel]).sum()))
             dirty = True
             # Inexact update after a break: block Gauss-Seidel sweeps over the
             # nodes within PATCH_DEPTH hops of the broken springs capture the local
@@ -663,7 +700,8 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                            tolerance=tolerance, seconds=time.perf_counter() - t_start)
     res.solver_stats = {"preconditioner": "cholesky" if solver.direct else "amg",
                         "preconditioner_builds": solver.n_builds, "cg_iterations": solver.iterations,
-                        "local_updates": n_local,
+                        "local_updates": n_local, "softening_steps": n_soft,
+                        "softening_springs": int(np.count_nonzero((stage > 0) & ~broken)),
                         "moisture_cg_iterations": 0 if moisture is None else moisture.cg_iterations,
                         "moisture_preconditioner_builds": 0 if moisture is None else moisture.n_builds}
     return res

@@ -38,6 +38,7 @@ SCHEDULES = ("moisture", "thesis")
 TOPOLOGIES = ("varying", "stable")
 UP_AXES = ("Y", "Z")
 LAYOUTS = ("single", "payload")
+FRACTURES = ("cohesive", "brittle")
 GLTF_MODES = ("nodes", "morph")
 MIN_NODES, MAX_NODES = 2_000, 1_000_000
 #: Peak resident memory of a run, bytes per lattice node (measured on the
@@ -56,7 +57,10 @@ class Spec:
     'thesis'), ``climate`` (a name in :data:`CLIMATES`), ``emc`` and
     ``emc_amplitude`` (override the climate's mean EMC and seasonal half-amplitude),
     ``ring_boundary_strength`` (1.0: sound wood; < 1 weakens springs across ring
-    boundaries so ring shakes form), ``species_overrides`` (Species attribute ->
+    boundaries so ring shakes form), ``fracture`` ('cohesive': springs soften
+    with the species' fracture energy, :mod:`woodgen.softening`; 'brittle': they
+    snap, as in the thesis; default cohesive for the moisture schedule, brittle
+    for the thesis one), ``species_overrides`` (Species attribute ->
     SI value).
 
     Mesh and export: ``topology`` ('varying' or 'stable'), ``segments`` (outline
@@ -79,6 +83,7 @@ class Spec:
     emc: float | None = None
     emc_amplitude: float | None = None
     ring_boundary_strength: float = 1.0
+    fracture: str | None = None
     species_overrides: dict = field(default_factory=dict, compare=False, hash=False)
     topology: str = "varying"
     segments: int = 256
@@ -123,6 +128,12 @@ class Spec:
         sp = load_species(self.species)
         return sp.replace(**self.species_overrides) if self.species_overrides else sp
 
+    def resolved_fracture(self) -> str:
+        """'cohesive' or 'brittle': ``fracture``, or the schedule's default."""
+        if self.fracture is not None:
+            return self.fracture
+        return "brittle" if self.schedule == "thesis" else "cohesive"
+
     @property
     def climate_emc(self) -> tuple[float, float]:
         """(mean EMC, seasonal half-amplitude), fractions."""
@@ -155,7 +166,7 @@ class Spec:
     def simulation_key(self) -> tuple:
         """The parameters the simulation depends on (mesh/export ones excluded)."""
         keys = ("species", "diameter", "years", "sections", "nodes", "seed", "schedule",
-                "climate", "emc", "emc_amplitude", "ring_boundary_strength")
+                "climate", "emc", "emc_amplitude", "ring_boundary_strength", "fracture")
         return tuple(getattr(self, k) for k in keys) + (json.dumps(self.species_overrides, sort_keys=True),)
 
 
@@ -212,6 +223,10 @@ def _coerce(name: str, value: Any, origin: str) -> Any:
             if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
                 raise TypeError
             return int(value)
+        if kind == "str | None":
+            if value is not None and not isinstance(value, str):
+                raise TypeError
+            return value
         if kind == "str":
             if not isinstance(value, str):
                 raise TypeError
@@ -268,6 +283,8 @@ def _validate(s: Spec) -> None:
            f"climate EMC {mean:g} +- {amp:g} leaves the range 0.01 to 0.30")
     _check(0 < s.ring_boundary_strength <= 1.0,
            f"ring_boundary_strength must be in (0, 1], got {s.ring_boundary_strength:g}")
+    _check(s.fracture is None or s.fracture in FRACTURES,
+           f"fracture must be one of {', '.join(FRACTURES)}, got '{s.fracture}'")
     bad = sorted(set(s.species_overrides) - SPECIES_OVERRIDABLE)
     _check(not bad, f"unknown species override(s): {', '.join(bad)}")
     for k, v in s.species_overrides.items():

@@ -28,6 +28,7 @@ PROPERTIES: dict[str, tuple[str, float, tuple[float, float]]] = {
     "er_over_el": ("er_over_el", 1.0, (0.02, 0.25)),
     "et_over_el": ("et_over_el", 1.0, (0.01, 0.15)),
     "tensile_perp_mpa": ("tensile_perp", 1e6, (0.5e6, 12e6)),
+    "fracture_energy_j_m2": ("fracture_energy", 1.0, (20.0, 2000.0)),
     "ring_width_mm": ("ring_width", 1e-3, (0.5e-3, 10e-3)),
     "latewood_fraction": ("latewood_fraction", 1.0, (0.05, 0.6)),
     "heartwood_fraction": ("heartwood_fraction", 1.0, (0.0, 0.95)),
@@ -57,6 +58,10 @@ class Species:
         Ratios E_R/E_L and E_T/E_L.
     tensile_perp : float
         Tensile strength perpendicular to the grain, Pa.
+    fracture_energy : float
+        Mode I fracture energy perpendicular to the grain (a crack along the
+        grain), J/m^2: the work to open a unit area of crack
+        (:mod:`woodgen.softening`).
     ring_width : float
         Typical growth-ring width, m.
     latewood_fraction : float
@@ -91,6 +96,7 @@ class Species:
     er_over_el: float
     et_over_el: float
     tensile_perp: float
+    fracture_energy: float
     ring_width: float
     latewood_fraction: float
     heartwood_fraction: float
