@@ -65,6 +65,15 @@ their limit there break at that fixed load (batch rule) until none is.
 crack statistics. A broken spring carries nothing, in tension or compression (no
 crack-face contact).
 
+Softening (``spec.fracture = 'cohesive'``, the default with the moisture schedule):
+a spring reaching its strength does not break but steps to the next tooth of its
+sawtooth (:mod:`woodgen.softening`): a lower stiffness and a larger elongation at
+its next peak, so that the work to break it is the species' fracture energy times
+its facet, whatever the lattice spacing. A tooth step is an event like a break
+(same search, same local update, counted by its stiffness drop for the refactor
+rule); the spring breaks (a crack, carrying nothing) after its last tooth. With
+``'brittle'`` (the thesis schedule's default) every spring has one tooth.
+
 Free strain
 -----------
 Per spring, ``eps = (eps_R cos^2 theta + eps_T sin^2 theta) * f_wood``, theta the
@@ -85,14 +94,20 @@ Mechano-sorptive creep
 ----------------------
 Real wood relaxes drying stress by mechano-sorptive creep: creep strain grows in
 proportion to stress and to the magnitude of moisture change below the FSP
-(Ranta-Maunus 1975; Hanhijarvi 1995; Svensson & Toratti 2002). Without it the
-brittle lattice would crack the whole sapwood. Per Section, after equilibrium, each
-intact spring's free length creeps towards its current length,
-``c += phi (ext - g)`` with ``phi = 1 - exp(-MECHANOSORPTIVE * |dMC|)``, ``dMC``
-the change of its (below-FSP) moisture content over the Section. The coefficient
-corresponds to ``m E`` of the mechano-sorptive compliance m (about 0.2-0.5 per MPa
-per unit MC perpendicular to the grain) times E_T (~0.4 GPa). The thesis schedule
-has no moisture and no creep.
+(Ranta-Maunus 1975; Hanhijarvi 1995; Svensson & Toratti 2002). Per Section, each
+intact spring's free length creeps towards its current length, implicitly: its
+effective stiffness over the Section is ``k / (1 + a)``, ``a = MECHANOSORPTIVE *
+|dMC|`` with ``dMC`` the change of its (below-FSP) moisture content over the
+Section, and after equilibrium ``c += a / (1 + a) (ext - g)``. A spring that has
+begun to soften (a crack's process zone) does not creep. The coefficient stands
+for ``m E`` of the mechano-sorptive compliance m (about 0.2-0.5 per MPa per unit
+MC perpendicular to the grain) times E_T (~0.4 GPa), i.e. 80-200; the default,
+20, is calibrated, not measured: with the wood's fracture energy (cohesive
+springs) and 60 a default 0.3 m hinoki hardly checks in 5 years (3 broken springs
+at 10k nodes), where real logs show a few main checks. The linear law has no
+limit and no recovery of mechano-sorptive strain on re-wetting, both of which
+real wood has, so it over-relaxes; the low coefficient stands in for that. The
+thesis schedule has no moisture and no creep.
 
 Mechanical and moisture solver figures: see ``benchmarks/bench_simulation.py``.
 
@@ -128,7 +143,8 @@ BATCH_Q = 0.9
 REGULARISATION = 3e-7
 #: Latewood shrinkage factor (earlywood factor follows from the ring average = 1).
 LATEWOOD_SHRINK = 0.9
-#: Mechano-sorptive relaxation coefficient, per unit moisture-content change.
+#: Mechano-sorptive relaxation coefficient, per unit moisture-content change
+#: (calibrated: module docstring, "Mechano-sorptive creep").
 MECHANOSORPTIVE = 20.0
 #: Longest moisture sub-step, days (backward Euler): a Section is split into
 #: ceil(Section length / this) sub-steps, 4 for the default 5 years in 24 Sections,

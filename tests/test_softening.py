@@ -1,0 +1,121 @@
+"""Cohesive softening springs (woodgen.softening): the sawtooth law, facets, and
+the mesh objectivity it buys."""
+
+import numpy as np
+import pytest
+from scipy.spatial import Delaunay
+
+import woodgen
+from woodgen import softening as SW
+from woodgen.lattice import lattice_for
+from woodgen.spec import Spec
+
+
+def _path_work(d, kappa, teeth, steps=200_000):
+    """Work to break one spring pulled monotonically (displacement control), by
+    integrating its force along a fine elongation grid and applying the tooth rule
+    (step to the next tooth when the force reaches the tooth's peak)."""
+    stage = 0
+    x = np.linspace(0.0, d[teeth - 1] * 1.0001, steps)
+    dx = x[1] - x[0]
+    w = 0.0
+    for xi in x[1:]:
+        while stage < teeth and kappa[stage] * xi >= kappa[stage] * d[stage]:
+            stage += 1
+        if stage == teeth:
+            break
+        w += kappa[stage] * (xi - 0.5 * dx) * dx
+    return w, stage == teeth
+
+
+@pytest.mark.parametrize("target", [0.8, 2.0, 4.35, 12.0, 40.0])
+@pytest.mark.parametrize("n", [3, 8])
+def test_sawtooth_dissipates_the_target_energy(target, n):
+    d, kappa, teeth = SW.sawtooth(np.array([target]), n)
+    w, broke = _path_work(d[:, 0], kappa[:, 0], int(teeth[0]))
+    assert broke
+    assert w == pytest.approx(target, rel=2e-3)
+
+
+def test_sawtooth_teeth_lie_on_one_linear_softening_envelope():
+    target = np.array([0.7, 3.0, 25.0])
+    d, kappa, teeth = SW.sawtooth(target, 6)
+    assert np.all(teeth == 6)
+    f = kappa * d  # peak force over the strength
+    assert np.allclose(f[0], 1.0) and np.allclose(d[0], 1.0)
+    assert np.all(np.diff(d, axis=0) > 0) and np.all(np.diff(f, axis=0) < 0)
+    assert np.all(np.diff(kappa, axis=0) < 0)
+    slope = (f[1:] - 1.0) / (d[1:] - 1.0)
+    assert np.allclose(slope, slope[0])
+    # the envelope reaches zero beyond the last tooth: mu = 1 - 1/slope >= 2 * target
+    # (the sawtooth dissipates less than its envelope, so the envelope is stretched)
+    mu = 1.0 - 1.0 / slope[0]
+    assert np.all(mu >= 2.0 * target * (1 - 1e-9))
+    assert np.all(mu < 2.0 * target / 0.5)
+
+
+def test_brittle_where_the_lattice_is_already_tough_enough():
+    d, kappa, teeth = SW.sawtooth(np.array([0.3, 0.5, 0.9]), 5)
+    assert list(teeth) == [1, 1, 5]
+    d1, k1, t1 = SW.sawtooth(np.array([3.0, 9.0]), 1)
+    assert np.all(t1 == 1) and np.all(d1 == 1.0) and np.all(k1 == 1.0)
+
+
+def test_facets_of_an_equilateral_lattice_are_dual_edges():
+    h = 0.01
+    rows = []
+    for j in range(12):
+        for i in range(12):
+            rows.append((i * h + (j % 2) * h / 2, j * h * np.sqrt(3) / 2))
+    pos = np.array(rows)
+    tri = Delaunay(pos).simplices.astype(np.int32)
+    e = np.unique(np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1), axis=0)
+    facet = SW.spring_facets(pos, e.astype(np.int32), tri)
+    length = np.hypot(*(pos[e[:, 1]] - pos[e[:, 0]]).T)
+    # every triangle's area is shared by its three edges: sum of facet * L / 2 = area
+    p = pos[tri]
+    area = 0.5 * np.abs((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+                        - (p[:, 2, 0] - p[:, 0, 0]) * (p[:, 1, 1] - p[:, 0, 1])).sum()
+    assert (facet * length / 2).sum() == pytest.approx(area, rel=1e-12)
+    unit = np.abs(length - h) < 1e-9 * h
+    interior = unit & (facet > 0.75 * h / np.sqrt(3))
+    assert interior.sum() > 200
+    assert np.allclose(facet[interior], h / np.sqrt(3), rtol=1e-9)
+
+
+def test_lattice_toughness_follows_the_species_and_the_ring_boundary():
+    sound = lattice_for(Spec(nodes=3000))
+    weak = lattice_for(Spec(nodes=3000, ring_boundary_strength=0.5))
+    gf = woodgen.load_species("hinoki").fracture_energy
+    assert 200.0 <= gf <= 300.0
+    x = sound.crosses_ring
+    np.testing.assert_allclose(weak.toughness[x], 0.25 * sound.toughness[x])
+    np.testing.assert_array_equal(weak.toughness[~x], sound.toughness[~x])
+    # the brittle lattice dissipates far less than the wood (this is why it softens)
+    k, bs, L0 = sound.stiffness, sound.break_strain, sound.rest_length
+    brittle = 0.5 * k * (bs * L0) ** 2 / sound.facet  # J/m^2 per spring
+    assert np.median(brittle) < 0.2 * np.median(sound.toughness)
+
+
+def test_cohesive_crack_length_does_not_grow_with_resolution():
+    """Brittle springs: a finer lattice is a more brittle wood, and cracks run
+    further (measured: 1.9 -> 3.7 m from 3k to 12k nodes). Cohesive springs carry
+    the same fracture energy at any spacing (measured 0.72 -> 0.59 m)."""
+    def length(nodes, fracture):
+        res = woodgen.simulate(Spec(nodes=nodes, sections=12, seed=1, fracture=fracture))
+        return sum(c.total_length for c in res.states[-1].cracks)
+
+    coarse, fine = length(3000, "cohesive"), length(12000, "cohesive")
+    assert coarse > 0.2 and fine > 0.2  # real checks in both
+    assert 0.6 < fine / coarse < 1.5
+    b_coarse, b_fine = length(3000, "brittle"), length(12000, "brittle")
+    assert b_fine / b_coarse > 1.5
+    assert b_fine > 2.0 * fine
+
+
+def test_fracture_option_is_validated():
+    with pytest.raises(woodgen.WoodgenError, match="fracture must be one of"):
+        Spec(fracture="plastic")
+    assert Spec().resolved_fracture() == "cohesive"
+    assert Spec(schedule="thesis").resolved_fracture() == "brittle"
+    assert Spec(schedule="thesis", fracture="cohesive").resolved_fracture() == "cohesive"
