@@ -64,7 +64,13 @@ def run(nodes: int, sections: int, label: str, fracture: str | None = None) -> N
     spec = Spec(species="hinoki", diameter=0.3, years=5, sections=sections, nodes=nodes, seed=1,
                 fracture=fracture)
     w0, c0 = time.perf_counter(), time.process_time()
-    res = woodgen.simulate(spec)
+
+    def progress(i, n):
+        if n >= 100 or nodes >= 500_000 or i == n:
+            print(f"[{label}]   Section {i}/{n} at {time.perf_counter() - w0:.0f} s, "
+                  f"peak RSS {peak_mb():.0f} MB", flush=True)
+
+    res = woodgen.simulate(spec, progress)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     lat = res.lattice
     last = res.states[-1]
