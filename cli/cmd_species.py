@@ -11,6 +11,7 @@ COLUMNS = [  # (header, summary key, format)
     ("R %", "shrinkage_radial_pct", "{:.2f}"), ("T %", "shrinkage_tangential_pct", "{:.2f}"),
     ("FSP %", "fsp_pct", "{:.0f}"), ("density", "basic_density_kg_m3", "{:.0f}"),
     ("E_L GPa", "e_longitudinal_gpa", "{:.1f}"), ("ft90 MPa", "tensile_perp_mpa", "{:.1f}"),
+    ("Gf J/m2", "fracture_energy_j_m2", "{:.0f}"),
     ("ring mm", "ring_width_mm", "{:.1f}"), ("D m2/s", "diffusivity_m2_s", "{:.1e}"),
 ]
 
