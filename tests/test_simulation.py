@@ -391,8 +391,9 @@ def test_local_patch_kernels_match_twins_and_reduce_the_residual(small):
     assert set(patch.tolist()) == set(np.flatnonzero(dist <= 3).tolist())
     u0 = np.zeros((lat.n_nodes, 2))
     u1 = u0.copy()
-    K.relax_patch(u1, patch, ptr, spr, lat.springs, solver.n, k, g, solver.reg, 2)
-    u2 = K.relax_patch_np(u0.copy(), patch, ptr, spr, lat.springs, solver.n, k, g, solver.reg, 2)
+    K.relax_patch(u1, patch, ptr, spr, lat.springs, solver.n, k, 0.5 * g, g, 0.5, solver.reg, 2)
+    u2 = K.relax_patch_np(u0.copy(), patch, ptr, spr, lat.springs, solver.n, k, 0.5 * g, g, 0.5,
+                          solver.reg, 2)
     assert np.allclose(u1, u2, rtol=1e-10, atol=1e-18)
     f0 = K.nodal_forces(u0, lat.springs, solver.n, k, g)[patch]
     f1 = K.nodal_forces(u1, lat.springs, solver.n, k, g)[patch] - solver.reg * u1[patch]

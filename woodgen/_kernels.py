@@ -379,10 +379,12 @@ def patch_nodes(seeds, ptr, nbr, depth, mark, stamp):
 
 
 @nb.njit(cache=True)
-def relax_patch(u, patch, ptr, spr, springs, n, k, g, ground, sweeps):
+def relax_patch(u, patch, ptr, spr, springs, n, k, g, gl, lam, ground, sweeps):
     """Symmetric block Gauss-Seidel sweeps over the ``patch`` nodes, in place: each
     node moves to the position where its net force (springs + grounding) vanishes
-    with its neighbours held. Used to update the equilibrium locally after a break.
+    with its neighbours held, for free elongations ``g + lam gl`` (formed per
+    spring, not as a whole array). Used to update the equilibrium locally after a
+    break.
     """
     npch = len(patch)
     for sw in range(2 * sweeps):
@@ -402,7 +404,7 @@ def relax_patch(u, patch, ptr, spr, springs, n, k, g, ground, sweeps):
                 j = springs[s, 1]
                 nx = n[s, 0]
                 ny = n[s, 1]
-                t = ks * (nx * (u[j, 0] - u[i, 0]) + ny * (u[j, 1] - u[i, 1]) - g[s])
+                t = ks * (nx * (u[j, 0] - u[i, 0]) + ny * (u[j, 1] - u[i, 1]) - (g[s] + lam * gl[s]))
                 if a == i:
                     fx += t * nx
                     fy += t * ny
@@ -419,8 +421,9 @@ def relax_patch(u, patch, ptr, spr, springs, n, k, g, ground, sweeps):
             u[a, 1] += (kxx * fy - kxy * fx) / det
 
 
-def relax_patch_np(u, patch, ptr, spr, springs, n, k, g, ground, sweeps):
+def relax_patch_np(u, patch, ptr, spr, springs, n, k, g, gl, lam, ground, sweeps):
     """numpy twin of :func:`relax_patch` (same sweep order, per-node numpy)."""
+    g = g + lam * gl
     npch = len(patch)
     for sw in range(2 * sweeps):
         order = patch if sw % 2 == 0 else patch[::-1]
@@ -607,9 +610,11 @@ def ramp_candidates(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, a
 
 
 @nb.njit(cache=True)
-def activate(cand, patch, ptr, spr, active):
-    """``cand`` plus the springs at the ``patch`` nodes not yet in it (marked in
-    ``active``)."""
+def activate(cand, patch, ptr, spr, active, u_a, du, springs, n, g_prev, dg, lam, den, broken, margin):
+    """``cand`` plus the springs at the ``patch`` nodes, not yet in it (marked in
+    ``active``), that can reach their limit on the rest of the ramp after a local
+    update of ``u_a`` and ``du`` there: the :func:`ramp_candidates` rule, applied
+    to the only springs whose ratios the update changed."""
     total = 0
     for q in range(len(patch)):
         total += ptr[patch[q] + 1] - ptr[patch[q]]
@@ -620,7 +625,15 @@ def activate(cand, patch, ptr, spr, active):
         a = patch[q]
         for e in range(ptr[a], ptr[a + 1]):
             s = spr[e]
-            if not active[s]:
+            if active[s] or broken[s]:
+                continue
+            i = springs[s, 0]
+            j = springs[s, 1]
+            e0 = n[s, 0] * (u_a[j, 0] - u_a[i, 0]) + n[s, 1] * (u_a[j, 1] - u_a[i, 1])
+            e1 = n[s, 0] * (du[j, 0] - du[i, 0]) + n[s, 1] * (du[j, 1] - du[i, 1])
+            r = (e0 - (g_prev[s] + lam * dg[s])) / den[s]
+            r1 = r + (1.0 - lam) * (e1 - dg[s]) / den[s]
+            if max(r, r1) >= 1.0 - margin:
                 active[s] = True
                 out[cnt] = s
                 cnt += 1
