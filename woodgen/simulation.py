@@ -51,8 +51,9 @@ elongations (lam = 0) to the new ones (lam = 1); by linearity the displacement i
 ``u_a + (lam - lam_a) du`` between events, so the next break event (the load level
 at which the first intact spring reaches its limit) is found exactly, without
 re-solving (``_kernels.next_event``; after each exact solve only the springs that
-can reach their limit on the rest of the ramp are searched, plus those around each
-later local update, ``_kernels.ramp_candidates``: the same result as searching all).
+can reach their limit on the rest of the ramp are searched, ``_kernels.ramp_candidates``,
+plus those a later local update brings within reach, ``_kernels.activate``: the same
+result as searching all, tested).
 There that spring breaks (ties break together), the state is updated
 locally (:data:`PATCH_SWEEPS` block Gauss-Seidel sweeps over the nodes within
 :data:`PATCH_DEPTH` hops, ``_kernels.relax_patch``: the redistribution around a
