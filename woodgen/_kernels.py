@@ -582,6 +582,19 @@ def next_event(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q, cand)
     return rmax, smin, sel
 
 
+@nb.njit(cache=True, inline="always")
+def _reachable(s, u_a, du, springs, n, g_prev, dg, lam, den, margin):
+    """Can spring s reach its limit on the rest of the ramp: its stress/strength
+    ratio, linear in the load level, is >= 1 - margin at lam or at 1."""
+    i = springs[s, 0]
+    j = springs[s, 1]
+    e0 = n[s, 0] * (u_a[j, 0] - u_a[i, 0]) + n[s, 1] * (u_a[j, 1] - u_a[i, 1])
+    e1 = n[s, 0] * (du[j, 0] - du[i, 0]) + n[s, 1] * (du[j, 1] - du[i, 1])
+    r = (e0 - (g_prev[s] + lam * dg[s])) / den[s]
+    r1 = r + (1.0 - lam) * (e1 - dg[s]) / den[s]
+    return max(r, r1) >= 1.0 - margin
+
+
 @nb.njit(cache=True)
 def ramp_candidates(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active):
     """The springs that can reach their limit before the end of the ramp: intact,
@@ -596,13 +609,7 @@ def ramp_candidates(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, a
         active[s] = False
         if broken[s]:
             continue
-        i = springs[s, 0]
-        j = springs[s, 1]
-        e0 = n[s, 0] * (u_a[j, 0] - u_a[i, 0]) + n[s, 1] * (u_a[j, 1] - u_a[i, 1])
-        e1 = n[s, 0] * (du[j, 0] - du[i, 0]) + n[s, 1] * (du[j, 1] - du[i, 1])
-        r = (e0 - (g_prev[s] + lam * dg[s])) / den[s]
-        r1 = r + (1.0 - lam) * (e1 - dg[s]) / den[s]
-        if max(r, r1) >= 1.0 - margin:
+        if _reachable(s, u_a, du, springs, n, g_prev, dg, lam, den, margin):
             active[s] = True
             out[cnt] = s
             cnt += 1
@@ -627,13 +634,7 @@ def activate(cand, patch, ptr, spr, active, u_a, du, springs, n, g_prev, dg, lam
             s = spr[e]
             if active[s] or broken[s]:
                 continue
-            i = springs[s, 0]
-            j = springs[s, 1]
-            e0 = n[s, 0] * (u_a[j, 0] - u_a[i, 0]) + n[s, 1] * (u_a[j, 1] - u_a[i, 1])
-            e1 = n[s, 0] * (du[j, 0] - du[i, 0]) + n[s, 1] * (du[j, 1] - du[i, 1])
-            r = (e0 - (g_prev[s] + lam * dg[s])) / den[s]
-            r1 = r + (1.0 - lam) * (e1 - dg[s]) / den[s]
-            if max(r, r1) >= 1.0 - margin:
+            if _reachable(s, u_a, du, springs, n, g_prev, dg, lam, den, margin):
                 active[s] = True
                 out[cnt] = s
                 cnt += 1
