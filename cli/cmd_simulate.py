@@ -57,17 +57,18 @@ def run(args) -> int:
         print(json.dumps(out, sort_keys=True))
         return 0
     lat = res.lattice
-    print(f"{spec.species}, diameter {spec.diameter:g} m, {spec.years:g} years, {spec.schedule} schedule: "
+    print(f"{spec.species}, diameter {spec.diameter:g} m, {spec.years:g} years, {spec.schedule} schedule, "
+          f"{spec.resolved_fracture()} springs: "
           f"{lat.n_nodes} nodes, {lat.n_springs} springs, {lat.n_rings} rings")
     head = f"{'sec':>4} {'years':>6} {'broken':>7} " + " ".join(f"{k[:6]:>6}" for k in CRACK_KINDS) + \
-        f" {'widest mm':>9} {'MC %':>6} {'resid':>8} {'s':>6}"
+        f" {'soft':>6} {'widest mm':>9} {'MC %':>6} {'resid':>8} {'s':>6}"
     print(head)
     for s in res.states:
         r = _row(s)
         mc = "-" if r["mean_moisture_pct"] is None else f"{r['mean_moisture_pct']:.1f}"
         print(f"{r['section']:>4} {r['time_years']:>6.2f} {r['broken_springs']:>7} " +
               " ".join(f"{r['cracks'][k]:>6}" for k in CRACK_KINDS) +
-              f" {r['widest_opening_mm']:>9.3f} {mc:>6} {r['residual']:>8.1e} {r['seconds']:>6.2f}")
+              f" {r['softening_springs']:>6} {r['widest_opening_mm']:>9.3f} {mc:>6} {r['residual']:>8.1e} {r['seconds']:>6.2f}")
     print(f"total {res.seconds:.1f} s, tolerance {res.tolerance:g}")
     return 0
 

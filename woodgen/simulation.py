@@ -524,7 +524,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     tracker = CrackTracker(lattice)
     states = []
 
-    def record(index, t_years, g, residual, n_solves, n_breaks, seconds, m_node, k_eff):
+    def record(index, t_years, g, residual, n_solves, n_breaks, seconds, m_node, k_eff, n_teeth=0):
         ext = K.spring_extension(u, lattice.springs, solver.n)
         el = ext - g
         opening = np.where(broken, np.maximum(el, 0.0), 0.0)
@@ -543,7 +543,8 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         st = SectionState(index=index, time=t_years, positions=pos.astype(fdt), broken=broken.copy(),
                           opening=opening.astype(fdt), moisture=m_store, mc_mean=mean, mc_surface=ms_,
                           mc_core=mc_, energy=energy, residual=residual, n_solves=n_solves,
-                          n_breaks=n_breaks, seconds=seconds, cracks=cracks)
+                          n_breaks=n_breaks, seconds=seconds, n_teeth=n_teeth,
+                          n_softening=int(np.count_nonzero((stage > 0) & ~broken)), cracks=cracks)
         states.append(st)
 
     g0 = np.zeros(ms)
@@ -587,7 +588,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         # linear in lam and below 1 at lam = 0 (the previous equilibrium, its stress
         # only relaxed by creep), so if they are below 1 at lam = 1 nothing breaks.
         u1, _ = solver.solve(k_eff, g, u + du)
-        n_solves, n_breaks = 1, 0
+        n_solves, n_breaks, soft_before = 1, 0, n_soft
         r1 = np.where(broken, -np.inf, (K.spring_extension(u1, lattice.springs, solver.n) - g) / den)
         if float(r1.max()) < 1.0:
             du = u1 - u
@@ -703,7 +704,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         g_prev = g
         seconds = time.perf_counter() - t0
         record(s, t_years, g, residual, n_solves, n_breaks, seconds,
-               None if m_node is None else m_node.copy(), k_eff)
+               None if m_node is None else m_node.copy(), k_eff, n_soft - soft_before)
         if moisture is not None:
             # creep strain taken up this Section: c += a / (1 + a) (ext - g), which
             # leaves exactly the stress k_eff (ext - g) as elastic strain.
