@@ -2,11 +2,11 @@
 
 A brittle spring lattice dissipates ``0.5 k (eps_c L)^2`` when a spring breaks, so
 the fracture energy of the lattice, per unit crack area, shrinks with the spacing
-``h``: about ``(sqrt(3)/2) f_t^2 h / E`` for a triangular lattice (hinoki: 48 J/m^2
-at 10k nodes in a 0.3 m log, 21 J/m^2 at 50k, 5 J/m^2 at 1M), against 200-300 J/m^2
-measured for softwoods perpendicular to the grain. A finer lattice is a more
-brittle wood, and its cracks run further: the total crack length grew 1.1 -> 4.2 m
-from 10k to 50k nodes with brittle springs.
+``h`` (as ``f_t^2 h / E``): the median spring of a 0.3 m hinoki lattice dissipates
+27 J/m^2 of its facet at 10k nodes, 14 J/m^2 at 50k and 7 J/m^2 at 200k, against
+200-300 J/m^2 measured for softwoods perpendicular to the grain. A finer lattice is
+a more brittle wood, and its cracks run further: the total crack length grew
+1.1 -> 4.2 m from 10k to 50k nodes with brittle springs.
 
 The remedy (Hillerborg's fictitious crack, in lattice form): a spring that reaches
 its strength does not break but softens along a linear envelope, force falling
