@@ -116,6 +116,9 @@ def test_cohesive_crack_length_does_not_grow_with_resolution():
 def test_fracture_option_is_validated():
     with pytest.raises(woodgen.WoodgenError, match="fracture must be one of"):
         Spec(fracture="plastic")
+    with pytest.raises(woodgen.SpecError, match="'fracture' has a bad value 3"):
+        Spec.from_mapping({"fracture": 3})
+    assert Spec.from_mapping({"fracture": "brittle"}).fracture == "brittle"
     assert Spec().resolved_fracture() == "cohesive"
     assert Spec(schedule="thesis").resolved_fracture() == "brittle"
     assert Spec(schedule="thesis", fracture="cohesive").resolved_fracture() == "cohesive"
