@@ -463,7 +463,7 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
     latewood_shrink : float
         Latewood shrinkage factor (1.0: earlywood and latewood shrink alike).
     teeth : int, optional
-        Softening teeth per spring (:mod:`woodgen.softening`; 1 = brittle).
+        Fewest softening teeth per spring (:mod:`woodgen.softening`; 1 = brittle).
         Default: ``spec.fracture`` ('cohesive': :data:`woodgen.softening.TEETH`).
 
     Returns
@@ -499,10 +499,9 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     if int(teeth) < 1:
         raise WoodgenError(f"teeth must be >= 1, got {teeth}")
     # softening: work to break over the brittle spring's F_c D_c = k (bs L0)^2
-    tooth_d, tooth_k, n_teeth = SW.sawtooth(lattice.toughness * lattice.facet / (k0 * (bs * L0) ** 2),
-                                            int(teeth))
+    env_mu, n_teeth = SW.sawtooth(lattice.toughness * lattice.facet / (k0 * (bs * L0) ** 2), int(teeth))
     stage = np.zeros(ms, dtype=np.int32)  # current tooth of each intact spring
-    d_now = tooth_d[0].copy()  # its peak elongation over the brittle one's
+    d_now = np.ones(ms)  # its peak elongation over the brittle one's
     n_soft = 0
     broken = np.zeros(ms, dtype=bool)
     break_section = np.full(ms, -1, dtype=np.int32)
@@ -524,7 +523,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     tracker = CrackTracker(lattice)
     states = []
 
-    def record(index, t_years, g, residual, n_solves, n_breaks, seconds, m_node, k_eff, n_teeth=0):
+    def record(index, t_years, g, residual, n_solves, n_breaks, seconds, m_node, k_eff, tooth_steps=0):
         ext = K.spring_extension(u, lattice.springs, solver.n)
         el = ext - g
         opening = np.where(broken, np.maximum(el, 0.0), 0.0)
@@ -543,7 +542,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         st = SectionState(index=index, time=t_years, positions=pos.astype(fdt), broken=broken.copy(),
                           opening=opening.astype(fdt), moisture=m_store, mc_mean=mean, mc_surface=ms_,
                           mc_core=mc_, energy=energy, residual=residual, n_solves=n_solves,
-                          n_breaks=n_breaks, seconds=seconds, n_teeth=n_teeth,
+                          n_breaks=n_breaks, seconds=seconds, n_teeth=tooth_steps,
                           n_softening=int(np.count_nonzero((stage > 0) & ~broken)), cracks=cracks)
         states.append(st)
 
@@ -643,10 +642,10 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             k[done] = 0.0
             k_eff[done] = 0.0
             if len(soft):
-                st_ = stage[soft]
-                k[soft] = k0[soft] * tooth_k[st_, soft]
+                d_soft, kap = SW.tooth(env_mu[soft], n_teeth[soft], stage[soft])
+                k[soft] = k0[soft] * kap
                 k_eff[soft] = k[soft] / (1.0 + a_ms[soft])
-                d_now[soft] = tooth_d[st_, soft]
+                d_now[soft] = d_soft
                 den[soft] = (L0[soft] + g[soft]) * bs[soft] * (1.0 + a_ms[soft]) * d_now[soft]
                 n_soft += len(soft)
             n_breaks += len(done)

@@ -24,6 +24,16 @@ scaled so the sawtooth, not the envelope, dissipates ``G_f`` per facet.
 With ``D_u / D_c <= 1`` (a coarse lattice whose brittle springs already dissipate
 ``G_f``) the spring stays brittle: one tooth.
 
+The teeth are spaced in elastic elongations, not in number: a spring whose
+envelope is longer (a tougher spring, or a finer lattice: the envelope's length in
+units of ``D_c`` grows as the spacing shrinks) gets more teeth, at least
+:data:`TEETH`, one per :data:`TOOTH_SPACING` elastic elongations of its envelope.
+With a fixed number of teeth (8) the crack length fell with refinement (0.91 /
+0.84 / 0.61 m at 10k / 20k / 50k nodes) and a 1,000,000-node lattice did not crack
+at all: its first tooth held 0.875 of the strength up to 15 elastic elongations,
+close to perfect plasticity, and the damage spread over 400,000 springs instead of
+localising. Spaced teeth: 0.91 / 0.95 / 0.92 m.
+
 Units: elongations relative to ``D_c`` (so ``d_0 = 1``), stiffness relative to the
 intact spring (``kappa_0 = 1``).
 """
@@ -32,8 +42,12 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Teeth per spring (1 = brittle).
+#: Fewest teeth of a softening spring (1 = brittle).
 TEETH = 8
+#: Elastic elongations ``D_c`` of the (unstretched) envelope per tooth.
+TOOTH_SPACING = 3.0
+#: Most teeth of a spring.
+TEETH_MAX = 64
 
 
 def spring_facets(positions: np.ndarray, springs: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -55,65 +69,74 @@ def spring_facets(positions: np.ndarray, springs: np.ndarray, triangles: np.ndar
     return 2.0 * share / np.hypot(d[:, 0], d[:, 1])
 
 
-def _teeth(mu: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Teeth i = 0..n-1 with peaks on the envelope ``f = (mu - d) / (mu - 1)`` at
-    ``d_i = 1 + i (mu - 1) / n``: (n, M) peak elongations ``d_i`` and stiffness
-    fractions ``kappa_i = f_i / d_i``."""
-    i = np.arange(n, dtype=float)[:, None]
-    d = 1.0 + i * (mu - 1.0) / n
-    return d, (mu - d) / (mu - 1.0) / d
+def tooth(mu: np.ndarray, teeth: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tooth ``i`` (0 = intact) of springs with envelope end ``mu`` and ``teeth``
+    teeth: its peak elongation ``d_i = 1 + i (mu - 1) / teeth`` over ``D_c`` and its
+    stiffness fraction ``kappa_i = f_i / d_i``, the peak force ``f_i = (mu - d_i) /
+    (mu - 1)`` on the linear envelope. Elementwise; brittle springs (one tooth)
+    only have tooth 0 (1, 1)."""
+    mu = np.asarray(mu, dtype=float)
+    i = np.asarray(i, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = 1.0 + i * (mu - 1.0) / teeth
+        kappa = (mu - d) / (mu - 1.0) / d
+    return np.where(i > 0, d, 1.0), np.where(i > 0, kappa, 1.0)
 
 
-def _work(mu: np.ndarray, n: int) -> np.ndarray:
-    """Work (in units of F_c D_c) to take a spring through all n teeth to broken:
+def _work(mu: np.ndarray, teeth: np.ndarray) -> np.ndarray:
+    """Work (in units of F_c D_c) to take a spring through all its teeth to broken:
     each tooth loads along its secant stiffness from the previous peak's elongation
     to its own peak, and the spring breaks at the last peak."""
-    d, kappa = _teeth(mu, n)
-    w = 0.5 * np.ones_like(mu)
-    for i in range(1, n):
-        w += 0.5 * kappa[i] * (d[i] ** 2 - d[i - 1] ** 2)
+    w = np.full(mu.shape, 0.5)
+    d_prev = np.ones_like(mu)
+    for i in range(1, int(teeth.max())):
+        d, kappa = tooth(mu, teeth, np.full(mu.shape, i))
+        on = i < teeth
+        w += np.where(on, 0.5 * kappa * (d * d - d_prev * d_prev), 0.0)
+        d_prev = np.where(on, d, d_prev)
     return w
 
 
-def sawtooth(target: np.ndarray, n: int = TEETH) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Teeth for springs that must dissipate ``target`` (in units of ``F_c D_c``;
+def sawtooth(target: np.ndarray, n: int = TEETH, spacing: float = TOOTH_SPACING,
+             n_max: int = TEETH_MAX) -> tuple[np.ndarray, np.ndarray]:
+    """Sawtooth for springs that must dissipate ``target`` (in units of ``F_c D_c``;
     brittle = 0.5).
 
     Linear softening from the strength at ``d = 1`` to zero at ``d = mu``, sampled
-    by ``n`` evenly spaced secant teeth whose peaks lie on it. A secant sawtooth
-    dissipates less than its envelope (0.6-0.8 of it for 6 teeth), so ``mu`` is
-    found (bisection) for which the sawtooth itself dissipates the target: the
-    fracture energy is exact, the critical opening ``mu D_c`` longer than the
-    envelope's by that fraction. (Raising the peaks instead, Rots et al.'s ripple
-    band, keeps the opening but makes the teeth nearly flat, perfectly plastic, for
-    the long envelopes of fine lattices: measured at 50k nodes, the softening then
-    spread over 9,500 springs and no crack localised.)
+    by evenly spaced secant teeth whose peaks lie on it: ``max(n, ceil((2 target -
+    1) / spacing))`` of them (at most ``n_max``), ``2 target`` being where an
+    envelope with the target's area ends. A secant sawtooth dissipates less than
+    its envelope (0.7-0.8 of it), so ``mu`` is found (bisection) for which the
+    sawtooth itself dissipates the target: the fracture energy is exact, the
+    critical opening ``mu D_c`` longer than the envelope's by that fraction.
+    (Raising the peaks instead, Rots et al.'s ripple band, keeps the opening but
+    makes the teeth nearly flat, perfectly plastic: measured at 50k nodes with 4
+    teeth, the softening then spread over 9,500 springs and no crack localised.)
 
-    Returns ``(d, kappa, teeth)``: (n, M) peak elongations over ``D_c`` and
-    stiffness fractions of each tooth, and (M,) the number of teeth of each spring
-    (1 where ``target <= 0.5``: brittle; ``d`` and ``kappa`` of unused teeth are 1).
+    Returns ``(mu, teeth)``, (M,) each: the envelope's end over ``D_c`` (1 for
+    brittle springs) and the number of teeth (1 where ``target <= 0.5`` or ``n ==
+    1``: brittle). :func:`tooth` gives each tooth's peak and stiffness.
     """
     target = np.asarray(target, dtype=float)
-    m = len(target)
-    soft = target > 0.5 * (1.0 + 1e-9)
-    d = np.ones((n, m))
-    kappa = np.ones((n, m))
-    if n == 1 or not soft.any():
-        return d, kappa, np.ones(m, np.int32)
+    soft = (target > 0.5 * (1.0 + 1e-9)) & (n > 1)
+    teeth = np.ones(len(target), np.int32)
+    mu = np.ones(len(target))
+    if not soft.any():
+        return mu, teeth
     t = target[soft]
+    nt = np.clip(np.ceil((2.0 * t - 1.0) / spacing), n, n_max).astype(np.int32)
     # W(mu) increases from 0.5 at mu = 1; W(2 t) < t (the envelope's area is t)
     lo, hi = np.ones_like(t), 2.0 * t
     while True:
-        short = _work(hi, n) < t
+        short = _work(hi, nt) < t
         if not short.any():
             break
         hi[short] *= 2.0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        low = _work(mid, n) < t
+        low = _work(mid, nt) < t
         lo = np.where(low, mid, lo)
         hi = np.where(low, hi, mid)
-    ds, ks = _teeth(0.5 * (lo + hi), n)
-    d[:, soft] = ds
-    kappa[:, soft] = ks
-    return d, kappa, np.where(soft, n, 1).astype(np.int32)
+    mu[soft] = 0.5 * (lo + hi)
+    teeth[soft] = nt
+    return mu, teeth
