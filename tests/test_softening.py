@@ -11,6 +11,13 @@ from woodgen.lattice import lattice_for
 from woodgen.spec import Spec
 
 
+def _teeth_table(mu, teeth):
+    """(teeth,) peak elongations and stiffness fractions of one spring's teeth."""
+    i = np.arange(teeth)
+    d, kappa = SW.tooth(np.full(teeth, mu), np.full(teeth, teeth), i)
+    return d, kappa
+
+
 def _path_work(d, kappa, teeth, steps=200_000):
     """Work to break one spring pulled monotonically (displacement control), by
     integrating its force along a fine elongation grid and applying the tooth rule
@@ -20,7 +27,7 @@ def _path_work(d, kappa, teeth, steps=200_000):
     dx = x[1] - x[0]
     w = 0.0
     for xi in x[1:]:
-        while stage < teeth and kappa[stage] * xi >= kappa[stage] * d[stage]:
+        while stage < teeth and xi >= d[stage]:
             stage += 1
         if stage == teeth:
             break
@@ -31,34 +38,47 @@ def _path_work(d, kappa, teeth, steps=200_000):
 @pytest.mark.parametrize("target", [0.8, 2.0, 4.35, 12.0, 40.0])
 @pytest.mark.parametrize("n", [3, 8])
 def test_sawtooth_dissipates_the_target_energy(target, n):
-    d, kappa, teeth = SW.sawtooth(np.array([target]), n)
-    w, broke = _path_work(d[:, 0], kappa[:, 0], int(teeth[0]))
+    mu, teeth = SW.sawtooth(np.array([target]), n)
+    d, kappa = _teeth_table(mu[0], int(teeth[0]))
+    w, broke = _path_work(d, kappa, int(teeth[0]))
     assert broke
     assert w == pytest.approx(target, rel=2e-3)
 
 
 def test_sawtooth_teeth_lie_on_one_linear_softening_envelope():
     target = np.array([0.7, 3.0, 25.0])
-    d, kappa, teeth = SW.sawtooth(target, 6)
-    assert np.all(teeth == 6)
-    f = kappa * d  # peak force over the strength
-    assert np.allclose(f[0], 1.0) and np.allclose(d[0], 1.0)
-    assert np.all(np.diff(d, axis=0) > 0) and np.all(np.diff(f, axis=0) < 0)
-    assert np.all(np.diff(kappa, axis=0) < 0)
-    slope = (f[1:] - 1.0) / (d[1:] - 1.0)
-    assert np.allclose(slope, slope[0])
-    # the envelope reaches zero beyond the last tooth: mu = 1 - 1/slope >= 2 * target
-    # (the sawtooth dissipates less than its envelope, so the envelope is stretched)
-    mu = 1.0 - 1.0 / slope[0]
-    assert np.all(mu >= 2.0 * target * (1 - 1e-9))
-    assert np.all(mu < 2.0 * target / 0.5)
+    mu, teeth = SW.sawtooth(target, 6)
+    assert list(teeth) == [6, 6, 17]  # max(6, ceil((2 t - 1) / 3))
+    for j in range(3):
+        d, kappa = _teeth_table(mu[j], int(teeth[j]))
+        f = kappa * d  # peak force over the strength
+        assert f[0] == 1.0 and d[0] == 1.0
+        assert np.all(np.diff(d) > 0) and np.all(np.diff(f) < 0) and np.all(np.diff(kappa) < 0)
+        slope = (f[1:] - 1.0) / (d[1:] - 1.0)
+        assert np.allclose(slope, slope[0])
+        assert np.isclose(1.0 - 1.0 / slope[0], mu[j])  # the envelope ends at mu
+        # the sawtooth dissipates less than its envelope, so the envelope is stretched
+        assert 2.0 * target[j] <= mu[j] < 2.0 * target[j] / 0.5
+
+
+def test_teeth_are_spaced_in_elastic_elongations():
+    """A longer envelope (a tougher spring, a finer lattice) gets more teeth, so the
+    first tooth drops at a few elastic elongations at any resolution: a fixed
+    number of teeth made the first one near-plastic on fine lattices."""
+    target = np.array([4.0, 8.4, 17.7, 37.0, 500.0])  # 10k, 50k, 200k, 1M medians; a tail
+    mu, teeth = SW.sawtooth(target)
+    assert list(teeth) == [8, 8, 12, 25, SW.TEETH_MAX]
+    d1, _ = SW.tooth(mu, teeth, np.ones(5, dtype=int))
+    assert np.all(d1[:4] - 1.0 < 1.5 * SW.TOOTH_SPACING)
 
 
 def test_brittle_where_the_lattice_is_already_tough_enough():
-    d, kappa, teeth = SW.sawtooth(np.array([0.3, 0.5, 0.9]), 5)
-    assert list(teeth) == [1, 1, 5]
-    d1, k1, t1 = SW.sawtooth(np.array([3.0, 9.0]), 1)
-    assert np.all(t1 == 1) and np.all(d1 == 1.0) and np.all(k1 == 1.0)
+    mu, teeth = SW.sawtooth(np.array([0.3, 0.5, 0.9]), 5)
+    assert list(teeth) == [1, 1, 5] and mu[0] == 1.0 and mu[2] > 1.8
+    mu1, t1 = SW.sawtooth(np.array([3.0, 9.0]), 1)
+    assert np.all(t1 == 1) and np.all(mu1 == 1.0)
+    d, kappa = SW.tooth(mu1, t1, np.zeros(2, dtype=int))
+    assert np.all(d == 1.0) and np.all(kappa == 1.0)
 
 
 def test_facets_of_an_equilateral_lattice_are_dual_edges():
@@ -100,7 +120,7 @@ def test_lattice_toughness_follows_the_species_and_the_ring_boundary():
 def test_cohesive_crack_length_does_not_grow_with_resolution():
     """Brittle springs: a finer lattice is a more brittle wood, and cracks run
     further (measured: 1.9 -> 3.7 m from 3k to 12k nodes). Cohesive springs carry
-    the same fracture energy at any spacing (measured 0.72 -> 0.59 m)."""
+    the same fracture energy at any spacing (measured 0.74 -> 0.60 m)."""
     def length(nodes, fracture):
         res = woodgen.simulate(Spec(nodes=nodes, sections=12, seed=1, fracture=fracture))
         return sum(c.total_length for c in res.states[-1].cracks)
@@ -129,7 +149,7 @@ def test_every_broken_spring_first_passed_all_its_teeth():
     res = woodgen.simulate(spec)
     lat = res.lattice
     k, bs, L0 = lat.stiffness, lat.break_strain, lat.rest_length
-    _, _, teeth = SW.sawtooth(lat.toughness * lat.facet / (k * (bs * L0) ** 2))
+    _, teeth = SW.sawtooth(lat.toughness * lat.facet / (k * (bs * L0) ** 2))
     last = res.states[-1]
     steps = sum(s.n_teeth for s in res.states)
     assert last.broken.sum() > 20 and last.n_softening > 0
