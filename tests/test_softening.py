@@ -151,7 +151,7 @@ def test_every_broken_spring_first_passed_all_its_teeth():
     k, bs, L0 = lat.stiffness, lat.break_strain, lat.rest_length
     _, teeth = SW.sawtooth(lat.toughness * lat.facet / (k * (bs * L0) ** 2))
     last = res.states[-1]
-    steps = sum(s.n_teeth for s in res.states)
+    steps = sum(s.n_tooth_steps for s in res.states)
     assert last.broken.sum() > 20 and last.n_softening > 0
     # each broken spring took (teeth - 1) tooth steps before it broke; springs
     # still softening took at least one
@@ -159,5 +159,5 @@ def test_every_broken_spring_first_passed_all_its_teeth():
     rows = [s.summary() for s in res.states]
     assert rows[-1]["softening_springs"] == last.n_softening
     brittle = woodgen.simulate(spec.replace(fracture="brittle"))
-    assert all(s.n_teeth == 0 and s.n_softening == 0 for s in brittle.states)
+    assert all(s.n_tooth_steps == 0 and s.n_softening == 0 for s in brittle.states)
     assert brittle.states[-1].broken.sum() > last.broken.sum()

@@ -30,7 +30,8 @@ so the old factor (or hierarchy) stays an excellent preconditioner. It is
 rebuilt only when stale (:meth:`EquilibriumSolver.stale`), checked at the start
 of each Section and before each verification solve in its break loop: a factor
 once the CG iterations it has cost beyond a fresh one's add up to a
-refactorisation, or once :data:`REFACTOR_BREAKS` springs have broken since it
+refactorisation, or once stiffness drops worth :data:`REFACTOR_BREAKS` intact springs
+(breaks, softening teeth) have accumulated since it
 (counted in iterations and springs, so results do not depend on load), a
 hierarchy once CG's iterations per decade of residual have grown 1.5x.
 The stopping rule is the thesis's eq. (4.5) made relative: the largest nodal force
@@ -168,7 +169,8 @@ STALE_FACTOR = 1.5
 #: (measured refactorisation vs solve: 0.016 s / 1.6 ms = 10 at 10k nodes, 0.13 s /
 #: 16 ms = 8 at 50k, 0.89 s / 78 ms = 11 at 200k, 8.8 s / 0.48 s = 18 at 1M).
 REFACTOR_ITERATIONS = 10
-#: ...or once this many springs have broken since the factor (EquilibriumSolver.stale;
+#: ...or once stiffness drops worth this many intact springs (breaks and softening
+#: teeth) have accumulated since the factor (EquilibriumSolver.stale, .changed;
 #: scaled like REFACTOR_ITERATIONS above 200k nodes).
 REFACTOR_BREAKS = 10
 #: A spring whose stress/strength ratio stays below 1 - CANDIDATE_MARGIN over the
@@ -287,7 +289,9 @@ class EquilibriumSolver:
             # The next solve can also be foreseen: each spring broken since the
             # factor adds an eigenvalue outlier CG must resolve (measured at 50k
             # nodes: ~25 new breaks cost 8-20 extra iterations a solve, more than
-            # a refactorisation), so refactor once REFACTOR_BREAKS have broken.
+            # a refactorisation), so refactor once stiffness drops worth
+            # REFACTOR_BREAKS intact springs (breaks and softening teeth,
+            # :meth:`changed`) have accumulated.
             return (self._excess > self.refactor_iterations
                     or self.events - self._events_built >= self.refactor_breaks)
         if self._rate_built is None:
@@ -295,10 +299,10 @@ class EquilibriumSolver:
         return self._rate_last > STALE_FACTOR * self._rate_built + 1.0
 
     def changed(self, n: float) -> None:
-        """Record stiffness drops since the last :meth:`set_stiffness`, ``n`` in
-        intact springs' worth: the sum over the springs that broke or stepped down
-        a softening tooth of their stiffness drop over their intact stiffness
-        (see :meth:`stale`)."""
+        """Add stiffness drops to the run's tally (:meth:`stale` compares it with its
+        value at the last factorisation), ``n`` in intact springs' worth: the sum
+        over the springs that broke or stepped down a softening tooth of their
+        stiffness drop over their intact stiffness."""
         self.events += float(n)
 
     def residual(self, u: np.ndarray, k: np.ndarray, g: np.ndarray) -> float:
@@ -542,7 +546,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         st = SectionState(index=index, time=t_years, positions=pos.astype(fdt), broken=broken.copy(),
                           opening=opening.astype(fdt), moisture=m_store, mc_mean=mean, mc_surface=ms_,
                           mc_core=mc_, energy=energy, residual=residual, n_solves=n_solves,
-                          n_breaks=n_breaks, seconds=seconds, n_teeth=tooth_steps,
+                          n_breaks=n_breaks, seconds=seconds, n_tooth_steps=tooth_steps,
                           n_softening=int(np.count_nonzero((stage > 0) & ~broken)), cracks=cracks)
         states.append(st)
 

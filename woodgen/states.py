@@ -86,7 +86,7 @@ class SectionState:
         Equilibrium solves and spring breaks this Section took.
     seconds : float
         Wall time spent on this Section.
-    n_teeth : int
+    n_tooth_steps : int
         Softening tooth steps this Section took (cohesive springs; 0 if brittle).
     n_softening : int
         Springs softening at the end of this Section: past their strength, not
@@ -109,7 +109,7 @@ class SectionState:
     n_solves: int
     n_breaks: int
     seconds: float = 0.0
-    n_teeth: int = 0
+    n_tooth_steps: int = 0
     n_softening: int = 0
     cracks: list = field(default_factory=list)
 
@@ -126,7 +126,7 @@ class SectionState:
             "widest_opening_mm": round(widest * 1e3, 4),
             "mean_moisture_pct": round(self.mc_mean * 100, 3),
             "energy_j_per_m": self.energy, "residual": self.residual,
-            "solves": self.n_solves, "breaks": self.n_breaks, "tooth_steps": self.n_teeth,
+            "solves": self.n_solves, "breaks": self.n_breaks, "tooth_steps": self.n_tooth_steps,
             "softening_springs": self.n_softening, "seconds": round(self.seconds, 4),
         }
 
