@@ -148,8 +148,7 @@ def test_every_broken_spring_first_passed_all_its_teeth():
     spec = Spec(nodes=3000, sections=4, seed=2)
     res = woodgen.simulate(spec)
     lat = res.lattice
-    k, bs, L0 = lat.stiffness, lat.break_strain, lat.rest_length
-    _, teeth = SW.sawtooth(lat.toughness * lat.facet / (k * (bs * L0) ** 2))
+    _, teeth = SW.sawtooth(SW.work_target(lat))
     last = res.states[-1]
     steps = sum(s.n_tooth_steps for s in res.states)
     assert last.broken.sum() > 20 and last.n_softening > 0

@@ -502,8 +502,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         teeth = SW.TEETH if spec.resolved_fracture() == "cohesive" else 1
     if int(teeth) < 1:
         raise WoodgenError(f"teeth must be >= 1, got {teeth}")
-    # softening: work to break over the brittle spring's F_c D_c = k (bs L0)^2
-    env_mu, n_teeth = SW.sawtooth(lattice.toughness * lattice.facet / (k0 * (bs * L0) ** 2), int(teeth))
+    env_mu, n_teeth = SW.sawtooth(SW.work_target(lattice), int(teeth))
     stage = np.zeros(ms, dtype=np.int32)  # current tooth of each intact spring
     d_now = np.ones(ms)  # its peak elongation over the brittle one's
     n_soft = 0

@@ -69,6 +69,14 @@ def spring_facets(positions: np.ndarray, springs: np.ndarray, triangles: np.ndar
     return 2.0 * share / np.hypot(d[:, 0], d[:, 1])
 
 
+def work_target(lattice) -> np.ndarray:
+    """(M,) work each spring of a :class:`~woodgen.lattice.Lattice` must dissipate to
+    break, in units of its brittle ``F_c D_c = k (eps_c L0)^2``: its toughness times
+    its facet (a brittle spring dissipates 0.5). The input of :func:`sawtooth`."""
+    return lattice.toughness * lattice.facet / (
+        lattice.stiffness * (lattice.break_strain * lattice.rest_length) ** 2)
+
+
 def tooth(mu: np.ndarray, teeth: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tooth ``i`` (0 = intact) of springs with envelope end ``mu`` and ``teeth``
     teeth: its peak elongation ``d_i = 1 + i (mu - 1) / teeth`` over ``D_c`` and its
