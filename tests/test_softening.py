@@ -6,6 +6,7 @@ import pytest
 from scipy.spatial import Delaunay
 
 import woodgen
+from woodgen import _kernels as K
 from woodgen import softening as SW
 from woodgen.lattice import lattice_for
 from woodgen.spec import Spec
@@ -79,6 +80,25 @@ def test_brittle_where_the_lattice_is_already_tough_enough():
     assert np.all(t1 == 1) and np.all(mu1 == 1.0)
     d, kappa = SW.tooth(mu1, t1, np.zeros(2, dtype=int))
     assert np.all(d == 1.0) and np.all(kappa == 1.0)
+
+
+def test_sawtooth_kernels_match_their_numpy_twins_to_the_bit():
+    """The numba tooth table, sawtooth work and envelope bisection give the same
+    bits as their plain numpy twins (so the kernels did not change the results)."""
+    rng = np.random.default_rng(3)
+    target = 0.5 + rng.gamma(2.0, 20.0, 4000)
+    mu, teeth = SW.sawtooth(target)
+    assert teeth.min() == SW.TEETH and teeth.max() == SW.TEETH_MAX  # both limits met
+    soft = teeth > 1
+    mu_np = K.sawtooth_envelope_np(target[soft], teeth[soft], SW.BISECTION_STEPS)
+    assert np.array_equal(mu[soft], mu_np)
+    w = K.sawtooth_work(mu, teeth)
+    assert np.array_equal(w, K.sawtooth_work_np(mu, teeth))
+    np.testing.assert_allclose(w[soft], target[soft], rtol=1e-12)  # the bisection hit the target
+    i = rng.integers(0, teeth)
+    d, kappa = SW.tooth(mu, teeth, i)
+    d_np, kappa_np = K.tooth_np(mu, teeth, i)
+    assert np.array_equal(d, d_np) and np.array_equal(kappa, kappa_np)
 
 
 def test_facets_of_an_equilateral_lattice_are_dual_edges():

@@ -663,6 +663,114 @@ def next_event_np(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q, ca
     return rmax, smin, np.flatnonzero(sel).astype(np.int64)
 
 
+# --- cohesive sawtooth (woodgen.softening) ----------------------------------
+
+@nb.njit(cache=True, inline="always")
+def _tooth(mu, teeth, i):
+    """Tooth ``i`` (float; 0 = intact) of one spring: ``(d_i, kappa_i)``, see
+    :func:`woodgen.softening.tooth`."""
+    if i <= 0.0:
+        return 1.0, 1.0
+    d = 1.0 + i * (mu - 1.0) / teeth
+    return d, (mu - d) / (mu - 1.0) / d
+
+
+@nb.njit(cache=True)
+def tooth(mu, teeth, i):
+    """Elementwise :func:`woodgen.softening.tooth`: ``(d, kappa)`` of tooth ``i[s]``
+    (float64) of springs with envelope end ``mu[s]`` and ``teeth[s]`` teeth."""
+    m = len(mu)
+    d = np.empty(m)
+    kappa = np.empty(m)
+    for s in range(m):
+        d[s], kappa[s] = _tooth(mu[s], teeth[s], i[s])
+    return d, kappa
+
+
+def tooth_np(mu, teeth, i):
+    """numpy twin of :func:`tooth`."""
+    mu = np.asarray(mu, dtype=float)
+    i = np.asarray(i, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = 1.0 + i * (mu - 1.0) / teeth
+        kappa = (mu - d) / (mu - 1.0) / d
+    return np.where(i > 0, d, 1.0), np.where(i > 0, kappa, 1.0)
+
+
+@nb.njit(cache=True, inline="always")
+def _sawtooth_work(mu, teeth):
+    w = 0.5
+    d_prev = 1.0
+    for i in range(1, teeth):
+        d, kappa = _tooth(mu, teeth, float(i))
+        w += 0.5 * kappa * (d * d - d_prev * d_prev)
+        d_prev = d
+    return w
+
+
+@nb.njit(cache=True)
+def sawtooth_work(mu, teeth):
+    """Work, in units of ``F_c D_c``, to take each spring through all its teeth to
+    broken: each tooth loads along its secant stiffness from the previous peak's
+    elongation to its own, and the spring breaks at its last peak (0.5 for one
+    tooth: brittle)."""
+    out = np.empty(len(mu))
+    for s in range(len(mu)):
+        out[s] = _sawtooth_work(mu[s], teeth[s])
+    return out
+
+
+def sawtooth_work_np(mu, teeth):
+    """numpy twin of :func:`sawtooth_work`."""
+    w = np.full(mu.shape, 0.5)
+    d_prev = np.ones_like(mu)
+    for i in range(1, int(teeth.max(initial=1))):
+        d, kappa = tooth_np(mu, teeth, np.full(mu.shape, i))
+        on = i < teeth
+        w += np.where(on, 0.5 * kappa * (d * d - d_prev * d_prev), 0.0)
+        d_prev = np.where(on, d, d_prev)
+    return w
+
+
+@nb.njit(cache=True)
+def sawtooth_envelope(target, teeth, iterations):
+    """Envelope end ``mu`` (over ``D_c``) for which each spring's sawtooth of
+    ``teeth`` teeth dissipates ``target`` (units of ``F_c D_c``, > 0.5): the work
+    grows with ``mu`` from 0.5 at 1, so ``hi`` doubles from ``2 target`` until it
+    brackets the target, then ``iterations`` bisection steps."""
+    mu = np.empty(len(target))
+    for s in range(len(target)):
+        t = target[s]
+        lo = 1.0
+        hi = 2.0 * t
+        while _sawtooth_work(hi, teeth[s]) < t:
+            hi *= 2.0
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            if _sawtooth_work(mid, teeth[s]) < t:
+                lo = mid
+            else:
+                hi = mid
+        mu[s] = 0.5 * (lo + hi)
+    return mu
+
+
+def sawtooth_envelope_np(target, teeth, iterations):
+    """numpy twin of :func:`sawtooth_envelope` (all springs at once)."""
+    lo, hi = np.ones_like(target), 2.0 * target
+    while True:
+        short = sawtooth_work_np(hi, teeth) < target
+        if not short.any():
+            break
+        hi[short] *= 2.0
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        low = sawtooth_work_np(mid, teeth) < target
+        lo = np.where(low, mid, lo)
+        hi = np.where(low, hi, mid)
+    return 0.5 * (lo + hi)
+
+
 # --- crack direction: principal axis of nearby crack midpoints ---------------
 
 @nb.njit(cache=True)

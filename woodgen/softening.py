@@ -42,12 +42,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _kernels as K
+
 #: Fewest teeth of a softening spring (1 = brittle).
 TEETH = 8
 #: Elastic elongations ``D_c`` of the (unstretched) envelope per tooth.
 TOOTH_SPACING = 3.0
 #: Most teeth of a spring.
 TEETH_MAX = 64
+#: Bisection steps for the envelope's end (60 halvings: to the last bit).
+BISECTION_STEPS = 60
 
 
 def spring_facets(positions: np.ndarray, springs: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -82,27 +86,12 @@ def tooth(mu: np.ndarray, teeth: np.ndarray, i: np.ndarray) -> tuple[np.ndarray,
     teeth: its peak elongation ``d_i = 1 + i (mu - 1) / teeth`` over ``D_c`` and its
     stiffness fraction ``kappa_i = f_i / d_i``, the peak force ``f_i = (mu - d_i) /
     (mu - 1)`` on the linear envelope. Elementwise; brittle springs (one tooth)
-    only have tooth 0 (1, 1)."""
-    mu = np.asarray(mu, dtype=float)
-    i = np.asarray(i, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        d = 1.0 + i * (mu - 1.0) / teeth
-        kappa = (mu - d) / (mu - 1.0) / d
-    return np.where(i > 0, d, 1.0), np.where(i > 0, kappa, 1.0)
-
-
-def _work(mu: np.ndarray, teeth: np.ndarray) -> np.ndarray:
-    """Work (in units of F_c D_c) to take a spring through all its teeth to broken:
-    each tooth loads along its secant stiffness from the previous peak's elongation
-    to its own peak, and the spring breaks at the last peak."""
-    w = np.full(mu.shape, 0.5)
-    d_prev = np.ones_like(mu)
-    for i in range(1, int(teeth.max())):
-        d, kappa = tooth(mu, teeth, np.full(mu.shape, i))
-        on = i < teeth
-        w += np.where(on, 0.5 * kappa * (d * d - d_prev * d_prev), 0.0)
-        d_prev = np.where(on, d, d_prev)
-    return w
+    only have tooth 0 (1, 1). (A numba kernel: the simulation calls it once per
+    tooth-step event.)"""
+    mu = np.ascontiguousarray(mu, dtype=np.float64)
+    teeth = np.ascontiguousarray(teeth, dtype=np.int64)
+    i = np.ascontiguousarray(i, dtype=np.float64)
+    return K.tooth(mu, teeth, i)
 
 
 def sawtooth(target: np.ndarray, n: int = TEETH, spacing: float = TOOTH_SPACING,
@@ -134,17 +123,6 @@ def sawtooth(target: np.ndarray, n: int = TEETH, spacing: float = TOOTH_SPACING,
     t = target[soft]
     nt = np.clip(np.ceil((2.0 * t - 1.0) / spacing), n, n_max).astype(np.int32)
     # W(mu) increases from 0.5 at mu = 1; W(2 t) < t (the envelope's area is t)
-    lo, hi = np.ones_like(t), 2.0 * t
-    while True:
-        short = _work(hi, nt) < t
-        if not short.any():
-            break
-        hi[short] *= 2.0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        low = _work(mid, nt) < t
-        lo = np.where(low, mid, lo)
-        hi = np.where(low, hi, mid)
-    mu[soft] = 0.5 * (lo + hi)
+    mu[soft] = K.sawtooth_envelope(np.ascontiguousarray(t), nt, BISECTION_STEPS)
     teeth[soft] = nt
     return mu, teeth
