@@ -595,17 +595,6 @@ def _reachable(s, u_a, du, springs, n, g_prev, dg, lam, den, margin):
     return max(r, r1) >= 1.0 - margin
 
 
-@nb.njit(cache=True, inline="always")
-def _add_reachable(s, out, cnt, active, broken, u_a, du, springs, n, g_prev, dg, lam, den, margin):
-    """Append spring s to ``out[:cnt]`` (and mark it active) if it is intact, not
-    yet active and :func:`_reachable`; returns the new count."""
-    if active[s] or broken[s] or not _reachable(s, u_a, du, springs, n, g_prev, dg, lam, den, margin):
-        return cnt
-    active[s] = True
-    out[cnt] = s
-    return cnt + 1
-
-
 @nb.njit(cache=True)
 def ramp_candidates(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active):
     """The springs that can reach their limit before the end of the ramp: intact,
@@ -617,8 +606,13 @@ def ramp_candidates(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, a
     cnt = 0
     out = np.empty(m, dtype=np.int64)
     for s in range(m):
+        # (appending here, not in a shared inlined helper that writes ``out`` and
+        # ``active``: that form ran 28x slower, 17.6 vs 0.63 ms at 50k nodes)
         active[s] = False
-        cnt = _add_reachable(s, out, cnt, active, broken, u_a, du, springs, n, g_prev, dg, lam, den, margin)
+        if not broken[s] and _reachable(s, u_a, du, springs, n, g_prev, dg, lam, den, margin):
+            active[s] = True
+            out[cnt] = s
+            cnt += 1
     return out[:cnt].copy()
 
 
@@ -637,8 +631,12 @@ def activate(cand, patch, ptr, spr, active, u_a, du, springs, n, g_prev, dg, lam
     for q in range(len(patch)):
         a = patch[q]
         for e in range(ptr[a], ptr[a + 1]):
-            cnt = _add_reachable(spr[e], out, cnt, active, broken, u_a, du, springs, n, g_prev, dg, lam,
-                                 den, margin)
+            s = spr[e]
+            if not (active[s] or broken[s]) and _reachable(s, u_a, du, springs, n, g_prev, dg, lam, den,
+                                                           margin):
+                active[s] = True
+                out[cnt] = s
+                cnt += 1
     return out[:cnt].copy()
 
 

@@ -424,6 +424,14 @@ def _nodal_max(r: np.ndarray) -> float:
     return float(np.sqrt((r2 * r2).sum(axis=1)).max())
 
 
+def _strength_elongation(L0, g, bs, a_ms, d_now):
+    """Elastic elongation at which a spring reaches its strength (the break ratio's
+    denominator): the strain ``bs`` times its free length ``L0 + g``, scaled by
+    ``1 + a`` (creep: the stress is ``k / (1 + a)`` times the elongation) and by its
+    current tooth's peak ``d_now`` (softening)."""
+    return (L0 + g) * bs * (1.0 + a_ms) * d_now
+
+
 def shrink_factor(lattice: Lattice, latewood_shrink: float = LATEWOOD_SHRINK) -> np.ndarray:
     """Earlywood/latewood shrinkage factor per spring (mean of its nodes), (M,);
     the node-count average is 1."""
@@ -581,7 +589,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         solver.set_stiffness(k_eff, rebuild=solver.stale())
         dg = g - g_prev
         # stress / strength = k_eff (ext - g) / (k bs (L0 + g))
-        den = (L0 + g) * bs * (1.0 + a_ms) * d_now
+        den = _strength_elongation(L0, g, bs, a_ms, d_now)
         # Ramp the load from g_prev (lam = 0) to g (lam = 1); u_a is the equilibrium
         # at the current level lam, du the response to the whole increment dg, so
         # u(lam') = u_a + (lam' - lam) du while no spring breaks (linearity).
@@ -649,7 +657,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 k[soft] = k0[soft] * kap
                 k_eff[soft] = k[soft] / (1.0 + a_ms[soft])
                 d_now[soft] = d_soft
-                den[soft] = (L0[soft] + g[soft]) * bs[soft] * (1.0 + a_ms[soft]) * d_now[soft]
+                den[soft] = _strength_elongation(L0[soft], g[soft], bs[soft], a_ms[soft], d_soft)
                 n_soft += len(soft)
             n_breaks += len(done)
             solver.changed(float((k_before - k[sel] / k0[sel]).sum()))
