@@ -119,11 +119,12 @@ def test_pruned_event_search_gives_the_full_search_result(monkeypatch):
     pruned = woodgen.simulate(spec, lattice=lat)
     sizes = []
 
-    def everything(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active):
-        out = real(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active)
-        sizes.append(len(out) / len(springs))
+    def everything(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active, out):
+        cnt = real(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active, out)
+        sizes.append(cnt / len(springs))
         active[:] = True
-        return np.arange(len(springs), dtype=np.int64)
+        out[:] = np.arange(len(springs))
+        return len(springs)
 
     real = K.ramp_candidates
     monkeypatch.setattr(sim.K, "ramp_candidates", everything)

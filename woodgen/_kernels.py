@@ -596,15 +596,15 @@ def _reachable(s, u_a, du, springs, n, g_prev, dg, lam, den, margin):
 
 
 @nb.njit(cache=True)
-def ramp_candidates(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active):
+def ramp_candidates(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active, out):
     """The springs that can reach their limit before the end of the ramp: intact,
     with ``max(r(lam), r(1)) >= 1 - margin`` (the ratio is linear in the load
     level while the displacement is ``u_a + (lam' - lam) du``). Marks them in
-    ``active`` (cleared first) and returns their indices. Springs whose
-    neighbourhood a local update later changes are added by :func:`activate`."""
+    ``active`` (cleared first), writes their indices to ``out[:count]`` ((M,)
+    buffer) and returns the count. Springs whose neighbourhood a local update
+    later changes are added by :func:`activate`."""
     m = springs.shape[0]
     cnt = 0
-    out = np.empty(m, dtype=np.int64)
     for s in range(m):
         # (appending here, not in a shared inlined helper that writes ``out`` and
         # ``active``: that form ran 28x slower, 17.6 vs 0.63 ms at 50k nodes)
@@ -613,21 +613,17 @@ def ramp_candidates(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, a
             active[s] = True
             out[cnt] = s
             cnt += 1
-    return out[:cnt].copy()
+    return cnt
 
 
 @nb.njit(cache=True)
-def activate(cand, patch, ptr, spr, active, u_a, du, springs, n, g_prev, dg, lam, den, broken, margin):
-    """``cand`` plus the springs at the ``patch`` nodes, not yet in it (marked in
-    ``active``), that can reach their limit on the rest of the ramp after a local
-    update of ``u_a`` and ``du`` there: the :func:`ramp_candidates` rule, applied
-    to the only springs whose ratios the update changed."""
-    total = 0
-    for q in range(len(patch)):
-        total += ptr[patch[q] + 1] - ptr[patch[q]]
-    out = np.empty(len(cand) + total, dtype=np.int64)
-    out[:len(cand)] = cand
-    cnt = len(cand)
+def activate(out, cnt, patch, ptr, spr, active, u_a, du, springs, n, g_prev, dg, lam, den, broken, margin):
+    """Append to the candidates ``out[:cnt]`` the springs at the ``patch`` nodes,
+    not yet among them (marked in ``active``), that can reach their limit on the
+    rest of the ramp after a local update of ``u_a`` and ``du`` there: the
+    :func:`ramp_candidates` rule, applied to the only springs whose ratios the
+    update changed. In place (no copy of the candidates per event); returns the
+    new count."""
     for q in range(len(patch)):
         a = patch[q]
         for e in range(ptr[a], ptr[a + 1]):
@@ -637,7 +633,7 @@ def activate(cand, patch, ptr, spr, active, u_a, du, springs, n, g_prev, dg, lam
                 active[s] = True
                 out[cnt] = s
                 cnt += 1
-    return out[:cnt].copy()
+    return cnt
 
 
 def next_event_np(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q, cand=None):

@@ -564,6 +564,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     nptr, nspr, nnbr = K.node_spring_index(lattice.springs, nn)
     mark = np.zeros(nn, dtype=np.int64)
     active = np.zeros(ms, dtype=bool)  # the ramp's candidate springs (K.ramp_candidates)
+    cand_buf = np.empty(ms, dtype=np.int64)  # their indices, cand_buf[:n_cand]
     stamp = 0
     n_local = 0
     substeps = max(1, int(np.ceil(spec.years / n_sec * 365.25 / MOISTURE_SUBSTEP_DAYS - 1e-9)))
@@ -610,15 +611,15 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             n_solves += 1
             rounds = MAX_ROUNDS + 2 * int(ms - broken.sum()) + 1
             # only springs that can reach their limit on this ramp are searched
-            cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den,
-                                     broken, CANDIDATE_MARGIN, active)
+            n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den,
+                                       broken, CANDIDATE_MARGIN, active, cand_buf)
         exact = False
         dirty = False
         for _round in range(rounds):
             # ratios at the current level; over the limit there: break at fixed
             # load (batch rule); else the load step to the next break event
             rmax, smin, sel = K.next_event(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                           broken, batch_q, cand)
+                                           broken, batch_q, cand_buf[:n_cand])
             if rmax < 1.0:
                 if lam + smin >= 1.0:
                     if not exact:
@@ -634,8 +635,8 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                         lam = 1.0
                         n_solves += 1
                         exact = True
-                        cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam,
-                                                 den, broken, CANDIDATE_MARGIN, active)
+                        n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam,
+                                                   den, broken, CANDIDATE_MARGIN, active, cand_buf)
                         continue
                     u = u_a + (1.0 - lam) * du
                     break
@@ -672,8 +673,8 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 du, _ = solver.solve(k_eff, dg, du, max_iter=EVENT_ITERATIONS)
                 n_solves += 2
                 exact = False
-                cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                         broken, CANDIDATE_MARGIN, active)
+                n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
+                                           broken, CANDIDATE_MARGIN, active, cand_buf)
                 continue
             stamp += 1
             seeds = np.unique(lattice.springs[sel].ravel()).astype(np.int64)
@@ -685,8 +686,8 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             if lam < 1.0:  # past the end of the ramp du is no longer used
                 K.relax_patch(du, patch, nptr, nspr, lattice.springs, solver.n, k_eff, dg, dg, 0.0,
                               solver.reg, PATCH_SWEEPS)
-            cand = K.activate(cand, patch, nptr, nspr, active, u_a, du, lattice.springs, solver.n,
-                              g_prev, dg, lam, den, broken, CANDIDATE_MARGIN)
+            n_cand = K.activate(cand_buf, n_cand, patch, nptr, nspr, active, u_a, du, lattice.springs,
+                                solver.n, g_prev, dg, lam, den, broken, CANDIDATE_MARGIN)
             n_local += 1
             exact = False
         else:
