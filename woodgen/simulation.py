@@ -681,11 +681,12 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             patch = K.patch_nodes(seeds, nptr, nnbr, PATCH_DEPTH, mark, stamp)
             u_a = np.ascontiguousarray(u_a)
             du = np.ascontiguousarray(du)
-            K.relax_patch(u_a, patch, nptr, nspr, lattice.springs, solver.n, k_eff,
-                          g_prev, dg, lam, solver.reg, PATCH_SWEEPS)
-            if lam < 1.0:  # past the end of the ramp du is no longer used
-                K.relax_patch(du, patch, nptr, nspr, lattice.springs, solver.n, k_eff, dg, dg, 0.0,
-                              solver.reg, PATCH_SWEEPS)
+            if lam < 1.0:  # the state and the increment's response together
+                K.relax_patch_pair(u_a, du, patch, nptr, nspr, lattice.springs, solver.n, k_eff,
+                                   g_prev, dg, lam, dg, dg, 0.0, solver.reg, PATCH_SWEEPS)
+            else:  # past the end of the ramp du is no longer used
+                K.relax_patch(u_a, patch, nptr, nspr, lattice.springs, solver.n, k_eff,
+                              g_prev, dg, lam, solver.reg, PATCH_SWEEPS)
             n_cand = K.activate(cand_buf, n_cand, patch, nptr, nspr, active, u_a, du, lattice.springs,
                                 solver.n, g_prev, dg, lam, den, broken, CANDIDATE_MARGIN)
             n_local += 1
