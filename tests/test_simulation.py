@@ -71,10 +71,21 @@ def test_csr_assembly_and_load_vector_are_bit_identical_to_their_twins(small):
                           K.load_vector_np(lat.springs, solver.n, k, g, lat.n_nodes))
 
 
+def _candidates(u_a, du, lat, solver, g_prev, dg, lam, den, broken, margin=1e300):
+    """K.ramp_candidates' caches (every intact spring with the default margin)."""
+    ms = lat.n_springs
+    slot, cand = np.empty(ms, dtype=np.int64), np.empty(ms, dtype=np.int64)
+    r0, dr, lam0 = np.empty(ms), np.empty(ms), np.empty(ms)
+    cnt = K.ramp_candidates(u_a, du, lat.springs, solver.n, g_prev, dg, lam, den, broken, margin,
+                            slot, cand, r0, dr, lam0)
+    return cnt, slot, cand, r0, dr, lam0
+
+
 def test_next_event_matches_twin_and_finds_the_first_break(small):
-    """The fused event search equals its numpy twin, in both modes: the ramp step
-    to the first spring reaching its limit (it sits exactly at ratio 1 there), and
-    the batch at a fixed over-limit load."""
+    """The event search over cached ratios equals its numpy twin (which recomputes
+    every ratio from the displacements), in both modes: the ramp step to the first
+    spring reaching its limit (it sits exactly at ratio 1 there), and the batch at
+    a fixed over-limit load; in any candidate order and on a subset."""
     lat, solver, k, g = small
     rng = np.random.default_rng(4)
     nn, ms = lat.n_nodes, lat.n_springs
@@ -84,33 +95,64 @@ def test_next_event_matches_twin_and_finds_the_first_break(small):
     dg = rng.normal(0, 1e-6, ms)
     den = lat.rest_length * lat.break_strain
     broken = rng.uniform(size=ms) < 0.05
-    every = np.arange(ms, dtype=np.int64)
+    cnt, slot, cand, r0, dr, lam0 = _candidates(u_a, du, lat, solver, g_prev, dg, 0.1, den, broken)
+    assert cnt == (~broken).sum() and np.array_equal(slot[cand[:cnt]], np.arange(cnt))
     args = (u_a, du, lat.springs, solver.n, g_prev, dg, 0.1, den, broken, 0.9)
-    r1, s1, sel1 = K.next_event(*args, rng.permutation(every))   # any order
+    perm = rng.permutation(cnt)   # any order
+    r1, s1, sel1 = K.next_event(cand[perm], r0[perm], dr[perm], lam0[perm], cnt, 0.1, 0.9)
     r2, s2, sel2 = K.next_event_np(*args)
     assert r1 == r2 and s1 == s2 and np.array_equal(sel1, sel2)
     assert r1 < 1.0 and 0.0 < s1 < np.inf and len(sel1) >= 1 and not broken[sel1].any()
     ratio = (K.spring_extension(u_a + s1 * du, lat.springs, solver.n) - g_prev - (0.1 + s1) * dg) / den
     assert abs(ratio[sel1[0]] - 1.0) < 1e-9
     assert ratio[~broken].max() < 1.0 + 1e-9
-    # over the limit at this load: the batch rule
+    half = 0.5 * s1
     # a subset of candidates: the same as the twin restricted to it
-    sub = np.sort(rng.choice(ms, ms // 3, replace=False))
-    r1, s1, sel1 = K.next_event(*args, sub)
-    r2, s2, sel2 = K.next_event_np(*args, sub)
-    assert r1 == r2 and s1 == s2 and np.array_equal(sel1, sel2) and np.isin(sel1, sub).all()
-    args = (u_a * 4000.0,) + args[1:]
-    r1, s1, sel1 = K.next_event(*args, every)
-    r2, s2, sel2 = K.next_event_np(*args)
+    sub = np.sort(rng.choice(cnt, cnt // 3, replace=False))
+    r1, s1, sel1 = K.next_event(cand[sub], r0[sub], dr[sub], lam0[sub], len(sub), 0.1, 0.9)
+    r2, s2, sel2 = K.next_event_np(*args, cand[sub])
+    assert r1 == r2 and s1 == s2 and np.array_equal(sel1, sel2) and np.isin(sel1, cand[sub]).all()
+    # the cached ratios follow the ramp: queried further up the load, they equal
+    # those recomputed from the advanced displacement
+    r1, s1, sel1 = K.next_event(cand, r0, dr, lam0, cnt, 0.1 + half, 0.9)
+    r2, s2, sel2 = K.next_event_np(u_a + half * du, *args[1:6], 0.1 + half, *args[7:])
+    assert abs(r1 - r2) < 1e-12 and abs(s1 - s2) < 1e-9 * s2 and np.array_equal(sel1, sel2)
+    # over the limit at this load: the batch rule
+    u4 = u_a * 4000.0
+    cnt, slot, cand, r0, dr, lam0 = _candidates(u4, du, lat, solver, g_prev, dg, 0.1, den, broken)
+    r1, s1, sel1 = K.next_event(cand, r0, dr, lam0, cnt, 0.1, 0.9)
+    r2, s2, sel2 = K.next_event_np(u4, *args[1:])
     assert r1 == r2 and s1 == s2 == 0.0 and np.array_equal(sel1, sel2)
-    ratio = (K.spring_extension(u_a * 4000.0, lat.springs, solver.n) - g_prev - 0.1 * dg) / den
+    ratio = (K.spring_extension(u4, lat.springs, solver.n) - g_prev - 0.1 * dg) / den
     assert r1 > 1.0 and np.array_equal(sel1, np.flatnonzero(~broken & (ratio >= max(1.0, 0.9 * r1))))
+
+
+def test_lazy_ramp_state_matches_the_advanced_displacement(small):
+    """The ramp advances the load without touching the displacement; the nodes a
+    local update reads are brought to the new level (K.advance_nodes), and
+    K.at_level gives the whole field: both equal u + (lam - lam_node) du."""
+    lat, solver, k, g = small
+    rng = np.random.default_rng(7)
+    ptr, spr, nbr = K.node_spring_index(lat.springs, lat.n_nodes)
+    u = rng.normal(0, 1e-6, (lat.n_nodes, 2))
+    du = rng.normal(0, 1e-6, (lat.n_nodes, 2))
+    lam_n = rng.uniform(0, 0.3, lat.n_nodes)
+    want = u + (0.6 - lam_n)[:, None] * du
+    patch = K.patch_nodes(np.array([5, 900], dtype=np.int64), ptr, nbr, 2,
+                          np.zeros(lat.n_nodes, dtype=np.int64), 1)
+    touched = np.unique(np.concatenate([patch, nbr[np.concatenate([np.arange(ptr[a], ptr[a + 1])
+                                                                    for a in patch])]]))
+    u2, lam2 = u.copy(), lam_n.copy()
+    K.advance_nodes(patch, ptr, nbr, u2, lam2, du, 0.6)
+    assert np.all(lam2[touched] == 0.6) and np.array_equal(np.delete(lam2, touched), np.delete(lam_n, touched))
+    np.testing.assert_allclose(u2[touched], want[touched], rtol=1e-12, atol=1e-20)
+    np.testing.assert_allclose(K.at_level(u2, lam2, du, 0.6), want, rtol=1e-12, atol=1e-20)
 
 
 def test_pruned_event_search_gives_the_full_search_result(monkeypatch):
     """Leaving out of the break-event search the springs that cannot reach their
-    limit on the current ramp (K.ramp_candidates, grown by K.activate around each
-    local update) changes nothing: the same states, bit for bit, as searching
+    limit on the current ramp (K.ramp_candidates, grown by K.refresh_candidates
+    around each local update) changes nothing: the same states, bit for bit, as searching
     every spring."""
     import woodgen.simulation as sim
 
@@ -119,12 +161,10 @@ def test_pruned_event_search_gives_the_full_search_result(monkeypatch):
     pruned = woodgen.simulate(spec, lattice=lat)
     sizes = []
 
-    def everything(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active, out):
-        cnt = real(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active, out)
+    def everything(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, *caches):
+        cnt = real(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, *caches)
         sizes.append(cnt / len(springs))
-        active[:] = True
-        out[:] = np.arange(len(springs))
-        return len(springs)
+        return real(u_a, du, springs, n, g_prev, dg, lam, den, broken, 1e300, *caches)
 
     real = K.ramp_candidates
     monkeypatch.setattr(sim.K, "ramp_candidates", everything)

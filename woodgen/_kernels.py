@@ -555,63 +555,52 @@ def bfs_forest_np(indptr, indices, sources):
 # --- the break-event search of the load ramp --------------------------------
 
 @nb.njit(cache=True)
-def next_event(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q, cand):
+def next_event(cand, r0, dr, lam0, cnt, lam, batch_q):
     """One step of the event-driven ramp (:func:`woodgen.simulation.simulate`),
-    over the candidate springs ``cand`` (indices, any order; see
+    over the candidate springs ``cand[:cnt]`` (any order; see
     :func:`ramp_candidates`: the others cannot reach their limit before the end
-    of the ramp).
+    of the ramp) with their cached stress/strength ratios: ``r0[q]`` at load level
+    ``lam0[q]``, changing by ``dr[q]`` per unit of load while the displacement is
+    ``u(lam) + (lam' - lam) du`` (so ``r = r0 + (lam - lam0) dr`` now; the caches
+    of the springs a local update touches are refreshed, :func:`refresh_candidates`;
+    a candidate that breaks is cached as ``r0 = -inf, dr = 0``).
 
-    Stress/strength ratios at load level ``lam``: ``r = (ext(u_a) - g_prev - lam dg)
-    / den`` (-inf for broken springs). If the largest, ``rmax``, is >= 1 the
-    springs with ``r >= max(1, batch_q rmax)`` break at this load; otherwise the
-    ramp goes on: each intact spring whose ratio grows (``dr = (ext(du) - dg) /
-    den > 0``) reaches 1 after a further ``(1 - r) / dr`` of load, and the first
-    to do so (ties within 1e-9; exact ties: the smallest index) break there.
-    Returns ``(rmax, smin, sel)``: ``smin`` the load step to the next event (inf if
-    none; 0 when rmax >= 1) and ``sel`` the sorted indices of the springs to
-    break (empty if smin is inf)."""
-    m = len(cand)
-    r_a = np.empty(m)
+    If the largest ratio at ``lam``, ``rmax``, is >= 1 the springs with ``r >=
+    max(1, batch_q rmax)`` break at this load; otherwise the ramp goes on: each
+    intact spring whose ratio grows (``dr > 0``) reaches 1 after a further ``(1 -
+    r) / dr`` of load, and the first to do so (ties within 1e-9; exact ties: the
+    smallest index) break there. Returns ``(rmax, smin, sel)``: ``smin`` the load
+    step to the next event (inf if none; 0 when rmax >= 1) and ``sel`` the sorted
+    indices of the springs to break (empty if smin is inf). A scan of contiguous
+    arrays: no displacement is read."""
+    r_a = np.empty(cnt)
     rmax = -np.inf
-    for q in range(m):
-        s = cand[q]
-        if broken[s]:
-            r_a[q] = -np.inf
-            continue
-        i = springs[s, 0]
-        j = springs[s, 1]
-        ext = n[s, 0] * (u_a[j, 0] - u_a[i, 0]) + n[s, 1] * (u_a[j, 1] - u_a[i, 1])
-        r = (ext - (g_prev[s] + lam * dg[s])) / den[s]
+    for q in range(cnt):
+        r = r0[q] + (lam - lam0[q]) * dr[q]
         r_a[q] = r
         if r > rmax:
             rmax = r
     if rmax >= 1.0:
         thr = max(1.0, batch_q * rmax)
-        cnt = 0
-        for q in range(m):
+        k = 0
+        for q in range(cnt):
             if r_a[q] >= thr:
-                cnt += 1
-        sel = np.empty(cnt, dtype=np.int64)
-        cnt = 0
-        for q in range(m):
+                k += 1
+        sel = np.empty(k, dtype=np.int64)
+        k = 0
+        for q in range(cnt):
             if r_a[q] >= thr:
-                sel[cnt] = cand[q]
-                cnt += 1
+                sel[k] = cand[q]
+                k += 1
         sel.sort()
         return rmax, 0.0, sel
-    step = np.full(m, np.inf)
+    step = np.full(cnt, np.inf)
     smin = np.inf
     amin = -1
-    for q in range(m):
-        s = cand[q]
-        if broken[s]:
-            continue
-        i = springs[s, 0]
-        j = springs[s, 1]
-        ext = n[s, 0] * (du[j, 0] - du[i, 0]) + n[s, 1] * (du[j, 1] - du[i, 1])
-        dr = (ext - dg[s]) / den[s]
-        if dr > 0.0:
-            st = (1.0 - r_a[q]) / dr
+    for q in range(cnt):
+        if dr[q] > 0.0:
+            s = cand[q]
+            st = (1.0 - r_a[q]) / dr[q]
             step[q] = st
             if st < smin or (st == smin and s < amin):
                 smin = st
@@ -619,72 +608,110 @@ def next_event(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q, cand)
     if amin < 0:
         return rmax, np.inf, np.empty(0, dtype=np.int64)
     lim = smin * (1.0 + 1e-9) + 1e-12
-    cnt = 0
-    for q in range(m):
+    k = 0
+    for q in range(cnt):
         if step[q] <= lim or cand[q] == amin:
-            cnt += 1
-    sel = np.empty(cnt, dtype=np.int64)
-    cnt = 0
-    for q in range(m):
+            k += 1
+    sel = np.empty(k, dtype=np.int64)
+    k = 0
+    for q in range(cnt):
         if step[q] <= lim or cand[q] == amin:
-            sel[cnt] = cand[q]
-            cnt += 1
+            sel[k] = cand[q]
+            k += 1
     sel.sort()
     return rmax, smin, sel
 
 
 @nb.njit(cache=True, inline="always")
-def _reachable(s, u_a, du, springs, n, g_prev, dg, lam, den, margin):
-    """Can spring s reach its limit on the rest of the ramp: its stress/strength
-    ratio, linear in the load level, is >= 1 - margin at lam or at 1."""
+def _spring_ratio(s, u, du, springs, n, g_prev, dg, lam, den):
+    """Spring s's stress/strength ratio at load level lam, ``(ext(u) - g_prev - lam
+    dg) / den``, and its rate per unit load, ``(ext(du) - dg) / den`` (``u`` at
+    level lam at both its nodes)."""
     i = springs[s, 0]
     j = springs[s, 1]
-    e0 = n[s, 0] * (u_a[j, 0] - u_a[i, 0]) + n[s, 1] * (u_a[j, 1] - u_a[i, 1])
+    e0 = n[s, 0] * (u[j, 0] - u[i, 0]) + n[s, 1] * (u[j, 1] - u[i, 1])
     e1 = n[s, 0] * (du[j, 0] - du[i, 0]) + n[s, 1] * (du[j, 1] - du[i, 1])
-    r = (e0 - (g_prev[s] + lam * dg[s])) / den[s]
-    r1 = r + (1.0 - lam) * (e1 - dg[s]) / den[s]
-    return max(r, r1) >= 1.0 - margin
+    return (e0 - (g_prev[s] + lam * dg[s])) / den[s], (e1 - dg[s]) / den[s]
 
 
 @nb.njit(cache=True)
-def ramp_candidates(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, active, out):
+def ramp_candidates(u, du, springs, n, g_prev, dg, lam, den, broken, margin, slot, cand, r0, dr, lam0):
     """The springs that can reach their limit before the end of the ramp: intact,
     with ``max(r(lam), r(1)) >= 1 - margin`` (the ratio is linear in the load
-    level while the displacement is ``u_a + (lam' - lam) du``). Marks them in
-    ``active`` (cleared first), writes their indices to ``out[:count]`` ((M,)
-    buffer) and returns the count. Springs whose neighbourhood a local update
-    later changes are added by :func:`activate`."""
+    level while the displacement is ``u + (lam' - lam) du``; ``u`` at level
+    ``lam`` everywhere). Writes them to ``cand[:count]`` with their ratio ``r0``,
+    rate ``dr`` and level ``lam0`` (the caches :func:`next_event` reads), sets
+    ``slot[s]`` to each one's position (-1 for the others) and returns the count.
+    Springs whose neighbourhood a local update later changes are added by
+    :func:`refresh_candidates`."""
     m = springs.shape[0]
     cnt = 0
     for s in range(m):
-        # (appending here, not in a shared inlined helper that writes ``out`` and
-        # ``active``: that form ran 28x slower, 17.6 vs 0.63 ms at 50k nodes)
-        active[s] = False
-        if not broken[s] and _reachable(s, u_a, du, springs, n, g_prev, dg, lam, den, margin):
-            active[s] = True
-            out[cnt] = s
+        slot[s] = -1
+        if broken[s]:
+            continue
+        r, d = _spring_ratio(s, u, du, springs, n, g_prev, dg, lam, den)
+        if max(r, r + (1.0 - lam) * d) >= 1.0 - margin:
+            slot[s] = cnt
+            cand[cnt] = s
+            r0[cnt] = r
+            dr[cnt] = d
+            lam0[cnt] = lam
             cnt += 1
     return cnt
 
 
 @nb.njit(cache=True)
-def activate(out, cnt, patch, ptr, spr, active, u_a, du, springs, n, g_prev, dg, lam, den, broken, margin):
-    """Append to the candidates ``out[:cnt]`` the springs at the ``patch`` nodes,
-    not yet among them (marked in ``active``), that can reach their limit on the
-    rest of the ramp after a local update of ``u_a`` and ``du`` there: the
+def refresh_candidates(cnt, patch, ptr, spr, u, du, springs, n, g_prev, dg, lam, den, broken, margin,
+                       slot, cand, r0, dr, lam0):
+    """After a local update of ``u`` and ``du`` at the ``patch`` nodes (``u`` at
+    level ``lam`` there and at their neighbours, :func:`advance_nodes`): refresh
+    the cached ratios of the candidate springs at those nodes and append those
+    not yet candidates that can now reach their limit (the
     :func:`ramp_candidates` rule, applied to the only springs whose ratios the
-    update changed. In place (no copy of the candidates per event); returns the
-    new count."""
+    update changed). In place; returns the new count."""
     for q in range(len(patch)):
         a = patch[q]
         for e in range(ptr[a], ptr[a + 1]):
             s = spr[e]
-            if not (active[s] or broken[s]) and _reachable(s, u_a, du, springs, n, g_prev, dg, lam, den,
-                                                           margin):
-                active[s] = True
-                out[cnt] = s
+            if broken[s]:
+                continue
+            r, d = _spring_ratio(s, u, du, springs, n, g_prev, dg, lam, den)
+            c = slot[s]
+            if c < 0:
+                if max(r, r + (1.0 - lam) * d) < 1.0 - margin:
+                    continue
+                c = cnt
+                slot[s] = c
+                cand[c] = s
                 cnt += 1
+            r0[c] = r
+            dr[c] = d
+            lam0[c] = lam
     return cnt
+
+
+@nb.njit(cache=True)
+def advance_nodes(patch, ptr, nbr, u, lam_n, du, lam):
+    """Bring the displacement ``u`` of the ``patch`` nodes and their neighbours to
+    load level ``lam`` along ``du``: node a holds its value at level ``lam_n[a]``
+    (the ramp advances the load without touching every node, only those a local
+    update is about to read)."""
+    for q in range(len(patch)):
+        a = patch[q]
+        for e in range(ptr[a] - 1, ptr[a + 1]):
+            b = a if e < ptr[a] else nbr[e]
+            t = lam - lam_n[b]
+            if t != 0.0:
+                u[b, 0] += t * du[b, 0]
+                u[b, 1] += t * du[b, 1]
+                lam_n[b] = lam
+
+
+def at_level(u, lam_n, du, lam):
+    """(N, 2) displacement at load level ``lam`` of the lazily advanced ``u``
+    (:func:`advance_nodes`)."""
+    return u + (lam - lam_n)[:, None] * du
 
 
 def next_event_np(u_a, du, springs, n, g_prev, dg, lam, den, broken, batch_q, cand=None):

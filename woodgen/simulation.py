@@ -158,9 +158,6 @@ FLOAT32_ABOVE = 300_000
 #: and a backward pass) over the nodes within PATCH_DEPTH lattice hops.
 PATCH_DEPTH = 10
 PATCH_SWEEPS = 6
-#: Use the local update (True) or EVENT_ITERATIONS warm CG iterations (False).
-LOCAL_UPDATE = True
-EVENT_ITERATIONS = 4
 #: Rebuild the AMG hierarchy when CG needs this many times the iterations per
 #: decade of residual it needed after the last build (EquilibriumSolver.stale).
 STALE_FACTOR = 1.5
@@ -563,8 +560,12 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     du = np.zeros((nn, 2))
     nptr, nspr, nnbr = K.node_spring_index(lattice.springs, nn)
     mark = np.zeros(nn, dtype=np.int64)
-    active = np.zeros(ms, dtype=bool)  # the ramp's candidate springs (K.ramp_candidates)
-    cand_buf = np.empty(ms, dtype=np.int64)  # their indices, cand_buf[:n_cand]
+    # the ramp's candidate springs (K.ramp_candidates): cand[:n_cand], each one's
+    # position there (slot, -1 if none) and its cached ratio, rate and load level
+    slot = np.full(ms, -1, dtype=np.int64)
+    cand = np.empty(ms, dtype=np.int64)
+    c_r, c_dr, c_lam = np.empty(ms), np.empty(ms), np.empty(ms)
+    lam_n = np.zeros(nn)  # the load level each node of u_a is at (K.advance_nodes)
     stamp = 0
     n_local = 0
     substeps = max(1, int(np.ceil(spec.years / n_sec * 365.25 / MOISTURE_SUBSTEP_DAYS - 1e-9)))
@@ -608,18 +609,18 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         else:
             u_a, _ = solver.solve(k_eff, g_prev, u)
             du = u1 - u_a
+            lam_n[:] = 0.0
             n_solves += 1
             rounds = MAX_ROUNDS + 2 * int(ms - broken.sum()) + 1
             # only springs that can reach their limit on this ramp are searched
-            n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den,
-                                       broken, CANDIDATE_MARGIN, active, cand_buf)
+            n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den, broken,
+                                       CANDIDATE_MARGIN, slot, cand, c_r, c_dr, c_lam)
         exact = False
         dirty = False
         for _round in range(rounds):
             # ratios at the current level; over the limit there: break at fixed
             # load (batch rule); else the load step to the next break event
-            rmax, smin, sel = K.next_event(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                           broken, batch_q, cand_buf[:n_cand])
+            rmax, smin, sel = K.next_event(cand, c_r, c_dr, c_lam, n_cand, lam, batch_q)
             if rmax < 1.0:
                 if lam + smin >= 1.0:
                     if not exact:
@@ -631,18 +632,21 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                         if dirty or stale:
                             solver.set_stiffness(k_eff, rebuild=stale)
                             dirty = False
-                        u_a, _ = solver.solve(k_eff, g, u_a + (1.0 - lam) * du)
+                        u_a, _ = solver.solve(k_eff, g, K.at_level(u_a, lam_n, du, 1.0))
                         lam = 1.0
+                        lam_n[:] = 1.0
                         n_solves += 1
                         exact = True
-                        n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam,
-                                                   den, broken, CANDIDATE_MARGIN, active, cand_buf)
+                        n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
+                                                   broken, CANDIDATE_MARGIN, slot, cand, c_r, c_dr, c_lam)
                         continue
-                    u = u_a + (1.0 - lam) * du
+                    u = K.at_level(u_a, lam_n, du, 1.0)
                     break
                 # advance to the next break event: the spring(s) reaching their
-                # limit first break there (ties within 1e-9 of the load level)
-                u_a = u_a + smin * du
+                # limit first break there (ties within 1e-9 of the load level).
+                # u_a is advanced lazily: only the nodes a local update reads are
+                # brought to the new level (K.advance_nodes), so an event costs
+                # nothing proportional to the lattice
                 lam += smin
             # each spring steps to its next softening tooth, or breaks after its last
             k_before = k[sel] / k0[sel]
@@ -651,6 +655,8 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             done, soft = sel[last], sel[~last]
             broken[done] = True
             break_section[done] = s
+            c_r[slot[done]] = -np.inf  # out of the event search (all of sel are candidates)
+            c_dr[slot[done]] = 0.0
             k[done] = 0.0
             k_eff[done] = 0.0
             if len(soft):
@@ -666,29 +672,21 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             # Inexact update after a break: block Gauss-Seidel sweeps over the
             # nodes within PATCH_DEPTH hops of the broken springs capture the local
             # redistribution; the exact solves above verify the end state.
-            if not LOCAL_UPDATE:
-                solver.set_stiffness(k_eff, rebuild=False)
-                dirty = False
-                u_a, _ = solver.solve(k_eff, g_prev + lam * dg, u_a, max_iter=EVENT_ITERATIONS)
-                du, _ = solver.solve(k_eff, dg, du, max_iter=EVENT_ITERATIONS)
-                n_solves += 2
-                exact = False
-                n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                           broken, CANDIDATE_MARGIN, active, cand_buf)
-                continue
             stamp += 1
             seeds = np.unique(lattice.springs[sel].ravel()).astype(np.int64)
             patch = K.patch_nodes(seeds, nptr, nnbr, PATCH_DEPTH, mark, stamp)
             u_a = np.ascontiguousarray(u_a)
             du = np.ascontiguousarray(du)
+            K.advance_nodes(patch, nptr, nnbr, u_a, lam_n, du, lam)
             if lam < 1.0:  # the state and the increment's response together
                 K.relax_patch_pair(u_a, du, patch, nptr, nspr, lattice.springs, solver.n, k_eff,
                                    g_prev, dg, lam, dg, dg, 0.0, solver.reg, PATCH_SWEEPS)
             else:  # past the end of the ramp du is no longer used
                 K.relax_patch(u_a, patch, nptr, nspr, lattice.springs, solver.n, k_eff,
                               g_prev, dg, lam, solver.reg, PATCH_SWEEPS)
-            n_cand = K.activate(cand_buf, n_cand, patch, nptr, nspr, active, u_a, du, lattice.springs,
-                                solver.n, g_prev, dg, lam, den, broken, CANDIDATE_MARGIN)
+            n_cand = K.refresh_candidates(n_cand, patch, nptr, nspr, u_a, du, lattice.springs, solver.n,
+                                          g_prev, dg, lam, den, broken, CANDIDATE_MARGIN, slot, cand,
+                                          c_r, c_dr, c_lam)
             n_local += 1
             exact = False
         else:
