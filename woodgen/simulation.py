@@ -53,11 +53,17 @@ elongations (lam = 0) to the new ones (lam = 1); by linearity the displacement i
 at which the first intact spring reaches its limit) is found exactly, without
 re-solving (``_kernels.next_event``; after each exact solve only the springs that
 can reach their limit on the rest of the ramp are searched, ``_kernels.ramp_candidates``,
-plus those a later local update brings within reach, ``_kernels.activate``: the same
-result as searching all, tested).
+plus those a later local update brings within reach, ``_kernels.refresh_candidates``:
+the same result as searching all, tested). The search reads each candidate's
+cached ratio and its rate per unit load, refreshed only where a local update
+changed the displacements, and the load advances lazily: each node keeps the
+level it was last brought to, and only the nodes a local update reads are
+brought up (``_kernels.advance_nodes``), so an event costs nothing in proportion
+to the lattice (at 1,000,000 nodes advancing the whole field and recomputing
+every candidate's ratio per event took 80 % of the run).
 There that spring breaks (ties break together), the state is updated
 locally (:data:`PATCH_SWEEPS` block Gauss-Seidel sweeps over the nodes within
-:data:`PATCH_DEPTH` hops, ``_kernels.relax_patch``: the redistribution around a
+:data:`PATCH_DEPTH` hops, ``_kernels.relax_patch_pair``: the redistribution around a
 break is local), and if springs are then over their limit at that fixed load (an
 avalanche) the batch rule breaks every spring with
 ``ratio >= max(1, BATCH_Q * max ratio)`` per update. When the ramp reaches lam = 1
