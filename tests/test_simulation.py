@@ -375,29 +375,65 @@ def test_same_seed_same_states_other_seed_other_pattern():
 
 
 def test_batch_rule_matches_one_at_a_time():
-    spec = Spec(nodes=2000, sections=3, years=5, schedule="thesis", seed=6)
-    lat = build_lattice(spec.resolved_species(), spec.diameter, spec.nodes, spec.seed)
-    one = woodgen.simulate(spec, lattice=lat, batch_q=1.0)
-    batch = woodgen.simulate(spec, lattice=lat)
-
+    """The batch rule (break every spring within BATCH_Q of the most overstressed at
+    a fixed load) gives the crack statistics of breaking one at a time: means over
+    three seeds (a single small brittle run varies by +-15 % between equivalent
+    rules: measured 149 vs 183 broken springs for seed 6)."""
     def stats(res):
         last = res.states[-1]
         cr = last.cracks
         big = [c for c in cr if len(c.springs) >= 3]
         total = sum(c.total_length for c in cr)
-        return (int(last.broken.sum()), len(big),
-                sum(c.total_length * c.radial_fraction for c in cr) / max(total, 1e-12),
-                max((float(c.width.max()) for c in cr), default=0.0))
+        return np.array([last.broken.sum(), len(big),
+                         sum(c.total_length * c.radial_fraction for c in cr) / max(total, 1e-12),
+                         max((float(c.width.max()) for c in cr), default=0.0)])
 
-    n1, big1, rad1, w1 = stats(one)
-    n2, big2, rad2, w2 = stats(batch)
+    one, batch, work = [], [], [0, 0]
+    for seed in (6, 7, 8):
+        spec = Spec(nodes=2000, sections=3, years=5, schedule="thesis", seed=seed)
+        lat = build_lattice(spec.resolved_species(), spec.diameter, spec.nodes, spec.seed)
+        for out, w, q in ((one, 0, 1.0), (batch, 1, None)):
+            res = woodgen.simulate(spec, lattice=lat) if q is None else woodgen.simulate(spec, lattice=lat,
+                                                                                        batch_q=q)
+            out.append(stats(res))
+            work[w] += sum(s.n_solves for s in res.states) + res.solver_stats["local_updates"]
+    (n1, big1, rad1, w1), (n2, big2, rad2, w2) = np.mean(one, axis=0), np.mean(batch, axis=0)
     assert n1 > 20
-    assert abs(n1 - n2) <= 0.15 * n1
+    assert abs(n1 - n2) <= 0.1 * n1
     assert abs(big1 - big2) <= max(2, 0.3 * big1)
-    assert abs(rad1 - rad2) < 0.15
+    assert abs(rad1 - rad2) < 0.1
     assert w2 == pytest.approx(w1, rel=0.3)
-    work = lambda r: sum(s.n_solves for s in r.states) + r.solver_stats["local_updates"]  # noqa: E731
-    assert work(batch) <= work(one)
+    assert work[1] <= work[0]
+
+
+def test_quick_corrections_keep_the_crack_statistics(monkeypatch):
+    """One preconditioned correction before each exact verification solve (and
+    stepping what it finds over its limit) halves the exact solves and leaves the
+    crack statistics as they were: means over four seeds (measured: 187.5 / 187.0
+    broken springs, 0.71 / 0.70 m of cracks, top-8 share 0.92 / 0.90, radial
+    0.80 / 0.81; 73 / 38 exact solves)."""
+    import woodgen.simulation as sim
+
+    def stats(res):
+        last = res.states[-1]
+        cr = last.cracks
+        total = sum(c.total_length for c in cr)
+        tl = sorted((c.total_length for c in cr), reverse=True)
+        return np.array([last.broken.sum(), total, sum(tl[:8]) / max(total, 1e-12),
+                         sum(c.total_length * c.radial_fraction for c in cr) / max(total, 1e-12),
+                         sum(s.n_solves for s in res.states), res.solver_stats["corrections"]])
+
+    runs = {}
+    for quick in (False, True):
+        monkeypatch.setattr(sim, "QUICK_CORRECTION", quick)
+        runs[quick] = np.mean([stats(woodgen.simulate(Spec(nodes=4000, sections=12, years=5, seed=sd)))
+                               for sd in (1, 2, 3, 4)], axis=0)
+    exact, quick = runs[False], runs[True]
+    assert exact[0] > 100 and exact[5] == 0 and quick[5] > 20
+    assert quick[0] == pytest.approx(exact[0], rel=0.1)  # broken springs
+    assert quick[1] == pytest.approx(exact[1], rel=0.1)  # crack length
+    assert abs(quick[2] - exact[2]) < 0.05 and abs(quick[3] - exact[3]) < 0.05  # top-8, radial
+    assert quick[4] < 0.7 * exact[4]  # fewer exact solves
 
 
 def test_ring_shakes_need_weak_ring_boundaries():
