@@ -467,18 +467,16 @@ def test_local_patch_kernels_match_twins_and_reduce_the_residual(small):
     dist = csgraph.shortest_path(adj, directed=False, unweighted=True, indices=seeds).min(axis=0)
     assert set(patch.tolist()) == set(np.flatnonzero(dist <= 3).tolist())
     u0 = np.zeros((lat.n_nodes, 2))
-    u1 = u0.copy()
-    K.relax_patch(u1, patch, ptr, spr, lat.springs, solver.n, k, 0.5 * g, g, 0.5, solver.reg, 2)
+    u1, v1 = u0.copy(), np.full_like(u0, 1e-5)
+    K.relax_patch_pair(u1, v1, patch, ptr, spr, lat.springs, solver.n, k, 0.5 * g, g, 0.5, g, g, 0.0,
+                       solver.reg, 2)
+    # each field as its own numpy twin's pass
     u2 = K.relax_patch_np(u0.copy(), patch, ptr, spr, lat.springs, solver.n, k, 0.5 * g, g, 0.5,
                           solver.reg, 2)
-    assert np.allclose(u1, u2, rtol=1e-10, atol=1e-18)
-    # the paired kernel relaxes two fields as two separate calls would, bit for bit
-    up, vp = u0.copy(), np.full_like(u0, 1e-5)
-    K.relax_patch_pair(up, vp, patch, ptr, spr, lat.springs, solver.n, k, 0.5 * g, g, 0.5, g, g, 0.0,
-                       solver.reg, 2)
-    v1 = np.full_like(u0, 1e-5)
-    K.relax_patch(v1, patch, ptr, spr, lat.springs, solver.n, k, g, g, 0.0, solver.reg, 2)
-    assert np.array_equal(up, u1) and np.array_equal(vp, v1) and not np.array_equal(vp, up)
+    v2 = K.relax_patch_np(np.full_like(u0, 1e-5), patch, ptr, spr, lat.springs, solver.n, k, g, g, 0.0,
+                          solver.reg, 2)
+    assert np.allclose(u1, u2, rtol=1e-10, atol=1e-18) and np.allclose(v1, v2, rtol=1e-10, atol=1e-18)
+    assert not np.allclose(u1, v1)
     f0 = K.nodal_forces(u0, lat.springs, solver.n, k, g)[patch]
     f1 = K.nodal_forces(u1, lat.springs, solver.n, k, g)[patch] - solver.reg * u1[patch]
     assert np.linalg.norm(f1) < 0.5 * np.linalg.norm(f0)

@@ -379,55 +379,15 @@ def patch_nodes(seeds, ptr, nbr, depth, mark, stamp):
 
 
 @nb.njit(cache=True)
-def relax_patch(u, patch, ptr, spr, springs, n, k, g, gl, lam, ground, sweeps):
-    """Symmetric block Gauss-Seidel sweeps over the ``patch`` nodes, in place: each
-    node moves to the position where its net force (springs + grounding) vanishes
-    with its neighbours held, for free elongations ``g + lam gl`` (formed per
-    spring, not as a whole array). Used to update the equilibrium locally after a
-    break.
-    """
-    npch = len(patch)
-    for sw in range(2 * sweeps):
-        for q in range(npch):
-            a = patch[q] if sw % 2 == 0 else patch[npch - 1 - q]
-            fx = -ground * u[a, 0]
-            fy = -ground * u[a, 1]
-            kxx = ground
-            kxy = 0.0
-            kyy = ground
-            for e in range(ptr[a], ptr[a + 1]):
-                s = spr[e]
-                ks = k[s]
-                if ks == 0.0:
-                    continue
-                i = springs[s, 0]
-                j = springs[s, 1]
-                nx = n[s, 0]
-                ny = n[s, 1]
-                t = ks * (nx * (u[j, 0] - u[i, 0]) + ny * (u[j, 1] - u[i, 1]) - (g[s] + lam * gl[s]))
-                if a == i:
-                    fx += t * nx
-                    fy += t * ny
-                else:
-                    fx -= t * nx
-                    fy -= t * ny
-                kxx += ks * nx * nx
-                kxy += ks * nx * ny
-                kyy += ks * ny * ny
-            det = kxx * kyy - kxy * kxy
-            if det <= 0.0:
-                continue
-            u[a, 0] += (kyy * fx - kxy * fy) / det
-            u[a, 1] += (kxx * fy - kxy * fx) / det
-
-
-@nb.njit(cache=True)
 def relax_patch_pair(u, v, patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, lamv, ground, sweeps):
-    """:func:`relax_patch` of two fields at once over the same patch, in place:
-    ``u`` for free elongations ``g + lam gl`` and ``v`` for ``gv + lamv glv``
-    (the simulation's state and its load-increment response). Each field's
-    arithmetic is that of its own :func:`relax_patch` call, bit for bit; the
-    node's springs and its 2x2 stiffness are read once for both."""
+    """Symmetric block Gauss-Seidel sweeps over the ``patch`` nodes, in place, of two
+    fields at once: each node moves to the position where its net force (springs
+    + grounding) vanishes with its neighbours held, in ``u`` for free elongations
+    ``g + lam gl`` and in ``v`` for ``gv + lamv glv`` (formed per spring, not as
+    whole arrays): the simulation's state and its response to the load increment,
+    updated locally after a break. The node's springs and its 2x2 stiffness are
+    read once for both (1.6x faster than one pass per field); the fields do not
+    interact, so each equals a pass of its own (tested against the numpy twin)."""
     npch = len(patch)
     for sw in range(2 * sweeps):
         for q in range(npch):
@@ -473,7 +433,8 @@ def relax_patch_pair(u, v, patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, 
 
 
 def relax_patch_np(u, patch, ptr, spr, springs, n, k, g, gl, lam, ground, sweeps):
-    """numpy twin of :func:`relax_patch` (same sweep order, per-node numpy)."""
+    """numpy twin of one field of :func:`relax_patch_pair` (same sweep order,
+    per-node numpy)."""
     g = g + lam * gl
     npch = len(patch)
     for sw in range(2 * sweeps):

@@ -726,12 +726,10 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             u_a = np.ascontiguousarray(u_a)
             du = np.ascontiguousarray(du)
             K.advance_nodes(patch, nptr, nnbr, u_a, lam_n, du, lam)
-            if lam < 1.0:  # the state and the increment's response together
-                K.relax_patch_pair(u_a, du, patch, nptr, nspr, lattice.springs, solver.n, k_eff,
-                                   g_prev, dg, lam, dg, dg, 0.0, solver.reg, PATCH_SWEEPS)
-            else:  # past the end of the ramp du is no longer used
-                K.relax_patch(u_a, patch, nptr, nspr, lattice.springs, solver.n, k_eff,
-                              g_prev, dg, lam, solver.reg, PATCH_SWEEPS)
+            # the state and the increment's response (the ramp's direction, and at
+            # the end load the next Section's predictor) together
+            K.relax_patch_pair(u_a, du, patch, nptr, nspr, lattice.springs, solver.n, k_eff,
+                               g_prev, dg, lam, dg, dg, 0.0, solver.reg, PATCH_SWEEPS)
             n_cand = K.refresh_candidates(n_cand, patch, nptr, nspr, u_a, du, lattice.springs, solver.n,
                                           g_prev, dg, lam, den, broken, CANDIDATE_MARGIN, slot, cand,
                                           c_r, c_dr, c_lam)
