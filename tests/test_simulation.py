@@ -175,6 +175,21 @@ def test_pruned_event_search_gives_the_full_search_result(monkeypatch):
         assert np.array_equal(a.broken, b.broken) and np.array_equal(a.positions, b.positions)
 
 
+def test_matrix_free_correction_is_one_preconditioned_step(small):
+    """EquilibriumSolver.correct forms the residual from nodal forces, without the
+    matrix: the same as u0 + P (b - K u0) with K assembled, and it brings a start
+    far from equilibrium most of the way there (the factor is of K itself)."""
+    lat, _, k, g = small
+    solver = EquilibriumSolver(lat)
+    solver.set_stiffness(k, rebuild=True)
+    u0 = np.random.default_rng(2).normal(0, 1e-5, (lat.n_nodes, 2))
+    b = K.load_vector(lat.springs, solver.n, k, g, lat.n_nodes)
+    want = u0.ravel() + solver._prec @ (b - solver.matrix @ u0.ravel())
+    got = solver.correct(k, g, u0)
+    np.testing.assert_allclose(got.ravel(), want, rtol=0, atol=1e-12 * np.abs(want).max())
+    assert solver.residual(got, k, g) < 1e-6 * solver.residual(u0, k, g)
+
+
 @pytest.mark.parametrize("direct", [True, False], ids=["cholesky", "amg"])
 def test_fast_solvers_match_explicit_relaxation(small, direct):
     """Both preconditioners (sparse Cholesky factor below DIRECT_MAX_NODES, AMG

@@ -385,10 +385,12 @@ class EquilibriumSolver:
         """One preconditioned correction of ``u0`` (N, 2): ``u0 + P (b - K u0)``
         with P the current factor or hierarchy, a cheap global update between the
         local ones (it carries the long-range part of a redistribution, which the
-        local patches miss). Not a solve: no tolerance is checked."""
-        b = K.load_vector(self.springs, self.n, k, g, self.lattice.n_nodes)
-        x = u0.ravel().copy()
-        x += self._prec @ (b - self.matrix @ x)
+        local patches miss). Not a solve: no tolerance is checked. Matrix-free: the
+        residual ``b - K u0`` is the nodal force imbalance (springs ``k`` at free
+        elongations ``g`` plus grounding), so ``K`` need not be assembled for the
+        current stiffness (assembly took 20 % of a 200k-node run when it was)."""
+        r = K.nodal_forces(u0, self.springs, self.n, k, g) - self.reg * u0
+        x = u0.ravel() + self._prec @ r.ravel()
         self.corrections += 1
         return x.reshape(-1, 2)
 
@@ -661,9 +663,6 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                         # correction, which finds most of what the patches missed
                         # (the next wave of an avalanche), and only when it finds
                         # nothing over its limit an exact verification solve
-                        if dirty:
-                            solver.set_stiffness(k_eff, rebuild=False)
-                            dirty = False
                         u_a = solver.correct(k_eff, g, K.at_level(u_a, lam_n, du, 1.0))
                         lam = 1.0
                         lam_n[:] = 1.0
