@@ -71,21 +71,21 @@ def test_csr_assembly_and_load_vector_are_bit_identical_to_their_twins(small):
                           K.load_vector_np(lat.springs, solver.n, k, g, lat.n_nodes))
 
 
-def _candidates(u_a, du, lat, solver, g_prev, dg, lam, den, broken, margin=1e300):
-    """K.ramp_candidates' caches (every intact spring with the default margin)."""
-    ms = lat.n_springs
-    slot, cand = np.empty(ms, dtype=np.int64), np.empty(ms, dtype=np.int64)
-    r0, dr, lam0 = np.empty(ms), np.empty(ms), np.empty(ms)
+def _queue(u_a, du, lat, solver, g_prev, dg, lam, den, broken, margin=1e300):
+    """An event queue (K.event_queue) filled by K.ramp_candidates: every intact
+    spring with the default margin."""
+    slot, cand, cf, tree, rbuf = K.event_queue(lat.n_springs)
     cnt = K.ramp_candidates(u_a, du, lat.springs, solver.n, g_prev, dg, lam, den, broken, margin,
-                            slot, cand, r0, dr, lam0)
-    return cnt, slot, cand, r0, dr, lam0
+                            slot, cand, cf, tree, rbuf)
+    return cnt, slot, cand, cf, tree, rbuf
 
 
 def test_next_event_matches_twin_and_finds_the_first_break(small):
-    """The event search over cached ratios equals its numpy twin (which recomputes
-    every ratio from the displacements), in both modes: the ramp step to the first
-    spring reaching its limit (it sits exactly at ratio 1 there), and the batch at
-    a fixed over-limit load; in any candidate order and on a subset."""
+    """The event search over cached ratios and its queue equals its numpy twin
+    (which recomputes every ratio from the displacements), in both modes: the ramp
+    step to the first spring reaching its limit (it sits exactly at ratio 1
+    there), and the batch at a fixed over-limit load; on a subset of candidates;
+    and queried further up the ramp, and after a local refresh."""
     lat, solver, k, g = small
     rng = np.random.default_rng(4)
     nn, ms = lat.n_nodes, lat.n_springs
@@ -95,36 +95,59 @@ def test_next_event_matches_twin_and_finds_the_first_break(small):
     dg = rng.normal(0, 1e-6, ms)
     den = lat.rest_length * lat.break_strain
     broken = rng.uniform(size=ms) < 0.05
-    cnt, slot, cand, r0, dr, lam0 = _candidates(u_a, du, lat, solver, g_prev, dg, 0.1, den, broken)
+    cnt, slot, cand, cf, tree, rbuf = _queue(u_a, du, lat, solver, g_prev, dg, 0.1, den, broken)
     assert cnt == (~broken).sum() and np.array_equal(slot[cand[:cnt]], np.arange(cnt))
     args = (u_a, du, lat.springs, solver.n, g_prev, dg, 0.1, den, broken, 0.9)
-    perm = rng.permutation(cnt)   # any order
-    r1, s1, sel1 = K.next_event(cand[perm], r0[perm], dr[perm], lam0[perm], cnt, 0.1, 0.9)
+    r1, s1, sel1, keep = K.next_event(cand, cf, tree, rbuf, cnt, 0.1, 0.9)
     r2, s2, sel2 = K.next_event_np(*args)
-    assert r1 == r2 and s1 == s2 and np.array_equal(sel1, sel2)
+    assert r1 == r2 and s1 == pytest.approx(s2, rel=1e-9) and np.array_equal(sel1, sel2) and keep == 0
     assert r1 < 1.0 and 0.0 < s1 < np.inf and len(sel1) >= 1 and not broken[sel1].any()
     ratio = (K.spring_extension(u_a + s1 * du, lat.springs, solver.n) - g_prev - (0.1 + s1) * dg) / den
     assert abs(ratio[sel1[0]] - 1.0) < 1e-9
     assert ratio[~broken].max() < 1.0 + 1e-9
     half = 0.5 * s1
-    # a subset of candidates: the same as the twin restricted to it
-    sub = np.sort(rng.choice(cnt, cnt // 3, replace=False))
-    r1, s1, sel1 = K.next_event(cand[sub], r0[sub], dr[sub], lam0[sub], len(sub), 0.1, 0.9)
-    r2, s2, sel2 = K.next_event_np(*args, cand[sub])
-    assert r1 == r2 and s1 == s2 and np.array_equal(sel1, sel2) and np.isin(sel1, cand[sub]).all()
+    # a subset of candidates (the others counted as broken): the twin restricted to it
+    sub = np.sort(rng.choice(np.flatnonzero(~broken), cnt // 3, replace=False))
+    out = np.ones(ms, dtype=bool)
+    out[sub] = False
+    q = _queue(u_a, du, lat, solver, g_prev, dg, 0.1, den, out)
+    r1, s1, sel1, _ = K.next_event(q[2], q[3], q[4], q[5], q[0], 0.1, 0.9)
+    r2, s2, sel2 = K.next_event_np(*args, sub)
+    assert r1 == r2 and s1 == pytest.approx(s2, rel=1e-9) and np.array_equal(sel1, sel2)
+    assert np.isin(sel1, sub).all()
     # the cached ratios follow the ramp: queried further up the load, they equal
     # those recomputed from the advanced displacement
-    r1, s1, sel1 = K.next_event(cand, r0, dr, lam0, cnt, 0.1 + half, 0.9)
+    r1, s1, sel1, _ = K.next_event(cand, cf, tree, rbuf, cnt, 0.1 + half, 0.9)
     r2, s2, sel2 = K.next_event_np(u_a + half * du, *args[1:6], 0.1 + half, *args[7:])
     assert abs(r1 - r2) < 1e-12 and abs(s1 - s2) < 1e-9 * s2 and np.array_equal(sel1, sel2)
+    # a local change: the refreshed springs are searched again, the queue finds the
+    # new first event (the twin over everything agrees)
+    ptr, spr, nbr = K.node_spring_index(lat.springs, lat.n_nodes)
+    patch = K.patch_nodes(np.array([7], dtype=np.int64), ptr, nbr, 2, np.zeros(nn, dtype=np.int64), 1)
+    u_b = u_a + half * du  # everything at level 0.1 + half, then moved in the patch
+    u_b[patch] += rng.normal(0, 3e-8, (len(patch), 2))
+    cnt2, n_r = K.refresh_candidates(cnt, 0, patch, ptr, spr, u_b, du, lat.springs, solver.n, g_prev, dg,
+                                     0.1 + half, den, broken, 1e300, slot, cand, cf, tree, rbuf)
+    assert cnt2 == cnt and n_r > 0
+    r1, s1, sel1, _ = K.next_event(cand, cf, tree, rbuf, n_r, 0.1 + half, 0.9)
+    r2, s2, sel2 = K.next_event_np(u_b, *args[1:6], 0.1 + half, *args[7:])
+    if r2 < 1.0:
+        assert r1 < 1.0 and abs(s1 - s2) < 1e-9 * s2 + 1e-15 and np.array_equal(sel1, sel2)
+    else:
+        assert r1 == pytest.approx(r2, rel=1e-12) and np.array_equal(sel1, sel2)
     # over the limit at this load: the batch rule
     u4 = u_a * 4000.0
-    cnt, slot, cand, r0, dr, lam0 = _candidates(u4, du, lat, solver, g_prev, dg, 0.1, den, broken)
-    r1, s1, sel1 = K.next_event(cand, r0, dr, lam0, cnt, 0.1, 0.9)
+    cnt, slot, cand, cf, tree, rbuf = _queue(u4, du, lat, solver, g_prev, dg, 0.1, den, broken)
+    r1, s1, sel1, keep = K.next_event(cand, cf, tree, rbuf, cnt, 0.1, 0.9)
     r2, s2, sel2 = K.next_event_np(u4, *args[1:])
     assert r1 == r2 and s1 == s2 == 0.0 and np.array_equal(sel1, sel2)
     ratio = (K.spring_extension(u4, lat.springs, solver.n) - g_prev - 0.1 * dg) / den
     assert r1 > 1.0 and np.array_equal(sel1, np.flatnonzero(~broken & (ratio >= max(1.0, 0.9 * r1))))
+    # the ones over 1 but below the batch threshold are kept for the next search
+    over = np.flatnonzero(~broken & (ratio >= 1.0) & (ratio < 0.9 * r1))
+    assert keep == len(over) and np.array_equal(np.sort(cand[rbuf[:keep]]), over)
+    K.drop_candidates(sel1, slot, cf, tree)
+    assert np.all(cf[3, slot[sel1]] == np.inf) and np.all(cf[0, slot[sel1]] == -np.inf)
 
 
 def test_lazy_ramp_state_matches_the_advanced_displacement(small):

@@ -515,72 +515,140 @@ def bfs_forest_np(indptr, indices, sources):
 
 # --- the break-event search of the load ramp --------------------------------
 
-@nb.njit(cache=True)
-def next_event(cand, r0, dr, lam0, cnt, lam, batch_q):
-    """One step of the event-driven ramp (:func:`woodgen.simulation.simulate`),
-    over the candidate springs ``cand[:cnt]`` (any order; see
-    :func:`ramp_candidates`: the others cannot reach their limit before the end
-    of the ramp) with their cached stress/strength ratios: ``r0[q]`` at load level
-    ``lam0[q]``, changing by ``dr[q]`` per unit of load while the displacement is
-    ``u(lam) + (lam' - lam) du`` (so ``r = r0 + (lam - lam0) dr`` now; the caches
-    of the springs a local update touches are refreshed, :func:`refresh_candidates`;
-    a candidate that breaks is cached as ``r0 = -inf, dr = 0``).
+# The event queue: candidate q is spring cand[q] with cached ratio cf[0, q] at load
+# level cf[2, q], rate cf[1, q] per unit load, and the level cf[3, q] at which it
+# reaches its limit (inf if it does not rise, or is broken). ``tree`` is a min
+# segment tree over cf[3] (leaves at P + q, P = len(tree) // 2), so the next
+# event is found in O(log) instead of a scan of every candidate; ``rbuf[:n_r]``
+# holds the candidates refreshed since the last search (the only ones that can be
+# over their limit at the current level: the others were below it and advance
+# along their rates).
 
-    If the largest ratio at ``lam``, ``rmax``, is >= 1 the springs with ``r >=
-    max(1, batch_q rmax)`` break at this load; otherwise the ramp goes on: each
-    intact spring whose ratio grows (``dr > 0``) reaches 1 after a further ``(1 -
-    r) / dr`` of load, and the first to do so (ties within 1e-9; exact ties: the
-    smallest index) break there. Returns ``(rmax, smin, sel)``: ``smin`` the load
-    step to the next event (inf if none; 0 when rmax >= 1) and ``sel`` the sorted
-    indices of the springs to break (empty if smin is inf). A scan of contiguous
-    arrays: no displacement is read."""
-    r_a = np.empty(cnt)
+def event_queue(m: int):
+    """Empty event-queue arrays for up to ``m`` candidates: ``(slot, cand, cf, tree,
+    rbuf)`` (see the comment above :func:`event_queue`)."""
+    p = 1
+    while p < max(m, 1):
+        p *= 2
+    # rbuf: a search's kept candidates plus, between two searches, the refreshes
+    # of one local update (a spring is refreshed from each of its two nodes)
+    return (np.full(m, -1, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty((4, m)),
+            np.full(2 * p, np.inf), np.empty(3 * m + 1, dtype=np.int64))
+
+
+@nb.njit(cache=True, inline="always")
+def _tree_set(tree, q, v):
+    i = len(tree) // 2 + q
+    tree[i] = v
+    i >>= 1
+    while i >= 1:
+        a = tree[2 * i]
+        b = tree[2 * i + 1]
+        tree[i] = a if a < b else b
+        i >>= 1
+
+
+@nb.njit(cache=True)
+def _tree_collect(tree, lim, out, count_only):
+    """Leaves (candidate positions) with value <= lim: their number, and written to
+    ``out`` unless ``count_only``."""
+    p = len(tree) // 2
+    stack = np.empty(128, dtype=np.int64)
+    top = 0
+    stack[0] = 1
+    top = 1
+    cnt = 0
+    while top > 0:
+        top -= 1
+        i = stack[top]
+        if tree[i] > lim:
+            continue
+        if i >= p:
+            if not count_only:
+                out[cnt] = i - p
+            cnt += 1
+        else:
+            stack[top] = 2 * i + 1
+            stack[top + 1] = 2 * i
+            top += 2
+    return cnt
+
+
+@nb.njit(cache=True, inline="always")
+def _set_candidate(c, r, d, lam, cf, tree):
+    cf[0, c] = r
+    cf[1, c] = d
+    cf[2, c] = lam
+    lev = lam + (1.0 - r) / d if d > 0.0 else np.inf
+    cf[3, c] = lev
+    _tree_set(tree, c, lev)
+
+
+@nb.njit(cache=True)
+def next_event(cand, cf, tree, rbuf, n_r, lam, batch_q):
+    """One step of the event-driven ramp (:func:`woodgen.simulation.simulate`) over
+    the candidate springs (:func:`ramp_candidates`; the others cannot reach their
+    limit before the end of the ramp), from their cached ratios: ``r = cf[0] + (lam
+    - cf[2]) cf[1]`` at load level ``lam``, the displacement being ``u(lam) + (lam'
+    - lam) du`` between events (a local update refreshes the caches it touches,
+    :func:`refresh_candidates`; a broken candidate is dropped,
+    :func:`drop_candidates`).
+
+    If the largest ratio, ``rmax``, is >= 1 (only the candidates refreshed since
+    the last search, ``rbuf[:n_r]``, can be) the springs with ``r >= max(1, batch_q
+    rmax)`` break at this load; otherwise the ramp goes on to the lowest level at
+    which a candidate reaches 1 (the tree's minimum), and every candidate reaching
+    it within 1e-9 of that load step breaks there. Returns ``(rmax, smin, sel,
+    n_keep)``: ``smin`` the load step to the event (inf if none; 0 when rmax >= 1),
+    ``sel`` the sorted spring indices to break (empty if smin is inf), and the
+    refreshed candidates still over their limit but not selected, kept at
+    ``rbuf[:n_keep]`` for the next search."""
     rmax = -np.inf
-    for q in range(cnt):
-        r = r0[q] + (lam - lam0[q]) * dr[q]
-        r_a[q] = r
+    for t in range(n_r):
+        c = rbuf[t]
+        r = cf[0, c] + (lam - cf[2, c]) * cf[1, c]
         if r > rmax:
             rmax = r
     if rmax >= 1.0:
         thr = max(1.0, batch_q * rmax)
         k = 0
-        for q in range(cnt):
-            if r_a[q] >= thr:
+        for t in range(n_r):
+            c = rbuf[t]
+            if cf[0, c] + (lam - cf[2, c]) * cf[1, c] >= thr:
                 k += 1
         sel = np.empty(k, dtype=np.int64)
         k = 0
-        for q in range(cnt):
-            if r_a[q] >= thr:
-                sel[k] = cand[q]
+        keep = 0
+        for t in range(n_r):
+            c = rbuf[t]
+            r = cf[0, c] + (lam - cf[2, c]) * cf[1, c]
+            if r >= thr:
+                sel[k] = cand[c]
                 k += 1
+            elif r >= 1.0:
+                rbuf[keep] = c
+                keep += 1
         sel.sort()
-        return rmax, 0.0, sel
-    step = np.full(cnt, np.inf)
-    smin = np.inf
-    amin = -1
-    for q in range(cnt):
-        if dr[q] > 0.0:
-            s = cand[q]
-            st = (1.0 - r_a[q]) / dr[q]
-            step[q] = st
-            if st < smin or (st == smin and s < amin):
-                smin = st
-                amin = s
-    if amin < 0:
-        return rmax, np.inf, np.empty(0, dtype=np.int64)
-    lim = smin * (1.0 + 1e-9) + 1e-12
-    k = 0
-    for q in range(cnt):
-        if step[q] <= lim or cand[q] == amin:
-            k += 1
+        # a candidate refreshed twice appears twice
+        u = 0
+        for t in range(len(sel)):
+            if t == 0 or sel[t] != sel[t - 1]:
+                sel[u] = sel[t]
+                u += 1
+        return rmax, 0.0, sel[:u].copy(), keep
+    lev = tree[1]
+    if lev == np.inf:
+        return rmax, np.inf, np.empty(0, dtype=np.int64), 0
+    smin = max(lev - lam, 0.0)
+    lim = lam + smin * (1.0 + 1e-9) + 1e-12
+    k = _tree_collect(tree, lim, rbuf, True)
+    pos = np.empty(k, dtype=np.int64)
+    _tree_collect(tree, lim, pos, False)
     sel = np.empty(k, dtype=np.int64)
-    k = 0
-    for q in range(cnt):
-        if step[q] <= lim or cand[q] == amin:
-            sel[k] = cand[q]
-            k += 1
+    for t in range(k):
+        sel[t] = cand[pos[t]]
     sel.sort()
-    return rmax, smin, sel
+    return rmax, smin, sel, 0
 
 
 @nb.njit(cache=True, inline="always")
@@ -596,17 +664,17 @@ def _spring_ratio(s, u, du, springs, n, g_prev, dg, lam, den):
 
 
 @nb.njit(cache=True)
-def ramp_candidates(u, du, springs, n, g_prev, dg, lam, den, broken, margin, slot, cand, r0, dr, lam0):
+def ramp_candidates(u, du, springs, n, g_prev, dg, lam, den, broken, margin, slot, cand, cf, tree, rbuf):
     """The springs that can reach their limit before the end of the ramp: intact,
     with ``max(r(lam), r(1)) >= 1 - margin`` (the ratio is linear in the load
     level while the displacement is ``u + (lam' - lam) du``; ``u`` at level
-    ``lam`` everywhere). Writes them to ``cand[:count]`` with their ratio ``r0``,
-    rate ``dr`` and level ``lam0`` (the caches :func:`next_event` reads), sets
-    ``slot[s]`` to each one's position (-1 for the others) and returns the count.
-    Springs whose neighbourhood a local update later changes are added by
-    :func:`refresh_candidates`."""
+    ``lam`` everywhere). Fills the event queue (:func:`event_queue`) with them,
+    all counted as refreshed (``rbuf``), sets ``slot[s]`` to each one's position
+    (-1 for the others) and returns the count. Springs whose neighbourhood a
+    local update later changes are added by :func:`refresh_candidates`."""
     m = springs.shape[0]
     cnt = 0
+    tree[:] = np.inf
     for s in range(m):
         slot[s] = -1
         if broken[s]:
@@ -615,22 +683,31 @@ def ramp_candidates(u, du, springs, n, g_prev, dg, lam, den, broken, margin, slo
         if max(r, r + (1.0 - lam) * d) >= 1.0 - margin:
             slot[s] = cnt
             cand[cnt] = s
-            r0[cnt] = r
-            dr[cnt] = d
-            lam0[cnt] = lam
+            cf[0, cnt] = r
+            cf[1, cnt] = d
+            cf[2, cnt] = lam
+            cf[3, cnt] = lam + (1.0 - r) / d if d > 0.0 else np.inf
+            tree[len(tree) // 2 + cnt] = cf[3, cnt]
+            rbuf[cnt] = cnt
             cnt += 1
+    p = len(tree) // 2
+    for i in range(p - 1, 0, -1):
+        a = tree[2 * i]
+        b = tree[2 * i + 1]
+        tree[i] = a if a < b else b
     return cnt
 
 
 @nb.njit(cache=True)
-def refresh_candidates(cnt, patch, ptr, spr, u, du, springs, n, g_prev, dg, lam, den, broken, margin,
-                       slot, cand, r0, dr, lam0):
+def refresh_candidates(cnt, n_r, patch, ptr, spr, u, du, springs, n, g_prev, dg, lam, den, broken, margin,
+                       slot, cand, cf, tree, rbuf):
     """After a local update of ``u`` and ``du`` at the ``patch`` nodes (``u`` at
     level ``lam`` there and at their neighbours, :func:`advance_nodes`): refresh
     the cached ratios of the candidate springs at those nodes and append those
     not yet candidates that can now reach their limit (the
     :func:`ramp_candidates` rule, applied to the only springs whose ratios the
-    update changed). In place; returns the new count."""
+    update changed); each is recorded as refreshed in ``rbuf``. In place; returns
+    the new ``(count, n_refreshed)``."""
     for q in range(len(patch)):
         a = patch[q]
         for e in range(ptr[a], ptr[a + 1]):
@@ -646,10 +723,22 @@ def refresh_candidates(cnt, patch, ptr, spr, u, du, springs, n, g_prev, dg, lam,
                 slot[s] = c
                 cand[c] = s
                 cnt += 1
-            r0[c] = r
-            dr[c] = d
-            lam0[c] = lam
-    return cnt
+            _set_candidate(c, r, d, lam, cf, tree)
+            rbuf[n_r] = c
+            n_r += 1
+    return cnt, n_r
+
+
+@nb.njit(cache=True)
+def drop_candidates(springs_broken, slot, cf, tree):
+    """Take broken springs out of the event search."""
+    for s in springs_broken:
+        c = slot[s]
+        if c >= 0:
+            cf[0, c] = -np.inf
+            cf[1, c] = 0.0
+            cf[3, c] = np.inf
+            _tree_set(tree, c, np.inf)
 
 
 @nb.njit(cache=True)

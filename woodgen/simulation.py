@@ -593,11 +593,11 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     du = np.zeros((nn, 2))
     nptr, nspr, nnbr = K.node_spring_index(lattice.springs, nn)
     mark = np.zeros(nn, dtype=np.int64)
-    # the ramp's candidate springs (K.ramp_candidates): cand[:n_cand], each one's
-    # position there (slot, -1 if none) and its cached ratio, rate and load level
-    slot = np.full(ms, -1, dtype=np.int64)
-    cand = np.empty(ms, dtype=np.int64)
-    c_r, c_dr, c_lam = np.empty(ms), np.empty(ms), np.empty(ms)
+    # the ramp's candidate springs (K.ramp_candidates) and their event queue:
+    # cand[:n_cand], each one's position there (slot, -1 if none), cached ratio,
+    # rate and levels (cf), the queue's tree and the refreshed ones (rbuf[:n_r])
+    slot, cand, cf, tree, rbuf = K.event_queue(ms)
+    n_r = 0
     lam_n = np.zeros(nn)  # the load level each node of u_a is at (K.advance_nodes)
     stamp = 0
     n_local = 0
@@ -647,14 +647,15 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             rounds = MAX_ROUNDS + 2 * int(ms - broken.sum()) + 1
             # only springs that can reach their limit on this ramp are searched
             n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den, broken,
-                                       CANDIDATE_MARGIN, slot, cand, c_r, c_dr, c_lam)
+                                       CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
+            n_r = n_cand
         exact = False
         quick = False  # u_a is a quick correction (solver.correct) at the end load
         dirty = False
         for _round in range(rounds):
             # ratios at the current level; over the limit there: break at fixed
             # load (batch rule); else the load step to the next break event
-            rmax, smin, sel = K.next_event(cand, c_r, c_dr, c_lam, n_cand, lam, batch_q)
+            rmax, smin, sel, n_r = K.next_event(cand, cf, tree, rbuf, n_r, lam, batch_q)
             if rmax < 1.0:
                 if lam + smin >= 1.0:
                     if not exact and QUICK_CORRECTION and not quick:
@@ -668,7 +669,8 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                         lam_n[:] = 1.0
                         quick = True
                         n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                                   broken, CANDIDATE_MARGIN, slot, cand, c_r, c_dr, c_lam)
+                                                   broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
+                        n_r = n_cand
                         continue
                     if not exact:
                         # the event states were inexact updates: verify with exact
@@ -685,7 +687,8 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                         n_solves += 1
                         exact = True
                         n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                                   broken, CANDIDATE_MARGIN, slot, cand, c_r, c_dr, c_lam)
+                                                   broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
+                        n_r = n_cand
                         continue
                     u = K.at_level(u_a, lam_n, du, 1.0)
                     break
@@ -702,8 +705,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             done, soft = sel[last], sel[~last]
             broken[done] = True
             break_section[done] = s
-            c_r[slot[done]] = -np.inf  # out of the event search (all of sel are candidates)
-            c_dr[slot[done]] = 0.0
+            K.drop_candidates(done, slot, cf, tree)  # out of the event search
             k[done] = 0.0
             k_eff[done] = 0.0
             if len(soft):
@@ -729,9 +731,9 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             # the end load the next Section's predictor) together
             K.relax_patch_pair(u_a, du, patch, nptr, nspr, lattice.springs, solver.n, k_eff,
                                g_prev, dg, lam, dg, dg, 0.0, solver.reg, PATCH_SWEEPS)
-            n_cand = K.refresh_candidates(n_cand, patch, nptr, nspr, u_a, du, lattice.springs, solver.n,
-                                          g_prev, dg, lam, den, broken, CANDIDATE_MARGIN, slot, cand,
-                                          c_r, c_dr, c_lam)
+            n_cand, n_r = K.refresh_candidates(n_cand, n_r, patch, nptr, nspr, u_a, du, lattice.springs,
+                                               solver.n, g_prev, dg, lam, den, broken, CANDIDATE_MARGIN,
+                                               slot, cand, cf, tree, rbuf)
             n_local += 1
             exact = False
             quick = False
