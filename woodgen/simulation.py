@@ -56,7 +56,9 @@ can reach their limit on the rest of the ramp are searched, ``_kernels.ramp_cand
 plus those a later local update brings within reach, ``_kernels.refresh_candidates``:
 the same result as searching all, tested). The search reads each candidate's
 cached ratio and its rate per unit load, refreshed only where a local update
-changed the displacements, and the load advances lazily: each node keeps the
+changed the displacements; the next event is the minimum of a segment tree over
+the load levels at which candidates reach their limit (``_kernels.event_queue``),
+and the load advances lazily: each node keeps the
 level it was last brought to, and only the nodes a local update reads are
 brought up (``_kernels.advance_nodes``), so an event costs nothing in proportion
 to the lattice (at 1,000,000 nodes advancing the whole field and recomputing
