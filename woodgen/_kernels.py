@@ -628,8 +628,15 @@ def next_event(cand, cf, tree, rbuf, n_r, lam, batch_q):
             elif r >= 1.0:
                 rbuf[keep] = c
                 keep += 1
+        # a candidate refreshed from both its nodes appears twice: keep each once
+        # (so rbuf never holds more than the candidates plus one update's refreshes)
+        kept = np.sort(rbuf[:keep])
+        keep = 0
+        for t in range(len(kept)):
+            if t == 0 or kept[t] != kept[t - 1]:
+                rbuf[keep] = kept[t]
+                keep += 1
         sel.sort()
-        # a candidate refreshed twice appears twice
         u = 0
         for t in range(len(sel)):
             if t == 0 or sel[t] != sel[t - 1]:
