@@ -192,8 +192,10 @@ REFACTOR_BREAKS = 10
 #: event search until a local update changes its neighbourhood.
 CANDIDATE_MARGIN = 1e-6
 #: Safety cap on solve/break rounds per Section, beyond the natural bound: every
-#: round breaks a spring or runs an exact verification solve, which is followed
-#: by breaks or the end, so a Section takes at most 2 * (intact springs) + 1 rounds.
+#: round steps a spring's tooth (or breaks it) or runs a quick correction or an
+#: exact verification; a correction is followed by a step or a verification, a
+#: verification by a step or the end, so a Section takes at most 3 * (teeth left
+#: on intact springs) + 2 rounds.
 MAX_ROUNDS = 5000
 #: At the end load, after local updates: one preconditioned correction
 #: (EquilibriumSolver.correct) before each exact verification solve, stepping
@@ -646,7 +648,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             du = u1 - u_a
             lam_n[:] = 0.0
             n_solves += 1
-            rounds = MAX_ROUNDS + 2 * int(ms - broken.sum()) + 1
+            rounds = MAX_ROUNDS + 3 * int((n_teeth - stage)[~broken].sum()) + 2
             # only springs that can reach their limit on this ramp are searched
             n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den, broken,
                                        CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
