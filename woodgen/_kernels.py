@@ -553,8 +553,7 @@ def _tree_collect(tree, lim, out, count_only):
     """Leaves (candidate positions) with value <= lim: their number, and written to
     ``out`` unless ``count_only``."""
     p = len(tree) // 2
-    stack = np.empty(128, dtype=np.int64)
-    top = 0
+    stack = np.empty(128, dtype=np.int64)  # holds at most one sibling per level
     stack[0] = 1
     top = 1
     cnt = 0
@@ -575,13 +574,31 @@ def _tree_collect(tree, lim, out, count_only):
 
 
 @nb.njit(cache=True, inline="always")
+def _level(r, d, lam):
+    """Load level at which a ratio r at level lam, rising by d per unit load,
+    reaches 1 (inf if it does not rise)."""
+    return lam + (1.0 - r) / d if d > 0.0 else np.inf
+
+
+@nb.njit(cache=True, inline="always")
 def _set_candidate(c, r, d, lam, cf, tree):
     cf[0, c] = r
     cf[1, c] = d
     cf[2, c] = lam
-    lev = lam + (1.0 - r) / d if d > 0.0 else np.inf
-    cf[3, c] = lev
-    _tree_set(tree, c, lev)
+    cf[3, c] = _level(r, d, lam)
+    _tree_set(tree, c, cf[3, c])
+
+
+@nb.njit(cache=True, inline="always")
+def _dedupe_sorted(a):
+    """Compact the sorted array ``a`` to its distinct values, in place; returns
+    their number."""
+    u = 0
+    for t in range(len(a)):
+        if t == 0 or a[t] != a[t - 1]:
+            a[u] = a[t]
+            u += 1
+    return u
 
 
 @nb.njit(cache=True)
@@ -630,19 +647,10 @@ def next_event(cand, cf, tree, rbuf, n_r, lam, batch_q):
                 keep += 1
         # a candidate refreshed from both its nodes appears twice: keep each once
         # (so rbuf never holds more than the candidates plus one update's refreshes)
-        kept = np.sort(rbuf[:keep])
-        keep = 0
-        for t in range(len(kept)):
-            if t == 0 or kept[t] != kept[t - 1]:
-                rbuf[keep] = kept[t]
-                keep += 1
+        rbuf[:keep].sort()
+        keep = _dedupe_sorted(rbuf[:keep])
         sel.sort()
-        u = 0
-        for t in range(len(sel)):
-            if t == 0 or sel[t] != sel[t - 1]:
-                sel[u] = sel[t]
-                u += 1
-        return rmax, 0.0, sel[:u].copy(), keep
+        return rmax, 0.0, sel[:_dedupe_sorted(sel)].copy(), keep
     lev = tree[1]
     if lev == np.inf:
         return rmax, np.inf, np.empty(0, dtype=np.int64), 0
@@ -693,7 +701,7 @@ def ramp_candidates(u, du, springs, n, g_prev, dg, lam, den, broken, margin, slo
             cf[0, cnt] = r
             cf[1, cnt] = d
             cf[2, cnt] = lam
-            cf[3, cnt] = lam + (1.0 - r) / d if d > 0.0 else np.inf
+            cf[3, cnt] = _level(r, d, lam)
             tree[len(tree) // 2 + cnt] = cf[3, cnt]
             rbuf[cnt] = cnt
             cnt += 1
