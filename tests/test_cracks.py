@@ -84,6 +84,32 @@ def test_arc_along_a_ring_is_ring_shake(lat, tracker):
     assert not main.reaches_surface
 
 
+def test_ring_shake_joined_to_a_radial_check_is_two_cracks(lat, tracker):
+    """A radial check from the bark that runs into an arc along a ring is one
+    connected network; the arc is cut out as a ring shake of its own and the
+    check stays a radial check (before: one crack, one kind for both)."""
+    R = lat.outer_radius
+    r = lat.ring_radii[np.searchsorted(lat.ring_radii, 0.5 * R)]
+    arc = np.zeros(lat.n_springs, bool)
+    angles = np.linspace(0.0, 1.2, 14)
+    for a0, a1 in zip(angles[:-1], angles[1:]):
+        arc |= _cut(lat, _polar(lat, r, a0), _polar(lat, r, a1 + 1e-3))
+    check = _cut(lat, _polar(lat, r, 0.6), _polar(lat, 1.2 * R, 0.6))
+    cracks = _run(tracker, lat, arc | check)
+    shakes = [c for c in cracks if c.kind == "ring_shake"]
+    others = [c for c in cracks if c.kind != "ring_shake"]
+    assert len(shakes) >= 1 and len(others) >= 1
+    shake = max(shakes, key=lambda c: len(c.springs))
+    outer = max(others, key=lambda c: len(c.springs))
+    assert outer.kind == "radial_check" and outer.reaches_surface and outer.radial_fraction > 0.6
+    assert shake.tangential_fraction > 0.6 and not shake.reaches_surface
+    # every broken spring is in exactly one crack, the arc's mostly in the shakes
+    listed = np.concatenate([c.springs for c in cracks])
+    assert len(listed) == len(set(listed.tolist())) == int((arc | check).sum())
+    in_shakes = np.isin(np.flatnonzero(arc & ~check), np.concatenate([c.springs for c in shakes]))
+    assert in_shakes.mean() > 0.8
+
+
 def test_interior_crack_near_pith_is_heart_check(lat, tracker):
     R = lat.outer_radius
     broken = _cut(lat, _polar(lat, 0.02 * R, 4.0), _polar(lat, 0.35 * R, 4.0))

@@ -10,6 +10,14 @@ crack bridged by a single intact spring (a one-cell ligament the linear model
 leaves standing across an open crack). Components are found with
 ``scipy.sparse.csgraph.connected_components``.
 
+A network can hold runs of different kinds: with a weak ring boundary, radial
+checks run into ring shakes and join them in one connected network, which a
+single kind would misname (a 5.6 m network on a 2,000-node lattice, 23 % of it
+radial, was all called a radial check). So every connected run of at least
+:data:`SHAKE_MIN_SPRINGS` broken springs whose local direction (below) follows the
+ring is cut out as a crack of its own; the rest of its network falls into the
+connected pieces left, each a crack.
+
 Identity
 --------
 A crack's ``id`` is the index of its oldest spring (smallest ``(break_section,
@@ -62,6 +70,9 @@ SHALLOW = 0.2
 HEART_ZONE = 0.25
 #: Tangential-running length fraction above which a crack is a ring shake.
 SHAKE_FRACTION = 0.5
+#: A run of at least this many broken springs along a ring (local direction
+#: within 30 degrees of the ring) is a crack of its own, cut out of its network.
+SHAKE_MIN_SPRINGS = 6
 #: Radius (in lattice spacings) of the window of crack midpoints whose principal
 #: axis gives the crack's local direction.
 WINDOW = 3.0
@@ -149,6 +160,35 @@ def _mouths(tr: CrackTracker, idx: np.ndarray, gidx: np.ndarray, ngroups: int,
     return group_surf, o[first].astype(np.int64)
 
 
+def _split_shakes(labels: np.ndarray, graph, ea: np.ndarray, eb: np.ndarray,
+                  ring: np.ndarray):
+    """Cut the ring-running runs out of the crack networks (module docstring,
+    "Grouping"): a connected run of at least :data:`SHAKE_MIN_SPRINGS` broken
+    springs whose local direction follows the ring becomes a crack of its own, and
+    the rest of its network falls into the connected pieces left. ``labels`` are
+    the networks, ``graph`` their adjacency (edges ``ea``-``eb``), ``ring`` the
+    ring-running springs. Returns (number of cracks, labels, adjacency within a
+    crack)."""
+    nb = len(labels)
+    along = ring[ea] & ring[eb]
+    g_ring = sp.coo_matrix((np.ones(int(along.sum())), (ea[along], eb[along])), shape=(nb, nb))
+    _, lab_r = csgraph.connected_components(g_ring, directed=False)
+    size = np.bincount(lab_r)
+    cut = ring & (size[lab_r] >= SHAKE_MIN_SPRINGS)
+    if not cut.any():
+        return int(labels.max()) + 1, labels, graph
+    rest = ~cut[ea] & ~cut[eb]
+    g_rest = sp.coo_matrix((np.ones(int(rest.sum())), (ea[rest], eb[rest])), shape=(nb, nb))
+    n_rest, lab_rest = csgraph.connected_components(g_rest, directed=False)
+    _, lab_cut = np.unique(lab_r[cut], return_inverse=True)
+    new = lab_rest.copy()
+    new[cut] = n_rest + lab_cut
+    _, new = np.unique(new, return_inverse=True)  # dense 0..n-1
+    keep = new[ea] == new[eb]
+    g = sp.coo_matrix((np.ones(int(keep.sum())), (ea[keep], eb[keep])), shape=(nb, nb)).tocsr()
+    return int(new.max()) + 1, new.astype(labels.dtype), g + g.T
+
+
 def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
                 positions: np.ndarray, opening: np.ndarray) -> list[Crack]:
     """Group, order and classify the broken springs (module docstring)."""
@@ -171,10 +211,14 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
     nb = len(idx)
     graph = sp.coo_matrix((np.ones(len(ea)), (ea, eb)), shape=(nb, nb)).tocsr()
     graph = graph + graph.T
-    ncomp, labels = csgraph.connected_components(graph, directed=False)
-    graph.sort_indices()
+    _, labels = csgraph.connected_components(graph, directed=False)
     sp_ = lat.springs
     mids = 0.5 * (positions[sp_[idx, 0]] + positions[sp_[idx, 1]]).astype(np.float64)
+    # local crack direction at every broken spring, all networks at once
+    c2_all = K.local_axis_cos2(mids, labels.astype(np.int64), (WINDOW * tr.spacing) ** 2, tr.radial[idx],
+                               1.0 - lat.cos2_theta[idx])
+    ncomp, labels, graph = _split_shakes(labels, graph, ea, eb, c2_all <= 1.0 - _COS2_30)
+    graph.sort_indices()
     # components in order of their oldest spring: stable ids, stable list order
     key_age = break_section[idx].astype(np.int64) * (lat.n_springs + 1) + idx
     order = np.lexsort((key_age, labels))
@@ -188,9 +232,6 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
     # breadth-first tree of every crack from its mouth, all at once
     bfs_all, pred_all, dist_all, offs = K.bfs_forest(graph.indptr.astype(np.int64),
                                                      graph.indices.astype(np.int64), mouths)
-    # local crack direction at every broken spring, all cracks at once
-    c2_all = K.local_axis_cos2(mids, gidx, (WINDOW * tr.spacing) ** 2, tr.radial[idx],
-                               1.0 - lat.cos2_theta[idx])
     cracks = []
     R = lat.outer_radius
     for gi, grp in enumerate(groups):
