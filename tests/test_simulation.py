@@ -518,3 +518,55 @@ def test_local_patch_kernels_match_twins_and_reduce_the_residual(small):
     f0 = K.nodal_forces(u0, lat.springs, solver.n, k, g)[patch]
     f1 = K.nodal_forces(u1, lat.springs, solver.n, k, g)[patch] - solver.reg * u1[patch]
     assert np.linalg.norm(f1) < 0.5 * np.linalg.norm(f0)
+
+
+def test_creep_factors_are_the_limit_of_many_implicit_steps():
+    """The exponential factors are what backward Euler converges to when a Section
+    is cut into many sub-steps: phi for the elongation the Section starts with,
+    psi for an elongation added at a constant rate."""
+    from woodgen.simulation import creep_factors
+
+    a = np.array([0.0, 1e-9, 0.05, 0.5, 2.0, 6.0])
+    psi, phi = creep_factors(a)
+    n = 20000
+    f = 1.0 / (1.0 + a / n)
+    e0, e1 = np.ones_like(a), np.zeros_like(a)
+    for _ in range(n):
+        e0 = f * e0
+        e1 = f * (e1 + 1.0 / n)
+    # backward Euler's own error is about a^2 / 2n relative (9e-4 at a = 6)
+    assert np.allclose(phi, e0, rtol=2e-3) and np.allclose(psi, e1, rtol=2e-3)
+    psi_i, phi_i = creep_factors(a, "implicit")
+    assert np.array_equal(psi_i, 1.0 / (1.0 + a)) and np.array_equal(phi_i, psi_i)
+    # it relaxes an increment less than backward Euler does, the start more
+    assert np.all(psi[2:] > psi_i[2:]) and np.all(phi[2:] < phi_i[2:])
+
+
+def test_creep_update_converges_at_second_order_in_the_section_length(monkeypatch):
+    """Without breaks (strength x 1000, tight tolerance) and without a seasonal
+    cycle, the elastic energy at 12 common times converges with the number of
+    Sections: the exponential update at second order (error 12 -> 24 Sections
+    falls 3.6x, measured 0.091 -> 0.025 of the peak energy against 96 Sections),
+    backward Euler at first order (0.26 -> 0.20), and both to the same limit."""
+    import dataclasses
+
+    import woodgen.simulation as sim
+
+    monkeypatch.setattr(sim, "MOISTURE_SUBSTEP_DAYS", 5 * 365.25 / 96 + 1e-6)  # same moisture steps
+    base = Spec(nodes=2000, years=5, seed=1, emc_amplitude=0.0)
+    lat = lattice_for(base)
+    lat = dataclasses.replace(lat, break_strain=lat.break_strain * 1e3)
+
+    def energies(scheme, n):
+        monkeypatch.setattr(sim, "CREEP_SCHEME", scheme)
+        res = sim.simulate(base.replace(sections=n), lattice=lat, tolerance=5e-6)
+        assert not res.states[-1].broken.any()
+        return np.array([res.states[i * n // 12].energy for i in range(1, 13)])
+
+    ref = energies("exponential", 96)
+    err = {(s, n): np.abs(energies(s, n) - ref).max() / ref.max()
+           for s in ("exponential", "implicit") for n in (12, 24, 96) if (s, n) != ("exponential", 96)}
+    assert err["exponential", 12] / err["exponential", 24] > 3.0
+    assert err["implicit", 12] / err["implicit", 24] < 2.0
+    assert err["exponential", 12] < 0.5 * err["implicit", 12]
+    assert err["implicit", 96] < 0.5 * err["implicit", 12]

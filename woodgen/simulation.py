@@ -114,11 +114,24 @@ Mechano-sorptive creep
 Real wood relaxes drying stress by mechano-sorptive creep: creep strain grows in
 proportion to stress and to the magnitude of moisture change below the FSP
 (Ranta-Maunus 1975; Hanhijarvi 1995; Svensson & Toratti 2002). Per Section, each
-intact spring's free length creeps towards its current length, implicitly: its
-effective stiffness over the Section is ``k / (1 + a)``, ``a = MECHANOSORPTIVE *
-|dMC|`` with ``dMC`` the change of its (below-FSP) moisture content over the
-Section, and after equilibrium ``c += a / (1 + a) (ext - g)``. A spring that has
-begun to soften (a crack's process zone) does not creep. The coefficient stands
+intact spring's free length creeps towards its current length: its elastic
+elongation ``e`` relaxes as ``de/dt = de_free/dt - (a / T) e`` over the Section of
+length T, ``a = MECHANOSORPTIVE * |dMC|`` with ``dMC`` the change of its
+(below-FSP) moisture content over the Section. Integrated exactly for a constant
+rate (:func:`creep_factors`, :data:`CREEP_SCHEME` 'exponential'), the Section's
+load increment acts on the stiffness ``psi k``, ``psi = (1 - exp(-a)) / a``, and the
+elastic elongation ``e0`` it starts with relaxes to ``exp(-a) e0``: the free
+elongation moves by ``(1 - exp(-a) / psi) e0`` and, after equilibrium, the creep
+is what leaves the stress ``psi k (ext - g)`` as elastic elongation. This is second
+order in the Section length (tested: without breaks the elastic energy's error
+falls 3.6x from 12 to 24 Sections). Backward Euler ('implicit', used before,
+``psi = phi = 1 / (1 + a)``) is first order: it relaxes the whole increment
+as if it had been there from the Section's start, so fewer, longer Sections
+relaxed more and cracked less (default hinoki at 10,000 nodes, seeds 1-5, mean
+crack length with 24 / 120 Sections: 1.03 / 1.27 m implicit, 1.17 / 1.30 m
+exponential). The rest of that dependence is the load's sampling: with 24
+Sections the seasonal peaks fall between Sections (without creep 1.78 / 1.98 m).
+A spring that has begun to soften (a crack's process zone) does not creep. The coefficient stands
 for ``m E`` of the mechano-sorptive compliance m (about 0.2-0.5 per MPa per unit
 MC perpendicular to the grain) times E_T (~0.4 GPa), i.e. 80-200; the default,
 20, is calibrated, not measured: with the wood's fracture energy (cohesive
@@ -458,12 +471,36 @@ def _nodal_max(r: np.ndarray) -> float:
     return float(np.sqrt((r2 * r2).sum(axis=1)).max())
 
 
-def _strength_elongation(L0, g, bs, a_ms, d_now):
+def _strength_elongation(L0, g, bs, relax, d_now):
     """Elastic elongation at which a spring reaches its strength (the break ratio's
-    denominator): the strain ``bs`` times its free length ``L0 + g``, scaled by
-    ``1 + a`` (creep: the stress is ``k / (1 + a)`` times the elongation) and by its
-    current tooth's peak ``d_now`` (softening)."""
-    return (L0 + g) * bs * (1.0 + a_ms) * d_now
+    denominator): the strain ``bs`` times its free length ``L0 + g``, divided by
+    ``relax`` (creep: the stress is ``relax * k`` times the elongation) and scaled by
+    its current tooth's peak ``d_now`` (softening)."""
+    return (L0 + g) * bs * d_now / relax
+
+
+#: Creep integrator over a Section: 'exponential' (default; exact for a spring
+#: whose length changes at a constant rate while its moisture does) or 'implicit'
+#: (backward Euler, first order: it relaxes the Section's whole load increment as
+#: if it had been there from the Section's start).
+CREEP_SCHEME = "exponential"
+
+
+def creep_factors(a: np.ndarray, scheme: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Mechano-sorptive relaxation over one Section of ``a = MECHANOSORPTIVE * |dMC|``
+    (module docstring, "Mechano-sorptive creep"): ``(psi, phi)``, the factors by which
+    the Section relaxes the elastic elongation it adds (``psi``) and the one it starts
+    with (``phi``). Exponential: ``de/dt = de_free/dt - (a / T) e`` over a Section of
+    length T with ``de_free/dt`` constant gives ``e(T) = phi e(0) + psi de_free``,
+    ``phi = exp(-a)``, ``psi = (1 - exp(-a)) / a`` (second order in the Section length);
+    implicit (backward Euler): ``phi = psi = 1 / (1 + a)``."""
+    a = np.asarray(a, dtype=np.float64)
+    if (scheme or CREEP_SCHEME) == "implicit":
+        f = 1.0 / (1.0 + a)
+        return f, f.copy()
+    small = a < 1e-8
+    psi = np.where(small, 1.0 - 0.5 * a, -np.expm1(-a) / np.where(small, 1.0, a))
+    return psi, np.exp(-a)
 
 
 def shrink_factor(lattice: Lattice, latewood_shrink: float = LATEWOOD_SHRINK) -> np.ndarray:
@@ -551,6 +588,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     broken = np.zeros(ms, dtype=bool)
     break_section = np.full(ms, -1, dtype=np.int32)
     creep = np.zeros(ms)
+    e_start = np.zeros(ms)  # elastic elongation at the start of a Section (creep)
     u = np.zeros((nn, 2))
     full = directional_shrinkage(lattice, sp_.shrinkage_radial, sp_.shrinkage_tangential, latewood_shrink)
     fsp = sp_.fsp
@@ -616,19 +654,23 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         else:
             m_node = None
             eps = 1.0 - (1.0 - final) ** (s / n_sec)
-        # Mechano-sorptive creep, implicit over this Section (module docstring):
-        # effective stiffness k / (1 + a), a = MECHANOSORPTIVE * |dMC|.
+        # Mechano-sorptive creep over this Section (module docstring): the load
+        # increment acts on the stiffness psi k, the elastic elongation e0 the
+        # Section starts with relaxes by phi (its share beyond psi moves the free
+        # length), a = MECHANOSORPTIVE * |dMC|.
         if moisture is not None and ms_coef > 0.0:
             a_ms = ms_coef * np.abs(mc - mc_prev)
             a_ms[stage > 0] = 0.0  # a softening (cracking) spring does not creep
         else:
             a_ms = np.zeros(ms)
-        k_eff = k / (1.0 + a_ms)
-        g = -eps * L0 + creep
+        psi, phi = creep_factors(a_ms)
+        k_eff = k * psi
+        g_free = -eps * L0 + creep  # free elongation without this Section's creep
+        g = g_free + np.where(broken, 0.0, (1.0 - phi / psi) * e_start)
         solver.set_stiffness(k_eff, rebuild=solver.stale())
         dg = g - g_prev
         # stress / strength = k_eff (ext - g) / (k bs (L0 + g))
-        den = _strength_elongation(L0, g, bs, a_ms, d_now)
+        den = _strength_elongation(L0, g, bs, psi, d_now)
         # Ramp the load from g_prev (lam = 0) to g (lam = 1); u_a is the equilibrium
         # at the current level lam, du the response to the whole increment dg, so
         # u(lam') = u_a + (lam' - lam) du while no spring breaks (linearity).
@@ -715,9 +757,9 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             if len(soft):
                 d_soft, kap = SW.tooth(env_mu[soft], n_teeth[soft], stage[soft])
                 k[soft] = k0[soft] * kap
-                k_eff[soft] = k[soft] / (1.0 + a_ms[soft])
+                k_eff[soft] = k[soft] * psi[soft]
                 d_now[soft] = d_soft
-                den[soft] = _strength_elongation(L0[soft], g[soft], bs[soft], a_ms[soft], d_soft)
+                den[soft] = _strength_elongation(L0[soft], g[soft], bs[soft], psi[soft], d_soft)
                 n_soft += len(soft)
             n_breaks += len(done)
             solver.changed(float((k_before - k[sel] / k0[sel]).sum()))
@@ -768,10 +810,13 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         record(s, t_years, g, residual, n_solves, n_breaks, seconds,
                None if m_node is None else m_node.copy(), k_eff, n_soft - soft_before)
         if moisture is not None:
-            # creep strain taken up this Section: c += a / (1 + a) (ext - g), which
-            # leaves exactly the stress k_eff (ext - g) as elastic strain.
-            creep += np.where(broken, 0.0, a_ms / (1.0 + a_ms) * (ext - g))
-            g_prev = g + np.where(broken, 0.0, a_ms / (1.0 + a_ms) * (ext - g))
+            # creep strain taken up this Section: what leaves exactly the stress
+            # k_eff (ext - g) = k psi (ext - g) as elastic elongation (implicit
+            # scheme: c += a / (1 + a) (ext - g))
+            c_add = np.where(broken, 0.0, (ext - g_free) - psi * (ext - g))
+            creep += c_add
+            g_prev = g_free + c_add
+            e_start = ext - g_prev
             mc_prev = mc
         states[-1].seconds = time.perf_counter() - t0
         if progress is not None:
