@@ -553,6 +553,7 @@ def test_creep_update_converges_at_second_order_in_the_section_length(monkeypatc
     import woodgen.simulation as sim
 
     monkeypatch.setattr(sim, "MOISTURE_SUBSTEP_DAYS", 5 * 365.25 / 96 + 1e-6)  # same moisture steps
+    monkeypatch.setattr(sim, "MECH_STEP_DAYS", None)  # one mechanical step a Section
     base = Spec(nodes=2000, years=5, seed=1, emc_amplitude=0.0)
     lat = lattice_for(base)
     lat = dataclasses.replace(lat, break_strain=lat.break_strain * 1e3)
@@ -570,3 +571,38 @@ def test_creep_update_converges_at_second_order_in_the_section_length(monkeypatc
     assert err["implicit", 12] / err["implicit", 24] < 2.0
     assert err["exponential", 12] < 0.5 * err["implicit", 12]
     assert err["implicit", 96] < 0.5 * err["implicit", 12]
+
+
+def test_mechanical_steps_split_long_sections():
+    from woodgen.simulation import MECH_STEP_DAYS, mechanical_steps
+
+    steps = mechanical_steps(5.0, 24, MECH_STEP_DAYS)
+    assert len(steps) == 24 and all(len(st) == 3 for st in steps)
+    t = np.array([ts[0] for st in steps for ts in st])
+    assert np.allclose(np.diff(t), 5.0 / 72) and t[-1] == 5.0
+    assert [st[-1][0] for st in steps] == [5.0 * s / 24 for s in range(1, 25)]
+    assert all(ts[2] == 2 for st in steps for ts in st)  # 25-day steps, 2 moisture sub-steps
+    assert [len(st) for st in mechanical_steps(5.0, 60, MECH_STEP_DAYS)] == [1] * 60
+    assert [len(st) for st in mechanical_steps(5.0, 12, None)] == [1] * 12
+    assert max(ts[0] - st[0][0] for st in mechanical_steps(5.0, 7, MECH_STEP_DAYS) for ts in st) < 1.0
+
+
+def test_section_count_samples_the_output_without_changing_the_physics():
+    """12 Sections over 5 years are solved in the same 60 monthly steps as 60
+    Sections: every fifth state of the 60-Section run is the 12-Section run's, to
+    the bit, and so are its cracks. (Before the mechanical steps, 12 Sections solved 12
+    states and cracked less.)"""
+    base = Spec(nodes=3000, years=5, seed=2)
+    coarse = woodgen.simulate(base.replace(sections=12))
+    fine = woodgen.simulate(base.replace(sections=60))
+    assert int(coarse.states[-1].broken.sum()) > 50
+    assert coarse.states[1].n_steps == 5 and fine.states[1].n_steps == 1
+    assert coarse.states[1].summary()["mechanical_steps"] == 5
+    for i in range(1, 13):
+        a, b = coarse.states[i], fine.states[5 * i]
+        assert a.time == b.time
+        assert np.array_equal(a.broken, b.broken) and np.array_equal(a.positions, b.positions)
+        # the same cracks (ids and list order follow the Section a spring broke in)
+        assert ({(c.kind, frozenset(c.springs.tolist())) for c in a.cracks}
+                == {(c.kind, frozenset(c.springs.tolist())) for c in b.cracks})
+    assert sum(s.n_breaks for s in coarse.states) == sum(s.n_breaks for s in fine.states)

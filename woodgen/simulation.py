@@ -2,9 +2,23 @@
 
 Pipeline of one run (:func:`simulate`)::
 
-    lattice -> for each Section: moisture (or thesis shrink) -> free strains
-            -> equilibrium solve -> break overstressed springs, re-solve, ...
-            -> mechano-sorptive creep -> cracks -> SectionState
+    lattice -> for each Section, for each of its mechanical steps:
+                   moisture (or thesis shrink) -> free strains
+                   -> equilibrium solve -> break overstressed springs, re-solve, ...
+                   -> mechano-sorptive creep
+            -> cracks -> SectionState
+
+Time steps
+----------
+Sections are the output: one recorded state each. With the moisture schedule a
+Section longer than :data:`MECH_STEP_DAYS` (a month) is solved and cracked at
+several equal mechanical steps (:func:`mechanical_steps`: three for the default
+24 Sections over 5 years), so the seasonal cycle's peaks are not stepped over and
+the number of Sections changes the physics little: 12 Sections over 5 years are
+the same 60 monthly steps as 60 Sections, state for state (tested), and the
+default hinoki at 10,000 nodes (seeds 1-5) gives a mean 1.24 m of cracks with 24
+Sections and 1.30 m with 120 (15-day steps); with one step a Section and backward
+Euler creep it was 1.03 and 1.27 m. The thesis schedule takes one step a Section.
 
 Mechanics
 ---------
@@ -113,24 +127,24 @@ Mechano-sorptive creep
 ----------------------
 Real wood relaxes drying stress by mechano-sorptive creep: creep strain grows in
 proportion to stress and to the magnitude of moisture change below the FSP
-(Ranta-Maunus 1975; Hanhijarvi 1995; Svensson & Toratti 2002). Per Section, each
+(Ranta-Maunus 1975; Hanhijarvi 1995; Svensson & Toratti 2002). Per mechanical step, each
 intact spring's free length creeps towards its current length: its elastic
-elongation ``e`` relaxes as ``de/dt = de_free/dt - (a / T) e`` over the Section of
+elongation ``e`` relaxes as ``de/dt = de_free/dt - (a / T) e`` over the step of
 length T, ``a = MECHANOSORPTIVE * |dMC|`` with ``dMC`` the change of its
-(below-FSP) moisture content over the Section. Integrated exactly for a constant
-rate (:func:`creep_factors`, :data:`CREEP_SCHEME` 'exponential'), the Section's
+(below-FSP) moisture content over the step. Integrated exactly for a constant
+rate (:func:`creep_factors`, :data:`CREEP_SCHEME` 'exponential'), the step's
 load increment acts on the stiffness ``psi k``, ``psi = (1 - exp(-a)) / a``, and the
-elastic elongation ``e0`` it starts with relaxes to ``exp(-a) e0``: the free
+elastic elongation ``e0`` the step starts with relaxes to ``exp(-a) e0``: the free
 elongation moves by ``(1 - exp(-a) / psi) e0`` and, after equilibrium, the creep
 is what leaves the stress ``psi k (ext - g)`` as elastic elongation. This is second
-order in the Section length (tested: without breaks the elastic energy's error
-falls 3.6x from 12 to 24 Sections). Backward Euler ('implicit', used before,
+order in the step length (tested: without breaks, one step a Section, the elastic
+energy's error falls 3.6x from 12 to 24 Sections). Backward Euler ('implicit', used before,
 ``psi = phi = 1 / (1 + a)``) is first order: it relaxes the whole increment
-as if it had been there from the Section's start, so fewer, longer Sections
-relaxed more and cracked less (default hinoki at 10,000 nodes, seeds 1-5, mean
-crack length with 24 / 120 Sections: 1.03 / 1.27 m implicit, 1.17 / 1.30 m
-exponential). The rest of that dependence is the load's sampling: with 24
-Sections the seasonal peaks fall between Sections (without creep 1.78 / 1.98 m).
+as if it had been there from the step's start, so fewer, longer steps relaxed
+more and cracked less (default hinoki at 10,000 nodes, seeds 1-5, one step a
+Section, mean crack length with 24 / 120 Sections: 1.03 / 1.27 m implicit,
+1.17 / 1.30 m exponential). Most of the rest was the load's sampling (without
+creep 1.78 / 1.98 m), which the monthly mechanical steps remove.
 A spring that has begun to soften (a crack's process zone) does not creep. The coefficient stands
 for ``m E`` of the mechano-sorptive compliance m (about 0.2-0.5 per MPa per unit
 MC perpendicular to the grain) times E_T (~0.4 GPa), i.e. 80-200; the default,
@@ -178,10 +192,16 @@ LATEWOOD_SHRINK = 0.9
 #: Mechano-sorptive relaxation coefficient, per unit moisture-content change
 #: (calibrated: module docstring, "Mechano-sorptive creep").
 MECHANOSORPTIVE = 20.0
-#: Longest moisture sub-step, days (backward Euler): a Section is split into
-#: ceil(Section length / this) sub-steps, 4 for the default 5 years in 24 Sections,
-#: 2 for 60 Sections, 1 for 120.
+#: Longest moisture sub-step, days (backward Euler): a mechanical step is split
+#: into ceil(step length / this) sub-steps, 2 for the default 5 years in 24 Sections
+#: (three 25-day steps a Section), 2 for 60 Sections, 1 for 120.
 MOISTURE_SUBSTEP_DAYS = 20.0
+#: Longest mechanical step, days (moisture schedule): a Section longer than this is
+#: solved and cracked at ceil(Section length / this) equal steps and recorded at its
+#: end (mechanical_steps), so the seasonal cycle is resolved (12 steps a year) and
+#: the number of Sections samples the output without changing the physics much.
+#: 60 Sections over 5 years are one step each; the default 24, three.
+MECH_STEP_DAYS = 365.25 / 12
 #: Above this node count, per-Section arrays are stored as float32.
 FLOAT32_ABOVE = 300_000
 #: Local update after each break event: block Gauss-Seidel sweeps (each a forward
@@ -479,20 +499,20 @@ def _strength_elongation(L0, g, bs, relax, d_now):
     return (L0 + g) * bs * d_now / relax
 
 
-#: Creep integrator over a Section: 'exponential' (default; exact for a spring
+#: Creep integrator over a mechanical step: 'exponential' (default; exact for a spring
 #: whose length changes at a constant rate while its moisture does) or 'implicit'
-#: (backward Euler, first order: it relaxes the Section's whole load increment as
-#: if it had been there from the Section's start).
+#: (backward Euler, first order: it relaxes the step's whole load increment as
+#: if it had been there from the step's start).
 CREEP_SCHEME = "exponential"
 
 
 def creep_factors(a: np.ndarray, scheme: str | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Mechano-sorptive relaxation over one Section of ``a = MECHANOSORPTIVE * |dMC|``
+    """Mechano-sorptive relaxation over one mechanical step of ``a = MECHANOSORPTIVE * |dMC|``
     (module docstring, "Mechano-sorptive creep"): ``(psi, phi)``, the factors by which
-    the Section relaxes the elastic elongation it adds (``psi``) and the one it starts
-    with (``phi``). Exponential: ``de/dt = de_free/dt - (a / T) e`` over a Section of
+    the step relaxes the elastic elongation it adds (``psi``) and the one it starts
+    with (``phi``). Exponential: ``de/dt = de_free/dt - (a / T) e`` over a step of
     length T with ``de_free/dt`` constant gives ``e(T) = phi e(0) + psi de_free``,
-    ``phi = exp(-a)``, ``psi = (1 - exp(-a)) / a`` (second order in the Section length);
+    ``phi = exp(-a)``, ``psi = (1 - exp(-a)) / a`` (second order in the step length);
     implicit (backward Euler): ``phi = psi = 1 / (1 + a)``."""
     a = np.asarray(a, dtype=np.float64)
     if (scheme or CREEP_SCHEME) == "implicit":
@@ -501,6 +521,23 @@ def creep_factors(a: np.ndarray, scheme: str | None = None) -> tuple[np.ndarray,
     small = a < 1e-8
     psi = np.where(small, 1.0 - 0.5 * a, -np.expm1(-a) / np.where(small, 1.0, a))
     return psi, np.exp(-a)
+
+
+def mechanical_steps(years: float, sections: int, max_days: float | None = MECH_STEP_DAYS
+                     ) -> list[list[tuple[float, float, int]]]:
+    """Per Section, its mechanical steps ``(t_years, fraction of the run, moisture
+    sub-steps)``: ``ceil(Section length / max_days)`` equal steps (one if
+    ``max_days`` is None), the last one at the Section's end; each moisture step is
+    split into ``ceil(step length / MOISTURE_SUBSTEP_DAYS)`` backward-Euler
+    sub-steps."""
+    sec_days = years / sections * 365.25
+    n_mech = 1 if max_days is None else max(1, int(np.ceil(sec_days / max_days - 1e-9)))
+    n_moist = max(1, int(np.ceil(sec_days / n_mech / MOISTURE_SUBSTEP_DAYS - 1e-9)))
+    # step k of n: t = years * k / n, so runs whose steps coincide (12 Sections of
+    # five steps, 60 of one) compute the same times to the bit
+    n = sections * n_mech
+    return [[(years * k / n, k / n, n_moist) for k in range((s - 1) * n_mech + 1, s * n_mech + 1)]
+            for s in range(1, sections + 1)]
 
 
 def shrink_factor(lattice: Lattice, latewood_shrink: float = LATEWOOD_SHRINK) -> np.ndarray:
@@ -588,7 +625,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     broken = np.zeros(ms, dtype=bool)
     break_section = np.full(ms, -1, dtype=np.int32)
     creep = np.zeros(ms)
-    e_start = np.zeros(ms)  # elastic elongation at the start of a Section (creep)
+    e_start = np.zeros(ms)  # elastic elongation at the start of a step (creep)
     u = np.zeros((nn, 2))
     full = directional_shrinkage(lattice, sp_.shrinkage_radial, sp_.shrinkage_tangential, latewood_shrink)
     fsp = sp_.fsp
@@ -606,7 +643,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     tracker = CrackTracker(lattice)
     states = []
 
-    def record(index, t_years, g, residual, n_solves, n_breaks, seconds, m_node, k_eff, tooth_steps=0):
+    def record(index, t_years, g, residual, n_solves, n_breaks, seconds, m_node, k_eff, tooth_steps=0, steps=0):
         ext = K.spring_extension(u, lattice.springs, solver.n)
         el = ext - g
         opening = np.where(broken, np.maximum(el, 0.0), 0.0)
@@ -625,7 +662,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         st = SectionState(index=index, time=t_years, positions=pos.astype(fdt), broken=broken.copy(),
                           opening=opening.astype(fdt), moisture=m_store, mc_mean=mean, mc_surface=ms_,
                           mc_core=mc_, energy=energy, residual=residual, n_solves=n_solves,
-                          n_breaks=n_breaks, seconds=seconds, n_tooth_steps=tooth_steps,
+                          n_breaks=n_breaks, seconds=seconds, n_tooth_steps=tooth_steps, n_steps=steps,
                           n_softening=int(np.count_nonzero((stage > 0) & ~broken)), cracks=cracks)
         states.append(st)
 
@@ -643,181 +680,184 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     lam_n = np.zeros(nn)  # the load level each node of u_a is at (K.advance_nodes)
     stamp = 0
     n_local = 0
-    substeps = max(1, int(np.ceil(spec.years / n_sec * 365.25 / MOISTURE_SUBSTEP_DAYS - 1e-9)))
+    steps = mechanical_steps(spec.years, n_sec, MECH_STEP_DAYS if moisture is not None else None)
     for s in range(1, n_sec + 1):
         t0 = time.perf_counter()
-        t_years = spec.years * s / n_sec
-        if moisture is not None:
-            m_node = moisture.advance(t_years, substeps)
-            mc = np.minimum(0.5 * (m_node[i0] + m_node[i1]), fsp)
-            eps = full * (fsp - mc) / fsp
-        else:
-            m_node = None
-            eps = 1.0 - (1.0 - final) ** (s / n_sec)
-        # Mechano-sorptive creep over this Section (module docstring): the load
-        # increment acts on the stiffness psi k, the elastic elongation e0 the
-        # Section starts with relaxes by phi (its share beyond psi moves the free
-        # length), a = MECHANOSORPTIVE * |dMC|.
-        if moisture is not None and ms_coef > 0.0:
-            a_ms = ms_coef * np.abs(mc - mc_prev)
-            a_ms[stage > 0] = 0.0  # a softening (cracking) spring does not creep
-        else:
-            a_ms = np.zeros(ms)
-        psi, phi = creep_factors(a_ms)
-        k_eff = k * psi
-        g_free = -eps * L0 + creep  # free elongation without this Section's creep
-        g = g_free + np.where(broken, 0.0, (1.0 - phi / psi) * e_start)
-        solver.set_stiffness(k_eff, rebuild=solver.stale())
-        dg = g - g_prev
-        # stress / strength = k_eff (ext - g) / (k bs (L0 + g))
-        den = _strength_elongation(L0, g, bs, psi, d_now)
-        # Ramp the load from g_prev (lam = 0) to g (lam = 1); u_a is the equilibrium
-        # at the current level lam, du the response to the whole increment dg, so
-        # u(lam') = u_a + (lam' - lam) du while no spring breaks (linearity).
-        lam = 0.0
-        # Most Sections break nothing: solve the end state first; the ratios are
-        # linear in lam and below 1 at lam = 0 (the previous equilibrium, its stress
-        # only relaxed by creep), so if they are below 1 at lam = 1 nothing breaks.
-        u1, _ = solver.solve(k_eff, g, u + du)
-        n_solves, n_breaks, soft_before = 1, 0, n_soft
-        r1 = np.where(broken, -np.inf, (K.spring_extension(u1, lattice.springs, solver.n) - g) / den)
-        if float(r1.max()) < 1.0:
-            du = u1 - u
-            u = u1
-            rounds = 0
-        else:
-            u_a, _ = solver.solve(k_eff, g_prev, u)
-            du = u1 - u_a
-            lam_n[:] = 0.0
+        n_solves, n_breaks, soft_before = 0, 0, n_soft
+        # the Section's mechanical steps (mechanical_steps): the state is solved and
+        # cracked at each, recorded at the Section's end
+        for t_years, frac, substeps in steps[s - 1]:
+            if moisture is not None:
+                m_node = moisture.advance(t_years, substeps)
+                mc = np.minimum(0.5 * (m_node[i0] + m_node[i1]), fsp)
+                eps = full * (fsp - mc) / fsp
+            else:
+                m_node = None
+                eps = 1.0 - (1.0 - final) ** frac
+            # Mechano-sorptive creep over this step (module docstring): the load
+            # increment acts on the stiffness psi k, the elastic elongation e0 the
+            # Section starts with relaxes by phi (its share beyond psi moves the free
+            # length), a = MECHANOSORPTIVE * |dMC|.
+            if moisture is not None and ms_coef > 0.0:
+                a_ms = ms_coef * np.abs(mc - mc_prev)
+                a_ms[stage > 0] = 0.0  # a softening (cracking) spring does not creep
+            else:
+                a_ms = np.zeros(ms)
+            psi, phi = creep_factors(a_ms)
+            k_eff = k * psi
+            g_free = -eps * L0 + creep  # free elongation without this step's creep
+            g = g_free + np.where(broken, 0.0, (1.0 - phi / psi) * e_start)
+            solver.set_stiffness(k_eff, rebuild=solver.stale())
+            dg = g - g_prev
+            # stress / strength = k_eff (ext - g) / (k bs (L0 + g))
+            den = _strength_elongation(L0, g, bs, psi, d_now)
+            # Ramp the load from g_prev (lam = 0) to g (lam = 1); u_a is the equilibrium
+            # at the current level lam, du the response to the whole increment dg, so
+            # u(lam') = u_a + (lam' - lam) du while no spring breaks (linearity).
+            lam = 0.0
+            # Most Sections break nothing: solve the end state first; the ratios are
+            # linear in lam and below 1 at lam = 0 (the previous equilibrium, its stress
+            # only relaxed by creep), so if they are below 1 at lam = 1 nothing breaks.
+            u1, _ = solver.solve(k_eff, g, u + du)
             n_solves += 1
-            rounds = MAX_ROUNDS + 3 * int((n_teeth - stage)[~broken].sum()) + 2
-            # only springs that can reach their limit on this ramp are searched
-            n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den, broken,
-                                       CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
-            n_r = n_cand
-        exact = False
-        quick = False  # u_a is a quick correction (solver.correct) at the end load
-        dirty = False
-        for _round in range(rounds):
-            # ratios at the current level; over the limit there: break at fixed
-            # load (batch rule); else the load step to the next break event
-            rmax, smin, sel, n_r = K.next_event(cand, cf, tree, rbuf, n_r, lam, batch_q)
-            if rmax < 1.0:
-                if lam + smin >= 1.0:
-                    if not exact and QUICK_CORRECTION and not quick:
-                        # at the end load after local updates (the end of the ramp,
-                        # or an avalanche at that load): first one cheap global
-                        # correction, which finds most of what the patches missed
-                        # (the next wave of an avalanche), and only when it finds
-                        # nothing over its limit an exact verification solve
-                        u_a = solver.correct(k_eff, g, K.at_level(u_a, lam_n, du, 1.0))
-                        lam = 1.0
-                        lam_n[:] = 1.0
-                        quick = True
-                        n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                                   broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
-                        n_r = n_cand
-                        continue
-                    if not exact:
-                        # the event states were inexact updates: verify with exact
-                        # solves and carry on if anything is still over its limit
-                        # (one solve, at the end load: whatever is still over
-                        # its limit there breaks at that fixed load, batch rule)
-                        stale = solver.stale()
-                        if dirty or stale:
-                            solver.set_stiffness(k_eff, rebuild=stale)
-                            dirty = False
-                        u_a, _ = solver.solve(k_eff, g, K.at_level(u_a, lam_n, du, 1.0))
-                        lam = 1.0
-                        lam_n[:] = 1.0
-                        n_solves += 1
-                        exact = True
-                        n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                                   broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
-                        n_r = n_cand
-                        continue
-                    u = K.at_level(u_a, lam_n, du, 1.0)
-                    break
-                # advance to the next break event: the spring(s) reaching their
-                # limit first break there (ties within 1e-9 of the load level).
-                # u_a is advanced lazily: only the nodes a local update reads are
-                # brought to the new level (K.advance_nodes), so an event costs
-                # nothing proportional to the lattice
-                lam += smin
-            # each spring steps to its next softening tooth, or breaks after its last
-            k_before = k[sel] / k0[sel]
-            stage[sel] += 1
-            last = stage[sel] >= n_teeth[sel]
-            done, soft = sel[last], sel[~last]
-            broken[done] = True
-            break_section[done] = s
-            K.drop_candidates(done, slot, cf, tree)  # out of the event search
-            k[done] = 0.0
-            k_eff[done] = 0.0
-            if len(soft):
-                d_soft, kap = SW.tooth(env_mu[soft], n_teeth[soft], stage[soft])
-                k[soft] = k0[soft] * kap
-                k_eff[soft] = k[soft] * psi[soft]
-                d_now[soft] = d_soft
-                den[soft] = _strength_elongation(L0[soft], g[soft], bs[soft], psi[soft], d_soft)
-                n_soft += len(soft)
-            n_breaks += len(done)
-            solver.changed(float((k_before - k[sel] / k0[sel]).sum()))
-            dirty = True
-            # Inexact update after a break: block Gauss-Seidel sweeps over the
-            # nodes within PATCH_DEPTH hops of the broken springs capture the local
-            # redistribution; the exact solves above verify the end state.
-            stamp += 1
-            seeds = np.unique(lattice.springs[sel].ravel()).astype(np.int64)
-            patch = K.patch_nodes(seeds, nptr, nnbr, PATCH_DEPTH, mark, stamp)
-            u_a = np.ascontiguousarray(u_a)
-            du = np.ascontiguousarray(du)
-            K.advance_nodes(patch, nptr, nnbr, u_a, lam_n, du, lam)
-            # the state and the increment's response (the ramp's direction, and at
-            # the end load the next Section's predictor) together
-            K.relax_patch_pair(u_a, du, patch, nptr, nspr, lattice.springs, solver.n, k_eff,
-                               g_prev, dg, lam, dg, dg, 0.0, solver.reg, PATCH_SWEEPS)
-            n_cand, n_r = K.refresh_candidates(n_cand, n_r, patch, nptr, nspr, u_a, du, lattice.springs,
-                                               solver.n, g_prev, dg, lam, den, broken, CANDIDATE_MARGIN,
-                                               slot, cand, cf, tree, rbuf)
-            n_local += 1
+            r1 = np.where(broken, -np.inf, (K.spring_extension(u1, lattice.springs, solver.n) - g) / den)
+            if float(r1.max()) < 1.0:
+                du = u1 - u
+                u = u1
+                rounds = 0
+            else:
+                u_a, _ = solver.solve(k_eff, g_prev, u)
+                du = u1 - u_a
+                lam_n[:] = 0.0
+                n_solves += 1
+                rounds = MAX_ROUNDS + 3 * int((n_teeth - stage)[~broken].sum()) + 2
+                # only springs that can reach their limit on this ramp are searched
+                n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den, broken,
+                                           CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
+                n_r = n_cand
             exact = False
-            quick = False
-        else:
-            if rounds:
-                raise RuntimeError(f"Section {s}: breaking did not settle in {rounds} rounds")
-        if dirty:
-            solver.set_stiffness(k_eff, rebuild=False)
+            quick = False  # u_a is a quick correction (solver.correct) at the end load
             dirty = False
-        residual = solver.residual(u, k_eff, g)
-        for attempt in range(4):
-            if residual <= 0.5 * tolerance or (attempt and residual <= tolerance):
-                break
-            # the CG stops on its recursive residual; re-solve from here (with a
-            # fresh AMG hierarchy after the first retry) until the true one is met
-            if attempt >= 1:
-                solver.set_stiffness(k_eff, rebuild=True)
-            u, residual = solver.solve(k_eff, g, u)
-            n_solves += 1
-        if residual > tolerance:
-            u, residual = solver.solve_direct(k_eff, g)
-            n_solves += 1
-        if residual > tolerance:
-            raise RuntimeError(f"Section {s}: residual {residual:.3g} above tolerance {tolerance:g}")
-        ext = K.spring_extension(u, lattice.springs, solver.n)
-        g_prev = g
+            for _round in range(rounds):
+                # ratios at the current level; over the limit there: break at fixed
+                # load (batch rule); else the load step to the next break event
+                rmax, smin, sel, n_r = K.next_event(cand, cf, tree, rbuf, n_r, lam, batch_q)
+                if rmax < 1.0:
+                    if lam + smin >= 1.0:
+                        if not exact and QUICK_CORRECTION and not quick:
+                            # at the end load after local updates (the end of the ramp,
+                            # or an avalanche at that load): first one cheap global
+                            # correction, which finds most of what the patches missed
+                            # (the next wave of an avalanche), and only when it finds
+                            # nothing over its limit an exact verification solve
+                            u_a = solver.correct(k_eff, g, K.at_level(u_a, lam_n, du, 1.0))
+                            lam = 1.0
+                            lam_n[:] = 1.0
+                            quick = True
+                            n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
+                                                       broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
+                            n_r = n_cand
+                            continue
+                        if not exact:
+                            # the event states were inexact updates: verify with exact
+                            # solves and carry on if anything is still over its limit
+                            # (one solve, at the end load: whatever is still over
+                            # its limit there breaks at that fixed load, batch rule)
+                            stale = solver.stale()
+                            if dirty or stale:
+                                solver.set_stiffness(k_eff, rebuild=stale)
+                                dirty = False
+                            u_a, _ = solver.solve(k_eff, g, K.at_level(u_a, lam_n, du, 1.0))
+                            lam = 1.0
+                            lam_n[:] = 1.0
+                            n_solves += 1
+                            exact = True
+                            n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
+                                                       broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
+                            n_r = n_cand
+                            continue
+                        u = K.at_level(u_a, lam_n, du, 1.0)
+                        break
+                    # advance to the next break event: the spring(s) reaching their
+                    # limit first break there (ties within 1e-9 of the load level).
+                    # u_a is advanced lazily: only the nodes a local update reads are
+                    # brought to the new level (K.advance_nodes), so an event costs
+                    # nothing proportional to the lattice
+                    lam += smin
+                # each spring steps to its next softening tooth, or breaks after its last
+                k_before = k[sel] / k0[sel]
+                stage[sel] += 1
+                last = stage[sel] >= n_teeth[sel]
+                done, soft = sel[last], sel[~last]
+                broken[done] = True
+                break_section[done] = s
+                K.drop_candidates(done, slot, cf, tree)  # out of the event search
+                k[done] = 0.0
+                k_eff[done] = 0.0
+                if len(soft):
+                    d_soft, kap = SW.tooth(env_mu[soft], n_teeth[soft], stage[soft])
+                    k[soft] = k0[soft] * kap
+                    k_eff[soft] = k[soft] * psi[soft]
+                    d_now[soft] = d_soft
+                    den[soft] = _strength_elongation(L0[soft], g[soft], bs[soft], psi[soft], d_soft)
+                    n_soft += len(soft)
+                n_breaks += len(done)
+                solver.changed(float((k_before - k[sel] / k0[sel]).sum()))
+                dirty = True
+                # Inexact update after a break: block Gauss-Seidel sweeps over the
+                # nodes within PATCH_DEPTH hops of the broken springs capture the local
+                # redistribution; the exact solves above verify the end state.
+                stamp += 1
+                seeds = np.unique(lattice.springs[sel].ravel()).astype(np.int64)
+                patch = K.patch_nodes(seeds, nptr, nnbr, PATCH_DEPTH, mark, stamp)
+                u_a = np.ascontiguousarray(u_a)
+                du = np.ascontiguousarray(du)
+                K.advance_nodes(patch, nptr, nnbr, u_a, lam_n, du, lam)
+                # the state and the increment's response (the ramp's direction, and at
+                # the end load the next Section's predictor) together
+                K.relax_patch_pair(u_a, du, patch, nptr, nspr, lattice.springs, solver.n, k_eff,
+                                   g_prev, dg, lam, dg, dg, 0.0, solver.reg, PATCH_SWEEPS)
+                n_cand, n_r = K.refresh_candidates(n_cand, n_r, patch, nptr, nspr, u_a, du, lattice.springs,
+                                                   solver.n, g_prev, dg, lam, den, broken, CANDIDATE_MARGIN,
+                                                   slot, cand, cf, tree, rbuf)
+                n_local += 1
+                exact = False
+                quick = False
+            else:
+                if rounds:
+                    raise RuntimeError(f"Section {s}: breaking did not settle in {rounds} rounds")
+            if dirty:
+                solver.set_stiffness(k_eff, rebuild=False)
+                dirty = False
+            residual = solver.residual(u, k_eff, g)
+            for attempt in range(4):
+                if residual <= 0.5 * tolerance or (attempt and residual <= tolerance):
+                    break
+                # the CG stops on its recursive residual; re-solve from here (with a
+                # fresh AMG hierarchy after the first retry) until the true one is met
+                if attempt >= 1:
+                    solver.set_stiffness(k_eff, rebuild=True)
+                u, residual = solver.solve(k_eff, g, u)
+                n_solves += 1
+            if residual > tolerance:
+                u, residual = solver.solve_direct(k_eff, g)
+                n_solves += 1
+            if residual > tolerance:
+                raise RuntimeError(f"Section {s}: residual {residual:.3g} above tolerance {tolerance:g}")
+            ext = K.spring_extension(u, lattice.springs, solver.n)
+            g_prev = g
+            if moisture is not None:
+                # creep strain taken up this step: what leaves exactly the stress
+                # k_eff (ext - g) = k psi (ext - g) as elastic elongation (implicit
+                # scheme: c += a / (1 + a) (ext - g))
+                c_add = np.where(broken, 0.0, (ext - g_free) - psi * (ext - g))
+                creep += c_add
+                g_prev = g_free + c_add
+                e_start = ext - g_prev
+                mc_prev = mc
         seconds = time.perf_counter() - t0
         record(s, t_years, g, residual, n_solves, n_breaks, seconds,
-               None if m_node is None else m_node.copy(), k_eff, n_soft - soft_before)
-        if moisture is not None:
-            # creep strain taken up this Section: what leaves exactly the stress
-            # k_eff (ext - g) = k psi (ext - g) as elastic elongation (implicit
-            # scheme: c += a / (1 + a) (ext - g))
-            c_add = np.where(broken, 0.0, (ext - g_free) - psi * (ext - g))
-            creep += c_add
-            g_prev = g_free + c_add
-            e_start = ext - g_prev
-            mc_prev = mc
+               None if m_node is None else m_node.copy(), k_eff, n_soft - soft_before, len(steps[s - 1]))
         states[-1].seconds = time.perf_counter() - t0
         if progress is not None:
             progress(s, n_sec)

@@ -91,6 +91,9 @@ class SectionState:
     n_softening : int
         Springs softening at the end of this Section: past their strength, not
         yet broken (the cracks' process zones).
+    n_steps : int
+        Mechanical steps this Section was solved in
+        (:func:`woodgen.simulation.mechanical_steps`).
     cracks : list[Crack]
         Cracks open at this Section.
     """
@@ -111,6 +114,7 @@ class SectionState:
     seconds: float = 0.0
     n_tooth_steps: int = 0
     n_softening: int = 0
+    n_steps: int = 0
     cracks: list = field(default_factory=list)
 
     def summary(self) -> dict:
@@ -127,7 +131,8 @@ class SectionState:
             "mean_moisture_pct": round(self.mc_mean * 100, 3),
             "energy_j_per_m": self.energy, "residual": self.residual,
             "solves": self.n_solves, "breaks": self.n_breaks, "tooth_steps": self.n_tooth_steps,
-            "softening_springs": self.n_softening, "seconds": round(self.seconds, 4),
+            "softening_springs": self.n_softening, "mechanical_steps": self.n_steps,
+            "seconds": round(self.seconds, 4),
         }
 
 
