@@ -70,13 +70,19 @@ def test_short_cut_at_bark_is_surface_check(lat, tracker):
     assert c.depth < 0.2 * R
 
 
-def test_arc_along_a_ring_is_ring_shake(lat, tracker):
-    R = lat.outer_radius
-    r = lat.ring_radii[np.searchsorted(lat.ring_radii, 0.5 * R)]
-    broken = np.zeros(lat.n_springs, bool)
-    angles = np.linspace(0.0, 1.0, 12)
+def _ring_arc(lat, phi1, n):
+    """Springs cut by an arc along the ring nearest half the radius, from angle 0 to
+    phi1 in n chords; and that ring's radius."""
+    r = lat.ring_radii[np.searchsorted(lat.ring_radii, 0.5 * lat.outer_radius)]
+    arc = np.zeros(lat.n_springs, bool)
+    angles = np.linspace(0.0, phi1, n)
     for a0, a1 in zip(angles[:-1], angles[1:]):
-        broken |= _cut(lat, _polar(lat, r, a0), _polar(lat, r, a1 + 1e-3))
+        arc |= _cut(lat, _polar(lat, r, a0), _polar(lat, r, a1 + 1e-3))
+    return arc, r
+
+
+def test_arc_along_a_ring_is_ring_shake(lat, tracker):
+    broken, _ = _ring_arc(lat, 1.0, 12)
     cracks = _run(tracker, lat, broken)
     main = max(cracks, key=lambda c: len(c.springs))
     assert main.kind == "ring_shake"
@@ -89,11 +95,7 @@ def test_ring_shake_joined_to_a_radial_check_is_two_cracks(lat, tracker):
     connected network; the arc is cut out as a ring shake of its own and the
     check stays a radial check (before: one crack, one kind for both)."""
     R = lat.outer_radius
-    r = lat.ring_radii[np.searchsorted(lat.ring_radii, 0.5 * R)]
-    arc = np.zeros(lat.n_springs, bool)
-    angles = np.linspace(0.0, 1.2, 14)
-    for a0, a1 in zip(angles[:-1], angles[1:]):
-        arc |= _cut(lat, _polar(lat, r, a0), _polar(lat, r, a1 + 1e-3))
+    arc, r = _ring_arc(lat, 1.2, 14)
     check = _cut(lat, _polar(lat, r, 0.6), _polar(lat, 1.2 * R, 0.6))
     cracks = _run(tracker, lat, arc | check)
     shakes = [c for c in cracks if c.kind == "ring_shake"]
