@@ -15,7 +15,9 @@ checks run into ring shakes and join them in one connected network, which a
 single kind would misname (a 5.6 m network on a 2,000-node lattice, 23 % of it
 radial, was all called a radial check). So every connected run of at least
 :data:`SHAKE_MIN_SPRINGS` broken springs whose local direction (below) follows the
-ring is cut out as a crack of its own; the rest of its network falls into the
+ring, and that spans at least :data:`SHAKE_MIN_EXTENT` of the radius (a physical
+size, so a finer lattice does not cut out more and shorter shakes), is cut out as a
+crack of its own; the rest of its network falls into the
 connected pieces left, each a crack.
 
 Identity
@@ -73,6 +75,9 @@ SHAKE_FRACTION = 0.5
 #: A run of at least this many broken springs along a ring (local direction
 #: within 30 degrees of the ring) is a crack of its own, cut out of its network.
 SHAKE_MIN_SPRINGS = 6
+#: ...and spans at least this fraction of the outer radius (the diagonal of its
+#: midpoints' bounding box; 15 mm in a 0.3 m log).
+SHAKE_MIN_EXTENT = 0.1
 #: Radius (in lattice spacings) of the window of crack midpoints whose principal
 #: axis gives the crack's local direction.
 WINDOW = 3.0
@@ -161,10 +166,11 @@ def _mouths(tr: CrackTracker, idx: np.ndarray, gidx: np.ndarray, ngroups: int,
 
 
 def _split_shakes(labels: np.ndarray, graph, ea: np.ndarray, eb: np.ndarray,
-                  ring: np.ndarray):
+                  ring: np.ndarray, mids: np.ndarray, min_extent: float):
     """Cut the ring-running runs out of the crack networks (module docstring,
     "Grouping"): a connected run of at least :data:`SHAKE_MIN_SPRINGS` broken
-    springs whose local direction follows the ring becomes a crack of its own, and
+    springs whose local direction follows the ring, and whose midpoints ``mids``
+    span at least ``min_extent`` (m), becomes a crack of its own, and
     the rest of its network falls into the connected pieces left. ``labels`` are
     the networks, ``graph`` their adjacency (edges ``ea``-``eb``), ``ring`` the
     ring-running springs. Returns (number of cracks, labels, adjacency within a
@@ -174,7 +180,13 @@ def _split_shakes(labels: np.ndarray, graph, ea: np.ndarray, eb: np.ndarray,
     g_ring = sp.coo_matrix((np.ones(int(along.sum())), (ea[along], eb[along])), shape=(nb, nb))
     _, lab_r = csgraph.connected_components(g_ring, directed=False)
     size = np.bincount(lab_r)
-    cut = ring & (size[lab_r] >= SHAKE_MIN_SPRINGS)
+    n_r = len(size)
+    lo = np.full((n_r, 2), np.inf)
+    hi = np.full((n_r, 2), -np.inf)
+    np.minimum.at(lo, lab_r, mids)
+    np.maximum.at(hi, lab_r, mids)
+    span = np.hypot(*(hi - lo).T)
+    cut = ring & (size[lab_r] >= SHAKE_MIN_SPRINGS) & (span[lab_r] >= min_extent)
     if not cut.any():
         return int(labels.max()) + 1, labels, graph
     rest = ~cut[ea] & ~cut[eb]
@@ -217,7 +229,8 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
     # local crack direction at every broken spring, all networks at once
     c2_all = K.local_axis_cos2(mids, labels.astype(np.int64), (WINDOW * tr.spacing) ** 2, tr.radial[idx],
                                1.0 - lat.cos2_theta[idx])
-    ncomp, labels, graph = _split_shakes(labels, graph, ea, eb, c2_all <= 1.0 - _COS2_30)
+    ncomp, labels, graph = _split_shakes(labels, graph, ea, eb, c2_all <= 1.0 - _COS2_30, mids,
+                                         SHAKE_MIN_EXTENT * lat.outer_radius)
     graph.sort_indices()
     # components in order of their oldest spring: stable ids, stable list order
     key_age = break_section[idx].astype(np.int64) * (lat.n_springs + 1) + idx
