@@ -6,6 +6,7 @@ Usage::
     python benchmarks/bench_simulation.py --million  # also 1,000,000 nodes x 24 Sections (hours)
     python benchmarks/bench_simulation.py --only speedup
     python benchmarks/bench_simulation.py --only resolution  # 10k/20k/50k x 24, cohesive and brittle
+    python benchmarks/bench_simulation.py --only sections    # crack length vs Section count, 3 schemes
 
 Figures: wall and CPU seconds, peak resident memory (resource.getrusage), crack
 statistics of each run, and the speed-up of the AMG-CG equilibrium solve over the
@@ -106,10 +107,38 @@ def run(nodes: int, sections: int, label: str, fracture: str | None = None) -> N
           f"; Sections with breaks hold {sum(s.seconds for s in secs if s.n_breaks) / max(sum(s.seconds for s in secs), 1e-12):.0%} of the time")
 
 
+def sections(nodes: int = 10_000, seeds=(1, 2, 3, 4, 5), counts=(24, 120)) -> None:
+    """Mean crack length against the number of Sections (default hinoki), for the
+    time stepping before this work (one step a Section, backward-Euler creep), the
+    exponential creep alone and the current one (exponential, monthly steps)."""
+    import woodgen.simulation as sim
+
+    schemes = {"one step a Section, backward Euler": ("implicit", None),
+               "one step a Section, exponential": ("exponential", None),
+               "monthly steps, exponential (current)": ("exponential", sim.MECH_STEP_DAYS)}
+    saved = sim.CREEP_SCHEME, sim.MECH_STEP_DAYS
+    try:
+        for name, (scheme, step) in schemes.items():
+            sim.CREEP_SCHEME, sim.MECH_STEP_DAYS = scheme, step
+            means = []
+            for n_sec in counts:
+                lengths = []
+                for seed in seeds:
+                    spec = Spec(species="hinoki", diameter=0.3, years=5, sections=n_sec, nodes=nodes, seed=seed)
+                    res = woodgen.simulate(spec)
+                    lengths.append(sum(c.total_length for c in res.states[-1].cracks))
+                means.append(float(np.mean(lengths)))
+                print(f"[sections] {name}: {n_sec} Sections, seeds {seeds}: "
+                      + ", ".join(f"{x:.3f}" for x in lengths) + f" m, mean {means[-1]:.3f} m", flush=True)
+            print(f"[sections] {name}: {counts[-1]} vs {counts[0]} Sections {means[-1] / means[0] - 1:+.1%}")
+    finally:
+        sim.CREEP_SCHEME, sim.MECH_STEP_DAYS = saved
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--million", action="store_true")
-    ap.add_argument("--only", choices=("speedup", "50k", "200k", "1m", "resolution"))
+    ap.add_argument("--only", choices=("speedup", "50k", "200k", "1m", "resolution", "sections"))
     a = ap.parse_args()
     todo = [a.only] if a.only else ["speedup", "50k", "200k"] + (["1m"] if a.million else [])
     for item in todo:
@@ -124,6 +153,8 @@ def main() -> None:
             for fracture in ("cohesive", "brittle"):
                 for nodes in (10_000, 20_000, 50_000):
                     run(nodes, 24, f"{fracture} {nodes // 1000}k", fracture)
+        elif item == "sections":
+            sections()
         elif item == "1m":
             run(1_000_000, 24, "1m")  # the default 24 Sections
 
