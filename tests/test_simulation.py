@@ -311,8 +311,8 @@ def test_anisotropic_shrink_cracks_radially_and_wider_outside(thesis_run):
     total = sum(c.total_length for c in last.cracks)
     radial = sum(c.total_length * c.radial_fraction for c in last.cracks)
     tangential = sum(c.total_length * c.tangential_fraction for c in last.cracks)
-    # most of the broken length runs within 30 degrees of the rays (measured 0.76
-    # of it here, 0.11 within 30 degrees of the rings)
+    # most of the broken length runs within 30 degrees of the rays (measured 0.67
+    # of it here, 0.14 within 30 degrees of the rings)
     assert radial > 0.5 * total, (radial, total)
     assert radial > 2.0 * tangential, (radial, tangential)
     # the main check opens at the bark and is wider towards the bark
@@ -447,9 +447,9 @@ def test_batch_rule_matches_one_at_a_time():
 def test_quick_corrections_keep_the_crack_statistics(monkeypatch):
     """One preconditioned correction before each exact verification solve (and
     stepping what it finds over its limit) halves the exact solves and leaves the
-    crack statistics as they were: means over four seeds (measured: 187.5 / 187.0
-    broken springs, 0.71 / 0.70 m of cracks, top-8 share 0.92 / 0.90, radial
-    0.80 / 0.81; 73 / 38 exact solves)."""
+    crack statistics as they were: means over four seeds (measured: 310 / 312
+    broken springs, 1.15 / 1.14 m of cracks, top-8 share 0.73 / 0.74, radial
+    0.79 / 0.81; 222 / 145 exact solves)."""
     import woodgen.simulation as sim
 
     def stats(res):

@@ -16,9 +16,9 @@ several equal mechanical steps (:func:`mechanical_steps`: three for the default
 24 Sections over 5 years), so the seasonal cycle's peaks are not stepped over and
 the number of Sections changes the physics little: 12 Sections over 5 years are
 the same 60 monthly steps as 60 Sections, state for state (tested), and the
-default hinoki at 10,000 nodes (seeds 1-5) gives a mean 1.24 m of cracks with 24
+default hinoki at 10,000 nodes (seeds 1-5) gives a mean 1.25 m of cracks with 24
 Sections and 1.30 m with 120 (15-day steps); with one step a Section and backward
-Euler creep it was 1.03 and 1.27 m. The thesis schedule takes one step a Section.
+Euler creep it was 1.03 and 1.26 m (``benchmarks/bench_simulation.py --only sections``). The thesis schedule takes one step a Section.
 
 Mechanics
 ---------
@@ -93,7 +93,9 @@ the exact solves and refactorisations (measured at 50,000 nodes x 60 Sections:
 461 -> 197 solves, 119 -> 41 refactorisations, 69 -> 58 CPU s) and leave the
 crack statistics as they were (10,000 nodes x 24 Sections, seeds 1-6, means
 without / with: 438 / 443 broken springs, 1.04 / 1.04 m of cracks, top-8 share
-0.75 / 0.75, radial 0.79 / 0.80, sapwood/heartwood 6.0 / 5.8; tested).
+0.75 / 0.75, radial 0.79 / 0.80, sapwood/heartwood 6.0 / 5.8, measured with one
+step a Section and backward-Euler creep; now, 4,000 nodes x 12 Sections, seeds 1-4:
+310 / 312 broken springs, 1.15 / 1.14 m, 222 / 145 exact solves; tested).
 ``BATCH_Q = 1`` is one at a time; the tests show the batch rule gives the same
 crack statistics. A broken spring carries nothing, in tension or compression (no
 crack-face contact).
@@ -142,7 +144,7 @@ energy's error falls 3.6x from 12 to 24 Sections). Backward Euler ('implicit', u
 ``psi = phi = 1 / (1 + a)``) is first order: it relaxes the whole increment
 as if it had been there from the step's start, so fewer, longer steps relaxed
 more and cracked less (default hinoki at 10,000 nodes, seeds 1-5, one step a
-Section, mean crack length with 24 / 120 Sections: 1.03 / 1.27 m implicit,
+Section, mean crack length with 24 / 120 Sections: 1.03 / 1.26 m implicit,
 1.17 / 1.30 m exponential). Most of the rest was the load's sampling (without
 creep 1.78 / 1.98 m), which the monthly mechanical steps remove.
 A spring that has begun to soften (a crack's process zone) does not creep. The coefficient stands
@@ -810,8 +812,6 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 stamp += 1
                 seeds = np.unique(lattice.springs[sel].ravel()).astype(np.int64)
                 patch = K.patch_nodes(seeds, nptr, nnbr, PATCH_DEPTH, mark, stamp)
-                u_a = np.ascontiguousarray(u_a)
-                du = np.ascontiguousarray(du)
                 K.advance_nodes(patch, nptr, nnbr, u_a, lam_n, du, lam)
                 # the state and the increment's response (the ramp's direction, and at
                 # the end load the next Section's predictor) together
