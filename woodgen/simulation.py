@@ -698,7 +698,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 eps = 1.0 - (1.0 - final) ** frac
             # Mechano-sorptive creep over this step (module docstring): the load
             # increment acts on the stiffness psi k, the elastic elongation e0 the
-            # Section starts with relaxes by phi (its share beyond psi moves the free
+            # step starts with relaxes by phi (its share beyond psi moves the free
             # length), a = MECHANOSORPTIVE * |dMC|.
             if moisture is not None and ms_coef > 0.0:
                 a_ms = ms_coef * np.abs(mc - mc_prev)
@@ -717,7 +717,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             # at the current level lam, du the response to the whole increment dg, so
             # u(lam') = u_a + (lam' - lam) du while no spring breaks (linearity).
             lam = 0.0
-            # Most Sections break nothing: solve the end state first; the ratios are
+            # Most steps break nothing: solve the end state first; the ratios are
             # linear in lam and below 1 at lam = 0 (the previous equilibrium, its stress
             # only relaxed by creep), so if they are below 1 at lam = 1 nothing breaks.
             u1, _ = solver.solve(k_eff, g, u + du)
