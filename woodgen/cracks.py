@@ -165,6 +165,15 @@ def _mouths(tr: CrackTracker, idx: np.ndarray, gidx: np.ndarray, ngroups: int,
     return group_surf, o[first].astype(np.int64)
 
 
+def _adjacency(ea: np.ndarray, eb: np.ndarray, nb: int, keep: np.ndarray | None = None):
+    """Symmetric (nb, nb) CSR adjacency of the broken springs from the edges
+    ``ea``-``eb`` (those where ``keep`` is True)."""
+    if keep is not None:
+        ea, eb = ea[keep], eb[keep]
+    g = sp.coo_matrix((np.ones(len(ea)), (ea, eb)), shape=(nb, nb)).tocsr()
+    return g + g.T
+
+
 def _split_shakes(labels: np.ndarray, graph, ea: np.ndarray, eb: np.ndarray,
                   ring: np.ndarray, mids: np.ndarray, min_extent: float):
     """Cut the ring-running runs out of the crack networks (module docstring,
@@ -176,9 +185,7 @@ def _split_shakes(labels: np.ndarray, graph, ea: np.ndarray, eb: np.ndarray,
     ring-running springs. Returns (number of cracks, labels, adjacency within a
     crack)."""
     nb = len(labels)
-    along = ring[ea] & ring[eb]
-    g_ring = sp.coo_matrix((np.ones(int(along.sum())), (ea[along], eb[along])), shape=(nb, nb))
-    _, lab_r = csgraph.connected_components(g_ring, directed=False)
+    _, lab_r = csgraph.connected_components(_adjacency(ea, eb, nb, ring[ea] & ring[eb]), directed=False)
     size = np.bincount(lab_r)
     n_r = len(size)
     lo = np.full((n_r, 2), np.inf)
@@ -189,16 +196,12 @@ def _split_shakes(labels: np.ndarray, graph, ea: np.ndarray, eb: np.ndarray,
     cut = ring & (size[lab_r] >= SHAKE_MIN_SPRINGS) & (span[lab_r] >= min_extent)
     if not cut.any():
         return int(labels.max()) + 1, labels, graph
-    rest = ~cut[ea] & ~cut[eb]
-    g_rest = sp.coo_matrix((np.ones(int(rest.sum())), (ea[rest], eb[rest])), shape=(nb, nb))
-    n_rest, lab_rest = csgraph.connected_components(g_rest, directed=False)
+    n_rest, lab_rest = csgraph.connected_components(_adjacency(ea, eb, nb, ~cut[ea] & ~cut[eb]), directed=False)
     _, lab_cut = np.unique(lab_r[cut], return_inverse=True)
     new = lab_rest.copy()
     new[cut] = n_rest + lab_cut
     _, new = np.unique(new, return_inverse=True)  # dense 0..n-1
-    keep = new[ea] == new[eb]
-    g = sp.coo_matrix((np.ones(int(keep.sum())), (ea[keep], eb[keep])), shape=(nb, nb)).tocsr()
-    return int(new.max()) + 1, new.astype(labels.dtype), g + g.T
+    return int(new.max()) + 1, new.astype(labels.dtype), _adjacency(ea, eb, nb, new[ea] == new[eb])
 
 
 def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
@@ -221,8 +224,7 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
     same = (nodes[1:] == nodes[:-1]) & (owner[1:] != owner[:-1])
     ea, eb = owner[:-1][same], owner[1:][same]
     nb = len(idx)
-    graph = sp.coo_matrix((np.ones(len(ea)), (ea, eb)), shape=(nb, nb)).tocsr()
-    graph = graph + graph.T
+    graph = _adjacency(ea, eb, nb)
     _, labels = csgraph.connected_components(graph, directed=False)
     sp_ = lat.springs
     mids = 0.5 * (positions[sp_[idx, 0]] + positions[sp_[idx, 1]]).astype(np.float64)
