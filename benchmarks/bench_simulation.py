@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/bench_simulation.py            # speed-up + 50k x 60 + 200k x 120
     python benchmarks/bench_simulation.py --million  # also 1,000,000 nodes x 24 Sections (hours)
+    python benchmarks/bench_simulation.py --only 1m-1y  # 1,000,000 nodes, first year, 12 Sections
     python benchmarks/bench_simulation.py --only speedup
     python benchmarks/bench_simulation.py --only resolution  # 10k/20k/50k x 24, cohesive and brittle
     python benchmarks/bench_simulation.py --only sections    # crack length vs Section count, 3 schemes
@@ -61,8 +62,8 @@ def speedup(nodes: int = 5000) -> None:
           f"{np.abs(u_fast - u_ref).max() / np.abs(u_ref).max():.2e}")
 
 
-def run(nodes: int, sections: int, label: str, fracture: str | None = None) -> None:
-    spec = Spec(species="hinoki", diameter=0.3, years=5, sections=sections, nodes=nodes, seed=1,
+def run(nodes: int, sections: int, label: str, fracture: str | None = None, years: float = 5.0) -> None:
+    spec = Spec(species="hinoki", diameter=0.3, years=years, sections=sections, nodes=nodes, seed=1,
                 fracture=fracture)
     w0, c0 = time.perf_counter(), time.process_time()
 
@@ -138,7 +139,7 @@ def sections(nodes: int = 10_000, seeds=(1, 2, 3, 4, 5), counts=(24, 120)) -> No
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--million", action="store_true")
-    ap.add_argument("--only", choices=("speedup", "50k", "200k", "1m", "resolution", "sections"))
+    ap.add_argument("--only", choices=("speedup", "50k", "200k", "1m", "1m-1y", "resolution", "sections"))
     a = ap.parse_args()
     todo = [a.only] if a.only else ["speedup", "50k", "200k"] + (["1m"] if a.million else [])
     for item in todo:
@@ -157,6 +158,8 @@ def main() -> None:
             sections()
         elif item == "1m":
             run(1_000_000, 24, "1m")  # the default 24 Sections
+        elif item == "1m-1y":
+            run(1_000_000, 12, "1m 1y", years=1.0)  # the first (busiest) year, monthly Sections
 
 
 if __name__ == "__main__":
