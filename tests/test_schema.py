@@ -106,3 +106,16 @@ def test_plugin_files_found_through_the_package():
         assert (d / f).is_file(), f
     assert schema.register() is True  # idempotent
     assert woodgen.__version__
+
+
+def test_plugin_dir_falls_back_to_the_source_checkout(monkeypatch):
+    """Imported from a source checkout without installing, woodgen.usd_schemas does
+    not exist; the schema is then read from the repository's usd_schemas/."""
+    from woodgen import schema
+
+    def missing(name):
+        raise ModuleNotFoundError(f"No module named '{name}'")
+
+    monkeypatch.setattr(schema.resources, "files", missing)
+    d = schema.plugin_dir()
+    assert d.name == "usd_schemas" and (d / "plugInfo.json").is_file() and (d / "schema.usda").is_file()

@@ -34,8 +34,14 @@ _registered: list = []
 
 
 def plugin_dir() -> Path:
-    """Folder holding the installed ``plugInfo.json`` of the woodgen schema."""
-    return Path(str(resources.files("woodgen.usd_schemas")))
+    """Folder holding the installed ``plugInfo.json`` of the woodgen schema; in a
+    source checkout imported without installing (``python -c "import woodgen"`` at
+    the repository's top), the repository's ``usd_schemas/`` folder, which the
+    install maps to ``woodgen.usd_schemas``."""
+    try:
+        return Path(str(resources.files("woodgen.usd_schemas")))
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parent.parent / "usd_schemas"
 
 
 def register() -> bool:
