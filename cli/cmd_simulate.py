@@ -60,7 +60,7 @@ def run(args) -> int:
     print(f"{spec.species}, diameter {spec.diameter:g} m, {spec.years:g} years, {spec.schedule} schedule, "
           f"{spec.resolved_fracture()} springs: "
           f"{lat.n_nodes} nodes, {lat.n_springs} springs, {lat.n_rings} rings, "
-          f"{res.states[-1].n_steps if len(res.states) > 1 else 1} mechanical step(s) a Section")
+          f"{res.states[-1].n_steps} mechanical step(s) a Section")  # sections >= 1 (spec)
     head = f"{'sec':>4} {'years':>6} {'broken':>7} " + " ".join(f"{k[:6]:>6}" for k in CRACK_KINDS) + \
         f" {'soft':>6} {'widest mm':>9} {'MC %':>6} {'resid':>8} {'s':>6}"
     print(head)
