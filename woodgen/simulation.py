@@ -645,7 +645,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     tracker = CrackTracker(lattice)
     states = []
 
-    def record(index, t_years, g, residual, n_solves, n_breaks, seconds, m_node, k_eff, tooth_steps=0, steps=0):
+    def record(index, t_years, g, residual, n_solves, n_breaks, seconds, m_node, k_eff, tooth_steps=0, n_steps=0):
         ext = K.spring_extension(u, lattice.springs, solver.n)
         el = ext - g
         opening = np.where(broken, np.maximum(el, 0.0), 0.0)
@@ -664,7 +664,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         st = SectionState(index=index, time=t_years, positions=pos.astype(fdt), broken=broken.copy(),
                           opening=opening.astype(fdt), moisture=m_store, mc_mean=mean, mc_surface=ms_,
                           mc_core=mc_, energy=energy, residual=residual, n_solves=n_solves,
-                          n_breaks=n_breaks, seconds=seconds, n_tooth_steps=tooth_steps, n_steps=steps,
+                          n_breaks=n_breaks, seconds=seconds, n_tooth_steps=tooth_steps, n_steps=n_steps,
                           n_softening=int(np.count_nonzero((stage > 0) & ~broken)), cracks=cracks)
         states.append(st)
 
