@@ -213,6 +213,63 @@ def test_matrix_free_correction_is_one_preconditioned_step(small):
     assert solver.residual(got, k, g) < 1e-6 * solver.residual(u0, k, g)
 
 
+def test_projection_recovers_an_exact_correction_in_its_span(small):
+    """EquilibriumSolver.project is the Galerkin projection of the correction on the
+    recycled directions: when the exact correction lies in their span (here it is
+    one of them, with an unrelated second one) it is recovered without a factor
+    solve; and it never raises the energy error of the start."""
+    lat, _, k, g = small
+    solver = EquilibriumSolver(lat)
+    solver.set_stiffness(k, rebuild=True)  # a factor of K itself: correct() is exact
+    rng = np.random.default_rng(3)
+    u0 = rng.normal(0, 1e-5, (lat.n_nodes, 2))
+    exact = solver.correct(k, g, u0)  # pushes its update
+    solver._push(rng.normal(0, 1.0, 2 * lat.n_nodes), k)
+    assert solver.can_project() and solver._nw == 2
+    got = solver.project(k, g, u0)
+    np.testing.assert_allclose(got, exact, rtol=0, atol=1e-8 * np.abs(exact - u0).max())
+    assert solver.projections == 1 and solver.corrections == 1
+    # from another start, the projection is not exact but lowers the energy error
+    u1 = rng.normal(0, 1e-5, (lat.n_nodes, 2))
+    p1 = solver.project(k, g, u1)
+    a = solver.matrix
+
+    def err(u):
+        e = (u - exact).ravel()
+        return float(e @ (a @ e))
+    assert err(p1) <= err(u1)
+
+
+def test_recycled_images_follow_the_stiffness(small):
+    """The recycled images K W and their Gram matrix G = W K W^T, kept current by
+    rank-one updates for the springs whose stiffness changed (a softening step, a
+    break) or recomputed when many changed (a new step's creep factors), equal a
+    recomputation from scratch."""
+    lat, _, k, g = small
+    solver = EquilibriumSolver(lat)
+    solver.set_stiffness(k, rebuild=True)
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        solver._push(rng.normal(0, 1.0, 2 * lat.n_nodes), k)
+    k2 = k.copy()
+    few = rng.choice(lat.n_springs, 12, replace=False)
+    k2[few[:8]] *= 0.3  # softening teeth
+    k2[few[8:]] = 0.0   # breaks
+    for kk in (k2, 0.9 * k2):  # a few springs (rank-one updates), then all of them
+        solver._sync(kk)
+        m = solver._nw
+        w = solver._W[:m]
+        aw = np.array([solver._kmul(kk, x) for x in w])
+        scale = np.abs(aw).max()
+        np.testing.assert_allclose(solver._AW[:m], aw, rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(solver._G[:m, :m], w @ aw.T, rtol=0, atol=1e-10 * np.abs(w @ aw.T).max())
+        np.testing.assert_array_equal(solver._k_ref, kk)
+    # and K W is the assembled matrix times W
+    solver.set_stiffness(0.9 * k2, rebuild=False)
+    np.testing.assert_allclose(solver._AW[:m], (solver.matrix @ solver._W[:m].T).T, rtol=0,
+                               atol=1e-10 * np.abs(solver._AW[:m]).max())
+
+
 @pytest.mark.parametrize("direct", [True, False], ids=["cholesky", "amg"])
 def test_fast_solvers_match_explicit_relaxation(small, direct):
     """Both preconditioners (sparse Cholesky factor below DIRECT_MAX_NODES, AMG
@@ -447,9 +504,12 @@ def test_batch_rule_matches_one_at_a_time():
 def test_quick_corrections_keep_the_crack_statistics(monkeypatch):
     """One preconditioned correction before each exact verification solve (and
     stepping what it finds over its limit) halves the exact solves and leaves the
-    crack statistics as they were: means over four seeds (measured: 310 / 312
-    broken springs, 1.15 / 1.14 m of cracks, top-8 share 0.73 / 0.74, radial
-    0.79 / 0.81; 222 / 145 exact solves)."""
+    crack statistics as they were; the approximate corrections (projections on
+    recycled directions) before the exact ones replace most of those and leave
+    them as they were too. Means over four seeds: none / exact corrections only /
+    with projections (measured: 310 / 312 / 307 broken springs, 1.15 / 1.14 / 1.14
+    m of cracks, top-8 share 0.73 / 0.74 / 0.75, radial 0.79 / 0.81 / 0.81; exact
+    solves 222 / 145 / 146; exact corrections 0 / 159 / 99, and 223 projections)."""
     import woodgen.simulation as sim
 
     def stats(res):
@@ -462,16 +522,21 @@ def test_quick_corrections_keep_the_crack_statistics(monkeypatch):
                          sum(s.n_solves for s in res.states), res.solver_stats["corrections"]])
 
     runs = {}
-    for quick in (False, True):
+    for quick, recycle in ((False, 0), (True, 0), (True, sim.RECYCLE_VECTORS)):
         monkeypatch.setattr(sim, "QUICK_CORRECTION", quick)
-        runs[quick] = np.mean([stats(woodgen.simulate(Spec(nodes=4000, sections=12, years=5, seed=sd)))
-                               for sd in (1, 2, 3, 4)], axis=0)
-    exact, quick = runs[False], runs[True]
+        monkeypatch.setattr(sim, "RECYCLE_VECTORS", recycle)
+        runs[quick, recycle] = np.mean([stats(woodgen.simulate(Spec(nodes=4000, sections=12, years=5, seed=sd)))
+                                        for sd in (1, 2, 3, 4)], axis=0)
+    exact, quick, proj = runs.values()
+    assert sim.RECYCLE_VECTORS > 0
     assert exact[0] > 100 and exact[5] == 0 and quick[5] > 20
-    assert quick[0] == pytest.approx(exact[0], rel=0.1)  # broken springs
-    assert quick[1] == pytest.approx(exact[1], rel=0.1)  # crack length
-    assert abs(quick[2] - exact[2]) < 0.05 and abs(quick[3] - exact[3]) < 0.05  # top-8, radial
+    for other in (quick, proj):
+        assert other[0] == pytest.approx(exact[0], rel=0.1)  # broken springs
+        assert other[1] == pytest.approx(exact[1], rel=0.1)  # crack length
+        assert abs(other[2] - exact[2]) < 0.05 and abs(other[3] - exact[3]) < 0.05  # top-8, radial
     assert quick[4] < 0.7 * exact[4]  # fewer exact solves
+    assert proj[4] <= 1.05 * quick[4]  # no more exact solves...
+    assert proj[5] < 0.7 * quick[5]  # ...and fewer exact corrections
 
 
 def test_ring_shakes_need_weak_ring_boundaries():

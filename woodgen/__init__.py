@@ -8,7 +8,7 @@ Importing woodgen registers the woodgen USD schema plugin (before any stage is
 opened), so ``WoodgenAgingAPI`` is known to pxr.
 """
 
-__version__ = "0.3.0"
+__version__ = "0.4.0"
 
 from .errors import SpecError, WoodgenError  # noqa: E402
 from . import schema as _schema  # noqa: E402,F401  registers the USD schema plugin

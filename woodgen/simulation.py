@@ -88,7 +88,16 @@ the state is first corrected globally by one application of the preconditioner
 a redistribution), springs then over their limit break at that fixed load (batch
 rule, local updates, another correction), and only when a correction finds none
 is the state verified by one exact solve at the end load, again followed by
-breaking at that load until no spring is over its limit. The corrections halve
+breaking at that load until no spring is over its limit. Each correction is
+first an approximate one, with no factor solve (:meth:`EquilibriumSolver.project`:
+the Galerkin projection on the last :data:`RECYCLE_VECTORS` exact global updates,
+whose images under K are kept current by rank-one updates), and only when that
+finds nothing an exact one: the waves of an avalanche are found at the crack tips
+that just stepped, but their stress depends on the opening of the whole crack,
+which opens much as it did in the last exact updates. At 50,000 nodes x 60
+Sections this replaces 721 exact corrections by 242 and 983 projections (solves
+205 -> 183, refactorisations 40 -> 36), 58.8 -> 49.2 s, with the same crack
+statistics (tested: means over four seeds). The corrections halve
 the exact solves and refactorisations (measured at 50,000 nodes x 60 Sections:
 461 -> 197 solves, 119 -> 41 refactorisations, 69 -> 58 CPU s) and leave the
 crack statistics as they were (10,000 nodes x 24 Sections, seeds 1-6, means
@@ -236,6 +245,10 @@ MAX_ROUNDS = 5000
 #: (EquilibriumSolver.correct) before each exact verification solve, stepping
 #: whatever it finds over its limit (module docstring, "Breaking").
 QUICK_CORRECTION = True
+#: Recycled directions of the approximate corrections (EquilibriumSolver.project):
+#: the last this many exact global updates (corrections and solves); 0 = every
+#: correction is an exact one.
+RECYCLE_VECTORS = 8
 
 
 #: Strength of connection theta = 0.02: broken springs leave explicit zeros in the
@@ -294,6 +307,19 @@ class EquilibriumSolver:
         self._events_built = 0  # stiffness events (breaks, softening steps) at the last factor
         self.events = 0  # stiffness events so far (:meth:`changed`)
         self.corrections = 0  # :meth:`correct` calls
+        self.projections = 0  # :meth:`project` calls
+        # recycled directions (:meth:`project`): unit rows W, their images K W at
+        # the stiffness k_ref, and the Gram matrix G = W K W^T; a ring of
+        # RECYCLE_VECTORS, _nw filled, the next one written at _next
+        self.recycle = int(RECYCLE_VECTORS)
+        nw = max(self.recycle, 1)
+        self._W = np.zeros((nw, 2 * nn)) if self.recycle else None
+        self._AW = np.zeros((nw, 2 * nn)) if self.recycle else None
+        self._G = np.zeros((nw, nw))
+        self._nw = 0
+        self._next = 0
+        self._k_ref = None
+        self._g0 = np.zeros(lattice.n_springs)
 
     def set_stiffness(self, k: np.ndarray, rebuild: bool) -> None:
         """Assemble K for spring constants k; rebuild the preconditioner if asked
@@ -408,6 +434,7 @@ class EquilibriumSolver:
                 p += z
                 rz = rz_new
         u = x.reshape(-1, 2)
+        self._push(x - u0.ravel(), k)
         its = self.iterations - it0
         self._excess += max(its - 1, 0)
         if its >= 3 and r0 > 0.0:
@@ -429,9 +456,93 @@ class EquilibriumSolver:
         elongations ``g`` plus grounding), so ``K`` need not be assembled for the
         current stiffness (assembly took 20 % of a 200k-node run when it was)."""
         r = K.nodal_forces(u0, self.springs, self.n, k, g) - self.reg * u0
-        x = u0.ravel() + self._prec @ r.ravel()
+        d = self._prec @ r.ravel()
+        self._push(d, k)
         self.corrections += 1
-        return x.reshape(-1, 2)
+        return (u0.ravel() + d).reshape(-1, 2)
+
+    def can_project(self) -> bool:
+        """True when :meth:`project` has directions to work with (two or more)."""
+        return self.recycle > 0 and self._nw >= 2
+
+    def project(self, k: np.ndarray, g: np.ndarray, u0: np.ndarray) -> np.ndarray:
+        """An approximate correction of ``u0`` (N, 2), with no factor solve: the
+        Galerkin projection of the correction on the recycled directions W (the
+        last :data:`RECYCLE_VECTORS` exact global updates, :meth:`correct` and
+        :meth:`solve`), ``u0 + W^T y`` with ``(W K W^T) y = W (b - K u0)``: the best
+        update within their span in the energy norm.
+
+        Why it works: the waves of an avalanche are found near the crack tips
+        that just stepped (81 % of the springs a correction finds lie within 3
+        hops of them), but their stress depends on how much the whole crack
+        opens; a crack opening a little more opens much as it did in the last
+        exact updates. The images ``K W`` and ``G`` are kept at the current
+        stiffness by rank-one updates for the springs that changed (a full
+        recomputation when many did: a new step's creep factors)."""
+        self._sync(k)
+        m = self._nw
+        r = (K.nodal_forces(u0, self.springs, self.n, k, g) - self.reg * u0).ravel()
+        w = self._W[:m]
+        y = np.linalg.lstsq(self._G[:m, :m], w @ r, rcond=1e-10)[0]
+        self.projections += 1
+        return (u0.ravel() + w.T @ y).reshape(-1, 2)
+
+    def _kmul(self, k: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """``K w`` for spring constants k (matrix-free), w and result (2N,)."""
+        w2 = w.reshape(-1, 2)
+        return -(K.nodal_forces(w2, self.springs, self.n, k, self._g0) - self.reg * w2).ravel()
+
+    def _sync(self, k: np.ndarray) -> None:
+        """Bring the recycled images K W and G to the stiffness k: rank-one
+        updates ``dk_s b_s (b_s . w)`` for the springs whose constant changed, or
+        a full recomputation when more than 2 % did."""
+        if self._k_ref is None or self._nw == 0:
+            return
+        changed = np.flatnonzero(k != self._k_ref)
+        if len(changed) == 0:
+            return
+        m = self._nw
+        w, aw = self._W[:m], self._AW[:m]
+        if len(changed) > max(64, len(k) // 50):
+            for a in range(m):
+                aw[a] = self._kmul(k, w[a])
+            self._G[:m, :m] = w @ aw.T
+            self._k_ref = k.copy()
+            return
+        dk = k[changed] - self._k_ref[changed]
+        i2 = 2 * self.springs[changed, 0].astype(np.int64)
+        j2 = 2 * self.springs[changed, 1].astype(np.int64)
+        nx, ny = self.n[changed, 0], self.n[changed, 1]
+        e = nx * (w[:, j2] - w[:, i2]) + ny * (w[:, j2 + 1] - w[:, i2 + 1])  # (m, c): b_s . w
+        t = e * dk
+        np.add.at(aw, (slice(None), j2), t * nx)
+        np.add.at(aw, (slice(None), j2 + 1), t * ny)
+        np.add.at(aw, (slice(None), i2), -t * nx)
+        np.add.at(aw, (slice(None), i2 + 1), -t * ny)
+        self._G[:m, :m] += e @ t.T
+        self._k_ref[changed] = k[changed]
+
+    def _push(self, v: np.ndarray, k: np.ndarray) -> None:
+        """Add an exact global update v (2N,) to the recycled directions
+        (replacing the oldest), with its image at the stiffness k."""
+        if not self.recycle:
+            return
+        nv = float(np.sqrt(v @ v))
+        if not (nv > 0.0 and np.isfinite(nv)):
+            return
+        if self._k_ref is None:
+            self._k_ref = k.copy()
+        else:
+            self._sync(k)
+        a = self._next
+        self._W[a] = v / nv
+        self._AW[a] = self._kmul(self._k_ref, self._W[a])
+        m = min(self._nw + 1, self.recycle)
+        row = self._W[:m] @ self._AW[a]
+        self._G[:m, a] = row
+        self._G[a, :m] = row
+        self._nw = m
+        self._next = (a + 1) % self.recycle
 
     def solve_direct(self, k: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, float]:
         """Sparse LU solve of the current system (SuperLU): the fallback when CG
@@ -738,7 +849,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                                            CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
                 n_r = n_cand
             exact = False
-            quick = False  # u_a is a quick correction (solver.correct) at the end load
+            quick = 0  # u_a is a correction at the end load: 1 approximate, 2 exact
             dirty = False
             for _round in range(rounds):
                 # ratios at the current level; over the limit there: break at fixed
@@ -746,16 +857,24 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 rmax, smin, sel, n_r = K.next_event(cand, cf, tree, rbuf, n_r, lam, batch_q)
                 if rmax < 1.0:
                     if lam + smin >= 1.0:
-                        if not exact and QUICK_CORRECTION and not quick:
+                        if not exact and QUICK_CORRECTION and quick < 2:
                             # at the end load after local updates (the end of the ramp,
                             # or an avalanche at that load): first one cheap global
                             # correction, which finds most of what the patches missed
                             # (the next wave of an avalanche), and only when it finds
-                            # nothing over its limit an exact verification solve
-                            u_a = solver.correct(k_eff, g, K.at_level(u_a, lam_n, du, 1.0))
+                            # nothing over its limit an exact verification solve.
+                            # The correction is first an approximate one (projected on
+                            # recent exact updates, no factor solve), and when that
+                            # finds nothing an exact one (one application of the factor)
+                            u_end = K.at_level(u_a, lam_n, du, 1.0)
+                            if quick == 0 and solver.can_project():
+                                u_a = solver.project(k_eff, g, u_end)
+                                quick = 1
+                            else:
+                                u_a = solver.correct(k_eff, g, u_end)
+                                quick = 2
                             lam = 1.0
                             lam_n[:] = 1.0
-                            quick = True
                             n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
                                                        broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
                             n_r = n_cand
@@ -822,7 +941,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                                                    slot, cand, cf, tree, rbuf)
                 n_local += 1
                 exact = False
-                quick = False
+                quick = 0
             else:
                 if rounds:
                     raise RuntimeError(f"Section {s}: breaking did not settle in {rounds} rounds")
@@ -867,6 +986,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     res.solver_stats = {"preconditioner": "cholesky" if solver.direct else "amg",
                         "preconditioner_builds": solver.n_builds, "cg_iterations": solver.iterations,
                         "local_updates": n_local, "corrections": solver.corrections,
+                        "projections": solver.projections,
                         "softening_steps": n_soft,
                         "softening_springs": int(np.count_nonzero((stage > 0) & ~broken)),
                         "moisture_cg_iterations": 0 if moisture is None else moisture.cg_iterations,
