@@ -96,7 +96,7 @@ finds nothing an exact one: the waves of an avalanche are found at the crack tip
 that just stepped, but their stress depends on the opening of the whole crack,
 which opens much as it did in the last exact updates. At 50,000 nodes x 60
 Sections this replaces 721 exact corrections by 242 and 983 projections (solves
-205 -> 183, refactorisations 40 -> 36), 58.8 -> 49.2 s, with the same crack
+205 -> 183, refactorisations 40 -> 36), 60.8 -> 52.0 s CPU, with the same crack
 statistics (tested: means over four seeds). The corrections halve
 the exact solves and refactorisations (measured at 50,000 nodes x 60 Sections:
 461 -> 197 solves, 119 -> 41 refactorisations, 69 -> 58 CPU s) and leave the
