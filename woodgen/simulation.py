@@ -387,13 +387,19 @@ class EquilibriumSolver:
         stiffness drop over their intact stiffness."""
         self.events += float(n)
 
+    def imbalance(self, u: np.ndarray, k: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """Net force on every node, (N, 2), N/m: the springs ``k`` at free
+        elongations ``g`` plus the weak grounding springs (``reg``) that hold
+        detached fragments; ``b - K u`` of the system solved, matrix-free."""
+        return K.nodal_forces(u, self.springs, self.n, k, g) - self.reg * u
+
     def residual(self, u: np.ndarray, k: np.ndarray, g: np.ndarray) -> float:
-        """Relative residual: max |nodal force| / f_typ of the system solved, the
-        springs plus the weak grounding springs (``reg``) that hold detached
-        fragments. Leaving the grounding force ``reg * u`` out made the residual of
-        an exact solve grow with the shrinkage displacement (0.006 at 15k nodes,
-        above the tolerance, with a direct solve), so it is part of the balance."""
-        f = K.nodal_forces(u, self.springs, self.n, k, g) - self.reg * u
+        """Relative residual: max |nodal force| / f_typ of the system solved
+        (:meth:`imbalance`). Leaving the grounding force ``reg * u`` out made the
+        residual of an exact solve grow with the shrinkage displacement (0.006 at
+        15k nodes, above the tolerance, with a direct solve), so it is part of the
+        balance."""
+        f = self.imbalance(u, k, g)
         return float(np.sqrt((f * f).sum(axis=1)).max()) / self.f_typ
 
     def solve(self, k: np.ndarray, g: np.ndarray, u0: np.ndarray,
@@ -455,8 +461,7 @@ class EquilibriumSolver:
         residual ``b - K u0`` is the nodal force imbalance (springs ``k`` at free
         elongations ``g`` plus grounding), so ``K`` need not be assembled for the
         current stiffness (assembly took 20 % of a 200k-node run when it was)."""
-        r = K.nodal_forces(u0, self.springs, self.n, k, g) - self.reg * u0
-        d = self._prec @ r.ravel()
+        d = self._prec @ self.imbalance(u0, k, g).ravel()
         self._push(d, k)
         self.corrections += 1
         return (u0.ravel() + d).reshape(-1, 2)
@@ -481,7 +486,7 @@ class EquilibriumSolver:
         recomputation when many did: a new step's creep factors)."""
         self._sync(k)
         m = self._nw
-        r = (K.nodal_forces(u0, self.springs, self.n, k, g) - self.reg * u0).ravel()
+        r = self.imbalance(u0, k, g).ravel()
         w = self._W[:m]
         y = np.linalg.lstsq(self._G[:m, :m], w @ r, rcond=1e-10)[0]
         self.projections += 1
@@ -489,8 +494,7 @@ class EquilibriumSolver:
 
     def _kmul(self, k: np.ndarray, w: np.ndarray) -> np.ndarray:
         """``K w`` for spring constants k (matrix-free), w and result (2N,)."""
-        w2 = w.reshape(-1, 2)
-        return -(K.nodal_forces(w2, self.springs, self.n, k, self._g0) - self.reg * w2).ravel()
+        return -self.imbalance(w.reshape(-1, 2), k, self._g0).ravel()
 
     def _sync(self, k: np.ndarray) -> None:
         """Bring the recycled images K W and G to the stiffness k: rank-one
