@@ -312,10 +312,9 @@ class EquilibriumSolver:
         # the stiffness k_ref, and the Gram matrix G = W K W^T; a ring of
         # RECYCLE_VECTORS, _nw filled, the next one written at _next
         self.recycle = int(RECYCLE_VECTORS)
-        nw = max(self.recycle, 1)
-        self._W = np.zeros((nw, 2 * nn)) if self.recycle else None
-        self._AW = np.zeros((nw, 2 * nn)) if self.recycle else None
-        self._G = np.zeros((nw, nw))
+        self._W = np.zeros((self.recycle, 2 * nn))
+        self._AW = np.zeros((self.recycle, 2 * nn))
+        self._G = np.zeros((self.recycle, self.recycle))
         self._nw = 0
         self._next = 0
         self._k_ref = None
@@ -540,7 +539,7 @@ class EquilibriumSolver:
             self._sync(k)
         a = self._next
         self._W[a] = v / nv
-        self._AW[a] = self._kmul(self._k_ref, self._W[a])
+        self._AW[a] = self._kmul(k, self._W[a])  # k_ref is k after the sync
         m = min(self._nw + 1, self.recycle)
         row = self._W[:m] @ self._AW[a]
         self._G[:m, a] = row
