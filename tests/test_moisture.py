@@ -120,3 +120,79 @@ def test_cholesky_and_amg_preconditioners_give_the_same_field(lat, monkeypatch):
         iters.append(f.cg_iterations)
     assert np.abs(fields[0] - fields[1]).max() < 1e-5 * np.abs(fields[0]).max()
     assert iters[0] < iters[1]
+
+
+def _times():
+    return [(t, 2) for t in np.linspace(0.05, 1.0, 12)]
+
+
+def test_drying_process_gives_the_fields_of_the_in_process_drying_to_the_bit(lat):
+    """DryingSchedule's second process advances a copy of the field through the
+    same steps; the fields it queues equal the in-process ones to the bit, and so
+    do the solver's counts."""
+    import multiprocessing as mp
+
+    from woodgen.moisture import DryingSchedule
+
+    sp = load_species("hinoki")
+    runs = {}
+    for parallel in (False, True):
+        with DryingSchedule(MoistureField(lat, sp, (0.15, 0.04)), _times(), parallel) as d:
+            assert d.parallel is parallel
+            runs[parallel] = ([d.next() for _ in _times()], d.cg_iterations, d.n_builds)
+            with pytest.raises(IndexError):
+                d.next()
+    assert not [p for p in mp.active_children() if p.name == "woodgen-moisture"]
+    (fa, ia, ba), (fb, ib, bb) = runs[False], runs[True]
+    assert ia == ib > 0 and ba == bb > 0
+    for a, b in zip(fa, fb):
+        assert a.tobytes() == b.tobytes()
+    assert fa[-1].mean() < fa[0].mean() < initial_moisture(lat, sp).mean()  # it dried
+
+
+def test_drying_process_failure_is_reported_and_the_process_ends(lat, monkeypatch):
+    """A failing moisture solve in the second process reaches the simulating one
+    as a RuntimeError with its message; closing early stops the process."""
+    import multiprocessing as mp
+
+    from woodgen import moisture as M
+
+    sp = load_species("hinoki")
+    real = M.MoistureField.advance
+
+    def failing(self, t1, substeps=4):
+        if t1 > 0.5:
+            raise RuntimeError("moisture solve did not converge (info=7)")
+        return real(self, t1, substeps)
+
+    monkeypatch.setattr(M.MoistureField, "advance", failing)  # inherited by the fork
+    with M.DryingSchedule(MoistureField(lat, sp, (0.15, 0.0)), _times(), True) as d:
+        assert d.parallel
+        for _ in range(6):  # t <= 0.5
+            d.next()
+        with pytest.raises(RuntimeError, match="moisture: RuntimeError: moisture solve did not converge"):
+            d.next()
+    monkeypatch.setattr(M.MoistureField, "advance", real)
+    with M.DryingSchedule(MoistureField(lat, sp, (0.15, 0.0)), _times(), True) as d:
+        d.next()  # the process is still running ahead when the run stops
+    assert not [p for p in mp.active_children() if p.name == "woodgen-moisture"]
+
+
+def test_drying_process_policy(monkeypatch):
+    """By default a run dries in a second process from PROCESS_MIN_NODES nodes when
+    two CPUs are available; WOODGEN_MOISTURE_PROCESS=0/1 decides otherwise (the
+    batch runner's workers set 0)."""
+    import os
+
+    from woodgen import moisture as M
+
+    monkeypatch.delenv("WOODGEN_MOISTURE_PROCESS", raising=False)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})
+    assert M.use_process(M.PROCESS_MIN_NODES) and not M.use_process(M.PROCESS_MIN_NODES - 1)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0})
+    assert not M.use_process(10 * M.PROCESS_MIN_NODES)
+    monkeypatch.setenv("WOODGEN_MOISTURE_PROCESS", "1")
+    assert M.use_process(10)
+    monkeypatch.setenv("WOODGEN_MOISTURE_PROCESS", "0")
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})
+    assert not M.use_process(10 * M.PROCESS_MIN_NODES)

@@ -455,14 +455,19 @@ def test_isotropic_shrinkage_with_moisture_gradient_still_checks_the_surface():
 
 
 def test_same_seed_same_states_other_seed_other_pattern():
+    """Same seed, same states to the bit, whether the drying runs in this process
+    or in a second one (DryingSchedule); another seed, another pattern."""
     spec = Spec(nodes=2000, sections=3, years=2, seed=11)
-    a = woodgen.simulate(spec)
-    b = woodgen.simulate(spec)
+    a = woodgen.simulate(spec, moisture_process=False)
+    b = woodgen.simulate(spec, moisture_process=True)
+    assert not a.solver_stats["moisture_process"] and b.solver_stats["moisture_process"]
     c = woodgen.simulate(spec.replace(seed=12))
     for sa, sb in zip(a.states, b.states):
         assert np.array_equal(sa.positions, sb.positions)
         assert np.array_equal(sa.broken, sb.broken)
         assert np.array_equal(sa.opening, sb.opening)
+        assert sa.moisture.tobytes() == sb.moisture.tobytes()
+        assert sa.n_solves == sb.n_solves and sa.n_tooth_steps == sb.n_tooth_steps
         assert [x.id for x in sa.cracks] == [x.id for x in sb.cracks]
     assert a.states[-1].broken.sum() > 0
     assert a.lattice.n_springs != c.lattice.n_springs or \

@@ -48,6 +48,50 @@ def _kvxopt_single_thread() -> None:
         pass
 
 
+class SingleThreadBLAS:
+    """Context manager: numpy's bundled OpenBLAS on one thread while simulating.
+
+    The solver's BLAS calls are vector dot products and norms (10^4-10^6 long),
+    where a second BLAS thread gains nothing and, on a loaded machine, spin-waits:
+    measured 12 ms per 20k-element dot under load versus ~0.05 ms single-threaded.
+    One thread also keeps the reductions' order fixed. Best effort: a no-op when
+    the library or its symbols are not found."""
+
+    def __enter__(self):
+        self._set = self._get = None
+        self._old = None
+        try:
+            import ctypes
+            import glob
+            import os
+
+            libdir = os.path.join(os.path.dirname(np.__file__), "..", "numpy.libs")
+            for path in sorted(glob.glob(os.path.join(libdir, "*openblas*"))):
+                lib = ctypes.CDLL(path)
+                for suffix in ("64_", ""):
+                    for stem in ("scipy_openblas", "openblas"):
+                        get = getattr(lib, f"{stem}_get_num_threads{suffix}", None)
+                        put = getattr(lib, f"{stem}_set_num_threads{suffix}", None)
+                        if get is not None and put is not None:
+                            self._get, self._set = get, put
+                            break
+                    if self._set:
+                        break
+                if self._set:
+                    break
+            if self._set:
+                self._old = int(self._get())
+                self._set(1)
+        except Exception:  # pragma: no cover - platform without bundled OpenBLAS
+            self._set = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._set and self._old:
+            self._set(self._old)
+        return False
+
+
 class CholeskyPreconditioner:
     """``P @ r = K0^-1 r`` with K0 the matrix of the last (re)factorisation: a
     supernodal sparse Cholesky factor (CHOLMOD through kvxopt, its OpenBLAS on one

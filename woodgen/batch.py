@@ -316,11 +316,17 @@ def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | 
     return [results[t["name"]] for t in tasks]
 
 
+_WORKER_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+
+
 def _single_thread_env():
     # One BLAS/numba thread per worker process: the cores go to the workers, and
-    # results cannot depend on how many threads a reduction was split over.
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    # results cannot depend on how many threads a reduction was split over. The
+    # workers fill the cores, so each dries its log in-process too (no second
+    # moisture process: woodgen.moisture.use_process).
+    for var in _WORKER_ENV:
         os.environ[var] = "1"
+    os.environ["WOODGEN_MOISTURE_PROCESS"] = "0"
 
 
 def _run_processes(tasks, root, workers, done):
@@ -328,8 +334,7 @@ def _run_processes(tasks, root, workers, done):
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    saved = {v: os.environ.get(v) for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-                                            "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")}
+    saved = {v: os.environ.get(v) for v in (*_WORKER_ENV, "WOODGEN_MOISTURE_PROCESS")}
     _single_thread_env()
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:

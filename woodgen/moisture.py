@@ -63,6 +63,11 @@ CG_RTOL = 1e-7
 #: CG iterations above which the preconditioner is rebuilt (Cholesky factor; AMG).
 REBUILD_ITERATIONS = 8
 REBUILD_ITERATIONS_AMG = 25
+#: Runs of this many nodes or more compute their drying in a second process
+#: (:class:`DryingSchedule`, :func:`use_process`).
+PROCESS_MIN_NODES = 10_000
+#: Fields the moisture process may compute ahead of the mechanics.
+QUEUE_STEPS = 8
 
 
 def cotangent_weights(lattice: Lattice, spring_of_edge: np.ndarray | None = None) -> np.ndarray:
@@ -148,8 +153,9 @@ class MoistureField:
 
     def __init__(self, lattice: Lattice, species: Species, emc: tuple[float, float],
                  surface_emission: float = SURFACE_EMISSION):
-        self.lattice = lattice
         self.species = species
+        self.springs = lattice.springs
+        self.n_nodes = lattice.n_nodes
         self.emc_mean, self.emc_amp = float(emc[0]), float(emc[1])
         self.area = lattice.node_area.copy()
         self.w = cotangent_weights(lattice)
@@ -165,10 +171,10 @@ class MoistureField:
 
     def operator(self, dt: float, m_lag: np.ndarray) -> sp.csr_matrix:
         """``A + dt (L(D(m_lag)) + S_B)``, (N, N) CSR, m^2 per m of log."""
-        sp_ = self.lattice.springs
+        sp_ = self.springs
         d_edge = diffusivity(0.5 * (m_lag[sp_[:, 0]] + m_lag[sp_[:, 1]]), self.species)
         c = dt * d_edge * self.w
-        n = self.lattice.n_nodes
+        n = self.n_nodes
         data = np.empty(len(self._indices))
         data[self._pos_ij] = -c
         data[self._pos_ji] = -c
@@ -182,7 +188,7 @@ class MoistureField:
         t0 = self.t_years
         if t1_years <= t0:
             return self.m
-        direct = LA.use_direct(self.lattice.n_nodes)
+        direct = LA.use_direct(self.n_nodes)
         dt_y = (t1_years - t0) / substeps
         dt = dt_y * YEAR
         for k in range(1, substeps + 1):
@@ -223,10 +229,143 @@ class MoistureField:
         """Total water per metre of log relative to dry mass: sum(area * m), m^2."""
         return float((self.area * self.m).sum())
 
-    def summary(self) -> tuple[float, float, float]:
-        """(area-weighted mean MC, mean of the outer 5 % of the radius, mean of
-        the inner 20 %), fractions."""
-        return zone_means(self.lattice, self.m)
+
+
+def _drying_worker(field: MoistureField, times, queue) -> None:
+    """The moisture process of :class:`DryingSchedule`: advance ``field`` through
+    ``times`` and put each field, with the solver's counts, on ``queue``; a failure
+    is put as its one-line message."""
+    import os
+    import queue as _q
+
+    parent = os.getppid()
+
+    def put(item):
+        # wait for room, but not for a parent that is gone (killed: nothing will
+        # read the queue, and a daemonic process is only stopped at a clean exit)
+        while True:
+            try:
+                queue.put(item, timeout=1.0)
+                return
+            except _q.Full:
+                if os.getppid() != parent:
+                    os._exit(0)
+
+    try:
+        with LA.SingleThreadBLAS():
+            for t_years, substeps in times:
+                m = field.advance(t_years, substeps)
+                put((m, field.cg_iterations, field.n_builds))
+    except BaseException as exc:  # noqa: BLE001 - reported to the simulating process
+        put(f"{type(exc).__name__}: {exc}".splitlines()[0])
+
+
+class DryingSchedule:
+    """The moisture fields of a run at its mechanical steps, in order.
+
+    Moisture is one-way coupled (cracks do not change how the log dries), so the
+    whole drying can be computed ahead of the mechanics. With ``parallel`` it is:
+    a second process (forked, so nothing is pickled or re-imported) advances a
+    copy of ``field`` through ``times`` and queues the fields while this process
+    solves the equilibria, one core each. It runs the same code on the same
+    arrays with the same one-thread BLAS, so the fields are the same to the bit
+    as in-process ones (tested). Without ``parallel`` the fields are computed here
+    when asked for.
+
+    Parameters
+    ----------
+    field : MoistureField
+        At its start (t = 0); not advanced in this process when ``parallel``.
+    times : sequence of (t_years, substeps)
+        The mechanical steps' end times and moisture sub-steps, increasing.
+    parallel : bool
+        Compute in a second process (falls back to this one if it cannot start).
+
+    Use as a context manager; :meth:`next` returns the next step's field (N,).
+    ``cg_iterations`` and ``n_builds`` are the moisture solver's counts so far.
+    """
+
+    def __init__(self, field: MoistureField, times, parallel: bool):
+        self.field = field
+        self.times = [(float(t), int(n)) for t, n in times]
+        self.cg_iterations = field.cg_iterations
+        self.n_builds = field.n_builds
+        self.parallel = False
+        self._k = 0
+        self._proc = self._queue = None
+        if parallel and self.times:
+            self._start()
+
+    def _start(self) -> None:
+        import multiprocessing as mp
+
+        try:
+            ctx = mp.get_context("fork")
+            # a bounded queue: the process runs ahead by at most QUEUE_STEPS fields
+            self._queue = ctx.Queue(maxsize=QUEUE_STEPS)
+            self._proc = ctx.Process(target=_drying_worker, args=(self.field, self.times, self._queue),
+                                     name="woodgen-moisture", daemon=True)
+            self._proc.start()
+            self.parallel = True
+        except (ValueError, OSError, AssertionError):  # no fork here, or a daemonic process
+            self._proc = self._queue = None
+
+    def next(self) -> np.ndarray:
+        """The moisture field at the next step's end time, (N,) float64."""
+        if self._k >= len(self.times):
+            raise IndexError("no drying step left")
+        t_years, substeps = self.times[self._k]
+        self._k += 1
+        if not self.parallel:
+            m = self.field.advance(t_years, substeps).copy()
+            self.cg_iterations, self.n_builds = self.field.cg_iterations, self.field.n_builds
+            return m
+        import queue as _q
+
+        while True:
+            try:
+                item = self._queue.get(timeout=1.0)
+                break
+            except _q.Empty:
+                if not self._proc.is_alive():
+                    raise RuntimeError(f"the moisture process died (exit code {self._proc.exitcode})") from None
+        if isinstance(item, str):
+            raise RuntimeError(f"moisture: {item}")
+        m, self.cg_iterations, self.n_builds = item
+        return m
+
+    def close(self) -> None:
+        """Stop the moisture process (if any) and wait for it."""
+        if self._proc is not None:
+            if self._proc.is_alive():
+                self._proc.terminate()
+            self._proc.join()
+            self._queue.close()
+            self._proc = self._queue = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def use_process(n_nodes: int) -> bool:
+    """Whether a run of ``n_nodes`` nodes dries in a second process by default: from
+    :data:`PROCESS_MIN_NODES` nodes, when this process may run on two or more
+    CPUs, unless the environment variable ``WOODGEN_MOISTURE_PROCESS`` is ``0``
+    (the batch runner sets it when its workers already fill the cores)."""
+    import os
+
+    env = os.environ.get("WOODGEN_MOISTURE_PROCESS", "").strip()
+    if env in ("0", "1"):
+        return env == "1"
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return cpus >= 2 and n_nodes >= PROCESS_MIN_NODES
 
 
 def zone_means(lattice: Lattice, m: np.ndarray) -> tuple[float, float, float]:

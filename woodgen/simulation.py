@@ -177,6 +177,7 @@ Sections would otherwise keep ~3 GB of history); ``moisture`` likewise.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from typing import Callable
 
@@ -189,7 +190,7 @@ from . import softening as SW
 from .cracks import CrackTracker
 from .errors import WoodgenError
 from .lattice import Lattice, lattice_for
-from .moisture import MoistureField, zone_means
+from .moisture import DryingSchedule, MoistureField, use_process, zone_means
 from .states import SectionState, SimulationResult
 
 #: Equilibrium tolerance: max nodal force imbalance / typical spring force.
@@ -558,50 +559,6 @@ class EquilibriumSolver:
         return u, self.residual(u, k, g)
 
 
-class _SingleThreadBLAS:
-    """Context manager: numpy's bundled OpenBLAS on one thread while simulating.
-
-    The solver's BLAS calls are vector dot products and norms (10^4-10^6 long),
-    where a second BLAS thread gains nothing and, on a loaded machine, spin-waits:
-    measured 12 ms per 20k-element dot under load versus ~0.05 ms single-threaded.
-    One thread also keeps the reductions' order fixed. Best effort: a no-op when
-    the library or its symbols are not found."""
-
-    def __enter__(self):
-        self._set = self._get = None
-        self._old = None
-        try:
-            import ctypes
-            import glob
-            import os
-
-            libdir = os.path.join(os.path.dirname(np.__file__), "..", "numpy.libs")
-            for path in sorted(glob.glob(os.path.join(libdir, "*openblas*"))):
-                lib = ctypes.CDLL(path)
-                for suffix in ("64_", ""):
-                    for stem in ("scipy_openblas", "openblas"):
-                        get = getattr(lib, f"{stem}_get_num_threads{suffix}", None)
-                        put = getattr(lib, f"{stem}_set_num_threads{suffix}", None)
-                        if get is not None and put is not None:
-                            self._get, self._set = get, put
-                            break
-                    if self._set:
-                        break
-                if self._set:
-                    break
-            if self._set:
-                self._old = int(self._get())
-                self._set(1)
-        except Exception:  # pragma: no cover - platform without bundled OpenBLAS
-            self._set = None
-        return self
-
-    def __exit__(self, *exc):
-        if self._set and self._old:
-            self._set(self._old)
-        return False
-
-
 def _nodal_max(r: np.ndarray) -> float:
     r2 = r.reshape(-1, 2)
     return float(np.sqrt((r2 * r2).sum(axis=1)).max())
@@ -676,7 +633,8 @@ def directional_shrinkage(lattice: Lattice, alpha_r: float, alpha_t: float,
 def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
              lattice: Lattice | None = None, batch_q: float = BATCH_Q,
              tolerance: float = TOLERANCE, mechanosorptive: float | None = None,
-             latewood_shrink: float = LATEWOOD_SHRINK, teeth: int | None = None) -> SimulationResult:
+             latewood_shrink: float = LATEWOOD_SHRINK, teeth: int | None = None,
+             moisture_process: bool | None = None) -> SimulationResult:
     """Dry and crack a log's cross-section over ``spec.years`` in ``spec.sections``
     Sections.
 
@@ -701,6 +659,10 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
     teeth : int, optional
         Fewest softening teeth per spring (:mod:`woodgen.softening`; 1 = brittle).
         Default: ``spec.fracture`` ('cohesive': :data:`woodgen.softening.TEETH`).
+    moisture_process : bool, optional
+        Compute the drying (moisture schedule) in a second process while this one
+        solves the mechanics (:class:`woodgen.moisture.DryingSchedule`; the same
+        results to the bit). Default: :func:`woodgen.moisture.use_process`.
 
     Returns
     -------
@@ -710,12 +672,14 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
     """
     if not 0.0 < batch_q <= 1.0:
         raise WoodgenError(f"batch_q must be in (0, 1], got {batch_q}")
-    with _SingleThreadBLAS():
+    # the stack closes the moisture process however the run ends
+    with LA.SingleThreadBLAS(), contextlib.ExitStack() as stack:
         return _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, latewood_shrink,
-                         teeth)
+                         teeth, moisture_process, stack)
 
 
-def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, latewood_shrink, teeth):
+def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, latewood_shrink, teeth,
+              moisture_process, stack):
     t_start = time.perf_counter()
     sp_ = spec.resolved_species()
     if lattice is None:
@@ -797,6 +761,13 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     stamp = 0
     n_local = 0
     steps = mechanical_steps(spec.years, n_sec, MECH_STEP_DAYS if moisture is not None else None)
+    if moisture is not None:
+        # the drying of every step, computed ahead in a second process when
+        # asked or by default (DryingSchedule): moisture is one-way coupled
+        if moisture_process is None:
+            moisture_process = use_process(nn)
+        moisture = stack.enter_context(DryingSchedule(
+            moisture, [(t, n) for section in steps for t, _, n in section], bool(moisture_process)))
     for s in range(1, n_sec + 1):
         t0 = time.perf_counter()
         n_solves, n_breaks, soft_before = 0, 0, n_soft
@@ -804,7 +775,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         # cracked at each, recorded at the Section's end
         for t_years, frac, substeps in steps[s - 1]:
             if moisture is not None:
-                m_node = moisture.advance(t_years, substeps)
+                m_node = moisture.next()
                 mc = np.minimum(0.5 * (m_node[i0] + m_node[i1]), fsp)
                 eps = full * (fsp - mc) / fsp
             else:
@@ -978,8 +949,8 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 e_start = ext - g_prev
                 mc_prev = mc
         seconds = time.perf_counter() - t0
-        record(s, t_years, g, residual, n_solves, n_breaks, seconds,
-               None if m_node is None else m_node.copy(), k_eff, n_soft - soft_before, len(steps[s - 1]))
+        record(s, t_years, g, residual, n_solves, n_breaks, seconds, m_node, k_eff, n_soft - soft_before,
+               len(steps[s - 1]))
         states[-1].seconds = time.perf_counter() - t0
         if progress is not None:
             progress(s, n_sec)
@@ -993,5 +964,6 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                         "softening_steps": n_soft,
                         "softening_springs": int(np.count_nonzero((stage > 0) & ~broken)),
                         "moisture_cg_iterations": 0 if moisture is None else moisture.cg_iterations,
-                        "moisture_preconditioner_builds": 0 if moisture is None else moisture.n_builds}
+                        "moisture_preconditioner_builds": 0 if moisture is None else moisture.n_builds,
+                        "moisture_process": moisture is not None and moisture.parallel}
     return res
