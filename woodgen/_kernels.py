@@ -383,49 +383,97 @@ def relax_patch_pair(u, v, patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, 
     """Symmetric block Gauss-Seidel sweeps over the ``patch`` nodes, in place, of two
     fields at once: each node moves to the position where its net force (springs
     + grounding) vanishes with its neighbours held, in ``u`` for free elongations
-    ``g + lam gl`` and in ``v`` for ``gv + lamv glv`` (formed per spring, not as
-    whole arrays): the simulation's state and its response to the load increment,
-    updated locally after a break. The node's springs and its 2x2 stiffness are
-    read once for both (1.6x faster than one pass per field); the fields do not
-    interact, so each equals a pass of its own (tested against the numpy twin)."""
+    ``g + lam gl`` and in ``v`` for ``gv + lamv glv``: the simulation's state and
+    its response to the load increment, updated locally after a break. The fields
+    do not interact, so each equals a pass of its own (tested against the numpy
+    twin).
+
+    What does not change from sweep to sweep is gathered once, in the patch's
+    order: each node's intact springs (ends, constant, direction, the direction
+    signed towards the node, both free elongations) and its 2x2 stiffness. The
+    sweeps then read short contiguous arrays (1.5x faster than re-reading the
+    lattice's arrays every sweep, measured at 50,000 nodes: 0.25 vs 0.38 ms for a
+    440-node patch); the arithmetic, and so every bit, is the same."""
     npch = len(patch)
+    cnt = 0
+    for q in range(npch):
+        a = patch[q]
+        for e in range(ptr[a], ptr[a + 1]):
+            if k[spr[e]] != 0.0:
+                cnt += 1
+    off = np.empty(npch + 1, dtype=np.int64)
+    ei = np.empty(cnt, dtype=np.int64)
+    ej = np.empty(cnt, dtype=np.int64)
+    ek = np.empty(cnt)
+    ex = np.empty(cnt)
+    ey = np.empty(cnt)
+    sx = np.empty(cnt)  # the direction with the sign of the force on the node
+    sy = np.empty(cnt)
+    cu = np.empty(cnt)
+    cv = np.empty(cnt)
+    bxx = np.empty(npch)
+    bxy = np.empty(npch)
+    byy = np.empty(npch)
+    bdet = np.empty(npch)
+    c = 0
+    off[0] = 0
+    for q in range(npch):
+        a = patch[q]
+        kxx = ground
+        kxy = 0.0
+        kyy = ground
+        for e in range(ptr[a], ptr[a + 1]):
+            s = spr[e]
+            ks = k[s]
+            if ks == 0.0:
+                continue
+            nx = n[s, 0]
+            ny = n[s, 1]
+            ei[c] = springs[s, 0]
+            ej[c] = springs[s, 1]
+            ek[c] = ks
+            ex[c] = nx
+            ey[c] = ny
+            # the spring pulls its first node along n and its second against it
+            sx[c] = nx if a == springs[s, 0] else -nx
+            sy[c] = ny if a == springs[s, 0] else -ny
+            cu[c] = g[s] + lam * gl[s]
+            cv[c] = gv[s] + lamv * glv[s]
+            kxx += ks * nx * nx
+            kxy += ks * nx * ny
+            kyy += ks * ny * ny
+            c += 1
+        off[q + 1] = c
+        bxx[q] = kxx
+        bxy[q] = kxy
+        byy[q] = kyy
+        bdet[q] = kxx * kyy - kxy * kxy
     for sw in range(2 * sweeps):
-        for q in range(npch):
-            a = patch[q] if sw % 2 == 0 else patch[npch - 1 - q]
+        for r in range(npch):
+            q = r if sw % 2 == 0 else npch - 1 - r
+            det = bdet[q]
+            if det <= 0.0:
+                continue
+            a = patch[q]
             fx = -ground * u[a, 0]
             fy = -ground * u[a, 1]
             hx = -ground * v[a, 0]
             hy = -ground * v[a, 1]
-            kxx = ground
-            kxy = 0.0
-            kyy = ground
-            for e in range(ptr[a], ptr[a + 1]):
-                s = spr[e]
-                ks = k[s]
-                if ks == 0.0:
-                    continue
-                i = springs[s, 0]
-                j = springs[s, 1]
-                nx = n[s, 0]
-                ny = n[s, 1]
-                t = ks * (nx * (u[j, 0] - u[i, 0]) + ny * (u[j, 1] - u[i, 1]) - (g[s] + lam * gl[s]))
-                w = ks * (nx * (v[j, 0] - v[i, 0]) + ny * (v[j, 1] - v[i, 1]) - (gv[s] + lamv * glv[s]))
-                if a == i:
-                    fx += t * nx
-                    fy += t * ny
-                    hx += w * nx
-                    hy += w * ny
-                else:
-                    fx -= t * nx
-                    fy -= t * ny
-                    hx -= w * nx
-                    hy -= w * ny
-                kxx += ks * nx * nx
-                kxy += ks * nx * ny
-                kyy += ks * ny * ny
-            det = kxx * kyy - kxy * kxy
-            if det <= 0.0:
-                continue
+            for e in range(off[q], off[q + 1]):
+                i = ei[e]
+                j = ej[e]
+                ks = ek[e]
+                nx = ex[e]
+                ny = ey[e]
+                t = ks * (nx * (u[j, 0] - u[i, 0]) + ny * (u[j, 1] - u[i, 1]) - cu[e])
+                w = ks * (nx * (v[j, 0] - v[i, 0]) + ny * (v[j, 1] - v[i, 1]) - cv[e])
+                fx += t * sx[e]
+                fy += t * sy[e]
+                hx += w * sx[e]
+                hy += w * sy[e]
+            kxx = bxx[q]
+            kxy = bxy[q]
+            kyy = byy[q]
             u[a, 0] += (kyy * fx - kxy * fy) / det
             u[a, 1] += (kxx * fy - kxy * fx) / det
             v[a, 0] += (kyy * hx - kxy * hy) / det
