@@ -38,6 +38,12 @@ def peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def child_cpu() -> float:
+    """CPU seconds of the finished child processes (the moisture process)."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def speedup(nodes: int = 5000) -> None:
     sp = woodgen.load_species("hinoki")
     lat = build_lattice(sp, 0.3, nodes, 1)
@@ -65,7 +71,7 @@ def speedup(nodes: int = 5000) -> None:
 def run(nodes: int, sections: int, label: str, fracture: str | None = None, years: float = 5.0) -> None:
     spec = Spec(species="hinoki", diameter=0.3, years=years, sections=sections, nodes=nodes, seed=1,
                 fracture=fracture)
-    w0, c0 = time.perf_counter(), time.process_time()
+    w0, c0, cc0 = time.perf_counter(), time.process_time(), child_cpu()
 
     def progress(i, n):
         if n >= 100 or nodes >= 500_000 or i == n:
@@ -73,7 +79,7 @@ def run(nodes: int, sections: int, label: str, fracture: str | None = None, year
                   f"peak RSS {peak_mb():.0f} MB", flush=True)
 
     res = woodgen.simulate(spec, progress)
-    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    wall, cpu, ccpu = time.perf_counter() - w0, time.process_time() - c0, child_cpu() - cc0
     lat = res.lattice
     last = res.states[-1]
     kinds = {}
@@ -87,7 +93,8 @@ def run(nodes: int, sections: int, label: str, fracture: str | None = None, year
 
     widest = max((float(c.width.max()) for c in last.cracks), default=0.0)
     print(f"[{label}] {lat.n_nodes} nodes x {sections} Sections: wall {wall:.1f} s, CPU {cpu:.1f} s "
-          f"(simulate() {res.seconds:.1f} s), peak RSS {peak_mb():.0f} MB; solves "
+          f"+ {ccpu:.1f} s in the moisture process (simulate() {res.seconds:.1f} s), "
+          f"peak RSS {peak_mb():.0f} MB; solves "
           f"{sum(s.n_solves for s in res.states)}, {res.solver_stats}")
     length = {}
     for c in last.cracks:
