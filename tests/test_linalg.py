@@ -41,3 +41,64 @@ def test_refactor_rejects_another_pattern(matrices):
              + sp.eye(a1.shape[0], k=-7, format="csr")).tocsr()
     with pytest.raises(ValueError):
         p.refactor(other)
+
+
+_BITS_SCRIPT = r"""
+import hashlib, sys
+import numpy as np
+import woodgen
+from woodgen import _cholmod, _linalg as LA
+from woodgen.lattice import build_lattice
+from woodgen.simulation import EquilibriumSolver
+if sys.argv[1] == "kvxopt":
+    _cholmod.available = lambda: False   # this process never loads the binding
+lat = build_lattice(woodgen.load_species("hinoki"), 0.3, 3000, 2)
+s = EquilibriumSolver(lat)
+rng = np.random.default_rng(0)
+k = lat.stiffness * rng.uniform(0.5, 1.0, lat.n_springs)
+p = LA.CholeskyPreconditioner(s.pattern.assemble_csr(lat.stiffness, s.reg))
+p.refactor(s.pattern.assemble_csr(k, s.reg))
+assert p.binding == (sys.argv[1] == "ctypes")
+print(hashlib.sha256((p @ rng.standard_normal(2 * lat.n_nodes)).tobytes()).hexdigest())
+"""
+
+
+def test_ctypes_binding_gives_kvxopts_factor_to_the_bit():
+    """woodgen._cholmod calls the CHOLMOD kvxopt links, as kvxopt's module loaded
+    it: each in a fresh process (so neither can borrow the other's loaded
+    library), the refactorised factor's solve has the same bits. (Loaded on its
+    own, the library's BLAS calls went to the ATLAS it names, and the bits
+    differed.)"""
+    import subprocess
+    import sys
+
+    from woodgen import _cholmod
+
+    assert _cholmod.available(), _cholmod._lib_error
+    out = [subprocess.run([sys.executable, "-c", _BITS_SCRIPT, mode], capture_output=True, text=True,
+                          check=True).stdout.strip() for mode in ("ctypes", "kvxopt")]
+    assert len(out[0]) == 64 and out[0] == out[1]
+
+
+def test_ctypes_solves_run_concurrently_and_match(matrices):
+    """Solves on one factor from several threads at once (each thread its own
+    cholmod_common) give the single-threaded results to the bit."""
+    import threading
+
+    a1, _ = matrices
+    p = LA.CholeskyPreconditioner(a1)
+    assert p.binding
+    rhs = np.random.default_rng(2).standard_normal((4, a1.shape[0]))
+    want = [p @ r for r in rhs]
+    got = [None] * 4
+
+    def work(i):
+        for _ in range(5):
+            got[i] = p @ rhs[i]
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert all(g.tobytes() == w.tobytes() for g, w in zip(got, want))

@@ -128,6 +128,9 @@ average is 1 (the species' figure is a whole-wood figure).
 
 - ``moisture`` schedule: ``eps_R/T = alpha_R/T * max(0, FSP - MC) / FSP``, MC per
   spring the mean of its two nodes, from :class:`woodgen.moisture.MoistureField`.
+  Moisture is one-way coupled (cracks do not change the drying), so every step's
+  field is computed ahead, by default in a second process
+  (:class:`woodgen.moisture.DryingSchedule`; the same fields to the bit).
 - ``thesis`` schedule: rest lengths shrink as ``r(t) = R^(t/T)`` (eq. 4.3) per
   spring, ``T`` one Section, ``R`` chosen per spring so the final shrinkage equals
   what the moisture schedule reaches at the climate's mean EMC,
