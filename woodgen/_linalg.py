@@ -94,19 +94,13 @@ class SingleThreadBLAS:
 
 class CholeskyPreconditioner:
     """``P @ r = K0^-1 r`` with K0 the matrix of the last (re)factorisation: a
-    supernodal sparse Cholesky factor (CHOLMOD, its OpenBLAS on one thread). The
-    symbolic analysis (fill-reducing ordering, supernodes) is done once for the
-    fixed sparsity pattern of a lattice's matrices (broken springs stay as
-    explicit zeros); :meth:`refactor` redoes only the numeric factorisation, about
-    10 solves' worth of work (measured: 0.016 s / 1.6 ms at 10k nodes, 0.13 s / 16
-    ms at 50k, 0.89 s / 78 ms at 200k), against 0.82 s for analysis and
-    factorisation together at 50k with cholespy, used before.
-
-    CHOLMOD is called through :mod:`woodgen._cholmod` (ctypes: the GIL is
-    released while it works, so a solve can run beside other work on another
-    thread) when that binding can be used, else through kvxopt's module (which
-    holds the GIL). Both call the same library with the same options: the same
-    factor and solves to the bit (tested).
+    supernodal sparse Cholesky factor (CHOLMOD through kvxopt, its OpenBLAS on one
+    thread). The symbolic analysis (fill-reducing ordering, supernodes) is done
+    once for the fixed sparsity pattern of a lattice's matrices (broken springs
+    stay as explicit zeros); :meth:`refactor` redoes only the numeric
+    factorisation, about 10 solves' worth of work (measured: 0.016 s / 1.6 ms at 10k
+    nodes, 0.13 s / 16 ms at 50k, 0.89 s / 78 ms at 200k), against 0.82 s for
+    analysis and factorisation together at 50k with cholespy, used before.
 
     Used as CG's preconditioner while the matrix drifts from K0: creep softens
     springs smoothly and breaks remove a few, so ``K0^-1 K`` stays close to the
@@ -115,14 +109,12 @@ class CholeskyPreconditioner:
     Parameters
     ----------
     a : scipy.sparse matrix, symmetric positive definite
-    direct : bool, optional
-        Use the ctypes binding (default: when available); False forces kvxopt's.
     """
 
     dtype = np.dtype(np.float64)
 
-    def __init__(self, a, direct: bool | None = None):
-        from . import _cholmod
+    def __init__(self, a):
+        from kvxopt import cholmod, spmatrix
 
         _kvxopt_single_thread()
         a = a.tocsr()
@@ -135,13 +127,6 @@ class CholeskyPreconditioner:
         # the lower triangle in compressed columns is the upper part of each CSR
         # row (symmetry), in the same order
         self._upper = a.indices >= rows
-        self.binding = _cholmod.available() if direct is None else bool(direct)
-        if self.binding:
-            col_ptr = np.concatenate([[0], np.cumsum(np.bincount(rows[self._upper], minlength=n))])
-            self._f = _cholmod.Factor(n, col_ptr, a.indices[self._upper], a.data[self._upper])
-            return
-        from kvxopt import cholmod, spmatrix
-
         self._a = spmatrix(a.data[self._upper], a.indices[self._upper].astype(np.int64),
                            rows[self._upper].astype(np.int64), size=a.shape)
         if len(self._a.V) != int(self._upper.sum()):
@@ -153,22 +138,17 @@ class CholeskyPreconditioner:
 
     def refactor(self, a) -> None:
         """Numeric factorisation of ``a``, on the pattern given at construction."""
+        from kvxopt import cholmod, matrix
+
         a = a.tocsr()
         if not a.has_sorted_indices:
             a.sort_indices()
         if not (np.array_equal(a.indptr, self._indptr) and np.array_equal(a.indices, self._indices)):
             raise ValueError("refactor needs the sparsity pattern of the first matrix")
-        if self.binding:
-            self._f.refactor(a.data[self._upper])
-            return
-        from kvxopt import cholmod, matrix
-
         self._a.V = matrix(np.ascontiguousarray(a.data[self._upper], dtype=np.float64))
         cholmod.numeric(self._a, self._f)
 
     def matvec(self, r):
-        if self.binding:
-            return self._f.solve(np.ravel(r)).reshape(np.shape(r))
         from kvxopt import cholmod, matrix
 
         x = matrix(np.ascontiguousarray(r, dtype=np.float64))
