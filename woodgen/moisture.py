@@ -230,7 +230,6 @@ class MoistureField:
         return float((self.area * self.m).sum())
 
 
-
 def _drying_worker(field: MoistureField, times, queue) -> None:
     """The moisture process of :class:`DryingSchedule`: advance ``field`` through
     ``times`` and put each field, with the solver's counts, on ``queue``; a failure
