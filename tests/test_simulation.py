@@ -76,7 +76,7 @@ def _queue(u_a, du, lat, solver, g_prev, dg, lam, den, broken, margin=1e300):
     spring with the default margin."""
     slot, cand, cf, tree, rbuf = K.event_queue(lat.n_springs)
     cnt = K.ramp_candidates(u_a, du, lat.springs, solver.n, g_prev, dg, lam, den, broken, margin,
-                            slot, cand, cf, tree, rbuf)
+                            slot, cand, cf, tree, rbuf, 0)
     return cnt, slot, cand, cf, tree, rbuf
 
 
@@ -148,6 +148,31 @@ def test_next_event_matches_twin_and_finds_the_first_break(small):
     assert keep == len(over) and np.array_equal(np.sort(cand[rbuf[:keep]]), over)
     K.drop_candidates(sel1, slot, cf, tree)
     assert np.all(cf[3, slot[sel1]] == np.inf) and np.all(cf[0, slot[sel1]] == -np.inf)
+
+
+def test_refilled_queue_equals_a_fresh_one(small):
+    """ramp_candidates rewrites only the leaves and tree nodes below max(new count,
+    old count): a queue refilled after a search with many candidates (and after
+    drops and appends) holds the same tree, to every entry, as a fresh queue
+    filled with the same springs."""
+    lat, solver, k, g = small
+    rng = np.random.default_rng(8)
+    nn, ms = lat.n_nodes, lat.n_springs
+    den = lat.rest_length * lat.break_strain
+    broken = rng.uniform(size=ms) < 0.05
+    g_prev, dg = rng.normal(0, 1e-8, ms), rng.normal(0, 1e-6, ms)
+    u_big, du = rng.normal(0, 1e-8, (nn, 2)), rng.normal(0, 1e-5, (nn, 2))
+    cnt, slot, cand, cf, tree, rbuf = _queue(u_big, du, lat, solver, g_prev, dg, 0.1, den, broken)
+    K.drop_candidates(cand[:5].copy(), slot, cf, tree)
+    assert cnt > 1000
+    for margin in (0.5, 1e300, 0.2):  # fewer, more, fewer candidates than before
+        u = rng.normal(0, 3e-6, (nn, 2))
+        cnt = K.ramp_candidates(u, du, lat.springs, solver.n, g_prev, dg, 0.3, den, broken, margin,
+                                slot, cand, cf, tree, rbuf, cnt)
+        fresh = _queue(u, du, lat, solver, g_prev, dg, 0.3, den, broken, margin)
+        assert cnt == fresh[0] and 0 < cnt < (~broken).sum() or margin == 1e300
+        assert np.array_equal(tree, fresh[4]) and np.array_equal(slot, fresh[1])
+        assert np.array_equal(cand[:cnt], fresh[2][:cnt]) and np.array_equal(cf[:, :cnt], fresh[3][:, :cnt])
 
 
 def test_lazy_ramp_state_matches_the_advanced_displacement(small):

@@ -727,17 +727,23 @@ def _spring_ratio(s, u, du, springs, n, g_prev, dg, lam, den):
 
 
 @nb.njit(cache=True)
-def ramp_candidates(u, du, springs, n, g_prev, dg, lam, den, broken, margin, slot, cand, cf, tree, rbuf):
+def ramp_candidates(u, du, springs, n, g_prev, dg, lam, den, broken, margin, slot, cand, cf, tree, rbuf, hw):
     """The springs that can reach their limit before the end of the ramp: intact,
     with ``max(r(lam), r(1)) >= 1 - margin`` (the ratio is linear in the load
     level while the displacement is ``u + (lam' - lam) du``; ``u`` at level
     ``lam`` everywhere). Fills the event queue (:func:`event_queue`) with them,
     all counted as refreshed (``rbuf``), sets ``slot[s]`` to each one's position
     (-1 for the others) and returns the count. Springs whose neighbourhood a
-    local update later changes are added by :func:`refresh_candidates`."""
+    local update later changes are added by :func:`refresh_candidates`.
+
+    ``hw``: the queue's count before this call (0 for a new queue). Leaves from
+    there on are already infinite, so only the leaves and tree nodes below
+    ``max(count, hw)`` are rewritten: a search usually keeps a handful of
+    candidates (median 2 at 50,000 nodes), and resetting the whole tree (2^21
+    entries at 200,000 nodes, 3.3 ms) was up to 40 % of a call. The tree's values,
+    and so every event, are the same."""
     m = springs.shape[0]
     cnt = 0
-    tree[:] = np.inf
     for s in range(m):
         slot[s] = -1
         if broken[s]:
@@ -754,10 +760,20 @@ def ramp_candidates(u, du, springs, n, g_prev, dg, lam, den, broken, margin, slo
             rbuf[cnt] = cnt
             cnt += 1
     p = len(tree) // 2
-    for i in range(p - 1, 0, -1):
-        a = tree[2 * i]
-        b = tree[2 * i + 1]
-        tree[i] = a if a < b else b
+    top = max(cnt, hw)
+    for q in range(cnt, top):
+        tree[p + q] = np.inf  # the last search's candidates beyond this one's
+    if top == 0:
+        return cnt
+    lo = p
+    hi = p + top - 1
+    while lo > 1:  # the ancestors of leaves [0, top), level by level
+        lo >>= 1
+        hi >>= 1
+        for i in range(lo, hi + 1):
+            a = tree[2 * i]
+            b = tree[2 * i + 1]
+            tree[i] = a if a < b else b
     return cnt
 
 

@@ -760,6 +760,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     # rate and levels (cf), the queue's tree and the refreshed ones (rbuf[:n_r])
     slot, cand, cf, tree, rbuf = K.event_queue(ms)
     n_r = 0
+    n_cand = 0
     lam_n = np.zeros(nn)  # the load level each node of u_a is at (K.advance_nodes)
     stamp = 0
     n_local = 0
@@ -823,7 +824,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 rounds = MAX_ROUNDS + 3 * int((n_teeth - stage)[~broken].sum()) + 2
                 # only springs that can reach their limit on this ramp are searched
                 n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den, broken,
-                                           CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
+                                           CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf, n_cand)
                 n_r = n_cand
             exact = False
             quick = 0  # u_a is a correction at the end load: 1 approximate, 2 exact
@@ -853,7 +854,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                             lam = 1.0
                             lam_n[:] = 1.0
                             n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                                       broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
+                                                       broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf, n_cand)
                             n_r = n_cand
                             continue
                         if not exact:
@@ -871,7 +872,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                             n_solves += 1
                             exact = True
                             n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                                       broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf)
+                                                       broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf, n_cand)
                             n_r = n_cand
                             continue
                         u = K.at_level(u_a, lam_n, du, 1.0)
