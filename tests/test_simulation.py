@@ -34,6 +34,10 @@ def _rigid_fit_residual(lat, du):
 def test_numba_kernels_match_numpy_twins(small):
     lat, solver, k, g = small
     u = np.random.default_rng(1).normal(0, 1e-5, (lat.n_nodes, 2))
+    assert K.max_norm(u) == K.max_norm_np(u)  # to the bit
+    bad = u.copy()
+    bad[17, 1] = np.nan
+    assert np.isnan(K.max_norm(bad)) and np.isnan(K.max_norm_np(bad))
     assert np.allclose(K.spring_extension(u, lat.springs, solver.n),
                        K.spring_extension_np(u, lat.springs, solver.n), rtol=0, atol=1e-18)
     f1 = K.nodal_forces(u, lat.springs, solver.n, k, g)

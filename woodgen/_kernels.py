@@ -46,6 +46,27 @@ def spring_extension(u, springs, n):
     return out
 
 
+@nb.njit(cache=True)
+def max_norm(v):
+    """Largest Euclidean norm of the rows of ``v`` (N, 2): ``sqrt(max(x^2 + y^2))``,
+    which equals the max of the rows' norms to the bit (the square root is
+    correctly rounded and monotone). One pass, no temporaries (numpy's
+    ``sqrt((v * v).sum(axis=1)).max()`` took 0.76 ms at 100,000 rows, this ~0.1)."""
+    best = 0.0
+    for i in range(v.shape[0]):
+        q = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1]
+        if q > best:
+            best = q
+        elif q != q:
+            return np.nan  # as numpy's max: a NaN row is never "below tolerance"
+    return np.sqrt(best)
+
+
+def max_norm_np(v):
+    """numpy twin of :func:`max_norm`."""
+    return float(np.sqrt((v * v).sum(axis=1)).max())
+
+
 def spring_extension_np(u, springs, n):
     """numpy twin of :func:`spring_extension`."""
     d = u[springs[:, 1]] - u[springs[:, 0]]

@@ -403,7 +403,7 @@ class EquilibriumSolver:
         15k nodes, above the tolerance, with a direct solve), so it is part of the
         balance."""
         f = self.imbalance(u, k, g)
-        return float(np.sqrt((f * f).sum(axis=1)).max()) / self.f_typ
+        return K.max_norm(f) / self.f_typ
 
     def solve(self, k: np.ndarray, g: np.ndarray, u0: np.ndarray,
               max_iter: int | None = None) -> tuple[np.ndarray, float]:
@@ -563,8 +563,7 @@ class EquilibriumSolver:
 
 
 def _nodal_max(r: np.ndarray) -> float:
-    r2 = r.reshape(-1, 2)
-    return float(np.sqrt((r2 * r2).sum(axis=1)).max())
+    return K.max_norm(r.reshape(-1, 2))
 
 
 def _strength_elongation(L0, g, bs, relax, d_now):
