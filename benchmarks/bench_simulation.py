@@ -44,6 +44,12 @@ def child_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
+def child_peak_mb() -> float:
+    """Peak resident memory of the largest finished child (the moisture process;
+    it counts the pages it shares with its parent after the fork)."""
+    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+
+
 def speedup(nodes: int = 5000) -> None:
     sp = woodgen.load_species("hinoki")
     lat = build_lattice(sp, 0.3, nodes, 1)
@@ -94,7 +100,7 @@ def run(nodes: int, sections: int, label: str, fracture: str | None = None, year
     widest = max((float(c.width.max()) for c in last.cracks), default=0.0)
     print(f"[{label}] {lat.n_nodes} nodes x {sections} Sections: wall {wall:.1f} s, CPU {cpu:.1f} s "
           f"+ {ccpu:.1f} s in the moisture process (simulate() {res.seconds:.1f} s), "
-          f"peak RSS {peak_mb():.0f} MB; solves "
+          f"peak RSS {peak_mb():.0f} MB (moisture process {child_peak_mb():.0f} MB); solves "
           f"{sum(s.n_solves for s in res.states)}, {res.solver_stats}")
     length = {}
     for c in last.cracks:
