@@ -253,6 +253,8 @@ def _drying_worker(field: MoistureField, times, queue) -> None:
     try:
         with LA.SingleThreadBLAS():
             for t_years, substeps in times:
+                if os.getppid() != parent:  # stopped between two steps, not a queue later
+                    os._exit(0)
                 m = field.advance(t_years, substeps)
                 put((m, field.cg_iterations, field.n_builds))
     except BaseException as exc:  # noqa: BLE001 - reported to the simulating process
