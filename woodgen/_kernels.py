@@ -51,7 +51,7 @@ def max_norm(v):
     """Largest Euclidean norm of the rows of ``v`` (N, 2): ``sqrt(max(x^2 + y^2))``,
     which equals the max of the rows' norms to the bit (the square root is
     correctly rounded and monotone). One pass, no temporaries (numpy's
-    ``sqrt((v * v).sum(axis=1)).max()`` took 0.76 ms at 100,000 rows, this ~0.1)."""
+    ``sqrt((v * v).sum(axis=1)).max()`` took 0.76 ms at 100,000 rows, this 0.04)."""
     best = 0.0
     for i in range(v.shape[0]):
         q = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1]
@@ -760,9 +760,9 @@ def ramp_candidates(u, du, springs, n, g_prev, dg, lam, den, broken, margin, slo
     ``hw``: the queue's count before this call (0 for a new queue). Leaves from
     there on are already infinite, so only the leaves and tree nodes below
     ``max(count, hw)`` are rewritten: a search usually keeps a handful of
-    candidates (median 2 at 50,000 nodes), and resetting the whole tree (2^21
-    entries at 200,000 nodes, 3.3 ms) was up to 40 % of a call. The tree's values,
-    and so every event, are the same."""
+    candidates (median 2 at 50,000 nodes), and resetting the whole tree took
+    about a fifth of a call there (0.5 of 2.4 ms) and 3.3 ms at 200,000 nodes
+    (2^21 entries). The tree's values, and so every event, are the same."""
     m = springs.shape[0]
     cnt = 0
     for s in range(m):

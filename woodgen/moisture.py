@@ -239,22 +239,24 @@ def _drying_worker(field: MoistureField, times, queue) -> None:
 
     parent = os.getppid()
 
+    def exit_if_orphaned():
+        # a killed parent reads nothing more, and a daemonic process is only
+        # stopped at its parent's clean exit
+        if os.getppid() != parent:
+            os._exit(0)
+
     def put(item):
-        # wait for room, but not for a parent that is gone (killed: nothing will
-        # read the queue, and a daemonic process is only stopped at a clean exit)
-        while True:
+        while True:  # wait for room, but not for a parent that is gone
             try:
                 queue.put(item, timeout=1.0)
                 return
             except _q.Full:
-                if os.getppid() != parent:
-                    os._exit(0)
+                exit_if_orphaned()
 
     try:
         with LA.SingleThreadBLAS():
             for t_years, substeps in times:
-                if os.getppid() != parent:  # stopped between two steps, not a queue later
-                    os._exit(0)
+                exit_if_orphaned()  # between two steps, not a full queue later
                 m = field.advance(t_years, substeps)
                 put((m, field.cg_iterations, field.n_builds))
     except BaseException as exc:  # noqa: BLE001 - reported to the simulating process
@@ -318,7 +320,9 @@ class DryingSchedule:
         t_years, substeps = self.times[self._k]
         self._k += 1
         if not self.parallel:
-            m = self.field.advance(t_years, substeps).copy()
+            # advance() rebinds its field each sub-step, never writes into the
+            # array it returned, so the state may keep it without a copy
+            m = self.field.advance(t_years, substeps)
             self.cg_iterations, self.n_builds = self.field.cg_iterations, self.field.n_builds
             return m
         import queue as _q

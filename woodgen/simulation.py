@@ -764,12 +764,13 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     stamp = 0
     n_local = 0
     steps = mechanical_steps(spec.years, n_sec, MECH_STEP_DAYS if moisture is not None else None)
+    drying = None
     if moisture is not None:
         # the drying of every step, computed ahead in a second process when
         # asked or by default (DryingSchedule): moisture is one-way coupled
         if moisture_process is None:
             moisture_process = use_process(nn)
-        moisture = stack.enter_context(DryingSchedule(
+        drying = stack.enter_context(DryingSchedule(
             moisture, [(t, n) for section in steps for t, _, n in section], bool(moisture_process)))
     for s in range(1, n_sec + 1):
         t0 = time.perf_counter()
@@ -778,7 +779,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
         # cracked at each, recorded at the Section's end
         for t_years, frac, substeps in steps[s - 1]:
             if moisture is not None:
-                m_node = moisture.next()
+                m_node = drying.next()
                 mc = np.minimum(0.5 * (m_node[i0] + m_node[i1]), fsp)
                 eps = full * (fsp - mc) / fsp
             else:
@@ -966,7 +967,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                         "projections": solver.projections,
                         "softening_steps": n_soft,
                         "softening_springs": int(np.count_nonzero((stage > 0) & ~broken)),
-                        "moisture_cg_iterations": 0 if moisture is None else moisture.cg_iterations,
-                        "moisture_preconditioner_builds": 0 if moisture is None else moisture.n_builds,
-                        "moisture_process": moisture is not None and moisture.parallel}
+                        "moisture_cg_iterations": 0 if drying is None else drying.cg_iterations,
+                        "moisture_preconditioner_builds": 0 if drying is None else drying.n_builds,
+                        "moisture_process": drying is not None and drying.parallel}
     return res
