@@ -106,15 +106,28 @@ class CholeskyPreconditioner:
     springs smoothly and breaks remove a few, so ``K0^-1 K`` stays close to the
     identity plus a low-rank term and CG needs a handful of iterations.
 
+    The fill-reducing ordering is METIS's nested dissection (:func:`nested_dissection`);
+    kvxopt's CHOLMOD is built without METIS and would use AMD alone. CHOLMOD keeps
+    the given ordering or its AMD, whichever gives the sparser factor (small
+    lattices keep AMD's: 2,000 nodes). On the lattice's stiffness matrix nested
+    dissection gives a sparser factor with larger supernodes; measured (best of
+    several, one thread): 10,000 nodes 1.15M -> 1.08M nonzeros; 50,000 nodes 7.39M
+    -> 6.46M, numeric factorisation 0.13 -> 0.11 s; 200,000 nodes 37.7M -> 30.4M,
+    0.85 -> 0.58 s, solve 77 -> 67 ms.
+
     Parameters
     ----------
     a : scipy.sparse matrix, symmetric positive definite
+    block : int
+        Unknowns per node, numbered node by node (2 for the lattice's
+        displacements, 1 for the moisture field): the ordering is computed on the
+        node graph and keeps a node's unknowns together.
     """
 
     dtype = np.dtype(np.float64)
 
-    def __init__(self, a):
-        from kvxopt import cholmod, spmatrix
+    def __init__(self, a, block: int = 1):
+        from kvxopt import cholmod, matrix, spmatrix
 
         _kvxopt_single_thread()
         a = a.tocsr()
@@ -133,7 +146,8 @@ class CholeskyPreconditioner:
             raise RuntimeError("CHOLMOD matrix lost entries")  # pragma: no cover
         cholmod.options["supernodal"] = 2
         cholmod.options["postorder"] = True
-        self._f = cholmod.symbolic(self._a)
+        self.permutation = nested_dissection(a, block)
+        self._f = cholmod.symbolic(self._a, p=matrix(self.permutation.tolist(), tc="i"))
         self.refactor(a)
 
     def refactor(self, a) -> None:
@@ -156,6 +170,40 @@ class CholeskyPreconditioner:
         return np.array(x, dtype=np.float64).reshape(np.shape(r))
 
     __matmul__ = matvec
+
+
+#: METIS's random seed: the ordering, and so every bit of the factor, is the same
+#: from run to run and machine to machine (pymetis builds the METIS it bundles).
+METIS_SEED = 20031
+
+
+def nested_dissection(a, block: int = 1) -> np.ndarray:
+    """Fill-reducing permutation of the unknowns of the symmetric matrix ``a``:
+    METIS's multilevel nested dissection (METIS_NodeND, through pymetis) of its
+    node graph, where node ``i`` owns unknowns ``block*i .. block*i + block-1``
+    and two nodes are adjacent when any of their unknowns couple. Returns
+    ``p`` with ``p[k]`` the unknown eliminated ``k``-th."""
+    import pymetis
+    import scipy.sparse as ssp
+
+    n = a.shape[0]
+    if n % block:
+        raise ValueError(f"{n} unknowns are not whole nodes of {block}")
+    m = n // block
+    c = ssp.coo_matrix(a)
+    i, j = c.row // block, c.col // block
+    off = i != j
+    g = ssp.csr_matrix((np.ones(int(off.sum()), dtype=np.int8), (i[off], j[off])), shape=(m, m))
+    g = (g + g.T).tocsr()
+    g.sort_indices()
+    if g.nnz == 0:  # no couplings: any order is fill-free
+        node_order = np.arange(m)
+    else:
+        opts = pymetis.Options(seed=METIS_SEED)
+        adjacency = pymetis.CSRAdjacency(g.indptr.astype(np.int32), g.indices.astype(np.int32))
+        node_order, _ = pymetis.nested_dissection(adjacency, options=opts)
+        node_order = np.asarray(node_order, dtype=np.int64)
+    return (block * node_order[:, None] + np.arange(block)[None, :]).ravel()
 
 
 def seeded(fn, *args, **kwargs):

@@ -340,7 +340,7 @@ class EquilibriumSolver:
             self._events_built = self.events
             if self.direct:
                 if self._prec is None:
-                    self._prec = LA.CholeskyPreconditioner(self.matrix)
+                    self._prec = LA.CholeskyPreconditioner(self.matrix, block=2)
                 else:  # same pattern: numeric refactorisation only
                     self._prec.refactor(self.matrix)
                 return
