@@ -43,6 +43,13 @@ def test_numba_kernels_match_numpy_twins(small):
     f1 = K.nodal_forces(u, lat.springs, solver.n, k, g)
     f2 = K.nodal_forces_np(u, lat.springs, solver.n, k, g)
     assert np.abs(f1 - f2).max() <= 1e-9 * np.abs(f1).max()
+    # the fused imbalance is nodal_forces - reg u to the bit
+    assert np.array_equal(K.nodal_imbalance(u, lat.springs, solver.n, k, g, solver.reg),
+                          f1 - solver.reg * u)
+    k2 = k.copy()
+    k2[[3, 40, 41]] *= 0.5
+    assert np.array_equal(K.changed_indices(k2, k), np.flatnonzero(k2 != k))
+    assert len(K.changed_indices(k, k.copy())) == 0
     assert np.allclose(K.node_stiffness(lat.springs, lat.n_nodes, k),
                        K.node_stiffness_np(lat.springs, lat.n_nodes, k))
     a1 = K.relax_explicit(np.zeros_like(u), lat.springs, solver.n, k, g, 0.0, 50, 0.9, solver.reg)

@@ -97,6 +97,34 @@ def nodal_forces(u, springs, n, k, g):
     return f
 
 
+@nb.njit(cache=True)
+def nodal_imbalance(u, springs, n, k, g, reg):
+    """``nodal_forces(u, springs, n, k, g) - reg * u`` in one call, with no
+    temporaries (the same operations on every element, so the same bits): the net
+    force of the springs and of the weak grounding springs ``reg``, (N, 2)."""
+    f = nodal_forces(u, springs, n, k, g)
+    for i in range(f.shape[0]):
+        f[i, 0] -= reg * u[i, 0]
+        f[i, 1] -= reg * u[i, 1]
+    return f
+
+
+@nb.njit(cache=True)
+def changed_indices(a, b):
+    """Sorted indices where ``a != b`` (``np.flatnonzero(a != b)`` without the mask)."""
+    k = 0
+    for i in range(a.shape[0]):
+        if a[i] != b[i]:
+            k += 1
+    out = np.empty(k, dtype=np.int64)
+    k = 0
+    for i in range(a.shape[0]):
+        if a[i] != b[i]:
+            out[k] = i
+            k += 1
+    return out
+
+
 def nodal_forces_np(u, springs, n, k, g):
     """numpy twin of :func:`nodal_forces` (bincount sums in spring order)."""
     t = k * (spring_extension_np(u, springs, n) - g)
