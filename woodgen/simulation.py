@@ -79,7 +79,7 @@ to the lattice (at 1,000,000 nodes advancing the whole field and recomputing
 every candidate's ratio per event took 80 % of the run).
 There that spring breaks (ties break together), the state is updated
 locally (:data:`PATCH_SWEEPS` block Gauss-Seidel sweeps over the nodes within
-:data:`PATCH_DEPTH` hops, ``_kernels.relax_patch_pair``: the redistribution around a
+:func:`patch_depth` hops, ``_kernels.relax_patch_pair``: the redistribution around a
 break is local), and if springs are then over their limit at that fixed load (an
 avalanche) the batch rule breaks every spring with
 ``ratio >= max(1, BATCH_Q * max ratio)`` per update. When the ramp reaches lam = 1
@@ -220,8 +220,23 @@ MECH_STEP_DAYS = 365.25 / 12
 #: Above this node count, per-Section arrays are stored as float32.
 FLOAT32_ABOVE = 300_000
 #: Local update after each break event: block Gauss-Seidel sweeps (each a forward
-#: and a backward pass) over the nodes within PATCH_DEPTH lattice hops.
-PATCH_DEPTH = 10
+#: and a backward pass) over the nodes within :func:`patch_depth` lattice hops:
+#: PATCH_DEPTH up to PATCH_FINE_ABOVE nodes, PATCH_DEPTH_FINE above. A finer
+#: lattice resolves the crack tip's process zone with more springs, so it wants
+#: a deeper patch. Measured (ninth session):
+#: - 50,000 x 60: depth 7 (a median 230 nodes) against 10 (447): 29.9 against
+#:   34.3 s, 233 exact and 955 approximate corrections against 242 and 983;
+#:   depths 4-6 took 30.7-31.5 s (more corrections), fewer sweeps were slower.
+#: - The same crack statistics with depth 7 as with 10: 10,000 x 24, seeds 1-6:
+#:   566 / 566 broken springs, 1.31 / 1.33 m of cracks, top-8 share 0.65 / 0.68;
+#:   20,000 x 24, seeds 1-4: 631 / 637, 1.14 / 1.14 m, 0.76 / 0.78 (12.1 against
+#:   14.0 s).
+#: - 200,000 x 120: depth 7 took 432 s against 359 s with 10 (1,189 exact
+#:   corrections against 848), and depth 20 was slower than 10 too (seventh
+#:   session, first 20 Sections: 266 against 189 s).
+PATCH_DEPTH = 7
+PATCH_DEPTH_FINE = 10
+PATCH_FINE_ABOVE = 100_000
 PATCH_SWEEPS = 6
 #: Rebuild the AMG hierarchy when CG needs this many times the iterations per
 #: decade of residual it needed after the last build (EquilibriumSolver.stale).
@@ -574,6 +589,11 @@ class EquilibriumSolver:
         return u, self.residual(u, k, g)
 
 
+def patch_depth(n_nodes: int) -> int:
+    """Lattice hops of the local update after a break event (PATCH_DEPTH above)."""
+    return PATCH_DEPTH if n_nodes <= PATCH_FINE_ABOVE else PATCH_DEPTH_FINE
+
+
 def _nodal_max(r: np.ndarray) -> float:
     return K.max_norm(r.reshape(-1, 2))
 
@@ -765,6 +785,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     g_prev = np.zeros(ms)
     du = np.zeros((nn, 2))
     nptr, nspr, nnbr = K.node_spring_index(lattice.springs, nn)
+    depth = patch_depth(nn)
     mark = np.zeros(nn, dtype=np.int64)
     # the ramp's candidate springs (K.ramp_candidates) and their event queue:
     # cand[:n_cand], each one's position there (slot, -1 if none), cached ratio,
@@ -916,11 +937,11 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 solver.changed(float((k_before - k[sel] / k0[sel]).sum()))
                 dirty = True
                 # Inexact update after a break: block Gauss-Seidel sweeps over the
-                # nodes within PATCH_DEPTH hops of the broken springs capture the local
+                # nodes within patch_depth hops of the broken springs capture the local
                 # redistribution; the exact solves above verify the end state.
                 stamp += 1
                 seeds = np.unique(lattice.springs[sel].ravel()).astype(np.int64)
-                patch = K.patch_nodes(seeds, nptr, nnbr, PATCH_DEPTH, mark, stamp)
+                patch = K.patch_nodes(seeds, nptr, nnbr, depth, mark, stamp)
                 K.advance_nodes(patch, nptr, nnbr, u_a, lam_n, du, lam)
                 # the state and the increment's response (the ramp's direction, and at
                 # the end load the next Section's predictor) together
