@@ -54,9 +54,11 @@ def test_nested_dissection_keeps_nodes_whole_and_repeats(matrices):
         LA.nested_dissection(a1[:-1, :-1], block=2)
 
 
-def test_nested_dissection_gives_a_sparser_factor_than_amd():
+def test_nested_dissection_gives_a_sparser_factor_than_amd(monkeypatch):
     """On a 10,000-node lattice METIS's ordering beats CHOLMOD's own AMD (1.08M
-    against 1.15M nonzeros in L, measured), and the factor still solves exactly."""
+    against 1.15M nonzeros in L, measured), and the factor still solves exactly.
+    (Below METIS_MIN_NODES the preconditioner uses AMD alone; lowered here.)"""
+    monkeypatch.setattr(LA, "METIS_MIN_NODES", 0)
     import woodgen
     from kvxopt import cholmod
     from woodgen.lattice import build_lattice
@@ -66,6 +68,7 @@ def test_nested_dissection_gives_a_sparser_factor_than_amd():
     s = EquilibriumSolver(lat)
     a = s.pattern.assemble_csr(lat.stiffness, s.reg)
     p = LA.CholeskyPreconditioner(a, block=2)
+    assert p.permutation is not None
     b = np.random.default_rng(2).standard_normal(a.shape[0])
     assert np.linalg.norm(a @ (p @ b) - b) < 1e-8 * np.linalg.norm(b)
     nnz_nd = len(cholmod.getfactor(p._f).V)
@@ -73,3 +76,9 @@ def test_nested_dissection_gives_a_sparser_factor_than_amd():
     cholmod.numeric(p._a, f_amd)
     nnz_amd = len(cholmod.getfactor(f_amd).V)
     assert nnz_nd < 0.97 * nnz_amd
+
+
+def test_small_matrices_keep_amd(matrices):
+    a1, _ = matrices  # 2,000 nodes
+    assert a1.shape[0] // 2 < LA.METIS_MIN_NODES
+    assert LA.CholeskyPreconditioner(a1, block=2).permutation is None

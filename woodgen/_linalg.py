@@ -106,14 +106,14 @@ class CholeskyPreconditioner:
     springs smoothly and breaks remove a few, so ``K0^-1 K`` stays close to the
     identity plus a low-rank term and CG needs a handful of iterations.
 
-    The fill-reducing ordering is METIS's nested dissection (:func:`nested_dissection`);
-    kvxopt's CHOLMOD is built without METIS and would use AMD alone. CHOLMOD keeps
-    the given ordering or its AMD, whichever gives the sparser factor (small
-    lattices keep AMD's: 2,000 nodes). On the lattice's stiffness matrix nested
-    dissection gives a sparser factor with larger supernodes; measured (best of
-    several, one thread): 10,000 nodes 1.15M -> 1.08M nonzeros; 50,000 nodes 7.39M
-    -> 6.46M, numeric factorisation 0.13 -> 0.11 s; 200,000 nodes 37.7M -> 30.4M,
-    0.85 -> 0.58 s, solve 77 -> 67 ms.
+    The fill-reducing ordering is METIS's nested dissection (:func:`nested_dissection`)
+    from :data:`METIS_MIN_NODES` nodes, CHOLMOD's AMD below (kvxopt's CHOLMOD is
+    built without METIS). Given an ordering, CHOLMOD keeps it or its AMD, whichever
+    gives the sparser factor. On the lattice's stiffness matrix nested dissection
+    gives a sparser factor with larger supernodes; measured (best of several, one
+    thread): 10,000 nodes 1.15M -> 1.08M nonzeros; 50,000 nodes 7.39M -> 6.46M,
+    numeric factorisation 0.13 -> 0.11 s; 200,000 nodes 37.7M -> 30.4M, 0.85 ->
+    0.58 s, solve 77 -> 67 ms.
 
     Parameters
     ----------
@@ -146,8 +146,12 @@ class CholeskyPreconditioner:
             raise RuntimeError("CHOLMOD matrix lost entries")  # pragma: no cover
         cholmod.options["supernodal"] = 2
         cholmod.options["postorder"] = True
-        self.permutation = nested_dissection(a, block)
-        self._f = cholmod.symbolic(self._a, p=matrix(self.permutation.tolist(), tc="i"))
+        if n // block >= METIS_MIN_NODES:
+            self.permutation = nested_dissection(a, block)
+            self._f = cholmod.symbolic(self._a, p=matrix(self.permutation.tolist(), tc="i"))
+        else:  # CHOLMOD's AMD
+            self.permutation = None
+            self._f = cholmod.symbolic(self._a)
         self.refactor(a)
 
     def refactor(self, a) -> None:
@@ -171,6 +175,12 @@ class CholeskyPreconditioner:
 
     __matmul__ = matvec
 
+
+#: Matrices of fewer nodes than this are ordered by CHOLMOD's AMD alone: there
+#: METIS's ordering costs more than its sparser factor saves (10,000 nodes:
+#: 36 ms of METIS against 41 ms for AMD's analysis and factorisation together,
+#: for 8 % fewer nonzeros; 5,000 nodes: 33 ms for 3 %).
+METIS_MIN_NODES = 20_000
 
 #: METIS's random seed: the ordering, and so every bit of the factor, is the same
 #: from run to run and machine to machine (pymetis builds the METIS it bundles).
