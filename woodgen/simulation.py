@@ -376,8 +376,8 @@ class EquilibriumSolver:
     def matrix(self):
         """K (CSR) for the spring constants of the last :meth:`set_stiffness`,
         assembled on first use: the solves and corrections apply K matrix-free
-        (:meth:`imbalance`), so only a refactorisation (and the SuperLU fallback)
-        needs it assembled."""
+        (:meth:`imbalance`) for the constants they are given, so only a
+        refactorisation needs it assembled (the SuperLU fallback assembles its own)."""
         if self._matrix is None and self._k_matrix is not None:
             self._matrix = self.pattern.assemble_csr(self._k_matrix, self.reg)
         return self._matrix
@@ -579,13 +579,13 @@ class EquilibriumSolver:
         self._next = (a + 1) % self.recycle
 
     def solve_direct(self, k: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, float]:
-        """Sparse LU solve of the current system (SuperLU): the fallback when CG
-        stalls above the tolerance (nearly detached fragments make K badly
+        """Sparse LU solve of the system for springs ``k`` (SuperLU): the fallback
+        when CG stalls above the tolerance (nearly detached fragments make K badly
         conditioned); exact up to rounding, costlier in memory."""
         import scipy.sparse.linalg as spla
 
         b = K.load_vector(self.springs, self.n, k, g, self.lattice.n_nodes)
-        u = spla.spsolve(self.matrix.tocsc(), b).reshape(-1, 2)
+        u = spla.spsolve(self.pattern.assemble_csr(k, self.reg).tocsc(), b).reshape(-1, 2)
         return u, self.residual(u, k, g)
 
 
@@ -861,7 +861,6 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 n_r = n_cand
             exact = False
             quick = 0  # u_a is a correction at the end load: 1 approximate, 2 exact
-            dirty = False
             for _round in range(rounds):
                 # ratios at the current level; over the limit there: break at fixed
                 # load (batch rule); else the load step to the next break event
@@ -895,10 +894,8 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                             # solves and carry on if anything is still over its limit
                             # (one solve, at the end load: whatever is still over
                             # its limit there breaks at that fixed load, batch rule)
-                            stale = solver.stale()
-                            if dirty or stale:
-                                solver.set_stiffness(k_eff, rebuild=stale)
-                                dirty = False
+                            if solver.stale():
+                                solver.set_stiffness(k_eff, rebuild=True)
                             u_a, _ = solver.solve(k_eff, g, K.at_level(u_a, lam_n, du, 1.0))
                             lam = 1.0
                             lam_n[:] = 1.0
@@ -935,7 +932,6 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                     n_soft += len(soft)
                 n_breaks += len(done)
                 solver.changed(float((k_before - k[sel] / k0[sel]).sum()))
-                dirty = True
                 # Inexact update after a break: block Gauss-Seidel sweeps over the
                 # nodes within patch_depth hops of the broken springs capture the local
                 # redistribution; the exact solves above verify the end state.
@@ -956,9 +952,6 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             else:
                 if rounds:
                     raise RuntimeError(f"Section {s}: breaking did not settle in {rounds} rounds")
-            if dirty:
-                solver.set_stiffness(k_eff, rebuild=False)
-                dirty = False
             residual = solver.residual(u, k_eff, g)
             for attempt in range(4):
                 if residual <= 0.5 * tolerance or (attempt and residual <= tolerance):
