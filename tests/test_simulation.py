@@ -559,11 +559,11 @@ def test_quick_corrections_keep_the_crack_statistics(monkeypatch):
     crack statistics as they were; the approximate corrections (projections on
     recycled directions) before the exact ones replace half of those and leave
     them as they were too. Means over four seeds: none / exact corrections only /
-    with projections (measured with the patch depth 7 of the ninth session: 307 /
-    308 / 304 broken springs, 1.11 / 1.12 / 1.11 m of cracks, top-8 share 0.72 /
-    0.74 / 0.72, radial 0.82 / 0.78 / 0.81; exact solves 219 / 162 / 133; exact
-    corrections 0 / 199 / 98, and 220 projections. With depth 10: exact solves 222
-    / 145 / 146)."""
+    with projections (measured with the ramp of the tenth session: 310 / 303 / 322
+    broken springs, 1.14 / 1.12 / 1.22 m of cracks, top-8 share 0.72 / 0.74 / 0.73,
+    radial 0.80 / 0.81 / 0.80; exact solves 181 / 118 / 110; exact corrections 0 /
+    168 / 104, and 248 projections. With the ninth session's ramp: exact solves
+    219 / 162 / 133)."""
     import woodgen.simulation as sim
 
     def stats(res):
@@ -625,17 +625,19 @@ def test_local_patch_kernels_match_twins_and_reduce_the_residual(small):
     assert set(patch.tolist()) == set(np.flatnonzero(dist <= 3).tolist())
     u0 = np.zeros((lat.n_nodes, 2))
     u1, v1 = u0.copy(), np.full_like(u0, 1e-5)
+    fn = np.random.default_rng(3).normal(0.0, 1e-3 * solver.f_typ, (lat.n_nodes, 2))  # nodal loads
     K.relax_patch_pair(u1, v1, patch, ptr, spr, lat.springs, solver.n, k, 0.5 * g, g, 0.5, g, g, 0.0,
-                       solver.reg, 2)
+                       solver.reg, 2, fn, 0.5, -1.0)
     # each field as its own numpy twin's pass
     u2 = K.relax_patch_np(u0.copy(), patch, ptr, spr, lat.springs, solver.n, k, 0.5 * g, g, 0.5,
-                          solver.reg, 2)
+                          solver.reg, 2, fn, 0.5)
     v2 = K.relax_patch_np(np.full_like(u0, 1e-5), patch, ptr, spr, lat.springs, solver.n, k, g, g, 0.0,
-                          solver.reg, 2)
+                          solver.reg, 2, fn, -1.0)
     assert np.allclose(u1, u2, rtol=1e-10, atol=1e-18) and np.allclose(v1, v2, rtol=1e-10, atol=1e-18)
     assert not np.allclose(u1, v1)
-    f0 = K.nodal_forces(u0, lat.springs, solver.n, k, g)[patch]
-    f1 = K.nodal_forces(u1, lat.springs, solver.n, k, g)[patch] - solver.reg * u1[patch]
+    # the u field's load: springs at g, and half the nodal loads fn
+    f0 = (K.nodal_forces(u0, lat.springs, solver.n, k, g) + 0.5 * fn)[patch]
+    f1 = (K.nodal_forces(u1, lat.springs, solver.n, k, g) + 0.5 * fn)[patch] - solver.reg * u1[patch]
     assert np.linalg.norm(f1) < 0.5 * np.linalg.norm(f0)
 
 
@@ -725,3 +727,39 @@ def test_section_count_samples_the_output_without_changing_the_physics():
         assert ({(c.kind, frozenset(c.springs.tolist())) for c in a.cracks}
                 == {(c.kind, frozenset(c.springs.tolist())) for c in b.cracks})
     assert sum(s.n_breaks for s in coarse.states) == sum(s.n_breaks for s in fine.states)
+
+
+def test_ramp_from_the_previous_equilibrium_keeps_the_crack_statistics(monkeypatch):
+    """A breaking step's ramp starts from the previous equilibrium, with the
+    imbalance that creep leaves there ramped out with the load, instead of from a
+    solve of the start load at the step's stiffness (RAMP_START_SOLVE, before the
+    tenth session): one solve less per breaking step and the same crack
+    statistics. Means over eight seeds at 3,000 nodes, start solve / none
+    (measured: 295 / 294 broken springs, 1.22 / 1.21 m of cracks, top-8 share 0.69
+    / 0.66, radial 0.75 / 0.77; 144 / 106 solves, 405 / 324 applications of the
+    factor. At 4,000 nodes: 1.12 / 1.17 m over eight seeds, 1.11 / 1.22 m over
+    seeds 1-4 alone)."""
+    import woodgen.simulation as sim
+
+    def stats(res):
+        last = res.states[-1]
+        cr = last.cracks
+        total = sum(c.total_length for c in cr)
+        tl = sorted((c.total_length for c in cr), reverse=True)
+        return np.array([last.broken.sum(), total, sum(tl[:8]) / max(total, 1e-12),
+                         sum(c.total_length * c.radial_fraction for c in cr) / max(total, 1e-12),
+                         sum(s.n_solves for s in res.states), res.solver_stats["applications"],
+                         max(s.residual for s in res.states[1:])])
+
+    runs = []
+    for start_solve in (True, False):
+        monkeypatch.setattr(sim, "RAMP_START_SOLVE", start_solve)
+        runs.append(np.mean([stats(woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=sd)))
+                             for sd in range(1, 9)], axis=0))
+    before, now = runs
+    assert before[0] > 100
+    assert now[0] == pytest.approx(before[0], rel=0.1)  # broken springs
+    assert now[1] == pytest.approx(before[1], rel=0.1)  # crack length
+    assert abs(now[2] - before[2]) < 0.05 and abs(now[3] - before[3]) < 0.05  # top-8, radial
+    assert now[4] < 0.9 * before[4] and now[5] < 0.9 * before[5]  # fewer solves and applications
+    assert now[6] <= sim.TOLERANCE and before[6] <= sim.TOLERANCE  # every Section in equilibrium

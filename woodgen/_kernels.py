@@ -428,12 +428,15 @@ def patch_nodes(seeds, ptr, nbr, depth, mark, stamp):
 
 
 @nb.njit(cache=True)
-def relax_patch_pair(u, v, patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, lamv, ground, sweeps):
+def relax_patch_pair(u, v, patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, lamv, ground, sweeps,
+                     fn, fu, fv):
     """Symmetric block Gauss-Seidel sweeps over the ``patch`` nodes, in place, of two
     fields at once: each node moves to the position where its net force (springs
     + grounding) vanishes with its neighbours held, in ``u`` for free elongations
-    ``g + lam gl`` and in ``v`` for ``gv + lamv glv``: the simulation's state and
-    its response to the load increment, updated locally after a break. The fields
+    ``g + lam gl`` and in ``v`` for ``gv + lamv glv``, with nodal loads ``fu fn``
+    and ``fv fn`` beside the springs' (``fn`` (N, 2): the ramp's start imbalance,
+    :mod:`woodgen.simulation`): the simulation's state and its response to the
+    load increment, updated locally after a break. The fields
     do not interact, so each equals a pass of its own (tested against the numpy
     twin).
 
@@ -504,10 +507,10 @@ def relax_patch_pair(u, v, patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, 
             if det <= 0.0:
                 continue
             a = patch[q]
-            fx = -ground * u[a, 0]
-            fy = -ground * u[a, 1]
-            hx = -ground * v[a, 0]
-            hy = -ground * v[a, 1]
+            fx = fu * fn[a, 0] - ground * u[a, 0]
+            fy = fu * fn[a, 1] - ground * u[a, 1]
+            hx = fv * fn[a, 0] - ground * v[a, 0]
+            hy = fv * fn[a, 1] - ground * v[a, 1]
             for e in range(off[q], off[q + 1]):
                 i = ei[e]
                 j = ej[e]
@@ -529,7 +532,7 @@ def relax_patch_pair(u, v, patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, 
             v[a, 1] += (kxx * hy - kxy * hx) / det
 
 
-def relax_patch_np(u, patch, ptr, spr, springs, n, k, g, gl, lam, ground, sweeps):
+def relax_patch_np(u, patch, ptr, spr, springs, n, k, g, gl, lam, ground, sweeps, fn=None, fs=0.0):
     """numpy twin of one field of :func:`relax_patch_pair` (same sweep order,
     per-node numpy)."""
     g = g + lam * gl
@@ -544,6 +547,8 @@ def relax_patch_np(u, patch, ptr, spr, springs, n, k, g, gl, lam, ground, sweeps
             t = k[e] * ((ne * (u[j] - u[i])).sum(axis=1) - g[e])
             sign = np.where(i == a, 1.0, -1.0)
             f = (sign * t) @ ne - ground * u[a]
+            if fn is not None:
+                f = f + fs * fn[a]
             kk = (k[e][:, None, None] * ne[:, :, None] * ne[:, None, :]).sum(axis=0) + ground * np.eye(2)
             if np.linalg.det(kk) <= 0.0:
                 continue

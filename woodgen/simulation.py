@@ -61,8 +61,21 @@ results are identical for the same seed whatever the thread count.
 
 Breaking (eq. 4.6): a spring breaks when its stress reaches its strength, i.e. its
 elastic strain ``(ext - g) / (L0 + g)`` (times ``k_eff / k``, see creep) reaches its
-break strain. Within a Section the load is ramped from the previous free
-elongations (lam = 0) to the new ones (lam = 1); by linearity the displacement is
+break strain. Within a mechanical step the load is ramped from the previous free
+elongations (lam = 0) to the new ones (lam = 1). The ramp starts from the previous
+step's equilibrium ``u``. The step's creep makes its stiffness ``k psi`` (see
+creep), which leaves a nodal imbalance ``f0`` at ``u``; the ramp's load is
+``B^T k psi (g_prev + lam dg) + (1 - lam) f0``, so ``u`` is its equilibrium at
+lam = 0 and the step's own load is reached at lam = 1: creep's redistribution of
+stress comes in with the drying, over the step. Up to the ninth session the
+ramp started from the equilibrium of ``g_prev`` at the new stiffness
+(:data:`RAMP_START_SOLVE`), one more solve per breaking step, with the
+redistribution all at its start; measured, the same crack statistics (10,000
+nodes x 24 Sections, seeds 1-6, then / now: 566 / 559 broken springs, 1.31 /
+1.30 m of cracks, top-8 share 0.65 / 0.67, radial 0.79 / 0.79; 20,000 x 24, seeds
+1-4: 631 / 635, 1.14 / 1.14 m, 0.76 / 0.76; tested) with fewer applications of
+the factor (10,000: 556 -> 463; 20,000: 608 -> 501; 50,000 x 60, seed 1: 628 ->
+473, 191 -> 127 solves, 39.1 -> 33.7 s). By linearity the displacement is
 ``u_a + (lam - lam_a) du`` between events, so the next break event (the load level
 at which the first intact spring reaches its limit) is found exactly, without
 re-solving (``_kernels.next_event``; after each exact solve only the springs that
@@ -268,6 +281,12 @@ QUICK_CORRECTION = True
 #: the last this many exact global updates (corrections and solves); 0 = every
 #: correction is an exact one.
 RECYCLE_VECTORS = 8
+#: How a breaking step's load ramp starts (module docstring, "Breaking"): False
+#: (default) from the previous equilibrium itself, the nodal imbalance that the
+#: step's creep leaves there ramped out with the load; True from the equilibrium
+#: of the start load at the step's stiffness, one more solve (before the tenth
+#: session; kept to show both give the same crack statistics, tested).
+RAMP_START_SOLVE = False
 
 
 #: Strength of connection theta = 0.02: broken springs leave explicit zeros in the
@@ -319,6 +338,7 @@ class EquilibriumSolver:
         self._matrix = None
         self.n_builds = 0
         self.iterations = 0
+        self.applications = 0  # applications of the preconditioner (solves, corrections)
         # CG iterations per decade of residual reduction: of the first solve after
         # the last AMG build, and of the latest solve (see :meth:`stale`)
         self._rate_built = None
@@ -450,6 +470,7 @@ class EquilibriumSolver:
             if rn <= f_abs:
                 break
             z = prec @ r
+            self.applications += 1
             p = z.copy()
             rz = float(r @ z)
             for _ in range(budget):
@@ -461,6 +482,7 @@ class EquilibriumSolver:
                 if _nodal_max(r) <= f_abs:
                     break
                 z = prec @ r
+                self.applications += 1
                 rz_new = float(r @ z)
                 p *= rz_new / rz
                 p += z
@@ -488,6 +510,7 @@ class EquilibriumSolver:
         elongations ``g`` plus grounding), so ``K`` need not be assembled for the
         current stiffness (assembly took 20 % of a 200k-node run when it was)."""
         d = self._prec @ self.imbalance(u0, k, g).ravel()
+        self.applications += 1
         self._push(d, k)
         self.corrections += 1
         return (u0.ravel() + d).reshape(-1, 2)
@@ -794,6 +817,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     n_r = 0
     n_cand = 0
     lam_n = np.zeros(nn)  # the load level each node of u_a is at (K.advance_nodes)
+    f0 = np.zeros((nn, 2))  # nodal imbalance at the ramp's start, ramped out with the load
     stamp = 0
     n_local = 0
     steps = mechanical_steps(spec.years, n_sec, MECH_STEP_DAYS if moisture is not None else None)
@@ -836,8 +860,9 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             # stress / strength = k_eff (ext - g) / (k bs (L0 + g))
             den = _strength_elongation(L0, g, bs, psi, d_now)
             # Ramp the load from g_prev (lam = 0) to g (lam = 1); u_a is the equilibrium
-            # at the current level lam, du the response to the whole increment dg, so
-            # u(lam') = u_a + (lam' - lam) du while no spring breaks (linearity).
+            # at the current level lam, du the response to the whole increment (dg,
+            # less the start imbalance f0 below), so u(lam') = u_a + (lam' - lam) du
+            # while no spring breaks (linearity).
             lam = 0.0
             # Most steps break nothing: solve the end state first; the ratios are
             # linear in lam and below 1 at lam = 0 (the previous equilibrium, its stress
@@ -850,10 +875,20 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 u = u1
                 rounds = 0
             else:
-                u_a, _ = solver.solve(k_eff, g_prev, u)
+                if RAMP_START_SOLVE:  # from the equilibrium of the start load
+                    u_a, _ = solver.solve(k_eff, g_prev, u)
+                    n_solves += 1
+                    f0[:] = 0.0
+                else:
+                    # from the previous equilibrium u itself: the nodal imbalance
+                    # f0 that the step's creep leaves there (its stiffness k psi
+                    # acts on the elastic elongations the step starts with) is a
+                    # load ramped out with the drying, (1 - lam) f0, so u is the
+                    # equilibrium at lam = 0 and the step's load is reached at lam = 1
+                    u_a = u.copy()
+                    np.negative(solver.imbalance(u, k_eff, g_prev), out=f0)
                 du = u1 - u_a
                 lam_n[:] = 0.0
-                n_solves += 1
                 rounds = MAX_ROUNDS + 3 * int((n_teeth - stage)[~broken].sum()) + 2
                 # only springs that can reach their limit on this ramp are searched
                 n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den, broken,
@@ -942,7 +977,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 # the state and the increment's response (the ramp's direction, and at
                 # the end load the next Section's predictor) together
                 K.relax_patch_pair(u_a, du, patch, nptr, nspr, lattice.springs, solver.n, k_eff,
-                                   g_prev, dg, lam, dg, dg, 0.0, solver.reg, PATCH_SWEEPS)
+                                   g_prev, dg, lam, dg, dg, 0.0, solver.reg, PATCH_SWEEPS, f0, 1.0 - lam, -1.0)
                 n_cand, n_r = K.refresh_candidates(n_cand, n_r, patch, nptr, nspr, u_a, du, lattice.springs,
                                                    solver.n, g_prev, dg, lam, den, broken, CANDIDATE_MARGIN,
                                                    slot, cand, cf, tree, rbuf)
@@ -990,7 +1025,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     res.solver_stats = {"preconditioner": "cholesky" if solver.direct else "amg",
                         "preconditioner_builds": solver.n_builds, "cg_iterations": solver.iterations,
                         "local_updates": n_local, "corrections": solver.corrections,
-                        "projections": solver.projections,
+                        "projections": solver.projections, "applications": solver.applications,
                         "softening_steps": n_soft,
                         "softening_springs": int(np.count_nonzero((stage > 0) & ~broken)),
                         "moisture_cg_iterations": 0 if drying is None else drying.cg_iterations,
