@@ -52,6 +52,17 @@ def test_numba_kernels_match_numpy_twins(small):
     assert len(K.changed_indices(k, k.copy())) == 0
     assert np.allclose(K.node_stiffness(lat.springs, lat.n_nodes, k),
                        K.node_stiffness_np(lat.springs, lat.n_nodes, k))
+    # the recycled images' rank-one updates: the same images to the bit as
+    # np.add.at (springs sharing nodes included), the Gram matrix to rounding
+    rng = np.random.default_rng(4)
+    w = rng.normal(size=(5, 2 * lat.n_nodes))
+    aw1, gram1 = rng.normal(size=(5, 2 * lat.n_nodes)), rng.normal(size=(5, 5))
+    aw2, gram2 = aw1.copy(), gram1.copy()
+    ch = np.arange(100, 400, dtype=np.int64)  # neighbouring springs share nodes
+    dk = rng.normal(size=len(ch))
+    K.recycle_update(aw1, gram1, w, ch, dk, lat.springs, solver.n)
+    K.recycle_update_np(aw2, gram2, w, ch, dk, lat.springs, solver.n)
+    assert np.array_equal(aw1, aw2) and np.allclose(gram1, gram2, rtol=1e-12, atol=1e-12)
     a1 = K.relax_explicit(np.zeros_like(u), lat.springs, solver.n, k, g, 0.0, 50, 0.9, solver.reg)
     a2 = K.relax_explicit_np(np.zeros_like(u), lat.springs, solver.n, k, g, 0.0, 50, 0.9, solver.reg)
     assert np.allclose(a1[0], a2[0], rtol=1e-9, atol=1e-15)

@@ -110,6 +110,59 @@ def nodal_imbalance(u, springs, n, k, g, reg):
 
 
 @nb.njit(cache=True)
+def recycle_update(aw, gram, w, changed, dk, springs, n):
+    """Rank-one updates of the recycled images ``aw = K w`` (m, 2N) and their Gram
+    matrix ``gram = w aw^T`` (m, m), in place, for springs ``changed`` whose
+    constants moved by ``dk``: ``aw += dk_s b_s (b_s . w)`` per spring, ``b_s`` its
+    unit elongation vector, and ``gram += e t^T`` with ``e`` (m, c) each
+    direction's elongation of each changed spring (``b_s . w``) and ``t = e dk``.
+    The four scatters run in the order of :func:`recycle_update_np`'s
+    ``np.add.at`` (the second ends' x, their y, the first ends' x, their y), so
+    ``aw`` is the same to the bit; the Gram sums run in spring order (BLAS may
+    sum in another order: the same to rounding, tested)."""
+    m = w.shape[0]
+    c = changed.shape[0]
+    e = np.empty((m, c))
+    t = np.empty((m, c))
+    for a in range(m):
+        for q in range(c):
+            s = changed[q]
+            i2 = 2 * springs[s, 0]
+            j2 = 2 * springs[s, 1]
+            e[a, q] = n[s, 0] * (w[a, j2] - w[a, i2]) + n[s, 1] * (w[a, j2 + 1] - w[a, i2 + 1])
+            t[a, q] = e[a, q] * dk[q]
+    for a in range(m):
+        for q in range(c):
+            aw[a, 2 * springs[changed[q], 1]] += t[a, q] * n[changed[q], 0]
+        for q in range(c):
+            aw[a, 2 * springs[changed[q], 1] + 1] += t[a, q] * n[changed[q], 1]
+        for q in range(c):
+            aw[a, 2 * springs[changed[q], 0]] += -t[a, q] * n[changed[q], 0]
+        for q in range(c):
+            aw[a, 2 * springs[changed[q], 0] + 1] += -t[a, q] * n[changed[q], 1]
+    for a in range(m):
+        for b in range(m):
+            acc = 0.0
+            for q in range(c):
+                acc += e[a, q] * t[b, q]
+            gram[a, b] += acc
+
+
+def recycle_update_np(aw, gram, w, changed, dk, springs, n):
+    """numpy twin of :func:`recycle_update` (``np.add.at``, BLAS)."""
+    i2 = 2 * springs[changed, 0].astype(np.int64)
+    j2 = 2 * springs[changed, 1].astype(np.int64)
+    nx, ny = n[changed, 0], n[changed, 1]
+    e = nx * (w[:, j2] - w[:, i2]) + ny * (w[:, j2 + 1] - w[:, i2 + 1])
+    t = e * dk
+    np.add.at(aw, (slice(None), j2), t * nx)
+    np.add.at(aw, (slice(None), j2 + 1), t * ny)
+    np.add.at(aw, (slice(None), i2), -t * nx)
+    np.add.at(aw, (slice(None), i2 + 1), -t * ny)
+    gram += e @ t.T
+
+
+@nb.njit(cache=True)
 def changed_indices(a, b):
     """Sorted indices where ``a != b`` (``np.flatnonzero(a != b)`` without the mask)."""
     k = 0

@@ -567,16 +567,9 @@ class EquilibriumSolver:
             self._k_ref = k.copy()
             return
         dk = k[changed] - self._k_ref[changed]
-        i2 = 2 * self.springs[changed, 0].astype(np.int64)
-        j2 = 2 * self.springs[changed, 1].astype(np.int64)
-        nx, ny = self.n[changed, 0], self.n[changed, 1]
-        e = nx * (w[:, j2] - w[:, i2]) + ny * (w[:, j2 + 1] - w[:, i2 + 1])  # (m, c): b_s . w
-        t = e * dk
-        np.add.at(aw, (slice(None), j2), t * nx)
-        np.add.at(aw, (slice(None), j2 + 1), t * ny)
-        np.add.at(aw, (slice(None), i2), -t * nx)
-        np.add.at(aw, (slice(None), i2 + 1), -t * ny)
-        self._G[:m, :m] += e @ t.T
+        g = np.ascontiguousarray(self._G[:m, :m])
+        K.recycle_update(aw, g, w, changed, dk, self.springs, self.n)
+        self._G[:m, :m] = g
         self._k_ref[changed] = k[changed]
 
     def _push(self, v: np.ndarray, k: np.ndarray) -> None:
