@@ -774,3 +774,47 @@ def test_ramp_from_the_previous_equilibrium_keeps_the_crack_statistics(monkeypat
     assert abs(now[2] - before[2]) < 0.05 and abs(now[3] - before[3]) < 0.05  # top-8, radial
     assert now[4] < 0.9 * before[4] and now[5] < 0.9 * before[5]  # fewer solves and applications
     assert now[6] <= sim.TOLERANCE and before[6] <= sim.TOLERANCE  # every Section in equilibrium
+
+
+def test_deflated_cg_solves_the_same_systems_in_fewer_iterations(small, monkeypatch):
+    """CG deflated by the recycled directions (DEFLATE) reaches the same
+    equilibria as plain preconditioned CG, in fewer iterations, while a crack
+    grows from the bark after the factorisation: the recent exact updates span
+    its opening. (Measured: a radial check grown in 8 stages to 0.45 of the
+    radius, 58 springs; 151 iterations plain, 113 deflated; the intact springs'
+    elongations agree to 0.006 of a break elongation.)"""
+    import woodgen.simulation as sim
+
+    lat, _, k, g = small
+    mid = 0.5 * (lat.positions[lat.springs[:, 0]] + lat.positions[lat.springs[:, 1]])
+    rn = 0.5 * (lat.radius_norm[lat.springs[:, 0]] + lat.radius_norm[lat.springs[:, 1]])
+    ray = (np.abs(mid[:, 1]) < 0.6 * lat.rest_length.mean()) & (mid[:, 0] > 0)
+    depths = np.linspace(0.9, 0.45, 8)  # the check's tip, as a fraction of the radius
+
+    def run(deflate):
+        monkeypatch.setattr(sim, "DEFLATE", deflate)
+        s = sim.EquilibriumSolver(lat)
+        s.set_stiffness(k, rebuild=True)
+        u, _ = s.solve(k, g, np.zeros((lat.n_nodes, 2)))
+        it0 = s.iterations
+        states = []
+        for d in depths:
+            kd = k.copy()
+            kd[ray & (rn > d)] = 0.0
+            u, res = s.solve(kd, g, u)
+            assert res <= sim.TOLERANCE
+            states.append(u)
+        return states, s.iterations - it0, s.f_typ
+
+    plain, it_plain, f_typ = run(False)
+    defl, it_defl, _ = run(True)
+    assert (ray & (rn > depths[-1])).sum() > 20
+    # the same equilibria: the springs' elongations (free of the rigid motion the
+    # weak grounding leaves loose) agree to a small part of a break elongation
+    n = (lat.positions[lat.springs[:, 1]] - lat.positions[lat.springs[:, 0]]) / lat.rest_length[:, None]
+    e_break = float(np.median(lat.break_strain * lat.rest_length))
+    intact = (k > 0) & ~(ray & (rn > depths[-1]))
+    diff = max(np.abs(K.spring_extension(a, lat.springs, n) - K.spring_extension(b, lat.springs, n))[intact].max()
+               for a, b in zip(plain, defl)) / e_break
+    assert diff < 0.02
+    assert it_defl < 0.9 * it_plain, (it_defl, it_plain)

@@ -287,6 +287,13 @@ RECYCLE_VECTORS = 8
 #: of the start load at the step's stiffness, one more solve (before the tenth
 #: session; kept to show both give the same crack statistics, tested).
 RAMP_START_SOLVE = False
+#: CG deflated by the recycled directions (EquilibriumSolver.solve): their span is
+#: solved exactly (Galerkin) at the start and kept out of every search
+#: direction (K-orthogonal to it), so the eigenvalues the breaks since the last
+#: factorisation add, whose eigenvectors the recent exact updates span well, no
+#: longer cost iterations. False: plain preconditioned CG (before the tenth
+#: session).
+DEFLATE = True
 
 
 #: Strength of connection theta = 0.02: broken springs leave explicit zeros in the
@@ -455,13 +462,31 @@ class EquilibriumSolver:
         """Solve ``K u = B^T k g`` from the start ``u0`` (N, 2); returns (u, residual).
 
         ``max_iter`` caps the CG iterations (an inexact update; the residual
-        returned is then NaN, not computed)."""
+        returned is then NaN, not computed).
+
+        With :data:`DEFLATE`, deflated CG (Saad, Yeung, Erhel & Guyomarc'h 2000) on
+        the recycled directions W (:meth:`project`): the start is corrected by the
+        Galerkin projection on W, and every search direction is made K-orthogonal
+        to W (``p -= W^T (W K W^T)^+ (K W) z``), a few dot products with the images
+        K W kept current. The breaks since the last factorisation each add an
+        eigenvalue that CG must otherwise resolve with an iteration, and the
+        recent exact updates span their eigenvectors well. Measured, means over
+        seeds: 10,000 x 24, seeds 1-6, 463 -> 402 applications of the factor,
+        the same crack statistics (559 / 564 broken springs, 1.30 / 1.29 m);
+        20,000 x 24, seeds 1-4, 501 -> 442 (635 / 644, 1.14 / 1.16 m). Deflating
+        only the start (a projected first guess) gained nothing (seventh session)."""
         x = u0.ravel().copy()
         prec = self._prec
         f_abs = 0.5 * self.tolerance * self.f_typ  # aim below the tolerance
         budget = 2000 if max_iter is None else max_iter
         it0 = self.iterations
         r0 = None
+        defl = DEFLATE and self.can_project()
+        if defl:  # the recycled directions W, their images K W, the inverse of W K W^T
+            self._sync(k)
+            m = self._nw
+            W, AW = self._W[:m], self._AW[:m]
+            Ep = np.linalg.pinv(self._G[:m, :m], rcond=1e-10)
         for _restart in range(20 if max_iter is None else 1):
             r = self.imbalance(x.reshape(-1, 2), k, g).ravel()  # b - K x, matrix-free
             rn = _nodal_max(r)
@@ -469,9 +494,16 @@ class EquilibriumSolver:
                 r0 = rn
             if rn <= f_abs:
                 break
+            if defl:  # the start's error in the span of W, removed exactly
+                x += W.T @ (Ep @ (W @ r))
+                r = self.imbalance(x.reshape(-1, 2), k, g).ravel()
+                if _nodal_max(r) <= f_abs:
+                    break
             z = prec @ r
             self.applications += 1
             p = z.copy()
+            if defl:  # search directions K-orthogonal to W
+                p -= W.T @ (Ep @ (AW @ z))
             rz = float(r @ z)
             for _ in range(budget):
                 ap = self._kmul(k, p)
@@ -486,6 +518,8 @@ class EquilibriumSolver:
                 rz_new = float(r @ z)
                 p *= rz_new / rz
                 p += z
+                if defl:
+                    p -= W.T @ (Ep @ (AW @ z))
                 rz = rz_new
         u = x.reshape(-1, 2)
         self._push(x - u0.ravel(), k)
