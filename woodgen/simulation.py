@@ -34,7 +34,8 @@ keeps loose fragments from drifting; it displaces a homothetic shrink by < 1e-3
 of itself); the load is self-equilibrated, so no rigid motion is excited: the
 section shrinks about the mean of its node positions.
 
-Solver: conjugate gradients, warm-started from the previous solution,
+Solver: conjugate gradients, warm-started from the previous solution, deflated
+by the recycled directions (:data:`DEFLATE`, :meth:`EquilibriumSolver.solve`) and
 preconditioned up to :data:`woodgen._linalg.DIRECT_MAX_NODES` nodes by a sparse Cholesky factor
 (CHOLMOD via kvxopt; the ordering and symbolic analysis once per lattice,
 numeric refactorisations after) of a recent stiffness matrix, above it by pyamg
