@@ -564,6 +564,21 @@ def test_batch_rule_matches_one_at_a_time():
     assert work[1] <= work[0]
 
 
+def _run_stats(res):
+    """A run's crack and solver figures, as an array: broken springs, crack length
+    (m), top-8 share, radial share, solves, exact corrections, applications of the
+    factor, the largest residual of a Section."""
+    last = res.states[-1]
+    cr = last.cracks
+    total = sum(c.total_length for c in cr)
+    tl = sorted((c.total_length for c in cr), reverse=True)
+    st = res.solver_stats
+    return np.array([last.broken.sum(), total, sum(tl[:8]) / max(total, 1e-12),
+                     sum(c.total_length * c.radial_fraction for c in cr) / max(total, 1e-12),
+                     sum(s.n_solves for s in res.states), st["corrections"], st["applications"],
+                     max(s.residual for s in res.states[1:])])
+
+
 def test_quick_corrections_keep_the_crack_statistics(monkeypatch):
     """One preconditioned correction before each exact verification solve (and
     stepping what it finds over its limit) saves exact solves and leaves the
@@ -577,20 +592,11 @@ def test_quick_corrections_keep_the_crack_statistics(monkeypatch):
     219 / 162 / 133)."""
     import woodgen.simulation as sim
 
-    def stats(res):
-        last = res.states[-1]
-        cr = last.cracks
-        total = sum(c.total_length for c in cr)
-        tl = sorted((c.total_length for c in cr), reverse=True)
-        return np.array([last.broken.sum(), total, sum(tl[:8]) / max(total, 1e-12),
-                         sum(c.total_length * c.radial_fraction for c in cr) / max(total, 1e-12),
-                         sum(s.n_solves for s in res.states), res.solver_stats["corrections"]])
-
     runs = {}
     for quick, recycle in ((False, 0), (True, 0), (True, sim.RECYCLE_VECTORS)):
         monkeypatch.setattr(sim, "QUICK_CORRECTION", quick)
         monkeypatch.setattr(sim, "RECYCLE_VECTORS", recycle)
-        runs[quick, recycle] = np.mean([stats(woodgen.simulate(Spec(nodes=4000, sections=12, years=5, seed=sd)))
+        runs[quick, recycle] = np.mean([_run_stats(woodgen.simulate(Spec(nodes=4000, sections=12, years=5, seed=sd)))
                                         for sd in (1, 2, 3, 4)], axis=0)
     exact, quick, proj = runs.values()
     assert sim.RECYCLE_VECTORS > 0
@@ -752,28 +758,18 @@ def test_ramp_from_the_previous_equilibrium_keeps_the_crack_statistics(monkeypat
     seeds 1-4 alone)."""
     import woodgen.simulation as sim
 
-    def stats(res):
-        last = res.states[-1]
-        cr = last.cracks
-        total = sum(c.total_length for c in cr)
-        tl = sorted((c.total_length for c in cr), reverse=True)
-        return np.array([last.broken.sum(), total, sum(tl[:8]) / max(total, 1e-12),
-                         sum(c.total_length * c.radial_fraction for c in cr) / max(total, 1e-12),
-                         sum(s.n_solves for s in res.states), res.solver_stats["applications"],
-                         max(s.residual for s in res.states[1:])])
-
     runs = []
     for start_solve in (True, False):
         monkeypatch.setattr(sim, "RAMP_START_SOLVE", start_solve)
-        runs.append(np.mean([stats(woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=sd)))
+        runs.append(np.mean([_run_stats(woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=sd)))
                              for sd in range(1, 9)], axis=0))
     before, now = runs
     assert before[0] > 100
     assert now[0] == pytest.approx(before[0], rel=0.1)  # broken springs
     assert now[1] == pytest.approx(before[1], rel=0.1)  # crack length
     assert abs(now[2] - before[2]) < 0.05 and abs(now[3] - before[3]) < 0.05  # top-8, radial
-    assert now[4] < 0.9 * before[4] and now[5] < 0.9 * before[5]  # fewer solves and applications
-    assert now[6] <= sim.TOLERANCE and before[6] <= sim.TOLERANCE  # every Section in equilibrium
+    assert now[4] < 0.9 * before[4] and now[6] < 0.9 * before[6]  # fewer solves and applications
+    assert now[7] <= sim.TOLERANCE and before[7] <= sim.TOLERANCE  # every Section in equilibrium
 
 
 def test_deflated_cg_solves_the_same_systems_in_fewer_iterations(small, monkeypatch):
