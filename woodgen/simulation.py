@@ -76,7 +76,7 @@ nodes x 24 Sections, seeds 1-6, then / now: 566 / 559 broken springs, 1.31 /
 1.30 m of cracks, top-8 share 0.65 / 0.67, radial 0.79 / 0.79; 20,000 x 24, seeds
 1-4: 631 / 635, 1.14 / 1.14 m, 0.76 / 0.76; tested) with fewer applications of
 the factor (10,000: 556 -> 463; 20,000: 608 -> 501; 50,000 x 60, seed 1: 628 ->
-473, 191 -> 127 solves, 39.1 -> 33.7 s). By linearity the displacement is
+473, with 191 -> 127 solves). By linearity the displacement is
 ``u_a + (lam - lam_a) du`` between events, so the next break event (the load level
 at which the first intact spring reaches its limit) is found exactly, without
 re-solving (``_kernels.next_event``; after each exact solve only the springs that
@@ -484,10 +484,8 @@ class EquilibriumSolver:
         r0 = None
         defl = DEFLATE and self.can_project()
         if defl:  # the recycled directions W, their images K W, the inverse of W K W^T
-            self._sync(k)
-            m = self._nw
-            W, AW = self._W[:m], self._AW[:m]
-            Ep = np.linalg.pinv(self._G[:m, :m], rcond=1e-10)
+            W, AW, G = self._recycled(k)
+            Ep = np.linalg.pinv(G, rcond=1e-10)
         for _restart in range(20 if max_iter is None else 1):
             r = self.imbalance(x.reshape(-1, 2), k, g).ravel()  # b - K x, matrix-free
             rn = _nodal_max(r)
@@ -568,13 +566,18 @@ class EquilibriumSolver:
         exact updates. The images ``K W`` and ``G`` are kept at the current
         stiffness by rank-one updates for the springs that changed (a full
         recomputation when many did: a new step's creep factors)."""
-        self._sync(k)
-        m = self._nw
+        w, _, G = self._recycled(k)
         r = self.imbalance(u0, k, g).ravel()
-        w = self._W[:m]
-        y = np.linalg.lstsq(self._G[:m, :m], w @ r, rcond=1e-10)[0]
+        y = np.linalg.lstsq(G, w @ r, rcond=1e-10)[0]
         self.projections += 1
         return (u0.ravel() + w.T @ y).reshape(-1, 2)
+
+    def _recycled(self, k: np.ndarray):
+        """The recycled directions W (m, 2N), their images K W and Gram matrix
+        W K W^T (m, m), brought to the stiffness k (:meth:`_sync`); views."""
+        self._sync(k)
+        m = self._nw
+        return self._W[:m], self._AW[:m], self._G[:m, :m]
 
     def _kmul(self, k: np.ndarray, w: np.ndarray) -> np.ndarray:
         """``K w`` for spring constants k (matrix-free), w and result (2N,): one
