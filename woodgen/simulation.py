@@ -605,9 +605,7 @@ class EquilibriumSolver:
             self._k_ref = k.copy()
             return
         dk = k[changed] - self._k_ref[changed]
-        g = np.ascontiguousarray(self._G[:m, :m])
-        K.recycle_update(aw, g, w, changed, dk, self.springs, self.n)
-        self._G[:m, :m] = g
+        K.recycle_update(aw, self._G[:m, :m], w, changed, dk, self.springs, self.n)
         self._k_ref[changed] = k[changed]
 
     def _push(self, v: np.ndarray, k: np.ndarray) -> None:
