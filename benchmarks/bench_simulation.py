@@ -74,6 +74,31 @@ def speedup(nodes: int = 5000) -> None:
           f"{np.abs(u_fast - u_ref).max() / np.abs(u_ref).max():.2e}")
 
 
+#: Wall-time targets of issue 3, seconds, by (nodes, Sections).
+TARGETS = {(50_000, 60): 20.0, (200_000, 120): 120.0}
+
+
+def print_timings(label: str, res, target: float | None = None) -> None:
+    """Where the run's wall time went (``res.timings``), and how the work of the
+    factor alone (its applications, first analysis and refactorisations, which
+    no faster vector code removes at these counts) compares with the target."""
+    t = res.timings
+    total = max(t["total"], 1e-12)
+    parts = sorted(((k, v) for k, v in t.items() if k != "total"), key=lambda kv: -kv[1])
+    print(f"[{label}] time by kind of work: " + ", ".join(f"{k} {v:.1f} s ({v / total:.0%})" for k, v in parts))
+    st = res.solver_stats
+    factor = t["factor applications"] + t["first analysis"] + t["refactorisations"]
+    line = (f"[{label}] the factor's work: {st['applications']} applications at "
+            f"{1e3 * t['factor applications'] / max(st['applications'], 1):.1f} ms, "
+            f"{st['preconditioner_builds']} builds ({t['first analysis']:.1f} s first, "
+            f"{1e3 * t['refactorisations'] / max(st['preconditioner_builds'] - 1, 1):.0f} ms each after), "
+            f"{factor:.1f} s in all")
+    if target is not None:
+        line += f"; with the set-up and the local updates {factor + t['set-up'] + t['local updates']:.1f} s, " \
+                f"against the target of {target:.0f} s for the whole run"
+    print(line)
+
+
 def run(nodes: int, sections: int, label: str, fracture: str | None = None, years: float = 5.0) -> None:
     spec = Spec(species="hinoki", diameter=0.3, years=years, sections=sections, nodes=nodes, seed=1,
                 fracture=fracture)
@@ -119,6 +144,7 @@ def run(nodes: int, sections: int, label: str, fracture: str | None = None, year
           f"slowest: " + ", ".join(f"S{s.index} {s.seconds:.1f} s ({s.n_breaks} breaks, {s.n_solves} solves)"
                                    for s in slow) +
           f"; Sections with breaks hold {sum(s.seconds for s in secs if s.n_breaks) / max(sum(s.seconds for s in secs), 1e-12):.0%} of the time")
+    print_timings(label, res, TARGETS.get((nodes, sections)) if years == 5.0 else None)
 
 
 def sections(nodes: int = 10_000, seeds=(1, 2, 3, 4, 5), counts=(24, 120)) -> None:

@@ -814,3 +814,25 @@ def test_deflated_cg_solves_the_same_systems_in_fewer_iterations(small, monkeypa
                for a, b in zip(plain, defl)) / e_break
     assert diff < 0.02
     assert it_defl < 0.9 * it_plain, (it_defl, it_plain)
+
+
+def test_timings_account_for_the_run(moist_run):
+    """Where the wall time went: every part is measured (not negative), the parts
+    and ``other`` add up to the run's total, which is simulate()'s own time; the
+    factor's applications took time in proportion to their count, and the local
+    updates ran once per event."""
+    t = moist_run.timings
+    st = moist_run.solver_stats
+    parts = {k: v for k, v in t.items() if k != "total"}
+    assert set(parts) == {"factor applications", "first analysis", "refactorisations", "global updates",
+                          "set-up", "drying and creep", "local updates", "candidate searches", "records",
+                          "other"}
+    assert all(v >= 0.0 for v in parts.values())
+    assert t["total"] == pytest.approx(moist_run.seconds, abs=2e-3)
+    assert sum(parts.values()) == pytest.approx(t["total"], abs=0.02)
+    # the run applied the factor and refactorised, and took time for both
+    assert st["applications"] > 0 and t["factor applications"] > 0.0
+    assert st["preconditioner_builds"] > 1 and t["refactorisations"] > 0.0 and t["first analysis"] > 0.0
+    assert st["local_updates"] > 0 and t["local updates"] > 0.0
+    # nothing measured is counted twice: the measured parts stay within the total
+    assert sum(v for k, v in parts.items() if k != "other") <= t["total"] + 0.01

@@ -356,6 +356,11 @@ class EquilibriumSolver:
         self.events = 0  # stiffness events so far (:meth:`changed`)
         self.corrections = 0  # :meth:`correct` calls
         self.projections = 0  # :meth:`project` calls
+        # wall seconds by kind of work (:meth:`timings`): applications of the
+        # factor or hierarchy, (re)builds, and the global vector work of solves,
+        # corrections and projections around them
+        self.seconds = {"factor applications": 0.0, "first analysis": 0.0, "refactorisations": 0.0,
+                        "global updates": 0.0}
         # recycled directions (:meth:`project`): unit rows W, their images K W at
         # the stiffness k_ref, and the Gram matrix G = W K W^T; a ring of
         # RECYCLE_VECTORS, _nw filled, the next one written at _next
@@ -376,29 +381,38 @@ class EquilibriumSolver:
         self._k_matrix = np.array(k, dtype=np.float64)  # the caller may change k later
         self._matrix = None  # assembled on demand (:attr:`matrix`)
         if rebuild or self._prec is None:
-            self.n_builds += 1
-            self._rate_built = None
-            self._excess = 0
-            self._events_built = self.events
-            if self.direct:
-                if self._prec is None:
-                    self._prec = LA.CholeskyPreconditioner(self.matrix, block=2)
-                else:  # same pattern: numeric refactorisation only
-                    self._prec.refactor(self.matrix)
-                return
-            a = self.pattern.assemble(k, self.reg)  # BSR: AMG aggregates 2x2 blocks
-            ml = LA.seeded(pyamg.smoothed_aggregation_solver,
-                a, B=self.near_null, symmetry="symmetric", strength=("symmetric", {"theta": 0.02}),
-                max_coarse=1000, coarse_solver="splu",
-                presmoother=_SMOOTHER, postsmoother=_SMOOTHER)
-            # CSR, not BSR: scipy's 2x2-block matvec is slower than the scalar
-            # one (measured at 50k nodes: 1.6 vs 1.0 ms), and the Chebyshev
-            # smoother only multiplies
-            for lvl in ml.levels:
-                for name in ("A", "P", "R"):
-                    if hasattr(lvl, name):
-                        setattr(lvl, name, getattr(lvl, name).tocsr())
-            self._prec = ml.aspreconditioner(cycle="V")
+            t0 = time.perf_counter()
+            try:
+                self._build(k)
+            finally:
+                kind = "refactorisations" if self.n_builds > 1 else "first analysis"
+                self.seconds[kind] += time.perf_counter() - t0
+
+    def _build(self, k: np.ndarray) -> None:
+        """A new factor (refactorisation) or AMG hierarchy for the spring constants k."""
+        self.n_builds += 1
+        self._rate_built = None
+        self._excess = 0
+        self._events_built = self.events
+        if self.direct:
+            if self._prec is None:
+                self._prec = LA.CholeskyPreconditioner(self.matrix, block=2)
+            else:  # same pattern: numeric refactorisation only
+                self._prec.refactor(self.matrix)
+            return
+        a = self.pattern.assemble(k, self.reg)  # BSR: AMG aggregates 2x2 blocks
+        ml = LA.seeded(pyamg.smoothed_aggregation_solver,
+            a, B=self.near_null, symmetry="symmetric", strength=("symmetric", {"theta": 0.02}),
+            max_coarse=1000, coarse_solver="splu",
+            presmoother=_SMOOTHER, postsmoother=_SMOOTHER)
+        # CSR, not BSR: scipy's 2x2-block matvec is slower than the scalar
+        # one (measured at 50k nodes: 1.6 vs 1.0 ms), and the Chebyshev
+        # smoother only multiplies
+        for lvl in ml.levels:
+            for name in ("A", "P", "R"):
+                if hasattr(lvl, name):
+                    setattr(lvl, name, getattr(lvl, name).tocsr())
+        self._prec = ml.aspreconditioner(cycle="V")
 
     @property
     def matrix(self):
@@ -476,8 +490,8 @@ class EquilibriumSolver:
         the same crack statistics (559 / 564 broken springs, 1.30 / 1.29 m);
         20,000 x 24, seeds 1-4, 501 -> 442 (635 / 644, 1.14 / 1.16 m). Deflating
         only the start (a projected first guess) gained nothing (seventh session)."""
+        t_in, a_in = time.perf_counter(), self.seconds["factor applications"]
         x = u0.ravel().copy()
-        prec = self._prec
         f_abs = 0.5 * self.tolerance * self.f_typ  # aim below the tolerance
         budget = 2000 if max_iter is None else max_iter
         it0 = self.iterations
@@ -498,8 +512,7 @@ class EquilibriumSolver:
                 r = self.imbalance(x.reshape(-1, 2), k, g).ravel()
                 if _nodal_max(r) <= f_abs:
                     break
-            z = prec @ r
-            self.applications += 1
+            z = self._apply(r)
             p = z.copy()
             if defl:  # search directions K-orthogonal to W
                 p -= W.T @ (Ep @ (AW @ z))
@@ -512,8 +525,7 @@ class EquilibriumSolver:
                 self.iterations += 1
                 if _nodal_max(r) <= f_abs:
                     break
-                z = prec @ r
-                self.applications += 1
+                z = self._apply(r)
                 rz_new = float(r @ z)
                 p *= rz_new / rz
                 p += z
@@ -530,8 +542,11 @@ class EquilibriumSolver:
             if self._rate_built is None:
                 self._rate_built = self._rate_last
         if max_iter is not None:
+            self._global_time(t_in, a_in)
             return u, float("nan")
-        return u, self.residual(u, k, g)
+        res = self.residual(u, k, g)
+        self._global_time(t_in, a_in)
+        return u, res
 
 
     def correct(self, k: np.ndarray, g: np.ndarray, u0: np.ndarray) -> np.ndarray:
@@ -542,11 +557,35 @@ class EquilibriumSolver:
         residual ``b - K u0`` is the nodal force imbalance (springs ``k`` at free
         elongations ``g`` plus grounding), so ``K`` need not be assembled for the
         current stiffness (assembly took 20 % of a 200k-node run when it was)."""
-        d = self._prec @ self.imbalance(u0, k, g).ravel()
-        self.applications += 1
+        t0, a0 = time.perf_counter(), self.seconds["factor applications"]
+        d = self._apply(self.imbalance(u0, k, g).ravel())
         self._push(d, k)
         self.corrections += 1
+        self._global_time(t0, a0)
         return (u0.ravel() + d).reshape(-1, 2)
+
+    def _apply(self, r: np.ndarray) -> np.ndarray:
+        """One application of the preconditioner (factor solve or V-cycle), counted
+        and timed."""
+        t0 = time.perf_counter()
+        z = self._prec @ r
+        self.applications += 1
+        self.seconds["factor applications"] += time.perf_counter() - t0
+        return z
+
+    def _global_time(self, t0: float, a0: float) -> None:
+        """Add the time since t0, less the factor applications since then (their
+        total was a0 at t0), to the global updates' share."""
+        self.seconds["global updates"] += (time.perf_counter() - t0) - (self.seconds["factor applications"] - a0)
+
+    def timings(self) -> dict:
+        """Wall seconds by kind of work so far: ``factor applications`` (solves with
+        the factor, or V-cycles), ``first analysis`` (ordering, symbolic analysis
+        and first factorisation), ``refactorisations`` (assembly and numeric
+        factorisation, or new hierarchies) and ``global updates`` (everything else
+        in the solves, corrections and projections: residuals, products with K,
+        the recycled directions)."""
+        return dict(self.seconds)
 
     def can_project(self) -> bool:
         """True when :meth:`project` has directions to work with (two or more)."""
@@ -566,11 +605,14 @@ class EquilibriumSolver:
         exact updates. The images ``K W`` and ``G`` are kept at the current
         stiffness by rank-one updates for the springs that changed (a full
         recomputation when many did: a new step's creep factors)."""
+        t0 = time.perf_counter()
         w, _, G = self._recycled(k)
         r = self.imbalance(u0, k, g).ravel()
         y = np.linalg.lstsq(G, w @ r, rcond=1e-10)[0]
         self.projections += 1
-        return (u0.ravel() + w.T @ y).reshape(-1, 2)
+        out = (u0.ravel() + w.T @ y).reshape(-1, 2)
+        self.seconds["global updates"] += time.perf_counter() - t0
+        return out
 
     def _recycled(self, k: np.ndarray):
         """The recycled directions W (m, 2N), their images K W and Gram matrix
@@ -716,6 +758,18 @@ def directional_shrinkage(lattice: Lattice, alpha_r: float, alpha_t: float,
     return (alpha_r * c2 + alpha_t * (1.0 - c2)) * shrink_factor(lattice, latewood_shrink)
 
 
+def run_timings(total: float, parts: dict) -> dict:
+    """Wall seconds of a run by kind of work (``SimulationResult.timings``): the
+    parts measured (the solver's, :meth:`EquilibriumSolver.timings`, and the
+    simulation's: set-up, drying and creep, local updates after each event, the
+    candidate searches after each global update, records), ``other`` for the
+    rest and ``total``, all rounded to the millisecond."""
+    out = {name: round(float(v), 3) for name, v in parts.items()}
+    out["other"] = round(max(float(total) - sum(parts.values()), 0.0), 3)
+    out["total"] = round(float(total), 3)
+    return out
+
+
 def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
              lattice: Lattice | None = None, batch_q: float = BATCH_Q,
              tolerance: float = TOLERANCE, mechanosorptive: float | None = None,
@@ -850,6 +904,19 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     stamp = 0
     n_local = 0
     steps = mechanical_steps(spec.years, n_sec, MECH_STEP_DAYS if moisture is not None else None)
+    # wall seconds by kind of work outside the solver (solver.timings() has the rest)
+    tim = {"set-up": 0.0, "drying and creep": 0.0, "local updates": 0.0, "candidate searches": 0.0,
+           "records": 0.0}
+
+    def search(level):
+        # the ramp's candidate springs and their event queue, after a global
+        # update of u_a at the load level `level` (K.ramp_candidates)
+        t = time.perf_counter()
+        n = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, level, den, broken,
+                              CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf, n_cand)
+        tim["candidate searches"] += time.perf_counter() - t
+        return n
+
     drying = None
     if moisture is not None:
         # the drying of every step, computed ahead in a second process when
@@ -858,12 +925,14 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             moisture_process = use_process(nn)
         drying = stack.enter_context(DryingSchedule(
             moisture, [(t, n) for section in steps for t, _, n in section], bool(moisture_process)))
+    tim["set-up"] = time.perf_counter() - t_start
     for s in range(1, n_sec + 1):
         t0 = time.perf_counter()
         n_solves, n_breaks, soft_before = 0, 0, n_soft
         # the Section's mechanical steps (mechanical_steps): the state is solved and
         # cracked at each, recorded at the Section's end
         for t_years, frac, substeps in steps[s - 1]:
+            t_dry = time.perf_counter()
             if moisture is not None:
                 m_node = drying.next()
                 mc = np.minimum(0.5 * (m_node[i0] + m_node[i1]), fsp)
@@ -884,6 +953,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             k_eff = k * psi
             g_free = -eps * L0 + creep  # free elongation without this step's creep
             g = g_free + np.where(broken, 0.0, (1.0 - phi / psi) * e_start)
+            tim["drying and creep"] += time.perf_counter() - t_dry
             solver.set_stiffness(k_eff, rebuild=solver.stale())
             dg = g - g_prev
             # stress / strength = k_eff (ext - g) / (k bs (L0 + g))
@@ -920,8 +990,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 lam_n[:] = 0.0
                 rounds = MAX_ROUNDS + 3 * int((n_teeth - stage)[~broken].sum()) + 2
                 # only springs that can reach their limit on this ramp are searched
-                n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, 0.0, den, broken,
-                                           CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf, n_cand)
+                n_cand = search(0.0)
                 n_r = n_cand
             exact = False
             quick = 0  # u_a is a correction at the end load: 1 approximate, 2 exact
@@ -949,8 +1018,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                                 quick = 2
                             lam = 1.0
                             lam_n[:] = 1.0
-                            n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                                       broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf, n_cand)
+                            n_cand = search(lam)
                             n_r = n_cand
                             continue
                         if not exact:
@@ -965,8 +1033,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                             lam_n[:] = 1.0
                             n_solves += 1
                             exact = True
-                            n_cand = K.ramp_candidates(u_a, du, lattice.springs, solver.n, g_prev, dg, lam, den,
-                                                       broken, CANDIDATE_MARGIN, slot, cand, cf, tree, rbuf, n_cand)
+                            n_cand = search(lam)
                             n_r = n_cand
                             continue
                         u = K.at_level(u_a, lam_n, du, 1.0)
@@ -978,6 +1045,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                     # nothing proportional to the lattice
                     lam += smin
                 # each spring steps to its next softening tooth, or breaks after its last
+                t_loc = time.perf_counter()
                 k_before = k[sel] / k0[sel]
                 stage[sel] += 1
                 last = stage[sel] >= n_teeth[sel]
@@ -1013,6 +1081,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 n_local += 1
                 exact = False
                 quick = 0
+                tim["local updates"] += time.perf_counter() - t_loc
             else:
                 if rounds:
                     raise RuntimeError(f"Section {s}: breaking did not settle in {rounds} rounds")
@@ -1043,9 +1112,11 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                 e_start = ext - g_prev
                 mc_prev = mc
         seconds = time.perf_counter() - t0
+        t_rec = time.perf_counter()
         record(s, t_years, g, residual, n_solves, n_breaks, seconds, m_node, k_eff, n_soft - soft_before,
                len(steps[s - 1]))
         states[-1].seconds = time.perf_counter() - t0
+        tim["records"] += time.perf_counter() - t_rec
         if progress is not None:
             progress(s, n_sec)
 
@@ -1060,4 +1131,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                         "moisture_cg_iterations": 0 if drying is None else drying.cg_iterations,
                         "moisture_preconditioner_builds": 0 if drying is None else drying.n_builds,
                         "moisture_process": drying is not None and drying.parallel}
+    # where the wall time went (run_timings); not part of the results: it varies
+    # from run to run
+    res.timings = run_timings(res.seconds, {**solver.timings(), **tim})
     return res

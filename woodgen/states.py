@@ -143,6 +143,11 @@ class SimulationResult:
     ``states[k]`` is Section k (``states[0]`` the green log, time 0).
     ``cracks`` are the cracks of the last Section (each with its opening Section);
     ``break_section[m]`` is the Section spring m broke in, -1 if never.
+    ``solver_stats`` counts the solver's work (solves, CG iterations, applications
+    of the factor, corrections, projections, refactorisations, local updates);
+    ``timings`` is where the wall time went, in seconds by kind of work
+    (:func:`woodgen.simulation.run_timings`), which varies from run to run and is
+    written to no output.
     """
 
     spec: object
@@ -151,6 +156,8 @@ class SimulationResult:
     break_section: np.ndarray
     tolerance: float
     seconds: float = 0.0
+    solver_stats: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
 
     @property
     def cracks(self) -> list:
