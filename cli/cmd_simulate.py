@@ -2,8 +2,11 @@
 
 With ``--json`` prints one JSON object: the lattice size, the solver tolerance and,
 per Section, time (years), broken springs, cracks by kind, widest opening (mm),
-mean moisture content (%), seconds. Without it, a readable table (and a progress
-bar on a terminal).
+mean moisture content (%), seconds; then the solver's work (``solver``: solves, CG
+iterations, applications of the factor, corrections, projections, builds, local
+updates) and where the time went (``timings``, seconds by kind of work). Without
+it, a readable table (and a progress bar on a terminal) ending with the time by
+kind of work.
 """
 
 from __future__ import annotations
@@ -53,7 +56,8 @@ def run(args) -> int:
                                                    "springs": res.lattice.n_springs,
                                                    "rings": res.lattice.n_rings},
                "tolerance": res.tolerance, "seconds": round(res.seconds, 3),
-               "sections": [_row(s) for s in res.states]}
+               "sections": [_row(s) for s in res.states],
+               "solver": res.solver_stats, "timings": res.timings}
         print(json.dumps(out, sort_keys=True))
         return 0
     lat = res.lattice
@@ -71,6 +75,8 @@ def run(args) -> int:
               " ".join(f"{r['cracks'][k]:>6}" for k in CRACK_KINDS) +
               f" {r['softening_springs']:>6} {r['widest_opening_mm']:>9.3f} {mc:>6} {r['residual']:>8.1e} {r['seconds']:>6.2f}")
     print(f"total {res.seconds:.1f} s, tolerance {res.tolerance:g}")
+    parts = sorted(((k, v) for k, v in res.timings.items() if k != "total"), key=lambda kv: -kv[1])
+    print("time by kind of work: " + ", ".join(f"{k} {v:.2f} s" for k, v in parts if v >= 0.005))
     return 0
 
 
