@@ -453,6 +453,33 @@ def _broken_density(lat, broken, zone):
     return mid_in.sum() / lat.node_area[zone].sum()
 
 
+@pytest.fixture(scope="module")
+def moist_runs():
+    """Default preset (hinoki, moisture schedule: T > R shrinkage and a moisture
+    gradient), 3,000 nodes x 12 Sections, seeds 1-6."""
+    return [woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=sd)) for sd in range(1, 7)]
+
+
+def test_main_checks_widen_towards_the_bark(moist_runs):
+    """The opening grows with radius: in every one of six realisations of the
+    default log the main check (the longest that reaches the bark) is wider in
+    its outer half than in its inner half, and its width rises with radius along
+    it (measured: outer/inner 1.64-2.55, correlation 0.61-0.70). The broken
+    springs' mean opening does not: the bark side's many narrow process-zone and
+    shallow checks outnumber the deep main checks (outside 0.8 of the radius
+    0.34-0.68 of the mean opening inside)."""
+    for res in moist_runs:
+        lat = res.lattice
+        surface = [c for c in res.states[-1].cracks if c.reaches_surface]
+        assert surface
+        main = max(surface, key=lambda c: c.total_length)
+        r = np.hypot(*(main.polyline - lat.pith).T)
+        outer = r >= np.median(r)
+        assert main.width[outer].mean() > 1.3 * main.width[~outer].mean()
+        assert np.corrcoef(r, main.width)[0, 1] > 0.3
+        assert outer[np.argmax(main.width)]  # its widest point is in its outer half
+
+
 def test_sapwood_cracks_more_than_heartwood(moist_run):
     lat = moist_run.lattice
     last = moist_run.states[-1]
