@@ -68,6 +68,49 @@ def test_numba_kernels_match_numpy_twins(small):
     assert np.allclose(a1[0], a2[0], rtol=1e-9, atol=1e-15)
 
 
+def test_event_bookkeeping_kernel_matches_its_twin(small):
+    """The event's tooth steps and breaks (K.step_springs) do what the numpy
+    statements they replaced do, to the bit: stages, broken springs and their
+    Section, stiffness, denominators, the drops and the event queue; and the
+    seeds of the local update are the springs' distinct nodes, sorted."""
+    from woodgen import softening as SW
+
+    lat, solver, k, g = small
+    ms = lat.n_springs
+    rng = np.random.default_rng(7)
+    mu, teeth = SW.sawtooth(SW.work_target(lat) * 40.0, 8)  # tough enough to soften
+    assert (teeth > 1).all()
+    stage = rng.integers(0, 8, ms).astype(np.int32)
+    stage = np.minimum(stage, teeth - 1).astype(np.int32)
+    stage[:50] = teeth[:50] - 1  # these break
+    sel = np.unique(np.concatenate([np.arange(0, 80), rng.choice(ms, 60, replace=False)])).astype(np.int64)
+    k0 = lat.stiffness.copy()
+    psi = rng.uniform(0.7, 1.0, ms)
+    d_now = rng.uniform(1.0, 3.0, ms)
+    den = rng.uniform(1e-6, 1e-5, ms)
+    slot, cand, cf, tree, rbuf = K.event_queue(ms)
+    u = rng.normal(0, 1e-5, (lat.n_nodes, 2))
+    n_c = K.ramp_candidates(u, u, lat.springs, solver.n, g, g, 0.0, den, np.zeros(ms, bool), -10.0,
+                            slot, cand, cf, tree, rbuf, 0)
+    assert n_c > 0
+    state = dict(stage=stage, broken=np.zeros(ms, bool), break_section=np.full(ms, -1, np.int32),
+                 slot=slot, cf=cf, tree=tree, k=k0 * 0.9, k_eff=k0 * 0.9 * psi, d_now=d_now, den=den,
+                 drops=np.zeros(ms))
+    a = {name: v.copy() for name, v in state.items()}
+    b = {name: v.copy() for name, v in state.items()}
+    out = []
+    for fn, st in ((K.step_springs, a), (K.step_springs_np, b)):
+        out.append(fn(sel, 5, st["stage"], teeth, st["broken"], st["break_section"], st["slot"], st["cf"],
+                      st["tree"], st["k"], k0, st["k_eff"], psi, mu, st["d_now"], st["den"],
+                      lat.rest_length, g, lat.break_strain, st["drops"]))
+    assert out[0] == out[1] and out[0][0] >= 50 and out[0][1] > 0
+    for name in state:
+        assert np.array_equal(a[name], b[name]), name
+    assert (a["k"][a["broken"]] == 0).all() and (a["break_section"][a["broken"]] == 5).all()
+    assert (a["drops"][:len(sel)] > 0).all()
+    assert np.array_equal(K.event_seeds(sel, lat.springs), np.unique(lat.springs[sel].ravel()))
+
+
 def test_assembled_matrix_is_the_force_operator(small):
     lat, solver, k, g = small
     a = solver.pattern.assemble(k)

@@ -1183,3 +1183,84 @@ def _axis_cos2_one(mg, win2, radial, fallback, block):
         bad = (cnt < 3) | (cxx + cyy <= 0.0)
         out[a0:a0 + block] = np.where(bad, fallback[a0:a0 + block], c2)
     return out
+
+
+@nb.njit(cache=True)
+def step_springs(sel, section, stage, n_teeth, broken, break_section, slot, cf, tree, k, k0, k_eff, psi,
+                 env_mu, d_now, den, L0, g, bs, drops):
+    """The springs ``sel`` (sorted, distinct) reached their limit: each steps to its
+    next softening tooth, or breaks after its last (:func:`woodgen.simulation.simulate`'s
+    event). In place: ``stage``; for the broken ones ``broken``, ``break_section``
+    (= ``section``), ``k = k_eff = 0`` and out of the event search; for the
+    softened ones the tooth's stiffness ``k = k0 kappa``, ``k_eff = k psi``, its
+    peak ``d_now`` and the ratio's denominator ``den = (L0 + g) bs d_now / psi``.
+    ``drops[q]`` gets spring ``sel[q]``'s stiffness drop over its intact
+    stiffness. Returns ``(broken, softened)`` counts. The same arithmetic as the
+    numpy statements it replaces (:func:`step_springs_np`), to the bit."""
+    n_done = 0
+    n_soft = 0
+    for q in range(len(sel)):
+        s = sel[q]
+        before = k[s] / k0[s]
+        stage[s] += 1
+        if stage[s] >= n_teeth[s]:
+            broken[s] = True
+            break_section[s] = section
+            c = slot[s]
+            if c >= 0:
+                cf[0, c] = -np.inf
+                cf[1, c] = 0.0
+                cf[3, c] = np.inf
+                _tree_set(tree, c, np.inf)
+            k[s] = 0.0
+            k_eff[s] = 0.0
+            n_done += 1
+        else:
+            d, kap = _tooth(env_mu[s], n_teeth[s], float(stage[s]))
+            k[s] = k0[s] * kap
+            k_eff[s] = k[s] * psi[s]
+            d_now[s] = d
+            den[s] = (L0[s] + g[s]) * bs[s] * d / psi[s]
+            n_soft += 1
+        drops[q] = before - k[s] / k0[s]
+    return n_done, n_soft
+
+
+def step_springs_np(sel, section, stage, n_teeth, broken, break_section, slot, cf, tree, k, k0, k_eff, psi,
+                    env_mu, d_now, den, L0, g, bs, drops):
+    """numpy twin of :func:`step_springs` (the statements it replaced)."""
+    k_before = k[sel] / k0[sel]
+    stage[sel] += 1
+    last = stage[sel] >= n_teeth[sel]
+    done, soft = sel[last], sel[~last]
+    broken[done] = True
+    break_section[done] = section
+    drop_candidates(done, slot, cf, tree)
+    k[done] = 0.0
+    k_eff[done] = 0.0
+    if len(soft):
+        d_soft, kap = tooth(np.ascontiguousarray(env_mu[soft]), n_teeth[soft].astype(np.int64),
+                            stage[soft].astype(np.float64))
+        k[soft] = k0[soft] * kap
+        k_eff[soft] = k[soft] * psi[soft]
+        d_now[soft] = d_soft
+        den[soft] = (L0[soft] + g[soft]) * bs[soft] * d_soft / psi[soft]
+    drops[:len(sel)] = k_before - k[sel] / k0[sel]
+    return len(done), len(soft)
+
+
+@nb.njit(cache=True)
+def event_seeds(sel, springs):
+    """The distinct nodes of the springs ``sel``, sorted (int64): a local update's
+    seeds (``np.unique(springs[sel].ravel())``)."""
+    a = np.empty(2 * len(sel), dtype=np.int64)
+    for q in range(len(sel)):
+        a[2 * q] = springs[sel[q], 0]
+        a[2 * q + 1] = springs[sel[q], 1]
+    a.sort()
+    m = 0
+    for t in range(len(a)):
+        if t == 0 or a[t] != a[t - 1]:
+            a[m] = a[t]
+            m += 1
+    return a[:m]

@@ -893,6 +893,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
     nptr, nspr, nnbr = K.node_spring_index(lattice.springs, nn)
     depth = patch_depth(nn)
     mark = np.zeros(nn, dtype=np.int64)
+    drop_buf = np.empty(ms)  # each event's stiffness drops (K.step_springs)
     # the ramp's candidate springs (K.ramp_candidates) and their event queue:
     # cand[:n_cand], each one's position there (slot, -1 if none), cached ratio,
     # rate and levels (cf), the queue's tree and the refreshed ones (rbuf[:n_r])
@@ -1046,29 +1047,18 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
                     lam += smin
                 # each spring steps to its next softening tooth, or breaks after its last
                 t_loc = time.perf_counter()
-                k_before = k[sel] / k0[sel]
-                stage[sel] += 1
-                last = stage[sel] >= n_teeth[sel]
-                done, soft = sel[last], sel[~last]
-                broken[done] = True
-                break_section[done] = s
-                K.drop_candidates(done, slot, cf, tree)  # out of the event search
-                k[done] = 0.0
-                k_eff[done] = 0.0
-                if len(soft):
-                    d_soft, kap = SW.tooth(env_mu[soft], n_teeth[soft], stage[soft])
-                    k[soft] = k0[soft] * kap
-                    k_eff[soft] = k[soft] * psi[soft]
-                    d_now[soft] = d_soft
-                    den[soft] = _strength_elongation(L0[soft], g[soft], bs[soft], psi[soft], d_soft)
-                    n_soft += len(soft)
-                n_breaks += len(done)
-                solver.changed(float((k_before - k[sel] / k0[sel]).sum()))
+                # (the broken ones also leave the event search; K.step_springs)
+                drops = drop_buf[:len(sel)]
+                n_done, n_stepped = K.step_springs(sel, s, stage, n_teeth, broken, break_section, slot, cf, tree,
+                                                   k, k0, k_eff, psi, env_mu, d_now, den, L0, g, bs, drops)
+                n_soft += n_stepped
+                n_breaks += n_done
+                solver.changed(float(drops.sum()))
                 # Inexact update after a break: block Gauss-Seidel sweeps over the
                 # nodes within patch_depth hops of the broken springs capture the local
                 # redistribution; the exact solves above verify the end state.
                 stamp += 1
-                seeds = np.unique(lattice.springs[sel].ravel()).astype(np.int64)
+                seeds = K.event_seeds(sel, lattice.springs)
                 patch = K.patch_nodes(seeds, nptr, nnbr, depth, mark, stamp)
                 K.advance_nodes(patch, nptr, nnbr, u_a, lam_n, du, lam)
                 # the state and the increment's response (the ramp's direction, and at
