@@ -89,6 +89,7 @@ def test_event_bookkeeping_kernel_matches_its_twin(small):
     d_now = rng.uniform(1.0, 3.0, ms)
     den = rng.uniform(1e-6, 1e-5, ms)
     slot, cand, cf, tree, rbuf = K.event_queue(ms)
+    cf[:] = 0.0  # the slots no candidate fills stay equal in both copies
     u = rng.normal(0, 1e-5, (lat.n_nodes, 2))
     n_c = K.ramp_candidates(u, u, lat.springs, solver.n, g, g, 0.0, den, np.zeros(ms, bool), -10.0,
                             slot, cand, cf, tree, rbuf, 0)
@@ -104,8 +105,8 @@ def test_event_bookkeeping_kernel_matches_its_twin(small):
                       st["tree"], st["k"], k0, st["k_eff"], psi, mu, st["d_now"], st["den"],
                       lat.rest_length, g, lat.break_strain, st["drops"]))
     assert out[0] == out[1] and out[0][0] >= 50 and out[0][1] > 0
-    for name in state:
-        assert np.array_equal(a[name], b[name]), name
+    for name in state:  # (the queue's unused slots are uninitialised: NaN may be among them)
+        assert np.array_equal(a[name], b[name], equal_nan=True), name
     assert (a["k"][a["broken"]] == 0).all() and (a["break_section"][a["broken"]] == 5).all()
     assert (a["drops"][:len(sel)] > 0).all()
     assert np.array_equal(K.event_seeds(sel, lat.springs), np.unique(lat.springs[sel].ravel()))
