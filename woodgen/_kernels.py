@@ -919,12 +919,18 @@ def refresh_candidates(cnt, n_r, patch, ptr, spr, u, du, springs, n, g_prev, dg,
 def drop_candidates(springs_broken, slot, cf, tree):
     """Take broken springs out of the event search."""
     for s in springs_broken:
-        c = slot[s]
-        if c >= 0:
-            cf[0, c] = -np.inf
-            cf[1, c] = 0.0
-            cf[3, c] = np.inf
-            _tree_set(tree, c, np.inf)
+        _drop_candidate(s, slot, cf, tree)
+
+
+@nb.njit(cache=True, inline="always")
+def _drop_candidate(s, slot, cf, tree):
+    """Take broken spring s out of the event search (if it is a candidate)."""
+    c = slot[s]
+    if c >= 0:
+        cf[0, c] = -np.inf
+        cf[1, c] = 0.0
+        cf[3, c] = np.inf
+        _tree_set(tree, c, np.inf)
 
 
 @nb.njit(cache=True)
@@ -1206,12 +1212,7 @@ def step_springs(sel, section, stage, n_teeth, broken, break_section, slot, cf, 
         if stage[s] >= n_teeth[s]:
             broken[s] = True
             break_section[s] = section
-            c = slot[s]
-            if c >= 0:
-                cf[0, c] = -np.inf
-                cf[1, c] = 0.0
-                cf[3, c] = np.inf
-                _tree_set(tree, c, np.inf)
+            _drop_candidate(s, slot, cf, tree)
             k[s] = 0.0
             k_eff[s] = 0.0
             n_done += 1
