@@ -1192,6 +1192,16 @@ def _axis_cos2_one(mg, win2, radial, fallback, block):
 
 
 @nb.njit(cache=True)
+def strength_elongation(L0, g, bs, relax, d_now):
+    """Elastic elongation at which a spring reaches its strength (the break ratio's
+    denominator): the strain ``bs`` times its free length ``L0 + g``, divided by
+    ``relax`` (creep: the stress is ``relax * k`` times the elongation) and scaled by
+    its current tooth's peak ``d_now`` (softening). Springs' arrays or one spring's
+    values."""
+    return (L0 + g) * bs * d_now / relax
+
+
+@nb.njit(cache=True)
 def step_springs(sel, section, stage, n_teeth, broken, break_section, slot, cf, tree, k, k0, k_eff, psi,
                  env_mu, d_now, den, L0, g, bs, drops):
     """The springs ``sel`` (sorted, distinct) reached their limit: each steps to its
@@ -1199,7 +1209,7 @@ def step_springs(sel, section, stage, n_teeth, broken, break_section, slot, cf, 
     event). In place: ``stage``; for the broken ones ``broken``, ``break_section``
     (= ``section``), ``k = k_eff = 0`` and out of the event search; for the
     softened ones the tooth's stiffness ``k = k0 kappa``, ``k_eff = k psi``, its
-    peak ``d_now`` and the ratio's denominator ``den = (L0 + g) bs d_now / psi``.
+    peak ``d_now`` and the ratio's denominator (:func:`strength_elongation`).
     ``drops[q]`` gets spring ``sel[q]``'s stiffness drop over its intact
     stiffness. Returns ``(broken, softened)`` counts. The same arithmetic as the
     numpy statements it replaces (:func:`step_springs_np`), to the bit."""
@@ -1221,7 +1231,7 @@ def step_springs(sel, section, stage, n_teeth, broken, break_section, slot, cf, 
             k[s] = k0[s] * kap
             k_eff[s] = k[s] * psi[s]
             d_now[s] = d
-            den[s] = (L0[s] + g[s]) * bs[s] * d / psi[s]
+            den[s] = strength_elongation(L0[s], g[s], bs[s], psi[s], d)
             n_soft += 1
         drops[q] = before - k[s] / k0[s]
     return n_done, n_soft
@@ -1245,7 +1255,7 @@ def step_springs_np(sel, section, stage, n_teeth, broken, break_section, slot, c
         k[soft] = k0[soft] * kap
         k_eff[soft] = k[soft] * psi[soft]
         d_now[soft] = d_soft
-        den[soft] = (L0[soft] + g[soft]) * bs[soft] * d_soft / psi[soft]
+        den[soft] = strength_elongation(L0[soft], g[soft], bs[soft], psi[soft], d_soft)
     drops[:len(sel)] = k_before - k[sel] / k0[sel]
     return len(done), len(soft)
 

@@ -692,14 +692,6 @@ def _nodal_max(r: np.ndarray) -> float:
     return K.max_norm(r.reshape(-1, 2))
 
 
-def _strength_elongation(L0, g, bs, relax, d_now):
-    """Elastic elongation at which a spring reaches its strength (the break ratio's
-    denominator): the strain ``bs`` times its free length ``L0 + g``, divided by
-    ``relax`` (creep: the stress is ``relax * k`` times the elongation) and scaled by
-    its current tooth's peak ``d_now`` (softening)."""
-    return (L0 + g) * bs * d_now / relax
-
-
 #: Creep integrator over a mechanical step: 'exponential' (default; exact for a spring
 #: whose length changes at a constant rate while its moisture does) or 'implicit'
 #: (backward Euler, first order: it relaxes the step's whole load increment as
@@ -958,7 +950,7 @@ def _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, late
             solver.set_stiffness(k_eff, rebuild=solver.stale())
             dg = g - g_prev
             # stress / strength = k_eff (ext - g) / (k bs (L0 + g))
-            den = _strength_elongation(L0, g, bs, psi, d_now)
+            den = K.strength_elongation(L0, g, bs, psi, d_now)
             # Ramp the load from g_prev (lam = 0) to g (lam = 1); u_a is the equilibrium
             # at the current level lam, du the response to the whole increment (dg,
             # less the start imbalance f0 below), so u(lam') = u_a + (lam' - lam) du
