@@ -499,3 +499,44 @@ def test_varying_mode_cracks_keep_their_place(varying):
                 assert c["x_extent"][1] - c["x_extent"][0] >= 0.95 * (prev["x_extent"][1] - prev["x_extent"][0])
             seen[c["id"]] = c
     assert seen
+
+
+# ---------------------------------------------------------------- end grain
+
+
+def _angles(v, f):
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+
+    def ang(p, q, r):
+        u, w = q - p, r - p
+        cos = np.einsum("ij,ij->i", u, w) / (np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1))
+        return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+    return np.stack([ang(a, b, c), ang(b, c, a), ang(c, a, b)], axis=1)
+
+
+@pytest.mark.parametrize("which", ["synthetic", "real"])
+def test_end_grain_triangles_have_quality(which, varying, real):
+    """Each end face is a quality triangulation (not the boolean's slivers): at
+    least 90 % of its triangles have every angle >= 15 degrees, with no triangle
+    flipped or degenerate, it covers exactly the end face's area that the slice
+    gives, and the pith is a vertex of it."""
+    meshes = varying.meshes if which == "synthetic" else real[2].meshes
+    L = SPEC.length if which == "synthetic" else real[0].length
+    for m in (meshes[0], meshes[-1]):
+        end = m.face_label == END
+        A = _angles(m.vertices, m.faces[end])
+        good = float(np.mean(A.min(axis=1) >= 15.0))
+        assert good >= 0.9, (m.section, good)
+        v = m.vertices
+        for sgn in (-1.0, 1.0):
+            f = m.faces[end & (np.sign(v[m.faces[:, 0], 0]) == sgn)]
+            p, _ = to_section(v)
+            a, b, c = p[f[:, 0]], p[f[:, 1]], p[f[:, 2]]
+            cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+            assert np.all(sgn * cross > 0), "end-grain triangle flipped or degenerate"
+            sl = slice_section(m, sgn * (0.5 * L - 1e-9))
+            area = sum(_area(q) for q in sl)
+            assert np.isclose(0.5 * abs(cross).sum(), area, rtol=1e-6)
+        rn = np.where(m.vertex_label == END, m.radius_norm, 9)
+        assert rn.min() < 0.02  # a vertex at the pith

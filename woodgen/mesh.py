@@ -75,6 +75,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._endcaps import retriangulate_end_faces
 from ._mesh_kernels import barycentric_pick
 from .errors import WoodgenError
 
@@ -830,10 +831,13 @@ def _build(result, state, cracks, spec) -> _Built:
         sl = slice(run_index[r] // 3, run_index[r + 1] // 3)
         face_label[sl] = id_to_label[int(oid)]
         face_crack[sl] = id_to_crack.get(int(oid), -1)
+    mfrom = np.asarray(out.merge_from_vert, np.int64)
+    mto = np.asarray(out.merge_to_vert, np.int64)
+    vp, tv, face_label, face_crack, mfrom, mto = retriangulate_end_faces(
+        vp, tv, face_label, face_crack, mfrom, mto, L, diameter, pith)
 
     faces, face_label, face_crack, V, ukey = _split_vertices(
-        vp, tv, face_label, face_crack, np.asarray(out.merge_from_vert, np.int64),
-        np.asarray(out.merge_to_vert, np.int64))
+        vp, tv, face_label, face_crack, mfrom, mto)
     weld = np.unique(ukey[:, 0], return_inverse=True)[1].reshape(-1).astype(np.int32)
     vlabel = ukey[:, 1].astype(np.uint8)
     vcrack = ukey[:, 2].astype(np.int32)
