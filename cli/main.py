@@ -13,7 +13,7 @@ import sys
 
 from woodgen.errors import WoodgenError
 
-COMMANDS = ("species", "preview", "simulate", "generate", "batch", "validate")
+COMMANDS = ("species", "preview", "simulate", "generate", "batch", "validate", "render")
 EXIT_INPUT = 2
 
 
