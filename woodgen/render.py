@@ -22,6 +22,7 @@ import importlib.resources
 import importlib.util
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -147,7 +148,7 @@ def find_bpy_python(python=None) -> str:
         source, wanted = "--blender-python", str(python)
     elif os.environ.get(ENV_VAR):
         source, wanted = ENV_VAR, os.environ[ENV_VAR]
-    elif importlib.util.find_spec("bpy") is not None:
+    elif _bpy_importable():
         return sys.executable
     else:
         raise WoodgenError(f"rendering needs a Python with bpy (Blender as a module) and none was "
@@ -156,7 +157,12 @@ def find_bpy_python(python=None) -> str:
     found = shutil.which(wanted) if os.sep not in wanted else (wanted if os.path.isfile(wanted) else None)
     if not found or not os.access(found, os.X_OK):
         raise WoodgenError(f"{source} {wanted}: no such executable; to make one: {INSTALL_HINT}")
-    return found
+    return os.path.abspath(found)  # not resolved: a venv's python is a symlink
+
+
+def _bpy_importable() -> bool:
+    """Whether this interpreter could import bpy (not imported here: it pins numpy)."""
+    return importlib.util.find_spec("bpy") is not None
 
 
 # --- checks ---------------------------------------------------------------------
@@ -188,8 +194,8 @@ def _usd_info(path: Path) -> dict:
     try:
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as exc:
-        first = str(exc).strip().splitlines()
-        raise WoodgenError(f"{path}: cannot read it as USD ({first[-1].strip() if first else 'error'})") from None
+        quoted = re.findall(r"'([^']+)'", str(exc))  # pxr: "Error in '...' at line ... : 'why'"
+        raise WoodgenError(f"{path}: cannot read it as USD ({quoted[-1] if quoted else 'error'})") from None
     if stage is None:
         raise WoodgenError(f"{path}: cannot read it as USD")
     prims = list(stage.Traverse())
@@ -299,5 +305,7 @@ def _run(exe, script, job, report, kept):
                lines[-1] if lines else f"exit status {rc}")
     where = f" (kept {kept})" if kept else ""
     if rc == 2:
+        if "cannot import" in msg:
+            msg += f"; to make a bpy Python: {INSTALL_HINT}"
         raise WoodgenError(f"render: {msg}{where}")
     raise RuntimeError(f"renderer {exe} failed: {msg}{where}")

@@ -61,8 +61,7 @@ try:
     import numpy as np
     from mathutils import Vector
 except ImportError as exc:  # reported by the caller as one line
-    print(f"error: {sys.executable} cannot import {exc.name or 'bpy'} "
-          f"(install bpy==5.0.1 into a Python 3.11 venv)", file=sys.stderr)
+    print(f"error: {sys.executable} cannot import {exc.name or 'bpy'}", file=sys.stderr)
     sys.exit(2)
 try:
     from PIL import Image, ImageDraw, ImageFont, PngImagePlugin
@@ -146,7 +145,7 @@ class Imported:
         else:
             when = f"frame {frame} ({frame / self.fps:.2f} s)"
         age = self.age(frame)
-        return when + (f" · {age:.3g} y" if age is not None else "")
+        return when + (f" · age {age:.3g} y" if age is not None else "")
 
     def points(self, limit=30000):
         """World-space vertices of what renders at the current frame (N x 3)."""
@@ -366,11 +365,21 @@ def compose(tiles, cols, title, out, meta):
     small = tw < 240
     f_title, f1, f2 = font(13 if small else 15, True), font(11 if small else 13, True), font(11 if small else 12)
     width = cols * (tw + pad) + pad
-    head = 26
+    lines = [""]  # the title, wrapped at its "  |  " separators
+    for part in title.split("  |  "):
+        joined = f"{lines[-1]}  |  {part}" if lines[-1] else part
+        if f_title.getlength(joined) <= width - 2 * pad or not lines[-1]:
+            lines[-1] = joined
+        else:
+            lines.append(part)
+    step = 17 if small else 20
+    head = 8 + step * len(lines)
     rows = math.ceil(len(tiles) / cols)
     sheet = Image.new("RGB", (width, head + rows * (th + cap + pad)), (26, 26, 30))
     draw = ImageDraw.Draw(sheet)
-    draw.text((pad, 6), clip(draw, title, f_title, width - 2 * pad), font=f_title, fill=(240, 240, 240))
+    for i, line in enumerate(lines):
+        draw.text((pad, 5 + step * i), clip(draw, line, f_title, width - 2 * pad), font=f_title,
+                  fill=(240, 240, 240))
     boxes = []
     for i, t in enumerate(tiles):
         r, c = divmod(i, cols)
@@ -424,7 +433,7 @@ def run(job):
     w, h = job["res"]
     title = (f"{', '.join(a['label'] for a in job['assets'])}  |  Blender {bpy.app.version_string} "
              f"Cycles CPU {job['samples']} spp{', denoised' if denoiser else ''}, {w}x{h}, "
-             f"seed {job['seed']}  |  {len(tiles)} tiles in {time.time() - t0:.0f} s")
+             f"seed {job['seed']}")
     meta = {"blender": bpy.app.version_string, "samples": job["samples"], "res": [w, h],
             "seed": job["seed"], "denoiser": denoiser, "cols": cols}
     size = compose(tiles, cols, title, job["out"], meta)
