@@ -32,7 +32,7 @@ def register(sub):
                    help="a Python with bpy==5.0.1 and pillow (default: $WOODGEN_BPY_PYTHON)")
     p.add_argument("--masks", metavar="DIR",
                    help="also write each tile's surface-label picture (side red, end green, crack blue)")
-    p.add_argument("-q", "--quiet", action="store_true", help="print only the final line")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
 

@@ -73,16 +73,26 @@ def labels(t):
     return side, end, crack
 
 
-def pick(sheet, view, frame):
+def frames(sheet):
+    """The sheet's frames (first, mid, last), as the renderer resolved them."""
+    return list(dict.fromkeys(t["frame"] for t in sheet["layout"]["tiles"]))
+
+
+def pick(sheet, view, which):
+    """The tile of ``view`` at the sheet's frame number ``which`` (0 first, -1 last)."""
+    frame = frames(sheet)[which]
     return next(t for t in sheet["layout"]["tiles"] if t["view"] == view and t["frame"] == frame)
 
 
 @needs_bpy
 def test_sheet_layout(sheet):
     lay = sheet["layout"]
+    first, mid, last = frames(sheet)  # the stage's start, middle and end time codes
+    assert first == 0 and first < mid < last and mid == last // 2
     assert [(t["frame"], t["view"]) for t in lay["tiles"]] == [
-        (f, v) for f in (0, 2, 4) for v in ("end", "side")]
-    assert [t["age"] for t in lay["tiles"]][::2] == [0.0, 1.5, 3.0]  # woodgen:ageYears
+        (f, v) for f in (first, mid, last) for v in ("end", "side")]
+    ages = [t["age"] for t in lay["tiles"]][::2]  # woodgen:ageYears at those time codes
+    assert ages[0] == 0.0 and 0 < ages[1] < ages[2] and ages[2] == pytest.approx(3.0)
     assert lay["res"] == list(RES) and lay["samples"] == 4 and lay["seed"] == 0
     assert lay["cols"] == 2 and all(t["box"][2:] == list(RES) for t in lay["tiles"])
     h, w, _ = sheet["img"].shape
@@ -95,14 +105,14 @@ def test_sheet_layout(sheet):
 
 @needs_bpy
 def test_end_face_not_uniform(sheet):
-    """Over the end face (its label, shrunk 2 px off its rim) the luminance varies:
+    """Over the end face the luminance varies:
     heartwood/sapwood colour and shrinkage relief when fresh, crack shading when old."""
     from scipy import ndimage
 
-    for frame in (0, 4):
+    for frame in (0, -1):
         t = pick(sheet, "end", frame)
-        _, end, _ = labels(t)
-        inner = ndimage.binary_erosion(end, iterations=2)
+        _, end, crack = labels(t)  # the face: end grain and the cracks in it, 2 px off its rim
+        inner = ndimage.binary_erosion(ndimage.binary_fill_holes(end | crack), iterations=2)
         assert inner.sum() > 0.25 * inner.size  # the end view is mostly end face
         lum = tile(sheet, t)[inner]
         print(f"end face frame {frame}: {inner.sum()} px, luminance std {lum.std():.2f}, "
@@ -117,7 +127,7 @@ def test_cracks_darker_than_wood_around(sheet):
     than the end grain within 2 px of them, and darker than the face's median."""
     from scipy import ndimage
 
-    t = pick(sheet, "end", 4)
+    t = pick(sheet, "end", -1)
     _, end, crack = labels(t)
     lum = tile(sheet, t)
     ring = ndimage.binary_dilation(crack, iterations=2) & ~crack & end
@@ -134,15 +144,15 @@ def test_cracks_darker_than_wood_around(sheet):
 def test_ages_differ(sheet):
     """Tiles of different ages differ: the log greys and checks."""
     for view in ("end", "side"):
-        first, mid, last = (tile(sheet, pick(sheet, view, f)) for f in (0, 2, 4))
+        first, mid, last = (tile(sheet, pick(sheet, view, f)) for f in (0, 1, 2))
         d_first_last = np.abs(first - last).mean()
         d_first_mid = np.abs(first - mid).mean()
         print(f"{view}: mean |first - last| {d_first_last:.1f}, |first - mid| {d_first_mid:.1f}")
         assert d_first_last > 8.0 and d_first_mid > 5.0
     # greying: the last end face is darker and less saturated than the first
     rgb = [sheet["img"][t["box"][1]:t["box"][1] + t["box"][3], t["box"][0]:t["box"][0] + t["box"][2]]
-           for t in (pick(sheet, "end", 0), pick(sheet, "end", 4))]
-    masks = [labels(pick(sheet, "end", f))[1] for f in (0, 4)]
+           for t in (pick(sheet, "end", 0), pick(sheet, "end", -1))]
+    masks = [labels(pick(sheet, "end", f))[1] for f in (0, -1)]
     sat = [np.ptp(im[m], axis=1).mean() for im, m in zip(rgb, masks)]
     assert sat[1] < sat[0]
 

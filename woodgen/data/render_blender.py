@@ -137,15 +137,12 @@ class Imported:
             return ages[min(max(k, 0), len(ages) - 1)]
         return None
 
-    def caption(self, frame):
+    def when(self, frame):
         if not self.animated:
-            when = "static"
-        elif self.kind == "usd":
-            when = f"time code {frame}"
-        else:
-            when = f"frame {frame} ({frame / self.fps:.2f} s)"
-        age = self.age(frame)
-        return when + (f" · age {age:.3g} y" if age is not None else "")
+            return "static"
+        if self.kind == "usd":
+            return f"time code {frame}"
+        return f"frame {frame} ({frame / self.fps:.2f} s)"
 
     def points(self, limit=30000):
         """World-space vertices of what renders at the current frame (N x 3)."""
@@ -422,7 +419,9 @@ def run(job):
                 png = work / f"tile_{n}_{frame}_{view}.png"
                 stage.render(png)
                 tile = {"png": png, "asset": a["label"], "frame": frame, "age": asset.age(frame),
-                        "view": view, "line1": f"{a['label']}  {asset.caption(frame)}", "line2": view}
+                        "view": view, "line1": a["label"], "line2": f"{view} · {asset.when(frame)}"}
+                if tile["age"] is not None:
+                    tile["line1"] += f" · age {tile['age']:.3g} y"
                 if masks is not None and asset.labels:
                     mask = masks / f"{n:02d}_{Path(a['label']).stem}_f{frame}_{view}.png"
                     stage.render_labels(asset, mask)
@@ -432,8 +431,8 @@ def run(job):
     cols = len(job["views"])
     w, h = job["res"]
     title = (f"{', '.join(a['label'] for a in job['assets'])}  |  Blender {bpy.app.version_string} "
-             f"Cycles CPU {job['samples']} spp{', denoised' if denoiser else ''}, {w}x{h}, "
-             f"seed {job['seed']}")
+             f"Cycles CPU  |  {job['samples']} spp{', denoised' if denoiser else ''}  |  "
+             f"{w}x{h}, seed {job['seed']}")
     meta = {"blender": bpy.app.version_string, "samples": job["samples"], "res": [w, h],
             "seed": job["seed"], "denoiser": denoiser, "cols": cols}
     size = compose(tiles, cols, title, job["out"], meta)
