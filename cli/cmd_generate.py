@@ -2,7 +2,8 @@
 
 With no arguments: hinoki, 0.3 m x 1.0 m, 5 years, written as ``aged_log.usda``.
 Every preset value can be overridden by a flag; the format follows each output's
-extension, and several outputs share one simulation.
+extension, and several outputs share one simulation. ``--age Y`` / ``--section N``
+write one static asset of that age in every format (USD and glTF).
 """
 
 from __future__ import annotations
@@ -23,9 +24,9 @@ def register(sub):
                    help="output file (.usda .usdc .usdz .glb); repeat for several "
                         "(default aged_log.usda)")
     p.add_argument("--section", type=int, default=None,
-                   help="glTF: write one static asset of this Section")
+                   help="write one static asset of this Section (USD and glTF)")
     p.add_argument("--age", type=float, default=None,
-                   help="glTF: write one static asset of this age, years (nearest Section)")
+                   help="write one static asset of this age, years (nearest Section; USD and glTF)")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
@@ -37,6 +38,8 @@ def run(args) -> int:
     spec = spec_from_args(args)
     if args.section is not None and not 0 <= args.section <= spec.sections:
         raise WoodgenError(f"--section must be in [0, {spec.sections}], got {args.section}")
+    if args.section is not None and args.age is not None:
+        raise WoodgenError("give either --section or --age, not both")
     if args.age is not None and not 0 <= args.age <= spec.years:
         raise WoodgenError(f"--age must be in [0, {spec.years:g}] years, got {args.age:g}")
     outputs = args.outputs or ["aged_log.usda"]

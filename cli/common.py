@@ -26,9 +26,11 @@ SPEC_FLAGS = {
     "--up-axis": ("up_axis", str, "USD up axis: Y or Z"),
     "--meters-per-unit": ("meters_per_unit", float, "USD metersPerUnit (1.0 or 0.01)"),
     "--age-variants": ("age_variants", str, "comma-separated ages (years) for the USD age variant set"),
-    "--frames-per-section": ("frames_per_section", int, "USD time codes per Section"),
+    "--frames-per-section": ("frames_per_section", int,
+                             "playback frames per Section at 24 fps, USD and glTF (default 12)"),
     "--layout": ("layout", str, "USD layout: single or payload"),
     "--gltf-mode": ("gltf_mode", str, "glTF animation: nodes (one per Section) or morph (targets)"),
+    "--texture-size": ("texture_size", int, "edge of baked textures, pixels (power of two, 64-8192; default 2048)"),
 }
 
 

@@ -275,8 +275,9 @@ def test_node_visibility_matches_scale_switch(files):
     assert len(d["animations"][0]["channels"]) == 2 * S
     flags = [d["nodes"][j + 1]["extensions"]["KHR_node_visibility"]["visible"] for j in range(S)]
     assert flags == [True] + [False] * (S - 1)
+    dt = d["asset"]["extras"]["seconds_per_section"]
     for j in range(S):
-        for t in (j + 0.01, j + 0.5):
+        for t in ((j + 0.01) * dt, (j + 0.5) * dt):
             assert flagged_at(g, t) == section_at(g, t) == [j + 1]
     assert "extensionsUsed" not in Glb(files["nodes"]).doc
 

@@ -13,6 +13,7 @@ import pytest
 
 import woodgen  # noqa: F401  registers the schema plugin
 from conftest_usd import CRACK_OPENS, synthetic_result, synthetic_sequence
+from usd_mesh_checks import check_closed_exact, per_corner
 from woodgen import Spec, WoodgenError
 from woodgen.appearance import mean_lightness_chroma
 from woodgen.export import exporter_for
@@ -70,35 +71,41 @@ def mesh_of(stage):
     return UsdGeom.Mesh(stage.GetPrimAtPath(root.GetPath().AppendPath(Sdf.Path("geo/log"))))
 
 
+def welded_points(m):
+    """The mesh builder's topological vertices (builder frame) and each split vertex's one."""
+    v, f = m.welded()
+    return v, f
+
+
 @pytest.mark.parametrize("name", ["varying_usda", "varying_usdc", "stable_usda", "usdz", "payload"])
 def test_every_section_matches_mesh_builder(out, name):
+    """Shared points (the welded mesh), the welded faces, and every primvar per
+    face corner equal to the builder's split-vertex data, at every Section."""
     p, seq, result, spec = out[name]
     stage = open_stage(p)
     mesh = mesh_of(stage)
     assert mesh, "mesh prim missing"
     fps = spec.frames_per_section
-    assert mesh.GetPointsAttr().GetTimeSamples() == [float(m.section * fps) for m in seq.meshes]
+    samples = mesh.GetPointsAttr().GetTimeSamples()
+    assert [t for t in samples if t % fps == 0] == [float(m.section * fps) for m in seq.meshes]
     for m in seq.meshes:
         t = Usd.TimeCode(m.section * fps)
         pts = np.asarray(mesh.GetPointsAttr().Get(t))
-        np.testing.assert_allclose(pts, m.vertices, rtol=0, atol=1e-6)
-        np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get(t)), m.faces.ravel())
+        wv, wf = welded_points(m)
+        assert len(pts) == len(wv) < len(m.vertices)  # shared, not split
+        np.testing.assert_allclose(pts, wv, rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get(t)), wf.ravel())
         np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexCountsAttr().Get(t)),
                                       np.full(len(m.faces), 3))
-        np.testing.assert_allclose(np.asarray(mesh.GetNormalsAttr().Get(t)), m.normals, atol=1e-6)
-        ext = np.asarray(mesh.GetExtentAttr().Get(t))
-        if seq.stable:  # tight
-            np.testing.assert_allclose(ext, [m.vertices.min(0), m.vertices.max(0)], atol=1e-6)
-        else:  # the union with the neighbouring Sections (valid at fractional times too)
-            i = seq.meshes.index(m)
-            near = np.concatenate([n.vertices for n in seq.meshes[max(i - 1, 0):i + 2]])
-            np.testing.assert_allclose(ext, [near.min(0), near.max(0)], atol=1e-6)
-        pv = UsdGeom.PrimvarsAPI(mesh)
-        np.testing.assert_array_equal(np.asarray(pv.GetPrimvar("surfaceLabel").Get(t)), m.face_label)
-        np.testing.assert_allclose(np.asarray(pv.GetPrimvar("st").Get(t)), m.uv, atol=1e-7)
-        np.testing.assert_allclose(np.asarray(pv.GetPrimvar("radiusNorm").Get(t)), m.radius_norm)
-        np.testing.assert_allclose(np.asarray(pv.GetPrimvar("ringPhase").Get(t)), m.ring_phase)
-        np.testing.assert_array_equal(np.asarray(pv.GetPrimvar("crackSection").Get(t)), m.crack_section)
+        check_closed_exact(mesh, t)
+        corners = m.faces.ravel()
+        np.testing.assert_allclose(per_corner(mesh, "normals", t), m.normals[corners], atol=1e-6)
+        np.testing.assert_array_equal(per_corner(mesh, "st", t), m.uv[corners])
+        np.testing.assert_array_equal(per_corner(mesh, "surfaceLabel", t), np.repeat(m.face_label, 3))
+        np.testing.assert_array_equal(per_corner(mesh, "radiusNorm", t), m.radius_norm[corners])
+        np.testing.assert_array_equal(per_corner(mesh, "ringPhase", t), m.ring_phase[corners])
+        np.testing.assert_array_equal(per_corner(mesh, "heartwood", t), m.heartwood[corners])
+        np.testing.assert_array_equal(per_corner(mesh, "crackSection", t), m.crack_section[corners])
         # face subsets partition the faces by surface label
         for sub_name, label in (("side", SIDE), ("endGrain", END), ("crack", CRACK)):
             sub = UsdGeom.Subset(stage.GetPrimAtPath(mesh.GetPath().AppendChild(sub_name)))
@@ -106,14 +113,41 @@ def test_every_section_matches_mesh_builder(out, name):
             np.testing.assert_array_equal(np.asarray(sub.GetIndicesAttr().Get(t)),
                                           np.nonzero(m.face_label == label)[0])
     topo_attrs = (mesh.GetFaceVertexIndicesAttr(), mesh.GetFaceVertexCountsAttr())
+    pv = UsdGeom.PrimvarsAPI(mesh)
     if seq.stable:
-        # one topology: authored once, not per sample
+        # one topology: authored once, not per sample; so are the corner indices
         assert all(a.GetNumTimeSamples() == 0 for a in topo_attrs)
+        for n in ("normals", "st", "displayColor"):
+            assert pv.GetPrimvar(n).GetIndicesAttr().GetNumTimeSamples() == 0, n
     else:
         assert all(a.GetNumTimeSamples() == len(seq.meshes) for a in topo_attrs)
-    for a in (mesh.GetPointsAttr(), mesh.GetNormalsAttr(), mesh.GetExtentAttr(),
-              UsdGeom.PrimvarsAPI(mesh).GetPrimvar("displayColor").GetAttr()):
-        assert a.GetNumTimeSamples() == len(seq.meshes), a.GetName()
+    for a in (mesh.GetPointsAttr(), mesh.GetExtentAttr(), pv.GetPrimvar("normals").GetAttr(),
+              pv.GetPrimvar("displayColor").GetAttr()):
+        assert len([t for t in a.GetTimeSamples() if t % fps == 0]) == len(seq.meshes), a.GetName()
+
+
+@pytest.mark.parametrize("name", ["varying_usda", "stable_usda", "fps3_varying", "fps3_stable",
+                                  "zup_cm", "payload"])
+def test_closed_exact_and_consistent_at_every_time(out, name):
+    """At the default time and every time sample of every attribute: the mesh is
+    closed as authored, the extent is ComputeExtent's, and every primvar has
+    the element count its interpolation needs against that time's points and faces."""
+    p, seq, _, spec = out[name]
+    stage = open_stage(p)
+    mesh = mesh_of(stage)
+    attrs = [a for a in mesh.GetPrim().GetAttributes() if a.HasAuthoredValue()]
+    times = [Usd.TimeCode.Default()] + [Usd.TimeCode(t) for t in
+                                        sorted({t for a in attrs for t in a.GetTimeSamples()})]
+    for t in times:
+        check_closed_exact(mesh, t)
+        for pvn in ("normals", "st", "displayColor", "surfaceLabel", "radiusNorm", "ringPhase",
+                    "heartwood", "crackSection"):
+            per_corner(mesh, pvn, t)  # asserts the element count
+    # the default time shows the last Section (like the WoodgenAgingAPI attributes)
+    wv, _ = welded_points(seq.meshes[-1])
+    s = 100.0 if spec.meters_per_unit == 0.01 else 1.0
+    rot, _ = stage_frame(spec.up_axis, 1.0)
+    np.testing.assert_allclose(np.asarray(mesh.GetPointsAttr().Get()), (wv @ rot.T) * s, atol=1e-4)
 
 
 def test_stage_metadata_and_time_codes(out):
@@ -121,25 +155,37 @@ def test_stage_metadata_and_time_codes(out):
     stage = open_stage(p)
     assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.y
     assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
-    assert stage.GetStartTimeCode() == 0 and stage.GetEndTimeCode() == N_SECTIONS - 1
-    assert stage.GetTimeCodesPerSecond() == 24
+    # the default frames_per_section: 12 frames (half a second at 24 fps) a Section
+    fps = spec.frames_per_section
+    assert fps == 12 == Spec().frames_per_section
+    assert stage.GetStartTimeCode() == 0 and stage.GetEndTimeCode() == fps * (N_SECTIONS - 1)
+    assert stage.GetTimeCodesPerSecond() == 24 and stage.GetFramesPerSecond() == 24
+    assert mesh_of(stage).GetPointsAttr().GetTimeSamples() == [fps * k for k in range(N_SECTIONS)]
     stage3 = open_stage(out["fps3_varying"][0])
     assert stage3.GetEndTimeCode() == 3 * (N_SECTIONS - 1)
+    assert stage3.GetTimeCodesPerSecond() == 24 and stage3.GetFramesPerSecond() == 24
 
 
 def test_frames_per_section_holds_varying_and_interpolates_stable(out):
     p, seq, _, _ = out["fps3_varying"]
     stage = open_stage(p)
-    pts = mesh_of(stage).GetPointsAttr()
-    # each Section also sampled at its last frame so in-between frames hold it
-    assert pts.GetTimeSamples() == sorted([3.0 * k for k in range(N_SECTIONS)] +
-                                          [3.0 * k + 2 for k in range(N_SECTIONS - 1)])
-    np.testing.assert_allclose(np.asarray(pts.Get(Usd.TimeCode(4.5))), seq.meshes[1].vertices, atol=1e-6)
+    mesh = mesh_of(stage)
+    pts = mesh.GetPointsAttr()
+    # the point count changes every Section, so USD holds the points by itself;
+    # the extent (which USD would blend) is also sampled at each Section's last
+    # frame, so it stays the held points' exact bounds for the whole Section
+    assert pts.GetTimeSamples() == [3.0 * k for k in range(N_SECTIONS)]
+    assert mesh.GetExtentAttr().GetTimeSamples() == sorted(
+        [3.0 * k for k in range(N_SECTIONS)] + [3.0 * k + 2 for k in range(N_SECTIONS - 1)])
+    w1, _ = welded_points(seq.meshes[1])
+    for t in (3.0, 4.0, 4.5, 5.0):
+        np.testing.assert_allclose(np.asarray(pts.Get(Usd.TimeCode(t))), w1, atol=1e-6)
+        check_closed_exact(mesh, Usd.TimeCode(t))
     p, seq, _, _ = out["fps3_stable"]
     stage = open_stage(p)
     pts = mesh_of(stage).GetPointsAttr()
     assert pts.GetTimeSamples() == [3.0 * k for k in range(N_SECTIONS)]
-    mid = (seq.meshes[1].vertices + seq.meshes[2].vertices) / 2
+    mid = (welded_points(seq.meshes[1])[0] + welded_points(seq.meshes[2])[0]) / 2
     np.testing.assert_allclose(np.asarray(pts.Get(Usd.TimeCode(4.5))), mid, atol=1e-6)
 
 
@@ -150,15 +196,17 @@ def test_z_up_centimetres_baked_into_points(out):
     assert UsdGeom.GetStageMetersPerUnit(stage) == pytest.approx(0.01)
     mesh = mesh_of(stage)
     m = seq.meshes[-1]
-    pts = np.asarray(mesh.GetPointsAttr().Get(Usd.TimeCode(m.section)))
+    t = Usd.TimeCode(m.section * spec.frames_per_section)
+    pts = np.asarray(mesh.GetPointsAttr().Get(t))
+    wv, _ = welded_points(m)
     # builder +Y (up) becomes +Z, lengths in cm
-    np.testing.assert_allclose(pts[:, 2], m.vertices[:, 1] * 100, atol=1e-4)
-    np.testing.assert_allclose(pts[:, 1], -m.vertices[:, 2] * 100, atol=1e-4)
-    np.testing.assert_allclose(pts[:, 0], m.vertices[:, 0] * 100, atol=1e-4)
-    nrm = np.asarray(mesh.GetNormalsAttr().Get(Usd.TimeCode(m.section)))
-    np.testing.assert_allclose(nrm[:, 2], m.normals[:, 1], atol=1e-6)
+    np.testing.assert_allclose(pts[:, 2], wv[:, 1] * 100, atol=1e-4)
+    np.testing.assert_allclose(pts[:, 1], -wv[:, 2] * 100, atol=1e-4)
+    np.testing.assert_allclose(pts[:, 0], wv[:, 0] * 100, atol=1e-4)
+    nrm = per_corner(mesh, "normals", t)
+    np.testing.assert_allclose(nrm[:, 2], m.normals[m.faces.ravel(), 1], atol=1e-6)
     # the log is 1 m long: 100 scene units along X
-    ext = np.asarray(mesh.GetExtentAttr().Get(Usd.TimeCode(m.section)))
+    ext = np.asarray(mesh.GetExtentAttr().Get(t))
     assert ext[1, 0] - ext[0, 0] == pytest.approx(100.0, rel=1e-6)
     rot, s = stage_frame("Z", 0.01)
     assert np.allclose(rot @ [0, 1, 0], [0, 0, 1]) and s == pytest.approx(100)
@@ -191,11 +239,33 @@ def test_asset_structure(out):
     assert reader.GetInput("varname").Get() == "displayColor"
     assert surf.GetInput("metallic").Get() == 0.0
     pv = UsdGeom.PrimvarsAPI(mesh)
-    interp = {n: pv.GetPrimvar(n).GetInterpolation() for n in
-              ("displayColor", "st", "surfaceLabel", "radiusNorm", "ringPhase")}
-    assert interp == {"displayColor": "vertex", "st": "vertex", "surfaceLabel": "uniform",
-                      "radiusNorm": "vertex", "ringPhase": "vertex"}
-    assert mesh.GetNormalsInterpolation() == "vertex"
+    names = ("normals", "displayColor", "st", "surfaceLabel", "radiusNorm", "ringPhase",
+             "heartwood", "crackSection")
+    interp = {n: pv.GetPrimvar(n).GetInterpolation() for n in names}
+    # seams (labels, UVs, hard edges) live in faceVarying primvars; values that
+    # every copy of a point shares are per point; per-face values are uniform
+    assert interp == {"normals": "faceVarying", "displayColor": "faceVarying", "st": "faceVarying",
+                      "surfaceLabel": "uniform", "radiusNorm": "vertex", "ringPhase": "vertex",
+                      "heartwood": "vertex", "crackSection": "uniform"}
+    # faceVarying primvars are indexed; the others where values repeat (distinct
+    # values at most a quarter of the elements, over all Sections)
+    fps = spec.frames_per_section
+    for n in names:
+        primvar = pv.GetPrimvar(n)
+        if interp[n] == "faceVarying":
+            assert primvar.IsIndexed(), n
+            continue
+        flat = [np.asarray(primvar.ComputeFlattened(Usd.TimeCode(m.section * fps))) for m in seq.meshes]
+        distinct = sum(len(np.unique(f, axis=0)) for f in flat)
+        assert primvar.IsIndexed() == (distinct <= 0.25 * sum(len(f) for f in flat)), n
+    assert pv.GetPrimvar("surfaceLabel").IsIndexed() and pv.GetPrimvar("heartwood").IsIndexed()
+    assert not mesh.GetNormalsAttr().HasAuthoredValue()
+    # one material for the whole mesh; no subset carries a binding (Blender reads
+    # subset bindings once, wrong at later frames of a varying topology)
+    assert not UsdShade.MaterialBindingAPI(mesh).GetMaterialBindSubsets()
+    for sub in UsdGeom.Subset.GetAllGeomSubsets(mesh):
+        assert not sub.GetPrim().HasAPI(UsdShade.MaterialBindingAPI)
+        assert not UsdShade.MaterialBindingAPI(sub.GetPrim()).GetDirectBindingRel()
     assert UsdGeom.Subset.GetFamilyType(mesh, "surface") == UsdGeom.Tokens.partition
     valid, why = UsdGeom.Subset.ValidateFamily(mesh, UsdGeom.Tokens.face, "surface")  # all times
     assert valid, why
@@ -226,21 +296,24 @@ def test_no_absolute_paths_or_times_in_output(out):
 
 
 def test_colour_greys_over_time(out):
-    p, seq, _, _ = out["stable_usda"]
+    p, seq, _, spec = out["stable_usda"]
+    fps = spec.frames_per_section
     stage = open_stage(p)
     mesh = mesh_of(stage)
-    dc = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("displayColor")
-    L, C = zip(*[mean_lightness_chroma(np.asarray(dc.Get(Usd.TimeCode(m.section)))) for m in seq.meshes])
+    # colours per face corner, labels per corner (the builder's split vertices)
+    L, C = zip(*[mean_lightness_chroma(per_corner(mesh, "displayColor", Usd.TimeCode(m.section * fps)))
+                 for m in seq.meshes])
     assert all(b < a for a, b in zip(L, L[1:])), L
     assert C[-1] < C[0] - 5, C
     # 2 years on a 0.3-year species: the side is close to weathered grey (L* ~60)
-    last = np.asarray(dc.Get(Usd.TimeCode(seq.meshes[-1].section)))
-    side = seq.meshes[-1].vertex_label == SIDE
+    m = seq.meshes[-1]
+    last = per_corner(mesh, "displayColor", Usd.TimeCode(m.section * fps))
+    side = m.vertex_label[m.faces.ravel()] == SIDE
     Ls, Cs = mean_lightness_chroma(last[side])
     assert 55 < Ls < 66 and Cs < 10
     # the crack walls opened at Section CRACK_OPENS: fresh there, so brighter than the side
-    crack = seq.meshes[-1].vertex_label == CRACK
-    at_open = np.asarray(dc.Get(Usd.TimeCode(CRACK_OPENS)))
+    crack = m.vertex_label[m.faces.ravel()] == CRACK
+    at_open = per_corner(mesh, "displayColor", Usd.TimeCode(CRACK_OPENS * fps))
     Lc, _ = mean_lightness_chroma(at_open[crack])
     Lside, _ = mean_lightness_chroma(at_open[side])
     assert Lc > Lside + 10
@@ -261,11 +334,12 @@ def test_age_variants_give_static_meshes(out):
         mesh = mesh_of(stage)
         pts = mesh.GetPointsAttr()
         assert pts.GetNumTimeSamples() == 0, "static variant must not be animated"
-        np.testing.assert_allclose(np.asarray(pts.Get()), seq.meshes[k].vertices, atol=1e-6)
-        np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get()),
-                                      seq.meshes[k].faces.ravel())
+        wv, wf = welded_points(seq.meshes[k])
+        np.testing.assert_allclose(np.asarray(pts.Get()), wv, atol=1e-6)
+        np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get()), wf.ravel())
+        check_closed_exact(mesh, Usd.TimeCode.Default())
         # a static age is static at every time code
-        np.testing.assert_allclose(np.asarray(pts.Get(Usd.TimeCode(0))), seq.meshes[k].vertices, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(pts.Get(Usd.TimeCode(5))), wv, atol=1e-6)
         assert root.GetAttribute("woodgen:ageYears").Get(Usd.TimeCode(0)) == pytest.approx(times[k])
         assert root.GetAttribute("woodgen:ageYears").GetNumTimeSamples() == 0
     vset.SetVariantSelection(ANIMATED_VARIANT)
@@ -282,9 +356,10 @@ def test_schema_applied_and_attributes(out):
     assert root.GetAttribute("woodgen:generatorVersion").Get() == woodgen.__version__
     assert Spec.from_mapping(json.loads(root.GetAttribute("woodgen:config").Get())) == spec
     age = root.GetAttribute("woodgen:ageYears")
-    assert age.GetTimeSamples() == [float(k) for k in range(N_SECTIONS)]
+    fps = spec.frames_per_section
+    assert age.GetTimeSamples() == [float(k * fps) for k in range(N_SECTIONS)]
     for s in result.states:
-        t = Usd.TimeCode(s.index)
+        t = Usd.TimeCode(s.index * fps)
         assert age.Get(t) == pytest.approx(s.time)
         assert root.GetAttribute("woodgen:moistureContent").Get(t) == pytest.approx(s.mc_mean)
         assert root.GetAttribute("woodgen:crackCount").Get(t) == len(s.cracks)
@@ -305,7 +380,8 @@ def test_attributes_readable_without_plugin(out):
         "r = s.GetDefaultPrim()\n"
         "names = ['woodgen:species', 'woodgen:seed', 'woodgen:generatorVersion', 'woodgen:config',\n"
         "         'woodgen:ageYears', 'woodgen:moistureContent', 'woodgen:crackCount', 'woodgen:maxCrackWidth']\n"
-        "out = {n: r.GetAttribute(n).Get(Usd.TimeCode(3)) for n in names}\n"
+        f"out = {{n: r.GetAttribute(n).Get(Usd.TimeCode({3 * out['varying_usdc'][3].frames_per_section})) "
+        "for n in names}\n"
         "out['apiSchemas'] = list(r.GetPrimTypeInfo().GetAppliedAPISchemas())\n"
         "print(json.dumps(out))\n"
     )
@@ -335,8 +411,9 @@ def test_payload_layout(out):
     loaded = open_stage(p)
     mesh = mesh_of(loaded)
     assert mesh.GetPointsAttr().GetNumTimeSamples() == N_SECTIONS
-    np.testing.assert_allclose(np.asarray(mesh.GetPointsAttr().Get(Usd.TimeCode(N_SECTIONS - 1))),
-                               seq.meshes[-1].vertices, atol=1e-6)
+    t = Usd.TimeCode((N_SECTIONS - 1) * out["payload"][3].frames_per_section)
+    np.testing.assert_allclose(np.asarray(mesh.GetPointsAttr().Get(t)),
+                               welded_points(seq.meshes[-1])[0], atol=1e-6)
     ref = root.GetPrimStack()[0].payloadList.GetAddedOrExplicitItems()[0]
     assert ref.assetPath == "./pl.payload.usdc"
     # the age variant is selectable from the entry file

@@ -20,6 +20,9 @@ AGES = (0.0, 1.0)
 
 
 def write(path, topology="varying", **kw):
+    # one time code a Section unless a mode says otherwise (the breaks below
+    # are authored at time codes 0..N-1)
+    kw.setdefault("frames_per_section", 1)
     seq = synthetic_sequence(N, 1.5, topology=topology)
     spec = Spec(nodes=2000, sections=N - 1, years=1.5, topology=topology, age_variants=AGES, **kw)
     return write_usd(path, synthetic_result(spec, seq), seq, spec)
@@ -36,6 +39,8 @@ MODES = [  # (file name, topology, spec overrides)
     ("h.usdc", "varying", {"up_axis": "Z", "meters_per_unit": 0.01}),
     ("i.usda", "varying", {"meters_per_unit": 0.01, "frames_per_section": 2}),
     ("j.usdc", "stable", {"frames_per_section": 3, "layout": "payload"}),
+    ("k.usda", "varying", {"frames_per_section": 12}),  # the default
+    ("l.usdc", "stable", {"frames_per_section": 12, "up_axis": "Z"}),
 ]
 
 
@@ -132,18 +137,41 @@ def test_nan_point_and_bad_extent(broken):
     assert any("at t=1" in p and "extent" in p and "does not contain" in p for p in problems), problems
 
 
-def test_tight_extent_fails_between_samples_in_varying_mode(broken):
-    """With changing point counts USD holds the points but blends the extent, so
-    tight per-Section extents of a shrinking log miss the points at t = k + 0.5."""
+def test_loose_extent_at_a_sample(broken):
+    """An extent that contains the points but is looser than their bounds (the
+    issue's 0.3 mm at Section 8) is reported, at that sample only."""
     def fn(stage, mesh):
-        for t in mesh.GetPointsAttr().GetTimeSamples():
-            pts = np.asarray(mesh.GetPointsAttr().Get(t))
-            tight = np.stack([pts.min(0), pts.max(0)]).astype(np.float32)
-            mesh.GetExtentAttr().Set(Vt.Vec3fArray.FromNumpy(tight), t)
+        t = Usd.TimeCode(2)
+        ext = np.array(mesh.GetExtentAttr().Get(t))
+        ext[0, 1] -= 3e-4
+        mesh.GetExtentAttr().Set(Vt.Vec3fArray.FromNumpy(ext.astype(np.float32)), t)
     _edit_animated(broken, fn)
     problems = validate_file(broken)
-    assert problems and all("between samples" in p for p in problems), problems
-    assert any("at t=0.5 (between samples)" in p for p in problems)
+    assert problems and all("at t=2" in p and "looser than the points' bounds" in p
+                            for p in problems), problems
+
+
+def test_default_time_without_points(broken):
+    """A primvar with a default value while points has none at the default time
+    (the issue's default-time normals) is reported."""
+    def fn(stage, mesh):
+        mesh.GetPointsAttr().ClearDefault()
+        mesh.GetFaceVertexIndicesAttr().ClearDefault()
+    _edit_animated(broken, fn)
+    problems = validate_file(broken)
+    assert any("at default" in p and "missing" in p for p in problems), problems
+
+
+def test_varying_topology_held_points_not_flagged_between_samples(files):
+    """Between two samples of different point counts USD holds the points and
+    blends the exact extents: not a defect of the file (every mode validates
+    clean), while each sample's extent is exact."""
+    stage = Usd.Stage.Open(str(files["a.usda"]))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath(stage.GetDefaultPrim().GetPath().AppendPath("geo/log")))
+    for t in mesh.GetPointsAttr().GetTimeSamples():
+        pts = np.asarray(mesh.GetPointsAttr().Get(t))
+        np.testing.assert_array_equal(np.asarray(mesh.GetExtentAttr().Get(t)), [pts.min(0), pts.max(0)])
+    assert validate_file(files["a.usda"]) == []
 
 
 def test_face_counts_and_primvar_sizes(broken):
@@ -152,17 +180,24 @@ def test_face_counts_and_primvar_sizes(broken):
         counts = np.array(mesh.GetFaceVertexCountsAttr().Get(t))
         counts[0] = 4
         mesh.GetFaceVertexCountsAttr().Set(Vt.IntArray.FromNumpy(counts.astype(np.int32)), t)
-        st = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("st")
+        st = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("st")  # indexed faceVarying
         t0 = Usd.TimeCode(0)
-        st.Set(Vt.Vec2fArray.FromNumpy(np.asarray(st.Get(t0), np.float32)[:-2]), t0)
-        lab = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("surfaceLabel")
+        st.SetIndices(Vt.IntArray.FromNumpy(np.asarray(st.GetIndices(t0), np.int32)[:-2]), t0)
+        lab = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("surfaceLabel")  # indexed uniform
         t2 = Usd.TimeCode(2)
-        lab.Set(Vt.IntArray.FromNumpy(np.asarray(lab.Get(t2), np.int32)[:-1]), t2)
+        lab.SetIndices(Vt.IntArray.FromNumpy(np.asarray(lab.GetIndices(t2), np.int32)[:-1]), t2)
+        rn = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("radiusNorm")  # vertex (indexed if values repeat)
+        t1 = Usd.TimeCode(1)
+        if rn.IsIndexed():
+            rn.SetIndices(Vt.IntArray.FromNumpy(np.asarray(rn.GetIndices(t1), np.int32)[:-1]), t1)
+        else:
+            rn.Set(Vt.FloatArray.FromNumpy(np.asarray(rn.Get(t1), np.float32)[:-1]), t1)
     _edit_animated(broken, fn)
     problems = validate_file(broken)
     assert any("at t=3" in p and "faceVertexCounts sum" in p for p in problems), problems
-    assert any("at t=0" in p and "primvar st (vertex)" in p for p in problems), problems
+    assert any("at t=0" in p and "primvar st (faceVarying)" in p for p in problems), problems
     assert any("at t=2" in p and "primvar surfaceLabel (uniform)" in p for p in problems), problems
+    assert any("at t=1" in p and "primvar radiusNorm (vertex)" in p for p in problems), problems
 
 
 def test_bad_face_subset_at_late_sample(broken):

@@ -47,8 +47,9 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     progress : callable(stage: str, done: float, total: float), optional
         Called as work advances (stages :data:`STAGES`).
     section, age : optional
-        For formats that write one static asset (glTF): the Section index or the
-        age in years (nearest Section). USD always writes every Section.
+        Write one static asset instead of the animation, in every format (USD
+        and glTF): the Section index or the age in years (nearest Section, the
+        earlier one on a tie).
 
     Returns
     -------
@@ -91,9 +92,9 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     written = []
     for n, (p, write, topo) in enumerate(writers):
         report("export", n, len(writers))
-        kwargs = {}
+        kwargs = {"section": section, "age": age}
         if p.suffix.lower() == ".glb":
-            kwargs = {"section": section, "age": age, "mode": spec.gltf_mode}
+            kwargs["mode"] = spec.gltf_mode
         files = write(p, result, meshes[topo or spec.topology], spec, **kwargs)
         # An exporter may write side files (a USD payload layer) and returns them all.
         for f in ([Path(x) for x in files] if files else [p]):

@@ -40,6 +40,11 @@ UP_AXES = ("Y", "Z")
 LAYOUTS = ("single", "payload")
 FRACTURES = ("cohesive", "brittle")
 GLTF_MODES = ("nodes", "morph")
+#: Playback frames (and USD time codes) per second of the written assets.
+FRAMES_PER_SECOND = 24
+MAX_FRAMES_PER_SECTION = 1000
+#: Allowed edges of baked textures, pixels.
+TEXTURE_SIZES = tuple(2 ** k for k in range(6, 14))  # 64 .. 8192
 MIN_NODES, MAX_NODES = 2_000, 1_000_000
 #: Peak resident memory of a run, bytes per lattice node (measured on the
 #: 1M-node benchmark, with margin).
@@ -66,9 +71,13 @@ class Spec:
     Mesh and export: ``topology`` ('varying' or 'stable'), ``segments`` (outline
     segments of the extruded section), ``crack_detail`` (max points per crack
     polyline), ``up_axis``, ``meters_per_unit``, ``age_variants`` (years),
-    ``frames_per_section`` (USD time codes per Section), ``layout`` ('single' or
+    ``frames_per_section`` (playback frames per Section at 24 frames a
+    second, in USD and glTF: Section k plays at ``k * frames_per_section / 24``
+    s; the default 12 plays 24 Sections in 12 s), ``layout`` ('single' or
     'payload'), ``gltf_mode`` ('nodes': one node per Section switched by a STEP
-    scale animation; 'morph': morph targets on the stable topology).
+    scale animation; 'morph': morph targets on the stable topology),
+    ``texture_size`` (edge of baked textures, pixels: a power of two from
+    :data:`TEXTURE_SIZES`).
     """
 
     species: str = "hinoki"
@@ -91,9 +100,10 @@ class Spec:
     up_axis: str = "Y"
     meters_per_unit: float = 1.0
     age_variants: tuple = ()
-    frames_per_section: int = 1
+    frames_per_section: int = 12
     layout: str = "single"
     gltf_mode: str = "nodes"
+    texture_size: int = 2048
 
     def __post_init__(self):
         _validate(self)
@@ -298,11 +308,19 @@ def _validate(s: Spec) -> None:
     for a in s.age_variants:
         _finite("age_variants", a)
         _check(0 <= a <= s.years, f"age variant {a:g} must be in [0, years={s.years:g}]")
-    _check(1 <= s.frames_per_section <= 1000,
-           f"frames_per_section must be in [1, 1000], got {s.frames_per_section}")
+    _check(_is_int(s.frames_per_section) and 1 <= s.frames_per_section <= MAX_FRAMES_PER_SECTION,
+           f"frames_per_section must be a whole number in [1, {MAX_FRAMES_PER_SECTION}], "
+           f"got {s.frames_per_section!r}")
+    _check(_is_int(s.texture_size) and s.texture_size in TEXTURE_SIZES,
+           f"texture_size must be a power of two from {TEXTURE_SIZES[0]} to {TEXTURE_SIZES[-1]}, "
+           f"got {s.texture_size!r}")
     _check(s.layout in LAYOUTS, f"layout must be one of {', '.join(LAYOUTS)}, got '{s.layout}'")
     _check(s.gltf_mode in GLTF_MODES,
            f"gltf_mode must be one of {', '.join(GLTF_MODES)}, got '{s.gltf_mode}'")
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
 
 
 def _available_memory() -> int | None:

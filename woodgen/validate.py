@@ -3,15 +3,21 @@
 USD (``.usda``/``.usdc``/``.usd``/``.usdz``): every validator registered with
 ``pxr.UsdValidation`` (all plugins' validators, over every time code) plus
 woodgen's own geometry checks on every ``UsdGeom.Mesh`` at every authored time
-sample, for the default variant selection and for each variant of every
-variant set:
+sample and at the default time when any of its attributes has a default value
+(so a default-time value with no default points is caught), for the default
+variant selection and for each variant of every variant set:
 
 - ``faceVertexCounts`` sums to ``len(faceVertexIndices)``, every face has >= 3
   vertices, every index is in ``[0, len(points))``;
 - normals and every primvar have the element count their interpolation needs
   (constant 1, uniform = faces, vertex/varying = points, faceVarying = indices),
   using the primvar's indices when it is indexed;
-- the authored extent contains the points (float tolerance);
+- the authored extent is the points' bounds: it contains them and is no looser
+  (float tolerance), as ``UsdGeom.Boundable.ComputeExtent`` gives;
+- half-way between two samples whose points USD blends (same count), the
+  blended extent contains the blended points; where the counts differ USD
+  holds the earlier points while it blends the extent, which no authored
+  extent can follow exactly, so that interval is not checked;
 - no NaN or infinity in points, normals, extent or floating-point primvars.
 
 glTF (``.glb``/``.gltf``): :func:`woodgen.gltf_validator.validate_gltf_file`
@@ -179,10 +185,15 @@ def _mesh_checks(stage) -> list[str]:
 
 
 def _times(attrs) -> list:
+    """The default time (when anything has a default value, or nothing is
+    time-sampled) and every authored time sample."""
     from pxr import Usd
 
-    ts = sorted({t for a in attrs if a and a.HasAuthoredValue() for t in a.GetTimeSamples()})
-    return [Usd.TimeCode.Default()] if not ts else [Usd.TimeCode(t) for t in ts]
+    authored = [a for a in attrs if a and a.HasAuthoredValue()]
+    ts = sorted({t for a in authored for t in a.GetTimeSamples()})
+    default = Usd.TimeCode.Default()
+    has_default = any(a.Get(default) is not None for a in authored)
+    return ([default] if has_default or not ts else []) + [Usd.TimeCode(t) for t in ts]
 
 
 def _arr(attr, t, dtype=None):
@@ -213,7 +224,7 @@ def check_mesh(mesh) -> list[str]:
         [pv.GetIndicesAttr() for pv in primvars if pv.IsIndexed()]
     out = []
     times = _times(attrs)
-    out += _check_between_samples(mesh, times)
+    out += _check_between_samples(mesh, [t for t in times if not t.IsDefault()])
     for t in times:
         at = f"{path} at {_tname(t)}"
         pts = _arr(mesh.GetPointsAttr(), t, np.float64)
@@ -256,25 +267,34 @@ def check_mesh(mesh) -> list[str]:
 
 
 def _check_between_samples(mesh, times) -> list[str]:
-    """Extent contains the points half-way between consecutive samples too.
+    """Extent contains the points half-way between consecutive samples too,
+    where USD blends the points (same count at both samples).
 
     Renderers evaluate fractional times (motion blur), where USD interpolates
-    the extent but may hold the points (different counts) or blend them.
+    the extent and blends points of one count; points whose count changes are
+    held, and no two-point extent sampled at the samples can follow a held
+    shape while it blends, so those intervals are skipped.
     """
     from pxr import Usd
 
     out = []
     for a, b in zip(times, times[1:]):
+        pa = _arr(mesh.GetPointsAttr(), a, np.float64)
+        pb = _arr(mesh.GetPointsAttr(), b, np.float64)
+        if pa is None or pb is None or pa.shape != pb.shape:
+            continue
         t = Usd.TimeCode((a.GetValue() + b.GetValue()) / 2)
         pts = _arr(mesh.GetPointsAttr(), t, np.float64)
         ext = _arr(mesh.GetExtentAttr(), t, np.float64)
         if pts is None or ext is None:
             continue
-        out += _check_extent(f"{mesh.GetPath()} at {_tname(t)} (between samples)", ext, pts.reshape(-1, 3))
+        out += _check_extent(f"{mesh.GetPath()} at {_tname(t)} (between samples)", ext,
+                             pts.reshape(-1, 3), tight=False)
     return out
 
 
-def _check_extent(at: str, ext: np.ndarray, pts: np.ndarray) -> list[str]:
+def _check_extent(at: str, ext: np.ndarray, pts: np.ndarray, tight: bool = True) -> list[str]:
+    """The extent contains the points and, when ``tight``, is their bounds."""
     if ext.shape != (2, 3):
         return [f"{at}: extent has shape {ext.shape}, expected (2, 3)"]
     if not np.isfinite(ext).all():
@@ -286,6 +306,10 @@ def _check_extent(at: str, ext: np.ndarray, pts: np.ndarray) -> list[str]:
     if (lo < ext[0] - tol).any() or (hi > ext[1] + tol).any():
         return [f"{at}: extent {ext.tolist()} does not contain the points "
                 f"(bounds {[lo.tolist(), hi.tolist()]})"]
+    if tight and ((ext[0] < lo - tol).any() or (ext[1] > hi + tol).any()):
+        loose = float(max((lo - ext[0]).max(), (ext[1] - hi).max()))
+        return [f"{at}: extent {ext.tolist()} is looser than the points' bounds "
+                f"{[lo.tolist(), hi.tolist()]} by {loose:.3g}"]
     return []
 
 

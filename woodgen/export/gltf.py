@@ -15,6 +15,13 @@ vertices, else uint32). ``asset.extras`` holds ``species``, ``seed``, ``ages``
 ``Spec.to_dict()``). Each Section's node carries ``extras.section`` and
 ``extras.age_years``.
 
+Timing: Section k plays from ``k * seconds_per_section`` s, by default
+``spec.frames_per_section / 24`` (the USD exporter's time code
+``k * frames_per_section`` at 24 time codes a second: one timing for both
+formats; 12 frames, half a second, a Section by default). The Section index is
+the key, so a subsampled file (``max_sections``) keeps every written Section
+at its own time and holds it until the next written one.
+
 Modes
 -----
 ``section=N`` or ``age=YEARS`` (nearest Section, the earlier one on a tie):
@@ -26,7 +33,7 @@ Default, ``mode="nodes"`` (scale switch): an animated asset through the ages.
     are written once and shared when identical, as in the stable topology). One
     animation ``ageing`` switches the children with STEP-interpolated ``scale``
     channels: Section k's node has scale 1 from k * seconds_per_section until
-    the next Section and 0 otherwise (the nodes' static scales show Section 0,
+    the next written Section and 0 otherwise (the nodes' static scales show Section 0,
     so a viewer that ignores animation shows the green log). Positions and
     colours are exactly the mesh builder's and the colour model's at every
     Section, and it works with varying or stable topology. It uses only core
@@ -47,7 +54,7 @@ Default, ``mode="nodes"`` (scale switch): an animated asset through the ages.
 ``mode="morph"`` (morph targets): one node, one mesh whose base is the first
     written Section; one morph target per later Section holding POSITION,
     NORMAL and COLOR_0 deltas; the ``weights`` animation is one-hot (target k-1
-    has weight 1 during Section k), STEP by default (``interpolation="LINEAR"``
+    has weight 1 from Section k's time on), STEP by default (``interpolation="LINEAR"``
     blends smoothly between neighbouring Sections). Needs the stable topology
     (every Section the same vertices and faces). Positions are base + delta, equal
     to the mesh builder's up to float32 rounding (< 1e-6 m for logs under 10 m).
@@ -289,7 +296,7 @@ def _node_extras(m) -> dict:
 
 
 def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nodes",
-               max_sections: int | None = MAX_SECTIONS, seconds_per_section: float = 1.0,
+               max_sections: int | None = MAX_SECTIONS, seconds_per_section: float | None = None,
                interpolation: str = "STEP", colour_bits: int = 16,
                node_visibility: bool = False, shader_attributes: bool = False) -> tuple[dict, bytes]:
     """The glTF JSON document and binary buffer (see the module docstring).
@@ -305,7 +312,10 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
         raise WoodgenError(f"glTF mode must be one of {', '.join(MODES)}, got '{mode}'")
     if interpolation not in INTERPOLATIONS:
         raise WoodgenError(f"interpolation must be STEP or LINEAR, got '{interpolation}'")
-    if not (isinstance(seconds_per_section, (int, float)) and math.isfinite(seconds_per_section)
+    if seconds_per_section is None:
+        seconds_per_section = default_seconds_per_section(spec)
+    if isinstance(seconds_per_section, bool) or not (
+            isinstance(seconds_per_section, (int, float)) and math.isfinite(seconds_per_section)
             and seconds_per_section > 0):
         raise WoodgenError(f"seconds_per_section must be a positive number, got {seconds_per_section!r}")
     static = section is not None or age is not None
@@ -355,7 +365,7 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
             nodes.append(node)
         nodes.insert(0, {"name": "woodgen_log", "children": kids})
         scene_nodes = [0]
-        nodes_anim = _scale_switch(w.buf, len(chosen), seconds_per_section, node_visibility)
+        nodes_anim = _scale_switch(w.buf, _key_times(chosen, seconds_per_section), node_visibility)
         if node_visibility:
             # Optional: viewers that know them hide nodes by flag; all others use the scale.
             ext_used = ["KHR_animation_pointer", "KHR_node_visibility"]
@@ -401,7 +411,8 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
                                  "ages_years": [float(m.time) for m in chosen]}})
         scene_nodes = [0]
         if targets:
-            animations.append(_weights_anim(w.buf, len(chosen), seconds_per_section, interpolation))
+            animations.append(_weights_anim(w.buf, _key_times(chosen, seconds_per_section),
+                                            interpolation))
         mode_name = "morph"
 
     extras = {
@@ -439,8 +450,21 @@ def _rgba(rgb: np.ndarray) -> np.ndarray:
     return np.concatenate([rgb, np.ones((len(rgb), 1), np.float32)], axis=1)
 
 
-def _scale_switch(buf: _Buffer, n: int, dt: float, visibility: bool = False) -> dict | None:
-    """STEP scale animation: child node j+1 (Section j) has scale 1 during [j dt, (j+1) dt).
+def default_seconds_per_section(spec) -> float:
+    """Playback seconds a Section: ``spec.frames_per_section`` frames at 24 fps."""
+    from ..spec import FRAMES_PER_SECOND
+
+    return float(spec.frames_per_section) / FRAMES_PER_SECOND
+
+
+def _key_times(chosen, dt: float) -> list[float]:
+    """Animation time of each written Section: its Section index times ``dt``."""
+    return [float(np.float32(int(m.section) * dt)) for m in chosen]
+
+
+def _scale_switch(buf: _Buffer, times: list, visibility: bool = False) -> dict | None:
+    """STEP scale animation: child node j+1 (written Section j) has scale 1
+    during [times[j], times[j+1]).
 
     Each node's sampler holds only the keys where its scale changes (at most 3),
     so the animation grows linearly with the Section count. STEP holds the first
@@ -448,18 +472,19 @@ def _scale_switch(buf: _Buffer, n: int, dt: float, visibility: bool = False) -> 
     the same keys, KHR_animation_pointer channels driving each node's
     KHR_node_visibility ``visible`` flag (unsigned byte 0/1 outputs, STEP).
     """
+    n = len(times)
     if n < 2:
         return None
     samplers, channels, vis_samplers, vis_channels = [], [], [], []
     for j in range(n):
         keys, vals = [], []
-        if j > 0:
+        if j > 0 and times[j] > 0.0:
             keys.append(0.0)
             vals.append(0.0)
-        keys.append(j * dt)
+        keys.append(times[j])
         vals.append(1.0)
         if j < n - 1:
-            keys.append((j + 1) * dt)
+            keys.append(times[j + 1])
             vals.append(0.0)
         inp = buf.add(np.array(keys, np.float32), "SCALAR", _FLOAT, minmax=True)
         out = buf.add(np.repeat(np.array(vals, np.float32)[:, None], 3, axis=1), "VEC3", _FLOAT)
@@ -474,9 +499,10 @@ def _scale_switch(buf: _Buffer, n: int, dt: float, visibility: bool = False) -> 
     return {"name": "ageing", "samplers": samplers + vis_samplers, "channels": channels + vis_channels}
 
 
-def _weights_anim(buf: _Buffer, n: int, dt: float, interpolation: str) -> dict:
-    """One-hot morph weights: at key j (time j dt) target j-1 has weight 1, others 0."""
-    keys = np.arange(n, dtype=np.float32) * np.float32(dt)
+def _weights_anim(buf: _Buffer, times: list, interpolation: str) -> dict:
+    """One-hot morph weights: at key j (times[j]) target j-1 has weight 1, others 0."""
+    n = len(times)
+    keys = np.array(times, dtype=np.float32)
     w = np.zeros((n, n - 1), np.float32)
     for j in range(1, n):
         w[j, j - 1] = 1.0
@@ -504,7 +530,7 @@ def glb_bytes(doc: dict, blob: bytes) -> bytes:
 
 
 def write_glb(path, result, meshes, spec, section=None, age=None, *, mode: str = "nodes",
-              max_sections: int | None = MAX_SECTIONS, seconds_per_section: float = 1.0,
+              max_sections: int | None = MAX_SECTIONS, seconds_per_section: float | None = None,
               interpolation: str = "STEP", colour_bits: int = 16,
               node_visibility: bool = False, shader_attributes: bool = False) -> None:
     """Write a binary glTF 2.0 file of the log (see the module docstring).
@@ -528,8 +554,9 @@ def write_glb(path, result, meshes, spec, section=None, age=None, *, mode: str =
     max_sections : int or None
         Cap on the Sections of an animated file (evenly spaced, first and last
         kept); None writes all.
-    seconds_per_section : float
-        Animation seconds per written Section.
+    seconds_per_section : float, optional
+        Animation seconds per Section (Section k starts at k times this); by
+        default ``spec.frames_per_section / 24``, the USD asset's timing.
     interpolation : {'STEP', 'LINEAR'}
         Morph-weight interpolation (mode 'morph' only; scale switching is always STEP).
     colour_bits : {16, 8}

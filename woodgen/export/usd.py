@@ -12,13 +12,70 @@ Layout (USD Working Group asset structure guidelines, Pixar's Kitchen_set)::
           PreviewSurface      UsdPreviewSurface, diffuseColor <- displayColorReader
           displayColorReader  UsdPrimvarReader_float3 reading primvar displayColor
 
-Section k sits at time code ``k * frames_per_section``. Every time-varying
-value lives in the ``age`` variant set: the variant ``animated`` (selected by
-default) holds the time samples, each ``years_<age>`` variant holds the one
-Section nearest that age as static (default) values. Keeping the animation in
-a variant rather than as local opinions matters: local opinions are stronger
-than variant opinions (LIVRPS), so local time samples would mask every static
-variant.
+The mesh: one closed surface
+----------------------------
+``points`` are the topological vertices (the mesh builder's split vertices
+merged by ``SectionMesh.meta['weld']``), so ``faceVertexIndices`` describes a
+closed, consistently oriented surface as authored: every edge is used by
+exactly two faces, with no welding by the reader. Distinct vertices may share a
+position where the topology genuinely has coincident vertices (closed crack
+walls in the stable topology, cavities that touch). What is discontinuous
+across a seam (normals at the crack mouths and end edges, UVs, colour) lives in
+primvars instead of split points:
+
+- ``primvars:normals`` (no ``normals`` attribute): faceVarying, indexed; the
+  values are the builder's per-split-vertex normals and the indices are the
+  split mesh's faces, so in the stable topology the indices are one array.
+- ``primvars:st``: faceVarying, indexed over the distinct UVs.
+- ``displayColor``, ``radiusNorm``, ``ringPhase``, ``heartwood``: ``vertex``
+  (one value per point) when every split copy of a point carries the same
+  value in every Section, else faceVarying indexed (``displayColor`` differs
+  across the label seams, so it is faceVarying).
+- ``surfaceLabel`` (per face) and ``crackSection`` (constant on each face):
+  ``uniform``.
+- Primvars that are not faceVarying are indexed when their values repeat
+  (distinct values at most a quarter of the elements, e.g. ``heartwood``,
+  ``surfaceLabel``, ``crackSection``); the choice of interpolation and indexing
+  is made once over all Sections (interpolation cannot be time-sampled).
+
+``extent`` is at every time sample the exact bounds of that sample's float
+points (what ``UsdGeom.Boundable.ComputeExtent`` computes). Every attribute is
+consistent with ``points`` at every time code and at the default time: in the
+``animated`` variant each time-sampled attribute also has the last Section's
+value as its default (as the WoodgenAgingAPI attributes do), and attributes
+that are the same in every Section are authored once, as the default only.
+
+Time
+----
+Section k sits at time code ``k * frames_per_section``; the stage authors
+``timeCodesPerSecond = framesPerSecond = 24`` and start/end time codes of the
+first and last Section, so a Section lasts ``frames_per_section / 24`` s in
+playback (default 12 frames: 24 Sections play in about 12 s; the glTF exporter
+uses the same timing). Every time-varying value lives in the ``age`` variant
+set: the variant ``animated`` (selected by default) holds the time samples,
+each ``years_<age>`` variant holds the one Section nearest that age as static
+(default) values. Keeping the animation in a variant rather than as local
+opinions matters: local opinions are stronger than variant opinions (LIVRPS),
+so local time samples would mask every static variant.
+
+A static asset (``write_usd(..., age=Y)`` or ``section=N``, the CLI's
+``--age``/``--section``) has no ``animated`` variant and no time range: its
+``age`` variant set holds the chosen Section as ``years_<Y>`` (or
+``section_<N>``, selected) plus the ``age_variants``; nothing is time-sampled.
+
+Materials
+---------
+One material (``mtl/wood``) is bound to the whole mesh; what differs between
+side, end grain and crack walls reaches it per face and per corner through
+primvars (``displayColor`` already carries each surface's age colour;
+``surfaceLabel`` and ``st`` are there for texture networks and studio shaders).
+Nothing is bound to the GeomSubsets: Blender reads GeomSubset material
+bindings once, so with the varying topology's time-sampled subsets every face
+would keep the first frame's assignment; with one binding on the mesh the
+material is right at every frame in every DCC. The ``surface`` subsets (not
+the ``materialBind`` family) remain for studios that bind their own materials
+(to be correct over time in Blender, do that on the stable topology).
+:func:`_author_material` builds the network in one place.
 
 Geometry is baked into the stage's frame: the mesh builder's metres, +Y up,
 are rotated for ``upAxis = Z`` and divided by ``metersPerUnit``. Baking (rather
@@ -31,10 +88,14 @@ WoodgenAgingAPI's uniform attributes and a payload arc) plus
 For ``.usdz`` both layers go into the one package.
 
 In the varying topology mode USD holds points (and other arrays) between two
-samples whose sizes differ; when two consecutive Sections happen to have the
-same vertex count but different faces, fractional time codes between them
-blend unrelated vertices (the mesh builder's cracks almost always change the
-count; use the stable mode for motion blur across Sections).
+samples whose sizes differ, while the two-point extent (and any float array
+that happens to keep its size) is interpolated. With ``frames_per_section > 1``
+those are therefore also sampled at each Section's last time code, so the
+points and their exact extent hold for the whole Section and only the one
+frame before the next Section blends the extent (renderers sampling that
+frame for motion blur see the extent move ahead of the held points; use the
+stable mode for motion blur across Sections). With one frame per Section the
+extent blends over the whole interval.
 
 The output is byte-identical for identical input: no time stamps, no absolute
 paths (assetInfo holds the file's base name only), deterministic ordering.
@@ -56,7 +117,8 @@ from ..errors import WoodgenError
 from ..io import atomic_write
 from ..mesh import CRACK, END, SIDE
 
-#: Time codes per second written to the stage (film/game default).
+#: Time codes (and frames) per second written to the stage (film/game default);
+#: Section k is at time code ``k * spec.frames_per_section``.
 TIME_CODES_PER_SECOND = 24.0
 #: Name of the variant holding the time-sampled animation (the default selection).
 ANIMATED_VARIANT = "animated"
@@ -99,7 +161,8 @@ def stage_frame(up_axis: str, meters_per_unit: float) -> tuple[np.ndarray, float
     return rot, 1.0 / float(meters_per_unit)
 
 
-def write_usd(path, result, meshes, spec) -> list[Path]:
+def write_usd(path, result, meshes, spec, section: int | None = None,
+              age: float | None = None) -> list[Path]:
     """Write the asset as OpenUSD; the format follows the extension.
 
     Parameters
@@ -114,6 +177,10 @@ def write_usd(path, result, meshes, spec) -> list[Path]:
     spec : Spec
         ``up_axis``, ``meters_per_unit``, ``frames_per_section``, ``age_variants``
         (years), ``layout`` ('single' or 'payload'), species and seed.
+    section, age : optional
+        Write a static asset of this Section (its ``SectionMesh.section``) or of
+        the Section nearest ``age`` years (the earlier one on a tie) instead of
+        the animation (see the module docstring).
 
     Returns
     -------
@@ -124,7 +191,8 @@ def write_usd(path, result, meshes, spec) -> list[Path]:
     Raises
     ------
     WoodgenError
-        Unknown extension, empty mesh sequence or an unwritable destination.
+        Unknown extension, empty mesh sequence, a Section not in the sequence,
+        both ``section`` and ``age`` given, or an unwritable destination.
     """
     path = Path(path)
     ext = path.suffix.lower()
@@ -132,8 +200,15 @@ def write_usd(path, result, meshes, spec) -> list[Path]:
         raise WoodgenError(f"not a USD extension: '{ext}' (use .usda, .usdc, .usd or .usdz)")
     if not meshes.meshes:
         raise WoodgenError("no Section meshes to export")
+    static = None
+    if section is not None or age is not None:
+        from .gltf import pick_section
+
+        k = pick_section(meshes, section, age)
+        static = (variant_name(age) if age is not None
+                  else f"section_{int(meshes.meshes[k].section)}", k)
     _schema.register()
-    built = _build(path, result, meshes, spec)
+    built = _build(path, result, meshes, spec, static)
     fmt = FORMATS[ext]
     if fmt == "usdz":
         _write_usdz(path, built, spec)
@@ -200,15 +275,18 @@ def write_usdz_archive(path, members) -> None:
 # building -----------------------------------------------------------------
 
 
-def _build(path: Path, result, meshes, spec):
-    """(entry layer, payload layer or None), both anonymous Sdf layers."""
-    from pxr import Kind, Sdf, Usd, UsdGeom
+def _build(path: Path, result, meshes, spec, static=None):
+    """(entry layer, payload layer or None), both anonymous Sdf layers.
+
+    ``static``: None for the animated asset, else (variant name, index into
+    ``meshes.meshes``) of the one Section a static asset holds.
+    """
+    from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdShade, Vt
 
     name = asset_prim_name(path)
     root_path = Sdf.Path(f"/{name}")
     fps = int(spec.frames_per_section)
     sections = [m.section for m in meshes.meshes]
-    end_code = float(max(sections) * fps)
     rot, scale = stage_frame(spec.up_axis, spec.meters_per_unit)
     payload_layout = spec.layout == "payload"
 
@@ -217,10 +295,11 @@ def _build(path: Path, result, meshes, spec):
         stage = Usd.Stage.Open(layer, Usd.Stage.LoadNone)
         UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if spec.up_axis == "Z" else UsdGeom.Tokens.y)
         UsdGeom.SetStageMetersPerUnit(stage, float(spec.meters_per_unit))
-        stage.SetStartTimeCode(float(min(sections) * fps))
-        stage.SetEndTimeCode(end_code)
         stage.SetTimeCodesPerSecond(TIME_CODES_PER_SECOND)
         stage.SetFramesPerSecond(TIME_CODES_PER_SECOND)
+        if static is None:  # a static asset has no time range
+            stage.SetStartTimeCode(float(min(sections) * fps))
+            stage.SetEndTimeCode(float(max(sections) * fps))
         return layer, stage
 
     entry_layer, entry = new_stage("entry.usda")
@@ -241,44 +320,56 @@ def _build(path: Path, result, meshes, spec):
 
     species = spec.resolved_species()
     section_times = np.array([s.time for s in result.states], dtype=float)
+    ages = [(variant_name(a), _nearest(meshes.meshes, a)) for a in _unique_ages(spec.age_variants)]
+    if static is None:
+        used = list(range(len(meshes.meshes)))
+        variants = [ANIMATED_VARIANT] + [v for v, _ in ages]
+        selection = ANIMATED_VARIANT
+    else:
+        ages = [static] + [(v, k) for v, k in ages if v != static[0]]
+        used = sorted({k for _, k in ages})
+        variants = [v for v, _ in ages]
+        selection = static[0]
+    # Only the Sections this file holds are prepared (a static asset: its ages).
+    raw = {i: _raw(meshes.meshes[i], species, section_times, rot, scale) for i in used}
+    layout = _primvar_layout(list(raw.values()))
+    prepared = {i: _arrays(r, layout) for i, r in raw.items()}
+    del raw
+
     mesh_path = root_path.AppendChild("geo").AppendChild("log")
     UsdGeom.Scope.Define(geo_stage, root_path.AppendChild("geo"))
     mesh = UsdGeom.Mesh.Define(geo_stage, mesh_path)
-    _author_mesh_static(mesh)
+    _author_mesh_static(mesh, layout)
     material = _author_material(geo_stage, root_path)
-    from pxr import UsdShade
-
     UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(material)
 
-    prepared = [_prepare(m, species, section_times, rot, scale) for m in meshes.meshes]
-    # extentsHint on the model root: the union of every Section's extent, so it
-    # bounds the asset at any time and in any age variant, and lets a DCC draw
-    # the bounding box of an unloaded payload.
-    lo = np.min([p["extent"][0] for p in prepared], axis=0)
-    hi = np.max([p["extent"][1] for p in prepared], axis=0)
-    from pxr import Gf, Vt
-
+    # extentsHint on the model root: the union of the held Sections' extents, so
+    # it bounds the asset at any time and in any age variant, and lets a DCC
+    # draw the bounding box of an unloaded payload.
+    lo = np.min([p["extent"][0] for p in prepared.values()], axis=0)
+    hi = np.max([p["extent"][1] for p in prepared.values()], axis=0)
     UsdGeom.ModelAPI(root).SetExtentsHint(Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)),
                                                           Gf.Vec3f(*map(float, hi))]))
-    ages = [(variant_name(a), _nearest(meshes.meshes, a)) for a in _unique_ages(spec.age_variants)]
 
     vset = geo_root.GetVariantSets().AddVariantSet(VARIANT_SET)
-    for vname in [ANIMATED_VARIANT] + [v for v, _ in ages]:
+    for vname in variants:
         vset.AddVariant(vname)
-    # animated: every Section as time samples
-    vset.SetVariantSelection(ANIMATED_VARIANT)
-    with vset.GetVariantEditContext():
-        _author_animated(geo_stage, mesh_path, prepared, sections, meshes.stable, fps)
-        _author_aging(geo_root, result, sections, fps, static_section=None)
+    if static is None:
+        # animated: every Section as time samples
+        vset.SetVariantSelection(ANIMATED_VARIANT)
+        with vset.GetVariantEditContext():
+            _author_animated(geo_stage, mesh_path, layout, [prepared[i] for i in used],
+                             sections, meshes.stable, fps)
+            _author_aging(geo_root, result, sections, fps, static_section=None)
     for vname, k in ages:
         vset.SetVariantSelection(vname)
         with vset.GetVariantEditContext():
-            _author_static(geo_stage, mesh_path, prepared[k])
+            _author_static(geo_stage, mesh_path, layout, prepared[k])
             _author_aging(geo_root, result, sections, fps, static_section=meshes.meshes[k].section)
-    vset.SetVariantSelection(ANIMATED_VARIANT)
+    vset.SetVariantSelection(selection)
     if payload_layout:
         # The selection is also authored in the entry layer (stronger), where users change it.
-        root.GetVariantSets().GetVariantSet(VARIANT_SET).SetVariantSelection(ANIMATED_VARIANT)
+        root.GetVariantSets().GetVariantSet(VARIANT_SET).SetVariantSelection(selection)
     return entry_layer, payload_layer
 
 
@@ -358,9 +449,32 @@ def _author_aging(root, result, sections, fps, static_section) -> None:
 SUBSET_FAMILY = "surface"
 SUBSETS = (("side", SIDE), ("endGrain", END), ("crack", CRACK))
 
+#: Primvars: (name, Sdf value type, interpolations in order of preference,
+#: dedupe). The first interpolation that represents the data exactly in every
+#: Section is used (faceVarying always does). ``dedupe``: values are the
+#: distinct values, indexed; without it a faceVarying primvar keeps one value
+#: per split vertex, indexed by the split mesh's faces (for values that change
+#: every Section: the indices then stay one array in the stable topology).
+_PRIMVARS = (
+    ("normals", "Normal3fArray", ("faceVarying",), False),
+    ("displayColor", "Color3fArray", ("vertex", "faceVarying"), False),
+    ("st", "TexCoord2fArray", ("faceVarying",), True),
+    ("surfaceLabel", "IntArray", ("uniform",), True),
+    ("radiusNorm", "FloatArray", ("vertex", "faceVarying"), True),
+    ("ringPhase", "FloatArray", ("vertex", "faceVarying"), True),
+    ("heartwood", "FloatArray", ("vertex", "faceVarying"), True),
+    ("crackSection", "IntArray", ("uniform", "faceVarying"), True),
+)
+#: A non-faceVarying primvar is indexed when its distinct values are at most
+#: this fraction of its elements (over all Sections).
+_INDEX_FRACTION = 0.25
 
-def _author_mesh_static(mesh) -> None:
-    """Opinions that never change: local on the mesh prim, outside the variants."""
+
+def _author_mesh_static(mesh, layout: dict) -> None:
+    """Opinions that never change: local on the mesh prim, outside the variants.
+
+    ``layout``: primvar name -> (interpolation, indexed), from :func:`_primvar_layout`.
+    """
     from pxr import Sdf, UsdGeom
 
     stage = mesh.GetPrim().GetStage()
@@ -373,30 +487,20 @@ def _author_mesh_static(mesh) -> None:
     mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
     mesh.CreateDoubleSidedAttr(False)
-    mesh.CreateNormalsAttr().SetMetadata("interpolation", UsdGeom.Tokens.vertex)
     pv = UsdGeom.PrimvarsAPI(mesh)
-    for name, typ, interp in _PRIMVARS:
-        pv.CreatePrimvar(name, getattr(Sdf.ValueTypeNames, typ), interp)
-
-
-#: (primvar name, Sdf value type, interpolation)
-_PRIMVARS = (
-    ("displayColor", "Color3fArray", "vertex"),
-    ("st", "TexCoord2fArray", "vertex"),
-    ("surfaceLabel", "IntArray", "uniform"),
-    ("radiusNorm", "FloatArray", "vertex"),
-    ("ringPhase", "FloatArray", "vertex"),
-    ("heartwood", "FloatArray", "vertex"),
-    ("crackSection", "IntArray", "vertex"),
-)
+    for name, typ, _, _ in _PRIMVARS:
+        interp, indexed = layout[name]
+        primvar = pv.CreatePrimvar(name, getattr(Sdf.ValueTypeNames, typ), interp)
+        if indexed:
+            primvar.CreateIndicesAttr()
 
 
 def _author_material(stage, root_path):
-    from pxr import Sdf, UsdShade
+    """The one material bound to the whole mesh: UsdPreviewSurface whose diffuse
+    colour reads the ``displayColor`` primvar (see "Materials" above)."""
+    from pxr import Sdf, UsdGeom, UsdShade
 
     mtl_path = root_path.AppendChild("mtl")
-    from pxr import UsdGeom
-
     UsdGeom.Scope.Define(stage, mtl_path)
     material = UsdShade.Material.Define(stage, mtl_path.AppendChild("wood"))
     surf = UsdShade.Shader.Define(stage, material.GetPath().AppendChild("PreviewSurface"))
@@ -414,57 +518,153 @@ def _author_material(stage, root_path):
     return material
 
 
-def _prepare(m, species, section_times, rot, scale) -> dict:
-    """The arrays of one Section in the stage's frame and USD's types."""
-    pts = (np.asarray(m.vertices, dtype=np.float64) @ rot.T) * scale
-    nrm = np.asarray(m.normals, dtype=np.float64) @ rot.T
-    faces = np.asarray(m.faces, dtype=np.int32)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+def _weld_map(m) -> tuple[np.ndarray, np.ndarray]:
+    """(weld (V,) point of each split vertex, first (W,) a split vertex of each
+    point), as :meth:`SectionMesh.welded` merges them: by ``meta['weld']``, else
+    by equal position."""
+    weld = m.meta.get("weld") if m.meta else None
+    if weld is None:
+        _, weld = np.unique(np.asarray(m.vertices), axis=0, return_inverse=True)
+    weld = np.asarray(weld, dtype=np.int64).reshape(-1)
+    ids, first = np.unique(weld, return_index=True)
+    if len(ids) != (int(weld.max()) + 1 if len(weld) else 0):
+        raise WoodgenError(f"Section {m.section}: meta['weld'] ids are not 0..W-1")
+    return weld, first
+
+
+def _raw(m, species, section_times, rot, scale) -> dict:
+    """One Section in the stage's frame: the shared points, the split mesh's
+    faces and weld map, and every primvar's data per split vertex (or per face)."""
+    weld, first = _weld_map(m)
+    faces = np.asarray(m.faces, dtype=np.int64)
+    pts = ((np.asarray(m.vertices, dtype=np.float64)[first] @ rot.T) * scale).astype(np.float32)
+    nrm = (np.asarray(m.normals, dtype=np.float64) @ rot.T).astype(np.float32)
     return {
-        "points": pts.astype(np.float32),
-        "normals": nrm.astype(np.float32),
-        "extent": np.stack([lo, hi]).astype(np.float32),
-        "faceVertexCounts": np.full(len(faces), 3, dtype=np.int32),
-        "faceVertexIndices": faces.reshape(-1),
-        "displayColor": np.asarray(vertex_colours(m, species, section_times), dtype=np.float32),
-        "st": np.asarray(m.uv, dtype=np.float32),
-        "surfaceLabel": np.asarray(m.face_label, dtype=np.int32),
-        "radiusNorm": np.asarray(m.radius_norm, dtype=np.float32),
-        "ringPhase": np.asarray(m.ring_phase, dtype=np.float32),
-        "heartwood": np.asarray(m.heartwood, dtype=np.float32),
-        "crackSection": np.asarray(m.crack_section, dtype=np.int32),
-        **{f"subset:{name}": np.nonzero(np.asarray(m.face_label) == label)[0].astype(np.int32)
-           for name, label in SUBSETS},
+        "weld": weld, "first": first, "faces": faces, "points": pts,
+        "face_label": np.asarray(m.face_label, dtype=np.int32),
+        "vertex": {
+            "normals": nrm,
+            "displayColor": np.asarray(vertex_colours(m, species, section_times), dtype=np.float32),
+            "st": np.asarray(m.uv, dtype=np.float32),
+            "radiusNorm": np.asarray(m.radius_norm, dtype=np.float32),
+            "ringPhase": np.asarray(m.ring_phase, dtype=np.float32),
+            "heartwood": np.asarray(m.heartwood, dtype=np.float32),
+            "crackSection": np.asarray(m.crack_section, dtype=np.int32),
+        },
     }
 
 
-def _vt(name: str, arr: np.ndarray):
+def _exact(r: dict, name: str, interp: str) -> bool:
+    """Whether ``interp`` represents primvar ``name`` of Section ``r`` exactly."""
+    if name == "surfaceLabel":
+        return interp == "uniform"
+    a = r["vertex"][name]
+    if interp == "faceVarying":
+        return True
+    if interp == "vertex":
+        return bool(np.array_equal(a, a[r["first"]][r["weld"]]))
+    if interp == "uniform":
+        at = a[r["faces"]]
+        return bool(np.array_equal(at, np.repeat(at[:, :1], at.shape[1], axis=1)))
+    return False
+
+
+def _elements(r: dict, name: str, interp: str) -> np.ndarray:
+    """The primvar's values, one per element of ``interp`` (not yet indexed)."""
+    if name == "surfaceLabel":
+        return r["face_label"]
+    a = r["vertex"][name]
+    if interp == "vertex":
+        return a[r["first"]]
+    if interp == "uniform":
+        return a[r["faces"][:, 0]]
+    return a[r["faces"].reshape(-1)]
+
+
+def _distinct(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distinct values, index of each element's value), bit-exact, sorted."""
+    if a.ndim == 1:
+        vals, inv = np.unique(a, return_inverse=True)
+    else:
+        vals, inv = np.unique(a, axis=0, return_inverse=True)
+    return vals, inv.reshape(-1).astype(np.int32)
+
+
+def _primvar_layout(raws: list) -> dict:
+    """name -> (interpolation, indexed): chosen once for all the Sections."""
+    layout = {}
+    for name, _, interps, dedupe in _PRIMVARS:
+        interp = next(i for i in interps if all(_exact(r, name, i) for r in raws))
+        if interp == "faceVarying":
+            indexed = True
+        elif not dedupe:
+            indexed = False
+        else:
+            n = u = 0
+            for r in raws:
+                e = _elements(r, name, interp)
+                n += len(e)
+                u += len(_distinct(e)[0])
+            indexed = u <= _INDEX_FRACTION * n
+        layout[name] = (interp, indexed)
+    return layout
+
+
+def _arrays(r: dict, layout: dict) -> dict:
+    """Attribute key -> array of one Section: ``points``, ``extent``, the
+    topology, ``pv:<name>`` (values) and ``pvi:<name>`` (indices) of every
+    primvar, ``subset:<name>`` (face indices)."""
+    pts = r["points"]
+    faces = r["faces"]
+    out = {
+        "points": pts,
+        # exactly what UsdGeom.Boundable.ComputeExtent gives for these float points
+        "extent": np.stack([pts.min(axis=0), pts.max(axis=0)]).astype(np.float32),
+        "faceVertexCounts": np.full(len(faces), 3, dtype=np.int32),
+        "faceVertexIndices": r["weld"][faces].reshape(-1).astype(np.int32),
+    }
+    for name, _, _, dedupe in _PRIMVARS:
+        interp, indexed = layout[name]
+        if interp == "faceVarying" and not dedupe:
+            vals, idx = r["vertex"][name], faces.reshape(-1).astype(np.int32)
+        elif indexed:
+            vals, idx = _distinct(_elements(r, name, interp))
+        else:
+            vals, idx = _elements(r, name, interp), None
+        out[f"pv:{name}"] = np.ascontiguousarray(vals)
+        if idx is not None:
+            out[f"pvi:{name}"] = idx
+    for name, label in SUBSETS:
+        out[f"subset:{name}"] = np.nonzero(r["face_label"] == label)[0].astype(np.int32)
+    return out
+
+
+def _vt(arr: np.ndarray):
     from pxr import Vt
 
-    if name in ("points", "normals"):
-        return Vt.Vec3fArray.FromNumpy(arr)
-    if name == "extent":
-        return Vt.Vec3fArray.FromNumpy(arr)
-    if name == "displayColor":
-        return Vt.Vec3fArray.FromNumpy(arr)
-    if name == "st":
-        return Vt.Vec2fArray.FromNumpy(arr)
-    if arr.dtype == np.int32:
-        return Vt.IntArray.FromNumpy(arr)
-    return Vt.FloatArray.FromNumpy(arr)
+    if arr.ndim == 2 and arr.shape[1] == 3:
+        return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(arr, dtype=np.float32))
+    if arr.ndim == 2 and arr.shape[1] == 2:
+        return Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(arr, dtype=np.float32))
+    if arr.dtype.kind in "iu":
+        return Vt.IntArray.FromNumpy(np.ascontiguousarray(arr, dtype=np.int32))
+    return Vt.FloatArray.FromNumpy(np.ascontiguousarray(arr, dtype=np.float32))
 
 
-def _attr_names(mesh_prim) -> dict:
+def _attr_names(mesh_prim, layout: dict) -> dict:
     """array key -> the attribute it is authored on."""
     from pxr import UsdGeom
 
     mesh = UsdGeom.Mesh(mesh_prim)
-    out = {"points": mesh.GetPointsAttr(), "normals": mesh.GetNormalsAttr(),
-           "extent": mesh.GetExtentAttr(), "faceVertexCounts": mesh.GetFaceVertexCountsAttr(),
+    out = {"points": mesh.GetPointsAttr(), "extent": mesh.GetExtentAttr(),
+           "faceVertexCounts": mesh.GetFaceVertexCountsAttr(),
            "faceVertexIndices": mesh.GetFaceVertexIndicesAttr()}
     pv = UsdGeom.PrimvarsAPI(mesh)
-    for name, _, _ in _PRIMVARS:
-        out[name] = pv.GetPrimvar(name).GetAttr()
+    for name, _, _, _ in _PRIMVARS:
+        primvar = pv.GetPrimvar(name)
+        out[f"pv:{name}"] = primvar.GetAttr()
+        if layout[name][1]:
+            out[f"pvi:{name}"] = primvar.GetIndicesAttr()
     stage = mesh_prim.GetStage()
     for name, _ in SUBSETS:
         sub = stage.OverridePrim(mesh_prim.GetPath().AppendChild(name))
@@ -473,60 +673,52 @@ def _attr_names(mesh_prim) -> dict:
 
 
 #: Always time-sampled: the shape and colour change with every Section.
-_ALWAYS_SAMPLED = ("points", "normals", "extent", "displayColor")
+_ALWAYS_SAMPLED = ("points", "extent", "pv:normals", "pv:displayColor")
 
 
-def _author_animated(stage, mesh_path, prepared, sections, stable: bool, fps: int) -> None:
+def _author_animated(stage, mesh_path, layout, prepared, sections, stable: bool, fps: int) -> None:
     """Time samples of every Section (current edit target = the 'animated' variant).
 
-    Arrays that are identical in every Section (the topology in stable mode, st,
-    labels) are authored once as a default value. In varying mode with several
-    time codes per Section, each Section's values are also authored at its last
-    time code, so in-between frames hold the Section's shape instead of blending
-    two meshes of different topology.
-
-    Varying mode, extent: USD interpolates the two-point extent between any two
-    samples but holds points whose counts differ, so between Sections a tight
-    extent would not contain the held points (renderers sample such fractional
-    times for motion blur). Each Section's extent is therefore the union of its
-    own and its neighbours' bounds: both ends of every interval then contain
-    both Sections' points, and so does every blend of them.
+    An array that is identical in every Section (the topology, st and the
+    normals' indices in the stable mode, labels) is authored once, as the
+    default value. Every other array gets a sample at each Section's time code
+    and the last Section's value as its default, so the default time shows one
+    consistent mesh too. In varying mode with several time codes per Section,
+    each Section's values are also authored at its last time code, so
+    in-between frames hold the Section's shape (and its exact extent) instead
+    of blending two meshes of different topology: only where USD would blend
+    (the extent, and float arrays that happen to keep their size), since it
+    holds the rest by itself (a usda file would otherwise repeat every array).
     """
     from pxr import Usd
 
-    attrs = _attr_names(stage.OverridePrim(mesh_path))
-    last_section = max(sections)
-    keys = list(prepared[0])
-    extents = [p["extent"] for p in prepared]
-    if not stable:
-        extents = [np.stack([np.min([e[0] for e in extents[max(i - 1, 0):i + 2]], axis=0),
-                             np.max([e[1] for e in extents[max(i - 1, 0):i + 2]], axis=0)])
-                   for i in range(len(extents))]
-    # The topology (face counts, indices, face subsets) is authored as a whole,
-    # either once or at every Section: a validator evaluating the subsets at the
-    # default time must see them against the same faces.
-    topo_keys = [k for k in keys if k in ("faceVertexCounts", "faceVertexIndices") or k.startswith("subset:")]
-    topo_same = all(_equal(p[k], prepared[0][k]) for p in prepared[1:] for k in topo_keys)
-    for key in keys:
-        if key in topo_keys:
-            same = topo_same
-        else:
-            same = all(_equal(p[key], prepared[0][key]) for p in prepared[1:])
-        if key not in _ALWAYS_SAMPLED and same:
-            attrs[key].Set(_vt(key, prepared[0][key]))
+    attrs = _attr_names(stage.OverridePrim(mesh_path), layout)
+    hold = not stable and fps > 1
+    for key in prepared[0]:
+        values = [p[key] for p in prepared]
+        if key not in _ALWAYS_SAMPLED and all(_equal(v, values[0]) for v in values[1:]):
+            attrs[key].Set(_vt(values[0]))
             continue
-        for i, (k, p) in enumerate(zip(sections, prepared)):
-            value = _vt(key, extents[i] if key == "extent" else p[key])
+        for i, (k, v) in enumerate(zip(sections, values)):
+            value = _vt(v)
             attrs[key].Set(value, Usd.TimeCode(float(k * fps)))
-            if not stable and fps > 1 and k < last_section:
+            if hold and i + 1 < len(values) and _blends(v, values[i + 1]):
                 attrs[key].Set(value, Usd.TimeCode(float(k * fps + fps - 1)))
+        attrs[key].Set(_vt(values[-1]))
 
 
-def _author_static(stage, mesh_path, p) -> None:
+def _blends(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether USD would blend two consecutive samples (floating-point arrays of
+    one size that differ); it holds integer arrays and arrays whose sizes
+    differ, so those need no hold sample."""
+    return a.dtype.kind == "f" and a.shape == b.shape and not np.array_equal(a, b)
+
+
+def _author_static(stage, mesh_path, layout, p) -> None:
     """One Section's arrays as default values (current edit target = a static variant)."""
-    attrs = _attr_names(stage.OverridePrim(mesh_path))
+    attrs = _attr_names(stage.OverridePrim(mesh_path), layout)
     for key, arr in p.items():
-        attrs[key].Set(_vt(key, arr))
+        attrs[key].Set(_vt(arr))
 
 
 def _equal(a: np.ndarray, b: np.ndarray) -> bool:
