@@ -33,7 +33,8 @@ LUMA = np.array([0.2126, 0.7152, 0.0722])
 def asset(tmp_path_factory):
     """A small aged log: 2,000 nodes, 4 Sections over 3 years (time codes 0-4)."""
     out = tmp_path_factory.mktemp("asset") / "a.usdc"
-    generate(woodgen.Spec(nodes=2000, sections=4, years=3, segments=64, seed=1), [out])
+    generate(woodgen.Spec(nodes=2000, sections=4, years=3, segments=64, seed=1),
+             [out, out.with_suffix(".glb")])
     return out
 
 
@@ -159,18 +160,23 @@ def test_ages_differ(sheet):
 
 @needs_bpy
 def test_library_call_repeatable(asset, tmp_path):
-    """render_sheet() straight from Python; the same seed gives the same picture."""
+    """render_sheet() straight from Python, USD and glTF side by side (the glTF's
+    Sections are Blender frames, its ages in asset.extras); the same seed gives the
+    same picture."""
     from PIL import Image
 
     from woodgen.render import read_layout, render_sheet
 
+    glb = asset.with_suffix(".glb")
     outs = []
     for name in ("a.png", "b.png"):
-        out = render_sheet(asset, tmp_path / name, frames="last", views="hero", samples=2,
+        out = render_sheet([asset, glb], tmp_path / name, frames="last", views="hero", samples=2,
                            res=(96, 72), python=BPY_PYTHON)
         assert out == tmp_path / name
         outs.append(np.asarray(Image.open(out).convert("RGB"), dtype=int))
-    assert read_layout(tmp_path / "a.png")["tiles"][0]["view"] == "hero"
+    tiles = read_layout(tmp_path / "a.png")["tiles"]
+    assert [(t["asset"], t["view"]) for t in tiles] == [("a.usdc", "hero"), ("a.glb", "hero")]
+    assert [t["age"] for t in tiles] == [pytest.approx(3.0)] * 2
     assert np.abs(outs[0] - outs[1]).max() <= 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png"]
 
