@@ -223,8 +223,8 @@ def _gltf_info(path: Path) -> dict:
         gltf = pygltflib.GLTF2().load(str(path))
         if gltf is None or not gltf.meshes:
             raise ValueError("no mesh in it")
-    except (ValueError, OSError, KeyError, TypeError, AttributeError) as exc:
-        raise WoodgenError(f"{path}: cannot read it as glTF ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - any failure to parse the file is a bad input
+        raise WoodgenError(f"{path}: cannot read it as glTF ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
     extras = (gltf.asset.extras or {}) if gltf.asset else {}
     ages = extras.get("ages") if isinstance(extras, dict) else None
     return {"gltf_ages": [float(a) for a in ages] if isinstance(ages, list) else [],
