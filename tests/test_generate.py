@@ -25,7 +25,9 @@ def test_default_writes_aged_log(tmp_path, monkeypatch, capsys):
     from pxr import Usd
 
     stage = Usd.Stage.Open(str(out))
-    assert stage.GetEndTimeCode() - stage.GetStartTimeCode() == 24  # Spec().sections
+    # Spec().sections Sections, 12 frames each at 24 fps
+    assert stage.GetEndTimeCode() - stage.GetStartTimeCode() == 24 * 12
+    assert stage.GetTimeCodesPerSecond() == stage.GetFramesPerSecond() == 24
     assert [p.name for p in tmp_path.iterdir()] == ["aged_log.usda"]
 
 
@@ -88,3 +90,81 @@ def test_gltf_morph_mode_from_cli(tmp_path, capsys):
     doc = pygltflib.GLTF2().load(str(glb))
     assert len(doc.meshes) == 1 and len(doc.meshes[0].primitives[0].targets) == 3  # Sections 1..3
     assert validate_file(glb) == [] and validate_file(usd) == []
+
+
+def _usd_mesh(stage):
+    from pxr import UsdGeom
+
+    return UsdGeom.Mesh(stage.GetPrimAtPath(stage.GetDefaultPrim().GetPath().AppendPath("geo/log")))
+
+
+def test_age_writes_static_usd_and_glb(tmp_path, capsys):
+    """--age Y: every output is one static asset of the Section nearest Y years
+    (USD too: no time samples, no animated variant), the same Section in both."""
+    import numpy as np
+    import pygltflib
+    from pxr import Usd
+
+    from usd_mesh_checks import check_closed_exact
+
+    anim = tmp_path / "anim.usdc"
+    assert main(["generate", *QUICK, "--years", "3", "-q", "-o", str(anim)]) == 0
+    s_usd, s_glb = tmp_path / "s.usda", tmp_path / "s.glb"
+    assert main(["generate", *QUICK, "--years", "3", "--age", "1.2", "-q",
+                 "-o", str(s_usd), "-o", str(s_glb)]) == 0
+    k = 1  # Sections at 0, 1, 2, 3 years: 1.2 is nearest Section 1
+    stage = Usd.Stage.Open(str(s_usd))
+    assert not stage.HasAuthoredTimeCodeRange()
+    vset = stage.GetDefaultPrim().GetVariantSets().GetVariantSet("age")
+    assert vset.GetVariantSelection() == "years_1_2" and "animated" not in vset.GetVariantNames()
+    mesh = _usd_mesh(stage)
+    root = stage.GetDefaultPrim()
+    assert root.GetAttribute("woodgen:ageYears").Get() == 1.0
+    for a in list(mesh.GetPrim().GetAttributes()) + list(root.GetAttributes()):
+        assert a.GetNumTimeSamples() == 0, a.GetName()
+    check_closed_exact(mesh, Usd.TimeCode.Default())
+    a_stage = Usd.Stage.Open(str(anim))
+    a_mesh = _usd_mesh(a_stage)
+    t = Usd.TimeCode(k * 12)
+    np.testing.assert_array_equal(np.asarray(mesh.GetPointsAttr().Get()),
+                                  np.asarray(a_mesh.GetPointsAttr().Get(t)))
+    np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get()),
+                                  np.asarray(a_mesh.GetFaceVertexIndicesAttr().Get(t)))
+    doc = pygltflib.GLTF2().load(str(s_glb))
+    assert doc.asset.extras["sections"] == [k] and not doc.animations
+    assert validate_file(s_usd) == [] and validate_file(s_glb) == []
+
+
+def test_frames_per_section_timing_usd_and_glb(tmp_path, capsys):
+    """--frames-per-section N: Section k at time code k*N in USD (24 time codes and
+    frames a second) and at k*N/24 s in the GLB's animation."""
+    import numpy as np
+    import pygltflib
+    from pxr import Usd
+
+    usd, glb = tmp_path / "t.usda", tmp_path / "t.glb"
+    assert main(["generate", *QUICK, "--frames-per-section", "6", "-q", "-o", str(usd),
+                 "-o", str(glb)]) == 0
+    stage = Usd.Stage.Open(str(usd))
+    assert stage.GetTimeCodesPerSecond() == stage.GetFramesPerSecond() == 24
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (0, 3 * 6)
+    usd_times = _usd_mesh(stage).GetPointsAttr().GetTimeSamples()
+    assert usd_times == [0, 6, 12, 18]
+    doc = pygltflib.GLTF2().load(str(glb))
+    assert doc.asset.extras["seconds_per_section"] == 0.25
+    blob = doc.binary_blob()
+
+    def keys(acc_index):
+        acc = doc.accessors[acc_index]
+        view = doc.bufferViews[acc.bufferView]
+        return np.frombuffer(blob, "<f4", acc.count, view.byteOffset + (acc.byteOffset or 0))
+
+    root = doc.nodes[0]
+    for ch in doc.animations[0].channels:
+        j = root.children.index(ch.target.node)
+        section = doc.nodes[ch.target.node].extras["section"]
+        sampler = doc.animations[0].samplers[ch.sampler]
+        times = keys(sampler.input)
+        # the node turns on at its Section's USD time code / 24
+        assert usd_times[j] / 24 in times.tolist()
+        assert section * 6 / 24 in times.tolist()

@@ -30,6 +30,14 @@ def test_defaults_and_roundtrip():
     ({"ring_boundary_strength": 0}, "ring_boundary_strength"),
     ({"age_variants": (1.0, 9.0)}, "age variant"),
     ({"diameter": float("nan")}, "finite"),
+    ({"frames_per_section": 0}, "frames_per_section"),
+    ({"frames_per_section": 1001}, "frames_per_section"),
+    ({"frames_per_section": 2.5}, "frames_per_section"),
+    ({"frames_per_section": True}, "frames_per_section"),
+    ({"texture_size": 1000}, "texture_size must be a power of two from 64 to 8192"),
+    ({"texture_size": 32}, "texture_size"),
+    ({"texture_size": 16384}, "texture_size"),
+    ({"texture_size": 2048.0}, "texture_size"),
 ])
 def test_bad_values(kwargs, message):
     with pytest.raises(WoodgenError, match=message):
@@ -66,3 +74,20 @@ def test_climate_and_overrides():
     assert sp.shrinkage_tangential == 0.05
     with pytest.raises(SpecError, match="species override"):
         Spec(species_overrides={"colour": 1.0})
+
+
+def test_playback_and_texture_options():
+    s = Spec()
+    assert s.frames_per_section == 12 and s.texture_size == 2048
+    d = s.to_dict()
+    assert d["frames_per_section"] == 12 and d["texture_size"] == 2048
+    t = s.replace(texture_size=1024, frames_per_section=24)
+    assert Spec.from_mapping(json.loads(t.to_json())) == t
+    assert t.input_hash() != s.input_hash()
+    assert s.replace(texture_size=4096).input_hash() != s.input_hash()
+    assert Spec.from_mapping({"texture_size": 64.0}).texture_size == 64  # TOML/JSON numbers
+    for size in (64, 128, 256, 512, 1024, 2048, 4096, 8192):
+        assert Spec(texture_size=size).texture_size == size
+    with pytest.raises(SpecError) as exc:
+        Spec.from_mapping({"texture_size": 100})
+    assert "\n" not in str(exc.value)

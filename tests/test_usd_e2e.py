@@ -10,10 +10,12 @@ import pytest
 import woodgen  # noqa: F401
 from woodgen import Spec
 from woodgen.appearance import mean_lightness_chroma
-from woodgen.export.usd import variant_name, write_usd
+from woodgen.export.usd import stage_frame, variant_name, write_usd
 from woodgen.mesh import CRACK, build_meshes
 from woodgen.simulation import simulate
 from woodgen.validate import validate_file
+
+from usd_mesh_checks import check_closed_exact, edge_report, per_corner, sample_times
 
 from pxr import Usd, UsdGeom  # noqa: E402
 
@@ -50,25 +52,31 @@ def test_real_run_round_trip(run, topo):
     assert len(meshes.meshes) == len(result.states)
     stage = Usd.Stage.Open(str(files["log.usdc"]))
     mesh = _mesh(stage)
-    assert mesh.GetPointsAttr().GetTimeSamples() == [float(m.section) for m in meshes.meshes]
+    fps = spec.frames_per_section
+    samples = mesh.GetPointsAttr().GetTimeSamples()
+    assert [t for t in samples if t % fps == 0] == [float(m.section * fps) for m in meshes.meshes]
     for m in meshes.meshes:
-        t = Usd.TimeCode(m.section)
-        np.testing.assert_allclose(np.asarray(mesh.GetPointsAttr().Get(t)), m.vertices, atol=2e-7)
-        np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get(t)), m.faces.ravel())
-        labels = np.asarray(UsdGeom.PrimvarsAPI(mesh).GetPrimvar("surfaceLabel").Get(t))
-        np.testing.assert_array_equal(labels, m.face_label)
+        t = Usd.TimeCode(m.section * fps)
+        wv, wf = m.welded()
+        np.testing.assert_allclose(np.asarray(mesh.GetPointsAttr().Get(t)), wv, atol=2e-7)
+        np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get(t)), wf.ravel())
+        labels = per_corner(mesh, "surfaceLabel", t)
+        np.testing.assert_array_equal(labels, np.repeat(m.face_label, 3))
+        np.testing.assert_array_equal(per_corner(mesh, "st", t), m.uv[m.faces.ravel()])
+        np.testing.assert_allclose(per_corner(mesh, "normals", t), m.normals[m.faces.ravel()], atol=1e-7)
     root = stage.GetDefaultPrim()
     for s in result.states:
-        t = Usd.TimeCode(s.index)
+        t = Usd.TimeCode(s.index * fps)
         assert root.GetAttribute("woodgen:crackCount").Get(t) == len(s.cracks)
         assert root.GetAttribute("woodgen:moistureContent").Get(t) == pytest.approx(s.mc_mean)
     if topo == "stable":
         assert mesh.GetFaceVertexIndicesAttr().GetNumTimeSamples() == 0
     # colour greys: mean L* and chroma of the side/end surface fall from felling to the end
-    dc = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("displayColor")
     first, last = meshes.meshes[0], meshes.meshes[-1]
-    L0, C0 = mean_lightness_chroma(np.asarray(dc.Get(Usd.TimeCode(first.section)))[first.vertex_label != CRACK])
-    L1, C1 = mean_lightness_chroma(np.asarray(dc.Get(Usd.TimeCode(last.section)))[last.vertex_label != CRACK])
+    c0 = per_corner(mesh, "displayColor", Usd.TimeCode(first.section * fps))
+    c1 = per_corner(mesh, "displayColor", Usd.TimeCode(last.section * fps))
+    L0, C0 = mean_lightness_chroma(c0[first.vertex_label[first.faces.ravel()] != CRACK])
+    L1, C1 = mean_lightness_chroma(c1[last.vertex_label[last.faces.ravel()] != CRACK])
     assert L1 < L0 - 10 and C1 < C0 - 5
 
 
@@ -83,10 +91,44 @@ def test_real_run_variants(run, topo):
         m = meshes.meshes[int(np.argmin(np.abs(times - age)))]
         pts = _mesh(stage).GetPointsAttr()
         assert pts.GetNumTimeSamples() == 0
-        np.testing.assert_allclose(np.asarray(pts.Get()), m.vertices, atol=2e-7)
+        np.testing.assert_allclose(np.asarray(pts.Get()), m.welded()[0], atol=2e-7)
+        check_closed_exact(_mesh(stage), Usd.TimeCode.Default())
 
 
 @pytest.mark.parametrize("topo", ["varying", "stable"])
 @pytest.mark.parametrize("name", ["log.usdc", "log.usda", "log.usdz", "pl.usda", "zup.usdc"])
 def test_real_run_validates(run, topo, name):
     assert validate_file(run[topo][3][name]) == []
+
+
+@pytest.mark.parametrize("topo", ["varying", "stable"])
+@pytest.mark.parametrize("name", ["log.usdc", "log.usda", "zup.usdc"])
+def test_real_run_closed_and_exact_at_every_time(run, topo, name):
+    """The mesh builder's real output, read back: at the default time and every
+    sample the points are shared (one per topological vertex; positions repeat
+    only where distinct vertices coincide in the builder's own welded mesh),
+    every edge is in exactly two faces, consistently oriented, the extent is
+    ComputeExtent's, normals and st are indexed faceVarying."""
+    result, meshes, spec, files = run[topo]
+    stage = Usd.Stage.Open(str(files[name]))
+    mesh = _mesh(stage)
+    by_time = {float(m.section * spec.frames_per_section): m for m in meshes.meshes}
+    split_boundary = 0
+    for t in sample_times(mesh):
+        check_closed_exact(mesh, t)
+        pts = np.asarray(mesh.GetPointsAttr().Get(t))
+        m = meshes.meshes[-1] if t.IsDefault() else by_time.get(t.GetValue())
+        if m is None:  # a varying-mode hold sample: the Section before it
+            m = max((v for k, v in by_time.items() if k < t.GetValue()), key=lambda v: v.section)
+        wv, _ = m.welded()
+        assert len(pts) == len(wv) < len(m.vertices)
+        rot, scale = stage_frame(UsdGeom.GetStageUpAxis(stage), UsdGeom.GetStageMetersPerUnit(stage))
+        expected = ((wv @ rot.T) * scale).astype(np.float32)
+        np.testing.assert_array_equal(pts, expected)
+        n_dup = len(pts) - len(np.unique(pts, axis=0))
+        assert n_dup == len(expected) - len(np.unique(expected, axis=0))
+        if topo == "varying":  # no closed crack walls: (nearly) every position once
+            assert n_dup <= 0.005 * len(pts)
+        # what the split points gave before: the seams were open
+        split_boundary = max(split_boundary, edge_report(m.faces.ravel(), np.full(len(m.faces), 3))["boundary"])
+    assert split_boundary > 0
