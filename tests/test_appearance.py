@@ -34,17 +34,48 @@ def _weather(species, tau, label, phase=0.3):
 
 
 @pytest.mark.parametrize("key", species_keys())
-def test_side_greys_towards_weathered_grey(key):
+def test_side_greys_then_darkens_over_years(key):
+    """Months: fresh wood goes silver-grey (L* 55-65, a* ~1, b* 5-8, the
+    literature's weathered grey) once the greying is done but before the
+    darkening has gone far; years: dirt and moulds keep darkening it, so 1, 3, 5
+    and 10 years all differ by more than 2 L*; decades: dark grey-brown."""
     sp = load_species(key)
-    tau = np.array([0.0, 0.02, 0.1, 0.3, 1.0, 3.0, 30.0])
+    tau = np.array([0.0, 0.02, 0.1, 0.3, 1.0, 3.0, 5.0, 10.0, 40.0])
     lab = _weather(sp, tau, SIDE)
     L, C = lab[:, 0], np.hypot(lab[:, 1], lab[:, 2])
     assert np.all(np.diff(L) < 0), L  # lightness falls monotonically
     assert C[-1] < C[0] - 5  # loses its colour
-    # fully weathered: the literature's silver-grey (L* 55-65, a* ~1, b* 5-8)
-    assert 55 <= L[-1] <= 65 and abs(lab[-1, 1] - 1) < 1 and 5 <= lab[-1, 2] <= 8
-    # fresh wood is light and yellowish
-    assert L[0] > 65 and lab[0, 2] > 10
+    # grey once the greying is done (4 greying times): most of the colour gone,
+    # lightness in the weathered-grey range (L* 45-65 as the darkening starts)
+    g = _weather(sp, np.array([4 * sp.greying_time]), SIDE)[0]
+    assert np.hypot(g[1], g[2]) < 0.4 * C[0] and 45 <= g[0] <= 65, g
+    years = L[[4, 5, 6, 7]]
+    assert np.all(-np.diff(years) > 2.0), years
+    assert 38 <= L[-1] <= 45  # decades: dark weathered grey
+    assert L[0] > 65 and lab[0, 2] > 10  # fresh wood is light and yellowish
+
+
+def test_orientation_top_silver_underside_dark():
+    sp = load_species("hinoki")
+    n = 3
+    fresh = ap.fresh_lab(sp, np.full(n, 0.9), np.full(n, 0.3), np.zeros(n), np.zeros(n, int))
+    up = np.array([1.0, 0.0, -1.0])
+    lab5 = ap.weathered_lab(fresh, np.full(n, 5.0), np.zeros(n, int), np.full(n, 0.3), sp, up=up)
+    assert lab5[0, 0] > lab5[1, 0] + 3 > lab5[2, 0] + 6  # top lighter, underside darkest
+    # the top greys first
+    lab_m = ap.weathered_lab(fresh, np.full(n, 0.1), np.zeros(n, int), np.full(n, 0.3), sp, up=up)
+    chroma = np.hypot(lab_m[:, 1], lab_m[:, 2])
+    assert chroma[0] < chroma[1] < chroma[2]
+
+
+def test_relief_and_roughness_grow_with_age():
+    sp = load_species("hinoki")
+    tau = np.array([0.0, 1.0, 3.0, 10.0])
+    d = ap.relief_depth(tau, sp)
+    assert d[0] == 0 and np.all(np.diff(d) > 0)
+    assert d[-1] == pytest.approx(sp.erosion_rate * 10 * (1 - ap.LATEWOOD_EROSION))
+    r = ap.roughness(np.zeros(4, int), tau, np.full(4, 0.3), sp)
+    assert np.all(np.diff(r) >= 0) and r[-1] > r[0] + 0.2
 
 
 def test_greying_rate_follows_species():

@@ -237,10 +237,12 @@ def test_attributes_and_uvs(varying, synth):
     inner = end & (m.radius_norm < 0.9 * hf)
     outer = end & (m.radius_norm > 1.1 * hf)
     assert np.all(m.heartwood[inner] > 0.99) and np.all(m.heartwood[outer] < 0.01)
-    # UVs: cylindrical around the side, along-length in metres; planar ends in 0..1
-    assert m.uv[side, 0].min() >= 0 and m.uv[side, 0].max() <= 1.0 + 1e-6
-    np.testing.assert_allclose(m.uv[side, 1], m.vertices[side, 0] + 0.5 * SPEC.length, atol=1e-6)
-    assert m.uv[end].min() > 0 and m.uv[end].max() < 1
+    # raw UVs: cylindrical around the side, along-length in metres; planar ends in 0..1
+    raw = m.meta["uv_raw"]
+    assert raw[side, 0].min() >= 0 and raw[side, 0].max() <= 1.0 + 1e-6
+    np.testing.assert_allclose(raw[side, 1], m.vertices[side, 0] + 0.5 * SPEC.length, atol=1e-6)
+    assert raw[end].min() > 0 and raw[end].max() < 1
+    assert m.uv.min() > 0 and m.uv.max() < 1  # the atlas
 
 
 def test_resolution_independent_of_lattice(synth):

@@ -16,6 +16,14 @@ end grain (end grain weathers about twice as fast: open cell lumens take up wate
 and wash out faster) and 1.5 inside cracks (sheltered). Crack walls are exposed
 from the Section their crack opened, so young cracks show fresh wood against grey.
 
+Over years the grey does not stay: dirt and surface moulds darken it
+(``f_dark = 1 - exp(-tau / tau_d)``, ``tau_d`` the species' darkening time),
+faster underneath where the log stays damp and slower on top, which sun and rain
+keep silver; earlywood erodes faster than latewood (``species.erosion_rate``),
+so the grain stands out in relief and roughness (:func:`relief_depth`,
+:func:`roughness`). The texture baker (:mod:`woodgen.textures`) evaluates the
+same model per texel; :func:`vertex_colours` per vertex for ``displayColor``.
+
 Fresh colour: sapwood or heartwood base, banded by earlywood/latewood on end
 grain and crack walls (the side shows the outermost ring's tone).
 """
@@ -33,6 +41,23 @@ GREY_LATEWOOD_DL = -7.0
 YELLOWING_LAB = np.array([-6.0, 2.0, 7.0])
 #: Weathering-time factor by surface label: side, end grain, crack interior.
 SURFACE_RATE = (1.0, 0.5, 1.5)
+#: Later darkening, CIELAB: weathered grey darkened by dirt and surface moulds
+#: (dark grey-brown, L* about 40), and the damp underside (darker, a greenish cast).
+DARK_LAB = np.array([40.0, 1.0, 5.0])
+DARK_DAMP_LAB = np.array([31.0, -1.5, 7.0])
+#: Silver-grey of faces that look up (bleached by sun and washed by rain): dL*.
+GREY_TOP_DL = 6.0
+#: Darkening-time factor by surface label (crack interiors collect dirt first).
+DARKENING_RATE = (1.0, 0.8, 0.6)
+#: Orientation: greying up to 1/(1 + 0.6) times faster on top, (1 + 1.5) times
+#: slower underneath; darkening (1 + 0.5) times slower on top, (1 + 1.0) faster below.
+UP_GREYING, UNDER_GREYING, UP_DARKENING, UNDER_DARKENING = 0.6, 1.5, 0.5, 1.0
+#: Erosion of latewood relative to earlywood (Williams 2005: latewood erodes
+#: several times more slowly).
+LATEWOOD_EROSION = 0.35
+#: Roughness of fresh wood by label (side, end grain, crack) and of weathered wood.
+FRESH_ROUGHNESS = (0.55, 0.7, 0.8)
+WEATHERED_ROUGHNESS = 0.92
 
 _D65 = np.array([0.95047, 1.0, 1.08883])
 _M_RGB2XYZ = np.array([[0.4124564, 0.3575761, 0.1804375],
@@ -103,19 +128,68 @@ def fresh_lab(species, radius_norm, ring_phase, heartwood, label) -> np.ndarray:
     return base + contrast * band
 
 
-def weathered_lab(fresh: np.ndarray, exposure_years: np.ndarray, label: np.ndarray,
-                  ring_phase: np.ndarray, species) -> np.ndarray:
-    """CIELAB after ``exposure_years`` (V,) outdoors (<= 0: fresh)."""
-    tau = np.maximum(np.asarray(exposure_years, float), 0.0)
-    rate = np.asarray(SURFACE_RATE)[np.asarray(label, int)]
-    tg = species.greying_time * rate
-    f_grey = (1 - np.exp(-tau / tg))[:, None]
-    f_yell = (1 - np.exp(-tau / (0.1 * tg)))[:, None]
+def latewood_weight(ring_phase, species) -> np.ndarray:
+    """0 in earlywood .. 1 in latewood: a smooth band at the end of each ring."""
     lwf = species.latewood_fraction
-    w = np.clip((np.asarray(ring_phase, float) - (1 - 1.3 * lwf)) / (0.5 * lwf), 0, 1)
-    grey = np.tile(GREY_LAB, (len(tau), 1))
-    grey[:, 0] += GREY_LATEWOOD_DL * w * np.where(np.asarray(label) == 0, 0.35, 1.0)
-    return (1 - f_grey) * (fresh + f_yell * YELLOWING_LAB) + f_grey * grey
+    return np.clip((np.asarray(ring_phase, float) - (1 - 1.3 * lwf)) / (0.5 * lwf), 0, 1)
+
+
+def _orientation(up, n):
+    up = np.zeros(n) if up is None else np.clip(np.asarray(up, float), -1.0, 1.0)
+    return np.maximum(up, 0.0), np.maximum(-up, 0.0)
+
+
+def weathering_fractions(exposure_years, label, species, up=None):
+    """(f_yellow, f_grey, f_dark) of each point, 0..1.
+
+    Greying (months) is faster on faces looking up, which take the most light and
+    rain, and slower underneath; the later darkening by dirt and surface moulds
+    (years, ``species.darkening_time``) is faster underneath, where the wood stays
+    damp, and slower on top, which rain washes.
+    """
+    tau = np.maximum(np.asarray(exposure_years, float), 0.0)
+    lab_ = np.asarray(label, int)
+    top, under = _orientation(up, len(tau))
+    tg = species.greying_time * np.asarray(SURFACE_RATE)[lab_] / (1.0 + UP_GREYING * top) * (1.0 + UNDER_GREYING * under)
+    td = species.darkening_time * np.asarray(DARKENING_RATE)[lab_] * (1.0 + UP_DARKENING * top) / (1.0 + UNDER_DARKENING * under)
+    return (1 - np.exp(-tau / (0.1 * tg)), 1 - np.exp(-tau / tg), 1 - np.exp(-tau / td))
+
+
+def weathered_lab(fresh: np.ndarray, exposure_years: np.ndarray, label: np.ndarray,
+                  ring_phase: np.ndarray, species, up=None) -> np.ndarray:
+    """CIELAB after ``exposure_years`` (V,) outdoors (<= 0: fresh).
+
+    ``up`` (V,) is the surface normal's vertical component (+1 facing the sky);
+    None treats every point as a vertical face.
+    """
+    fy, fg, fd = weathering_fractions(exposure_years, label, species, up)
+    n = len(fy)
+    top, under = _orientation(up, n)
+    w = latewood_weight(ring_phase, species) * np.where(np.asarray(label) == 0, 0.35, 1.0)
+    grey = np.tile(GREY_LAB, (n, 1))
+    grey[:, 0] += GREY_TOP_DL * top + GREY_LATEWOOD_DL * w
+    dark = (1 - under)[:, None] * DARK_LAB + under[:, None] * DARK_DAMP_LAB
+    dark[:, 0] += 0.5 * GREY_LATEWOOD_DL * w
+    aged = (1 - fd)[:, None] * grey + fd[:, None] * dark
+    fg = fg[:, None]
+    return (1 - fg) * (fresh + fy[:, None] * YELLOWING_LAB) + fg * aged
+
+
+def relief_depth(exposure_years, species) -> np.ndarray:
+    """Depth, m, by which weathering has lowered earlywood below latewood: the
+    surface erodes at ``species.erosion_rate`` and latewood, denser, at
+    :data:`LATEWOOD_EROSION` of that rate, so the grain stands out more every year."""
+    tau = np.maximum(np.asarray(exposure_years, float), 0.0)
+    return species.erosion_rate * tau * (1.0 - LATEWOOD_EROSION)
+
+
+def roughness(label, exposure_years, ring_phase, species, up=None) -> np.ndarray:
+    """Roughness 0..1 (UsdPreviewSurface / glTF): fresh sawn wood is semi-matte,
+    weathered wood fibrous and matte; raised latewood stays a little smoother."""
+    _, fg, _ = weathering_fractions(exposure_years, label, species, up)
+    base = np.asarray(FRESH_ROUGHNESS)[np.asarray(label, int)]
+    w = latewood_weight(ring_phase, species)
+    return np.clip(base + (WEATHERED_ROUGHNESS - base) * fg - 0.08 * w * fg, 0.3, 1.0)
 
 
 def vertex_colours(mesh, species, section_times: np.ndarray) -> np.ndarray:
@@ -131,7 +205,8 @@ def vertex_colours(mesh, species, section_times: np.ndarray) -> np.ndarray:
     crack = cs >= 0
     t_exposed[crack] = np.asarray(section_times)[cs[crack]]
     fresh = fresh_lab(species, mesh.radius_norm, mesh.ring_phase, mesh.heartwood, label)
-    lab = weathered_lab(fresh, mesh.time - t_exposed, label, mesh.ring_phase, species)
+    up = np.asarray(mesh.normals, float)[:, 1]
+    lab = weathered_lab(fresh, mesh.time - t_exposed, label, mesh.ring_phase, species, up=up)
     return lab_to_linear(lab).astype(np.float32)
 
 

@@ -77,6 +77,7 @@ import numpy as np
 
 from ._endcaps import retriangulate_end_faces
 from ._mesh_kernels import barycentric_pick
+from .uvatlas import build_atlas
 from .errors import WoodgenError
 
 #: Surface labels, per face and per vertex.
@@ -862,14 +863,18 @@ def _build(result, state, cracks, spec) -> _Built:
 
     verts3 = to_3d(uvx[:, 0:2], uvx[:, 2])
     normals = _vertex_normals(verts3, faces)
+    wall_side = ukey[:, 3].astype(np.int8)
+    atlas_uv, atlas = build_atlas(uvs, vlabel, uvx[:, 2], vcrack, wall_side, perim, diameter)
     mesh = SectionMesh(
         section=int(state.index), time=float(state.time), vertices=verts3, faces=faces,
-        normals=normals, uv=uvs.astype(np.float32), face_label=face_label, vertex_label=vlabel,
+        normals=normals, uv=atlas_uv, face_label=face_label, vertex_label=vlabel,
         radius_norm=rn.astype(np.float32), ring_phase=ring_phase.astype(np.float32),
         heartwood=hwood.astype(np.float32), crack_section=crack_section,
         meta={"crack_id": np.where(vlabel == CRACK, vcrack, -1).astype(np.int32),
               "face_crack": face_crack, "weld": weld, "length": L, "outline": outline,
               "uncracked_volume": float(uncracked_volume),
+              "uv_raw": uvs.astype(np.float64), "wall_side": wall_side, "atlas": atlas,
+              "ring_pos": ringpos.astype(np.float32), "pith": pith.copy(),
               "cracks": [{k: v for k, v in sh.info.items() if k != "centre_line"} for sh in shapes]})
     return _Built(mesh, centre, delta, vcrack, shapes)
 
@@ -1091,7 +1096,10 @@ def _build_stable(result, spec, secs) -> list:
             meta={"crack_id": fm.meta["crack_id"], "face_crack": fm.meta["face_crack"],
                   "length": fm.meta["length"], "cracks": fm.meta["cracks"],
                   "crack_open": np.array([s >= c["opened_section"] for c in fm.meta["cracks"]], bool),
-                  "weld": grp, "stable": True}))
+                  "weld": grp, "stable": True, "outline": fm.meta["outline"],
+                  "uv_raw": fm.meta["uv_raw"], "wall_side": fm.meta["wall_side"],
+                  "atlas": fm.meta["atlas"], "ring_pos": fm.meta["ring_pos"],
+                  "pith": pk[_pith_node(lat)].copy()}))
     return meshes
 
 

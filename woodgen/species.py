@@ -36,6 +36,8 @@ PROPERTIES: dict[str, tuple[str, float, tuple[float, float]]] = {
     "green_mc_sapwood_pct": ("green_mc_sapwood", 0.01, (0.3, 2.5)),
     "diffusivity_m2_s": ("diffusivity", 1.0, (1e-12, 1e-8)),
     "greying_time_years": ("greying_time", 1.0, (0.05, 10.0)),
+    "erosion_mm_per_century": ("erosion_rate", 1e-5, (0.5e-5, 30e-5)),
+    "darkening_time_years": ("darkening_time", 1.0, (0.5, 50.0)),
 }
 COLOURS = ("sapwood", "heartwood", "earlywood", "latewood")
 
@@ -75,6 +77,12 @@ class Species:
     greying_time : float
         Time outdoors for the side grain to go most of the way (1 - 1/e) to
         weathered grey, years.
+    erosion_rate : float
+        Loss of the weathered surface to light and rain, m per year (earlywood
+        faster than latewood, which is left standing as raised grain).
+    darkening_time : float
+        Time outdoors over which weathered grey darkens most of the way (1 - 1/e)
+        with dirt and surface moulds, years (after the greying).
     colours : dict[str, str]
         sRGB hex colour of fresh wood for 'sapwood', 'heartwood', 'earlywood',
         'latewood'.
@@ -104,6 +112,8 @@ class Species:
     green_mc_sapwood: float
     diffusivity: float
     greying_time: float
+    erosion_rate: float
+    darkening_time: float
     colours: dict = field(default_factory=dict, compare=False, hash=False)
     sources: dict = field(default_factory=dict, compare=False, hash=False)
     estimates: tuple = ()
