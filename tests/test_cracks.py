@@ -143,18 +143,58 @@ def test_ids_stable_and_older_id_survives_merge(lat, tracker):
     assert c3[0].opened_section == 1
 
 
-def test_polyline_follows_deformed_positions_and_widths(lat, tracker):
+def _wedge(lat, broken, r_tip, phi, w0):
+    """Node positions that open the radial cut at angle ``phi`` as a wedge: the
+    nodes on one side of it beyond ``r_tip`` move by ``w(r) = w0 (r - r_tip) /
+    (R - r_tip)`` along the cut's normal, the other side stays. Returns
+    (positions, w as a function of radius)."""
     R = lat.outer_radius
-    broken = _cut(lat, _polar(lat, 0.6 * R, 5.0), _polar(lat, 1.2 * R, 5.0))
-    shift = np.array([0.01, -0.02])
+    t = np.array([np.cos(phi), np.sin(phi)])
+    n = np.array([-t[1], t[0]])
+    d = lat.positions - lat.pith
+    side = d @ n > 0
+
+    def w(r):
+        return w0 * np.clip((r - r_tip) / (R - r_tip), 0.0, None)
+
+    r = d @ t
+    pos = lat.positions + np.where(side & (r > r_tip), w(r), 0.0)[:, None] * n
+    return pos, w
+
+
+def test_width_is_the_flank_separation_of_an_imposed_wedge(lat, tracker):
+    """A radial cut opened as a wedge (one flank moved along the cut's normal by a
+    width growing linearly from 0 at the tip to w0 at the bark): the crack's width
+    at each point of its polyline is the imposed opening there, whatever the
+    springs' angles to the cut (their elongations, the former width, scatter by
+    a factor of several), and a rigid motion of the whole section changes
+    nothing (positions, not displacements, are measured)."""
+    R = lat.outer_radius
+    phi, r_tip, w0 = 5.0, 0.6 * R, 1e-3
+    broken = _cut(lat, _polar(lat, r_tip, phi), _polar(lat, 1.2 * R, phi))
+    pos, w = _wedge(lat, broken, r_tip, phi, w0)
     bs = np.where(broken, 1, -1).astype(np.int32)
-    opening = np.where(broken, lat.radius_norm[lat.springs[:, 0]] * 1e-3, 0.0)
-    (c,) = tracker.update(1, broken, bs, lat.positions + shift, opening)
-    (c0,) = tracker.update(1, broken, bs, lat.positions, opening)
-    assert np.allclose(c.polyline, c0.polyline + shift)
+    sp = lat.springs
+    el = np.hypot(*(pos[sp[:, 1]] - pos[sp[:, 0]]).T) - lat.rest_length
+    opening = np.where(broken, np.maximum(el, 0.0), 0.0)
+    (c,) = tracker.update(1, broken, bs, pos, opening)
     assert len(c.width) == len(c.polyline)
-    assert np.all(c.width > 0)
-    assert c.width[0] > c.width[-1]   # this synthetic opening grows with radius
+    ps = c.springs[c.path]
+    mid0 = 0.5 * (lat.positions[sp[ps, 0]] + lat.positions[sp[ps, 1]])
+    r = np.hypot(*(mid0 - lat.pith).T)
+    assert np.allclose(c.width, w(r), rtol=0.0, atol=0.05 * w0), np.c_[c.width, w(r)] * 1e3
+    assert c.width[0] > 0.9 * w0 and c.width[-1] < 0.25 * w0
+    # the former width, each spring's elongation, is the opening times a cosine
+    assert np.max(np.abs(opening[ps] - w(r))) > 0.3 * w0
+    # a rigid motion: rotate the section by 0.4 rad about the pith and shift it
+    rot = np.array([[np.cos(0.4), -np.sin(0.4)], [np.sin(0.4), np.cos(0.4)]])
+    moved = (pos - lat.pith) @ rot.T + lat.pith + np.array([0.01, -0.02])
+    (c2,) = tracker.update(1, broken, bs, moved, opening)
+    assert np.allclose(c2.polyline, (c.polyline - lat.pith) @ rot.T + lat.pith + np.array([0.01, -0.02]))
+    assert np.allclose(c2.width, c.width, rtol=1e-9, atol=1e-12)
+    # the flanks closed (no displacement): width 0
+    (c0,) = tracker.update(1, broken, bs, lat.positions, opening)
+    assert np.all(c0.width < 1e-15)
 
 
 def test_preview_draws_the_three_thesis_patterns(lat, tracker):
@@ -249,3 +289,173 @@ def test_bfs_forest_matches_scipy_breadth_first_order():
         bfs, pr = csgraph.breadth_first_order(g, int(s), directed=False, return_predecessors=True)
         assert np.array_equal(order[offs[c]:offs[c + 1]], bfs)
         assert np.array_equal(pred[bfs[1:]], pr[bfs[1:]])
+
+
+# --- Width on a real simulation: the flank separation, smooth along the crack --------
+
+
+@pytest.fixture(scope="module")
+def run():
+    """Default preset (hinoki, moisture schedule), 3,000 nodes x 12 Sections."""
+    import woodgen
+    from woodgen.spec import Spec
+
+    return woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=1))
+
+
+def _jumps(cracks):
+    """Relative jumps |w[i+1] - w[i]| / max(w[i], w[i+1]) between neighbouring
+    points of every crack (pairs where both are 0 left out)."""
+    out = []
+    for c in cracks:
+        a, b = c.width[1:], c.width[:-1]
+        m = np.maximum(a, b)
+        out.append(np.abs(a - b)[m > 0] / m[m > 0])
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def test_width_nonnegative_and_smooth_along_the_crack(run):
+    """Widths are >= 0, one per polyline point, and change little between
+    neighbouring points: the median relative jump is under 0.15 (measured 0.09 at
+    the last Section, 0.08-0.12 in Sections 2-12). The broken springs'
+    elongations, the former width, jump by 0.56 on the same cracks (0.54 on the
+    default 10,000-node log)."""
+    for st in run.states[1:]:
+        for c in st.cracks:
+            assert len(c.width) == len(c.polyline)
+            assert np.all(np.isfinite(c.width)) and np.all(c.width >= 0.0)
+    last = run.states[-1]
+    assert np.median(_jumps(last.cracks)) < 0.15
+    pooled = np.concatenate([_jumps(st.cracks) for st in run.states[2:]])
+    assert np.median(pooled) < 0.15
+    # the elongations the width replaced are far rougher on the same cracks
+    class _Old:
+        def __init__(self, c):
+            self.width = last.opening[c.springs[c.path]].astype(float)
+    assert np.median(_jumps([_Old(c) for c in last.cracks])) > 0.3
+
+
+def _outer_third(c):
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(c.polyline, axis=0).T))])
+    return s[np.argmax(c.width)] <= s[-1] / 3.0
+
+
+def test_surface_checks_are_widest_at_the_bark(run):
+    """While the shell dries (the first year: the outer wood in tension) surface
+    checks are V-shaped: width at the mouth >= width at the tip in at least 80 %
+    of them (measured 16 of the 18 of 3 points or more in Sections 1-2). Later the seasons swell the shell and close many mouths (width 0 at the
+    bark, open below, as the flank positions give); the main check (the widest
+    crack reaching the bark) is widest at the mouth end in every Section: mouth
+    >= tip and its widest point within the outer third of its length."""
+    v = []
+    for st in run.states[1:]:
+        if st.time <= 1.0:
+            v += [c.width[0] >= c.width[-1] for c in st.cracks
+                  if c.kind == "surface_check" and len(c.width) >= 3 and c.width.max() > 0]
+        main = max((c for c in st.cracks if c.reaches_surface), key=lambda c: c.width.max())
+        assert main.width[0] >= main.width[-1], st.index
+        assert _outer_third(main), st.index
+    assert len(v) >= 10 and np.mean(v) >= 0.8, v
+
+
+def _flank_separation(lat, pos, broken, c, i, offset=2.0):
+    """The flank separation at point i of crack c, computed independently of
+    woodgen.cracks: the crack's normal from the chord of its green polyline over
+    +-2 points; each flank's motion an affine least-squares fit x = F (X - q) + x_q
+    over the nodes within 1.5 spacings of the material point q, ``offset``
+    spacings off the crack line, that intact springs join to the node nearest q
+    (one piece of wood); the width is the normal component of
+    x_qB - x_qA - F (q_B - q_A), F the mean of the two fits."""
+    import scipy.sparse as ssp
+    from scipy.sparse import csgraph
+
+    sp = float(lat.meta["spacing"])
+    s = lat.springs
+    ps = c.springs[c.path]
+    m0 = 0.5 * (lat.positions[s[ps, 0]] + lat.positions[s[ps, 1]])
+    t = m0[min(i + 2, len(ps) - 1)] - m0[max(i - 2, 0)]
+    t = t / np.hypot(*t)
+    n0 = np.array([-t[1], t[0]])
+    fits = []
+    for side in (-1.0, 1.0):
+        q = m0[i] + side * offset * sp * n0
+        dist = np.hypot(*(lat.positions - q).T)
+        ball = dist < 1.5 * sp
+        ok = ~broken & ball[s[:, 0]] & ball[s[:, 1]]
+        g = ssp.coo_matrix((np.ones(ok.sum()), (s[ok, 0], s[ok, 1])), shape=(lat.n_nodes,) * 2)
+        _, lab = csgraph.connected_components(g, directed=False)
+        piece = np.flatnonzero(ball & (lab == lab[int(np.argmin(dist))]))
+        a = np.c_[lat.positions[piece] - q, np.ones(len(piece))]
+        coef = np.linalg.lstsq(a, pos[piece], rcond=None)[0]
+        fits.append((q, coef[:2].T, coef[2]))
+    (qa, fa, xa), (qb, fb, xb) = fits
+    f = 0.5 * (fa + fb)
+    n = np.linalg.inv(f).T @ n0
+    n /= np.hypot(*n)
+    return max(float(n @ (xb - xa - f @ (qb - qa))), 0.0)
+
+
+def test_width_equals_the_flank_separation_from_node_positions(run):
+    """At every point of the three widest cracks of the last Section the width
+    matches the flank separation computed independently from the node positions
+    (:func:`_flank_separation`: another normal, affine fits instead of the
+    intact triangles' gradients, no smoothing): median difference under 6 % of
+    the crack's widest opening and 80 % of the points within 15 % (measured 3 %
+    and 90 %; the rest are points where one of the two estimates samples a
+    flank on another crack or across a sharp bend)."""
+    lat = run.lattice
+    st = run.states[-1]
+    pos = st.positions.astype(float)
+    rel = []
+    for c in sorted(st.cracks, key=lambda c: -c.width.max())[:3]:
+        assert c.width.max() > 2e-4
+        for i in range(len(c.width)):
+            rel.append(abs(_flank_separation(lat, pos, st.broken, c, i) - c.width[i]) / c.width.max())
+    rel = np.array(rel)
+    assert len(rel) >= 40
+    assert np.median(rel) < 0.06, np.median(rel)
+    assert np.mean(rel < 0.15) >= 0.8, np.mean(rel < 0.15)
+
+
+def test_opening_area_matches_the_springs_openings(run):
+    """The opening area (trapezoid integral of width along the polyline,
+    :func:`woodgen.mesh.crack_opening_area`) against an independent physical
+    measure: the sum over the broken springs of opening (elongation) x facet (the
+    spring's share of crack surface, ``Lattice.facet``). For a crack opening by w
+    normal to itself, a spring at angle theta to the normal elongates by
+    w cos(theta) and its facet spans facet cos(theta) of the crack's length, so
+    the sum is the integral of w along the crack's true length. The polyline
+    zig-zags between spring midpoints (1.15-1.25x the true length), and the
+    sum also counts side branches the polyline leaves out, so the ratio is stated
+    as 1.0-1.8 (measured 1.29-1.46 in Sections 2-12 of this run, 1.43 and 1.48 at
+    the last Section of the default 10,000-node hinoki and of the 0.32 m Norway
+    spruce over 4 years; the former width, the elongations along the polyline,
+    gave 1.13 and 1.09 there)."""
+    from woodgen.mesh import crack_opening_area
+
+    lat = run.lattice
+    for st in run.states[2:]:
+        area = sum(crack_opening_area(c) for c in st.cracks)
+        b = np.flatnonzero(st.broken)
+        springs = float((st.opening[b] * lat.facet[b]).sum())
+        assert 1.0 <= area / springs <= 1.8, (st.index, area / springs)
+    # crack by crack, for the cracks with a visible opening (1.03-1.52 measured)
+    for c in st.cracks:
+        if len(c.width) >= 8 and crack_opening_area(c) > 2e-6:
+            own = float((st.opening[c.springs] * lat.facet[c.springs]).sum())
+            assert 0.8 <= crack_opening_area(c) / own <= 2.0, (c.id, crack_opening_area(c) / own)
+
+
+def test_widths_are_deterministic(run):
+    """The same state gives bit-identical widths, from a fresh tracker or again."""
+    lat = run.lattice
+    st = run.states[-1]
+    args = (st.index, st.broken, run.break_section, st.positions.astype(float), st.opening.astype(float))
+    a = CrackTracker(lat).update(*args)
+    t = CrackTracker(lat)
+    t.update(*args)
+    b = t.update(*args)
+    assert [c.id for c in a] == [c.id for c in b] == [c.id for c in st.cracks]
+    for x, y, z in zip(a, b, st.cracks):
+        assert np.array_equal(x.width, y.width)
+        assert np.allclose(x.width, z.width, rtol=1e-5, atol=1e-9)   # positions stored as float32 or 64

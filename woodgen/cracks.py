@@ -33,10 +33,62 @@ reaches the surface (the widest one if several), else the spring nearest the
 bark. Springs are listed by breadth-first distance from the mouth (ties by index);
 the polyline runs from the mouth to the farthest spring along the breadth-first
 tree (the main branch), through the broken springs' midpoints in the deformed
-section (the thesis's drawing rule: the crack converges at the midpoints). Width
-is the opening of those springs. ``length`` is the polyline's length,
+section (the thesis's drawing rule: the crack converges at the midpoints).
+``length`` is the polyline's length,
 ``total_length`` adds the side branches. ``depth`` = outer radius - smallest ring
 radius of the crack's nodes.
+
+Width
+-----
+A crack's width at a point of its polyline is the separation of its two flanks
+there, measured across the crack: not the broken spring's elongation, which is
+the flank separation times the cosine between the spring and the crack's normal
+(plus the sliding of the flanks along it) and jumped by a median 54 % between
+neighbouring points of one crack (default hinoki, 10,000 nodes, last Section),
+reflecting the springs' orientations, not the opening.
+
+At each polyline point ``p`` (green position ``P``, the broken spring's midpoint
+in the undeformed section):
+
+1. The crack's direction ``t0`` is the principal axis of the crack's spring
+   midpoints within :data:`WINDOW` lattice spacings of ``P`` (green section; the
+   chord of the neighbouring points when fewer than three), ``n0`` its normal.
+2. The flanks are sampled at the lattice nodes ``A`` and ``B`` nearest to
+   ``P -+`` :data:`FLANK_OFFSET` spacings along ``n0``: past the crack's own
+   zig-zag and any second strand beside it (a split crack, or damage along a wide
+   one), whose opening belongs to the crack's.
+3. The flanks' own deformation (shrinkage, elastic strain, rotation) is taken
+   out with ``F``, the mean of the deformation gradients of the intact triangles
+   (no broken edge) around ``A`` and around ``B``:
+   ``jump = (x_B - x_A) - F (X_B - X_A)``, x deformed and X green positions;
+   the width is its component on the deformed normal ``n = F^-T n0 / |.|``,
+   clipped at 0 (a broken spring carries no compression, so closed flanks may
+   overlap a little: the crack is shut there).
+4. Light smoothing along the crack: a running median of 3 (one point's outlier,
+   where ``A`` or ``B`` lands on another crack), then a moving average over
+   +-:data:`SMOOTH` spacings of arc length whose window shrinks to nothing at
+   the ends (the mouth and tip values are kept; the area under the width changes
+   by -1.6 % to +3.0 % over the Sections of the two runs below, the median's
+   removal of outliers).
+
+Measured at the last Section of the default hinoki (0.3 m, 10,000 nodes x 24
+Sections, 5 years) / Norway spruce (0.32 m, 4 years): the median relative jump
+``|w[i+1] - w[i]| / max(w[i], w[i+1])`` between neighbouring points is 0.066 /
+0.051 (0.54 / 0.46 with the elongations; 0.070 / 0.058 over all Sections). The
+opening area (trapezoid integral of width along the polyline,
+:func:`woodgen.mesh.crack_opening_area`) is 596 / 1,540 mm^2 (471 / 1,136 with
+the elongations, which count each point at the cosine of its spring's angle to
+the normal), 1.43 / 1.48 x the sum over broken springs of opening x facet (the
+integral of the opening along the crack's true length; the polyline, zig-zagging
+between spring midpoints, is 1.15-1.25x longer). The main checks run from 3.7 /
+7.1 mm at the bark to 0.28 / 0.20 mm at the tip. Surface checks breathe with
+the seasons: while the shell dries and is in tension they are V-shaped,
+widest at the bark; after the drying stresses reverse, and in wet Sections, the
+shell closes many mouths (width near 0 at the bark, open below, which the
+elongations showed as well).
+
+The mechanics never see the widths: node positions, broken springs and the
+polylines are those of the simulation, unchanged.
 
 Classification (:data:`woodgen.states.CRACK_KINDS`)
 ---------------------------------------------------
@@ -83,6 +135,12 @@ SHAKE_MIN_EXTENT = 0.1
 WINDOW = 3.0
 #: cos(30 degrees)^2 and sin(30 degrees)^2: the "within 30 degrees" test.
 _COS2_30 = 0.75
+#: Distance (lattice spacings) from the crack's centre line, on either side, of
+#: the flank nodes whose separation is the crack's width (module docstring).
+FLANK_OFFSET = 2.0
+#: Half-width (lattice spacings of arc length) of the moving average smoothing
+#: the width along the crack.
+SMOOTH = 1.0
 
 
 class CrackTracker:
@@ -125,6 +183,8 @@ class CrackTracker:
         rd = lattice.radial_dir[sp_[:, 0]] + lattice.radial_dir[sp_[:, 1]]
         self.radial = rd / np.maximum(np.hypot(rd[:, 0], rd[:, 1]), 1e-300)[:, None]
         self.spacing = float(lattice.meta.get("spacing", np.median(lattice.rest_length)))
+        self.mid0 = 0.5 * (lattice.positions[sp_[:, 0]] + lattice.positions[sp_[:, 1]])
+        self._flank = None   # node tree, node -> triangle lists, green triangle frames (lazy)
         self._last_n = -1
         self._last = []
 
@@ -133,6 +193,134 @@ class CrackTracker:
         """The cracks at this Section. ``broken`` (M,) bool, ``break_section`` (M,)
         int, ``positions`` (N, 2) deformed, m, ``opening`` (M,) m."""
         return find_cracks(self, broken, break_section, positions, opening)
+
+
+def _flank_geometry(tr: CrackTracker):
+    """The green lattice's data the flank widths need, built once: a KD-tree of
+    the nodes and each node's triangles (CSR)."""
+    if tr._flank is None:
+        from scipy.spatial import cKDTree
+
+        lat = tr.lattice
+        node = lat.triangles.ravel()
+        own = np.repeat(np.arange(len(lat.triangles), dtype=np.int32), 3)
+        o = np.argsort(node, kind="stable")
+        ptr = np.searchsorted(node[o], np.arange(lat.n_nodes + 1)).astype(np.int64)
+        tr._flank = (cKDTree(lat.positions), ptr, own[o])
+    return tr._flank
+
+
+def _node_gradients(tr: CrackTracker, nodes: np.ndarray, positions: np.ndarray,
+                    intact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(K, 2, 2) area-weighted mean deformation gradient of the intact triangles
+    around each of ``nodes``, and whether the node has any."""
+    _, ptr, tri_of = _flank_geometry(tr)
+    tri = tr.lattice.triangles
+    cnt = ptr[nodes + 1] - ptr[nodes]
+    own = np.repeat(np.arange(len(nodes)), cnt)
+    t = tri_of[np.repeat(ptr[nodes] - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()))]
+    ok = intact[t]
+    t, own = t[ok], own[ok]
+    p = tr.lattice.positions[tri[t]]
+    q = positions[tri[t]]
+    dm = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]], axis=2)   # columns: green edges
+    ds = np.stack([q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]], axis=2)   # deformed
+    area = 0.5 * np.abs(np.linalg.det(dm))
+    f = ds @ np.linalg.inv(dm) * area[:, None, None]
+    out = np.zeros((len(nodes), 2, 2))
+    w = np.bincount(own, area, len(nodes))
+    for i in range(2):
+        for j in range(2):
+            out[:, i, j] = np.bincount(own, f[:, i, j], len(nodes))
+    has = w > 0
+    out[has] /= w[has, None, None]
+    return out, has
+
+
+def _smooth(w: np.ndarray, s: np.ndarray, half: float) -> np.ndarray:
+    """A running median of 3, then a moving average over +-``half`` of arc length
+    ``s`` (trapezoid integral of the piecewise linear width), the window shrinking
+    to nothing at either end: end values kept."""
+    if len(w) < 3:
+        return w
+    w = w.copy()
+    w[1:-1] = np.median(np.stack([w[:-2], w[1:-1], w[2:]]), axis=0)
+    h = np.minimum(half, np.minimum(s - s[0], s[-1] - s))
+    cw = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(s))])
+    area = np.interp(s + h, s, cw) - np.interp(s - h, s, cw)
+    return np.where(h > 0, area / np.where(h > 0, 2.0 * h, 1.0), w)
+
+
+def flank_widths(tr: CrackTracker, idx: np.ndarray, gidx: np.ndarray, paths: list,
+                 positions: np.ndarray, broken: np.ndarray) -> list:
+    """Width along each crack's polyline: the separation of its two flanks
+    (module docstring, "Width"). ``idx`` are the broken springs, ``gidx`` each
+    one's crack, ``paths[g]`` the polyline's springs of crack g (indices into
+    ``idx``), ``positions`` (N, 2) deformed, m. Returns one (P,) array per crack, m."""
+    lat = tr.lattice
+    X = lat.positions
+    positions = np.asarray(positions, dtype=np.float64)
+    m0 = tr.mid0[idx]
+    sizes = np.array([len(p) for p in paths], dtype=np.int64)
+    pts = np.concatenate(paths).astype(np.int64)
+    n_ = len(pts)
+    crack_of = np.repeat(np.arange(len(paths)), sizes)
+    start = np.cumsum(sizes) - sizes
+    # chord of the neighbouring points (a lone spring: across the spring), and arc length
+    pos_in = np.arange(n_) - np.repeat(start, sizes)
+    last = np.repeat(start + sizes - 1, sizes)
+    first = np.repeat(start, sizes)
+    lo = np.maximum(np.arange(n_) - 1, first)
+    hi = np.minimum(np.arange(n_) + 1, last)
+    chord = m0[pts[hi]] - m0[pts[lo]]
+    lone = sizes[crack_of] == 1
+    if lone.any():
+        sp_ = lat.springs[idx[pts[lone]]]
+        d = X[sp_[:, 1]] - X[sp_[:, 0]]
+        chord[lone] = np.stack([-d[:, 1], d[:, 0]], axis=1)
+    seg = np.hypot(*(m0[pts[1:]] - m0[pts[:-1]]).T)
+    seg = np.concatenate([[0.0], seg])
+    seg[pos_in == 0] = 0.0
+    s0 = np.cumsum(seg)
+    s0 -= s0[first]
+    # principal axis of the crack's midpoints within WINDOW spacings
+    from scipy.spatial import cKDTree
+
+    near = cKDTree(m0[pts]).sparse_distance_matrix(cKDTree(m0), WINDOW * tr.spacing, output_type="coo_matrix")
+    pi, kj = near.row.astype(np.int64), near.col.astype(np.int64)
+    same = gidx[kj] == crack_of[pi]
+    pi, kj = pi[same], kj[same]
+    o = np.lexsort((kj, pi))          # a fixed summation order: identical widths every run
+    pi, kj = pi[o], kj[o]
+    cnt = np.bincount(pi, minlength=n_)
+    c = np.stack([np.bincount(pi, m0[kj, a], n_) for a in range(2)], axis=1) / np.maximum(cnt, 1)[:, None]
+    dx, dy = (m0[kj] - c[pi]).T
+    cxx, cxy, cyy = (np.bincount(pi, v, n_) for v in (dx * dx, dx * dy, dy * dy))
+    ang = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
+    t0 = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    few = cnt < 3
+    t0[few] = chord[few] / np.maximum(np.hypot(*chord[few].T), 1e-300)[:, None]
+    t0 *= np.where((t0 * chord).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+    n0 = np.stack([-t0[:, 1], t0[:, 0]], axis=1)
+    # flank nodes either side, and the flanks' deformation
+    tree = _flank_geometry(tr)[0]
+    p0 = m0[pts]
+    off = FLANK_OFFSET * tr.spacing
+    _, a = tree.query(p0 - off * n0)
+    _, b = tree.query(p0 + off * n0)
+    intact = ~broken[tr.tri_springs].any(axis=1)
+    g, has = _node_gradients(tr, np.concatenate([a, b]).astype(np.int64), positions, intact)
+    ga, gb, ha, hb = g[:n_], g[n_:], has[:n_], has[n_:]
+    ga = np.where(ha[:, None, None], ga, gb)
+    gb = np.where(hb[:, None, None], gb, ga)
+    fm = 0.5 * (ga + gb)
+    fm[~(ha | hb)] = np.eye(2)
+    n = np.einsum("kji,kj->ki", np.linalg.inv(fm), n0)          # F^-T n0
+    n /= np.maximum(np.hypot(*n.T), 1e-300)[:, None]
+    jump = positions[b] - positions[a] - np.einsum("kij,kj->ki", fm, X[b] - X[a])
+    w = np.maximum((n * jump).sum(axis=1), 0.0)
+    half = SMOOTH * tr.spacing
+    return [_smooth(w[s:s + k], s0[s:s + k], half) for s, k in zip(start, sizes)]
 
 
 def _mouths(tr: CrackTracker, idx: np.ndarray, gidx: np.ndarray, ngroups: int,
@@ -248,6 +436,7 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
     bfs_all, pred_all, dist_all, offs = K.bfs_forest(graph.indptr.astype(np.int64),
                                                      graph.indices.astype(np.int64), mouths)
     cracks = []
+    paths = []
     R = lat.outer_radius
     for gi, grp in enumerate(groups):
         grp = np.sort(grp)  # local indices, ascending spring index
@@ -265,7 +454,7 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
             path.append(int(pred_all[path[-1]]))
         path = np.array(path[::-1])           # local indices
         poly = mids[path]
-        width = opening[idx[path]].astype(np.float64)
+        paths.append(path)
         seg = np.diff(poly, axis=0)
         length = float(np.hypot(seg[:, 0], seg[:, 1]).sum()) if len(seg) else 0.0
         # classification over all tree edges
@@ -298,7 +487,7 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
             kind = "radial_check"
         assert kind in CRACK_KINDS
         springs_ordered = gs[ordered].astype(np.int32)
-        c = Crack(id=cid, kind=kind, springs=springs_ordered, polyline=poly, width=width,
+        c = Crack(id=cid, kind=kind, springs=springs_ordered, polyline=poly, width=None,
                   length=length, depth=depth, opened_section=int(break_section[idx[oldest]]),
                   reaches_surface=reaches)
         rank = np.empty(len(ordered), dtype=np.int64)
@@ -308,5 +497,7 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
         c.radial_fraction = radial_frac
         c.tangential_fraction = tang_frac
         cracks.append(c)
+    for c, w in zip(cracks, flank_widths(tr, idx, gidx, paths, positions, broken)):
+        c.width = w
     cracks.sort(key=lambda c: (c.opened_section, c.id))
     return cracks

@@ -33,7 +33,10 @@ class Crack:
     polyline : (P, 2) float64
         The crack's centre line in the deformed section, m, mouth first.
     width : (P,) float64
-        Opening (crack width) along the polyline, m.
+        Crack width along the polyline, m: the separation of the crack's two
+        flanks at each point, across the crack, with the flanks' own shrinkage and
+        strain taken out, lightly smoothed, >= 0 (:mod:`woodgen.cracks`, "Width").
+        Not the broken springs' elongations (``SectionState.opening``).
     length : float
         Polyline length, m.
     depth : float
