@@ -498,3 +498,46 @@ def test_exporter_table_and_errors(tmp_path):
     assert (tmp_path / "x.usd").read_bytes()[:8] == b"PXR-USDC"
     # nothing but the output is left behind (atomic writes clean up)
     assert sorted(f.name for f in tmp_path.iterdir()) == ["x.usd"]
+
+
+@pytest.mark.parametrize("topology", ["varying", "stable"])
+def test_static_asset_of_an_age(tmp_path, topology):
+    """write_usd(age=Y) (the CLI's --age): a static stage of the nearest Section,
+    no time range and no time samples anywhere, closed and exact; byte-identical."""
+    seq, result, spec = make(topology)
+    times = np.array([m.time for m in seq.meshes])
+    age = 1.1
+    k = int(np.argmin(np.abs(times - age)))
+    paths = []
+    for sub in ("a", "b"):
+        (tmp_path / sub).mkdir()
+        p = tmp_path / sub / "static.usda"
+        write_usd(p, result, seq, spec, age=age)
+        paths.append(p)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    stage = open_stage(paths[0])
+    assert not stage.HasAuthoredTimeCodeRange()
+    root = stage.GetDefaultPrim()
+    vset = root.GetVariantSets().GetVariantSet("age")
+    assert vset.GetVariantSelection() == variant_name(age)
+    assert ANIMATED_VARIANT not in vset.GetVariantNames()
+    assert set(vset.GetVariantNames()) == {variant_name(age)} | {variant_name(a) for a in AGES}
+    mesh = mesh_of(stage)
+    for prim in Usd.PrimRange(root):
+        for a in prim.GetAttributes():
+            assert a.GetNumTimeSamples() == 0, a.GetPath()
+    wv, wf = welded_points(seq.meshes[k])
+    np.testing.assert_allclose(np.asarray(mesh.GetPointsAttr().Get()), wv, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get()), wf.ravel())
+    check_closed_exact(mesh, Usd.TimeCode.Default())
+    assert root.GetAttribute("woodgen:ageYears").Get() == pytest.approx(times[k])
+    # section=N names the variant by the Section
+    write_usd(tmp_path / "sec.usdc", result, seq, spec, section=2)
+    s2 = open_stage(tmp_path / "sec.usdc")
+    assert s2.GetDefaultPrim().GetVariantSets().GetVariantSet("age").GetVariantSelection() == "section_2"
+    np.testing.assert_allclose(np.asarray(mesh_of(s2).GetPointsAttr().Get()),
+                               welded_points(seq.meshes[2])[0], atol=1e-6)
+    with pytest.raises(WoodgenError, match="not both"):
+        write_usd(tmp_path / "x.usda", result, seq, spec, section=1, age=1.0)
+    with pytest.raises(WoodgenError, match="section 9"):
+        write_usd(tmp_path / "x.usda", result, seq, spec, section=9)
