@@ -305,12 +305,13 @@ def test_colour_greys_over_time(out):
                  for m in seq.meshes])
     assert all(b < a for a, b in zip(L, L[1:])), L
     assert C[-1] < C[0] - 5, C
-    # 2 years on a 0.3-year species: the side is close to weathered grey (L* ~60)
+    # 2 years on a 0.3-year species: the side has greyed (weathered grey L* ~60) and
+    # begun the later darkening (appearance model of ff56e5c: L* ~54 at 2 years)
     m = seq.meshes[-1]
     last = per_corner(mesh, "displayColor", Usd.TimeCode(m.section * fps))
     side = m.vertex_label[m.faces.ravel()] == SIDE
     Ls, Cs = mean_lightness_chroma(last[side])
-    assert 55 < Ls < 66 and Cs < 10
+    assert 45 < Ls < 62 and Cs < 10
     # the crack walls opened at Section CRACK_OPENS: fresh there, so brighter than the side
     crack = m.vertex_label[m.faces.ravel()] == CRACK
     at_open = per_corner(mesh, "displayColor", Usd.TimeCode(CRACK_OPENS * fps))
