@@ -589,3 +589,27 @@ def test_real_run_read_back(real):
 def test_real_run_validator_clean(real, name):
     available, problems = validate_gltf_file(real.files[name])
     assert available and problems == [], problems
+
+
+def test_timing_follows_frames_per_section(seq, spec):
+    """Section k starts at k * frames_per_section / 24 s (the USD time code / 24),
+    also when max_sections leaves Sections out."""
+    from woodgen.export.gltf import default_seconds_per_section
+
+    assert default_seconds_per_section(spec) == spec.frames_per_section / 24 == 0.5
+    for s, kw in ((spec, {}), (spec.replace(frames_per_section=6), {}), (spec, {"max_sections": 3})):
+        doc, blob = build_gltf(fake_result(), seq, s, **kw)
+        dt = s.frames_per_section / 24
+        assert doc["asset"]["extras"]["seconds_per_section"] == dt
+        anim = doc["animations"][0]
+        for ch in anim["channels"]:
+            node = doc["nodes"][ch["target"]["node"]]
+            acc = doc["accessors"][anim["samplers"][ch["sampler"]]["input"]]
+            view = doc["bufferViews"][acc["bufferView"]]
+            keys = np.frombuffer(blob, "<f4", acc["count"], view["byteOffset"])
+            assert np.float32(node["extras"]["section"] * dt) in keys
+        mdoc, mblob = build_gltf(fake_result(), seq, s, mode="morph", **kw)
+        sampler = mdoc["animations"][0]["samplers"][0]
+        acc = mdoc["accessors"][sampler["input"]]
+        keys = np.frombuffer(mblob, "<f4", acc["count"], mdoc["bufferViews"][acc["bufferView"]]["byteOffset"])
+        np.testing.assert_array_equal(keys, np.float32(np.array(mdoc["asset"]["extras"]["sections"]) * dt))
