@@ -153,40 +153,45 @@ def _crack_region(polyline, r=0.006):
     return m3.CrossSection.batch_hull([m3.CrossSection.circle(r, 16).translate(tuple(q)) for q in polyline])
 
 
-def test_slice_at_widest_point_shows_simulated_opening(varying, synth):
-    k = len(synth.states) - 1
-    m = varying.meshes[k]
-    full = m3.CrossSection([m.meta["outline"]])
-    cracks = {c.id: c for c in synth.states[k].cracks}
-    assert len(m.meta["cracks"]) == len(cracks) == 5
-    errs = []
-    for info in m.meta["cracks"]:
-        cr = cracks[info["id"]]
-        cut = (full - m3.CrossSection(slice_section(m, info["x_widest"]))) ^ _crack_region(cr.polyline)
-        errs.append(cut.area() / crack_opening_area(cr) - 1)
-    assert np.max(np.abs(errs)) < 0.03, errs
+def _rotated(polyline, pith, ang):
+    c, s_ = np.cos(ang), np.sin(ang)
+    rel = np.asarray(polyline, float) - pith
+    return np.stack([c * rel[:, 0] - s_ * rel[:, 1], s_ * rel[:, 0] + c * rel[:, 1]], axis=1) + pith
 
 
-def test_end_faces_show_exactly_the_cracks_that_reach_them(varying, synth):
+def test_end_faces_show_the_simulated_opening(varying, synth):
+    """Both end faces show every crack of the Section with its simulated opening:
+    the cavity cut from each end face around each crack (rotated by the spiral
+    grain to that end) is its section area within 5 %, and nothing else is cut."""
     k = len(synth.states) - 1
     m = varying.meshes[k]
     L = SPEC.length
     full = m3.CrossSection([m.meta["outline"]])
     cracks = {c.id: c for c in synth.states[k].cracks}
-    reach = 0
+    assert len(m.meta["cracks"]) == len(cracks) == 5
+    pith = m.meta["pith"]
     for e, xe in ((0, -0.5 * L + 1e-7), (1, 0.5 * L - 1e-7)):
         gap = full - m3.CrossSection(slice_section(m, xe))
+        total = 0.0
         for info in m.meta["cracks"]:
-            a = (gap ^ _crack_region(cracks[info["id"]].polyline)).area()
-            if info["reaches_ends"][e]:
-                reach += 1
-                assert a > 1e-3 * crack_opening_area(cracks[info["id"]])
-            else:
-                assert a == 0.0
-        # nothing else is cut from the end face
-        total = sum((gap ^ _crack_region(c.polyline)).area() for c in cracks.values())
+            cr = cracks[info["id"]]
+            region = _crack_region(_rotated(cr.polyline, pith, info["end_rotation"][e]))
+            a = (gap ^ region).area()
+            total += a
+            assert abs(a / crack_opening_area(cr) - 1) < 0.05, (e, info["id"], a / crack_opening_area(cr))
         assert np.isclose(gap.area(), total, rtol=1e-5, atol=1e-12)
-    assert reach >= 1  # the fixture's seed gives end checks
+
+
+def test_checks_taper_into_the_log(varying, synth):
+    """Inside the log a check is a lens that narrows from the end faces: the
+    cavity at the middle is at most the end faces' and some cracks close there."""
+    m = varying.meshes[-1]
+    L = SPEC.length
+    full = m3.CrossSection([m.meta["outline"]])
+    end = (full - m3.CrossSection(slice_section(m, 0.5 * L - 1e-7))).area()
+    quarter = (full - m3.CrossSection(slice_section(m, 0.25 * L))).area()
+    mid = (full - m3.CrossSection(slice_section(m, 0.0))).area()
+    assert mid < end and quarter < end
 
 
 def test_crack_faces_only_where_the_simulation_has_cracks(varying, synth):
@@ -263,11 +268,11 @@ def test_deterministic_and_seeded(synth):
     assert a.vertices.tobytes() == b.vertices.tobytes() and a.faces.tobytes() == b.faces.tobytes()
     assert a.normals.tobytes() == b.normals.tobytes() and a.uv.tobytes() == b.uv.tobytes()
     c = build_section_mesh(synth, 6, SPEC.replace(seed=4))  # same cracks, another seed
-    xa = [i["x_widest"] for i in a.meta["cracks"]]
-    xc = [i["x_widest"] for i in c.meta["cracks"]]
+    xa = [i["lobe_extent"] for i in a.meta["cracks"]]
+    xc = [i["lobe_extent"] for i in c.meta["cracks"]]
     assert xa != xc
     # two cracks never share a lengthwise shape
-    shapes = {(round(i["x_extent"][0], 9), round(i["x_extent"][1], 9)) for i in a.meta["cracks"]}
+    shapes = {(round(i["lobe_extent"][0], 9), round(i["lobe_extent"][1], 9)) for i in a.meta["cracks"]}
     assert len(shapes) == len(a.meta["cracks"])
 
 

@@ -8,29 +8,33 @@ Pipeline, per Section (:func:`build_section_mesh`):
    open crack apart, so this outline already carries the crack gaps (bridged by
    straight chords); the crack volumes below cut them open.
 2. **Log prism.** The outline extruded along the log axis over ``spec.length``:
-   side quads, and end faces triangulated as a fan around the (deformed) pith
-   with :data:`END_LOOPS` concentric loops, so per-vertex ring attributes have
-   some resolution on the end grain.
-3. **Crack volumes**, one closed mesh per crack, subtracted from the prism with
-   ``manifold3d.Manifold.batch_boolean``. In the section plane a crack is the
-   thesis's drawing (METHOD.md step 8): its walls pass through the cut points at
-   the broken springs' midpoints (the crack polyline), offset by +-width/2, so it is
-   wide at the mouth on the bark side and closes to a point at the tip; a lone
-   broken spring gives a 4-point lens across the spring. Along the log the crack
-   is a lens-shaped fissure: width factor ``f(xi) = (1 - |xi|^p)^q`` and depth
-   factor ``g(xi) = g0 + (1 - g0) (1 - |xi|^p)^(q/2)`` over its lengthwise extent
-   ``xi in [-1, 1]``, where the extent grows with the crack's depth and the
-   exponents, ``g0``, centre and a spiral-grain drift (the crack follows grain
-   that winds by about +-1.5 degrees) are drawn from ``(spec.seed, crack.id)``, so
-   no two cracks look copied and the same inputs give the same mesh. End checks
-   (about half of the cracks that reach the bark) have their widest point near an
-   end face and open through it. At the crack's widest point (``meta['cracks']``,
-   ``x_widest``) the cut section is the simulated crack: its half-widths are
-   scaled so the section polygon's area equals the simulated opening area
-   (:func:`crack_opening_area`). Cracks narrower than :data:`MIN_VISIBLE_WIDTH`
-   everywhere are not cut. Cutters whose bounding boxes overlap are unioned, the
-   rest composed, and the whole set subtracted in one boolean.
-4. **Labels and attributes.** Every input vertex carries manifold3d vertex
+   side quads and end faces (their triangles are replaced in step 4).
+3. **Crack volumes**, closed meshes subtracted from the prism with
+   ``manifold3d``. In the section plane a crack is the thesis's drawing
+   (METHOD.md step 8): its walls pass through the cut points at the broken
+   springs' midpoints (the crack polyline), offset by +-width/2, so it is wide at
+   the mouth on the bark side and closes to a point at the tip; a lone broken
+   spring gives a 4-point lens across the spring. Its half-widths are scaled so
+   the section polygon's area equals the simulated opening area
+   (:func:`crack_opening_area`). **Both end faces show the simulated section**
+   (the ends dry first and fastest, which is where checks open widest): each
+   crack is cut as two lobes, one from each end face, with width factor
+   ``f = (1 - (d/E)^p)^q`` and depth factor ``g = g0 + (1 - g0)(1 - (d/E)^p)^(q/2)``
+   at distance ``d`` from the end, ``f = g = 1`` at the face; the lobe lengths
+   ``E`` (4-14x the crack's depth), exponents and ``g0`` are drawn from
+   ``(spec.seed, crack.id)``, so no two cracks look copied and the same inputs
+   give the same mesh; lobes that meet make one check the whole length. The
+   crack follows spiral grain: each row is rotated about the pith by
+   ``x tan(beta) / radius`` (beta within +-:data:`SPIRAL_GRAIN_DEG`, none at the
+   middle; ``meta['cracks'][i]['end_rotation']``). Cracks narrower than
+   :data:`MIN_VISIBLE_WIDTH` everywhere are not cut. Cutters whose bounding boxes
+   overlap are unioned, the rest composed, and the whole set subtracted in one
+   boolean.
+4. **End grain.** Each end face is triangulated again after the boolean
+   (:mod:`woodgen._endcaps`: constrained Delaunay with refinement to a
+   25-degree smallest angle, the pith a vertex, edges the refinement splits
+   split in the neighbouring faces too), instead of the boolean's slivers.
+5. **Labels and attributes.** Every input vertex carries manifold3d vertex
    properties (surface label, crack id, UV, crack centre point and wall offset,
    wall side) that manifold3d interpolates onto the vertices its booleans create;
    face labels come from the original mesh ID of each output triangle run
@@ -531,70 +535,86 @@ def _crack_rng(seed: int, cid: int):
     return np.random.default_rng(np.random.SeedSequence([int(seed), int(cid) & 0x7FFFFFFF, 0x4D455348]))
 
 
-def _crack_shape(crack, positions, lattice, spec, pith, radius, ds_target) -> _CrackShape | None:
-    """Closed cutter mesh of one crack (see the module docstring)."""
+def _lobe_rows(e: float, extent: float, p_exp: float, q_exp: float, g0: float, L: float,
+               detail: int):
+    """Rows of one end lobe along the log: (xs, f width factor, g depth factor,
+    pinched at its inner end). The lobe opens through the end face x = e L/2
+    (f = g = 1 there and beyond it) and closes ``extent`` into the log."""
+    margin = 0.02 * L
+    end = 0.5 * L * e
+    inner = end - e * extent
+    far = -end - e * margin  # the other end face, outside the log
+    pinch = abs(inner - end) < abs(far - end)
+    x_in = inner if pinch else far
+    J = int(max(4, np.ceil(max(6, int(detail) // 6) * min(1.0, extent / L))))
+    # rows dense towards the lens tip, where the taper changes fastest
+    t = np.sin(0.5 * np.pi * np.linspace(0.0, 1.0, J + 1))
+    d = t * abs(x_in - end)  # distance from the end face into the log
+    xi = np.clip(d / extent, 0.0, 1.0)
+    env = np.clip(1.0 - xi ** p_exp, 0.0, 1.0)
+    f = env ** q_exp
+    g = g0 + (1.0 - g0) * env ** (0.5 * q_exp)
+    if pinch:
+        f[-1] = 0.0
+    xs = end - e * d
+    # one row outside the end face, at full width, so the end plane cuts the
+    # simulated section exactly
+    xs = np.concatenate([[end + e * margin], xs])
+    f = np.concatenate([[1.0], f])
+    g = np.concatenate([[1.0], g])
+    if e > 0:  # rows in increasing x
+        xs, f, g = xs[::-1], f[::-1], g[::-1]
+        return xs, f, g, pinch, False
+    return xs, f, g, False, pinch
+
+
+def _crack_shape(crack, positions, lattice, spec, pith, radius, ds_target) -> list:
+    """Closed cutter meshes of one crack, one per end lobe (see the module docstring)."""
     prep = _prep_polyline(crack, positions, lattice, spec.crack_detail, ds_target)
     if prep is None:
-        return None
+        return []
     c, hw, s = prep
     L = float(spec.length)
     S = s[-1]
     rng = _crack_rng(spec.seed, crack.id)
     surface = bool(crack.reaches_surface)
     depth = max(float(crack.depth), S if surface else 0.0, 1e-6)
-
-    # ---- lengthwise lens -------------------------------------------------
-    # Lengthwise extent: wood splits far more easily along the grain than across
-    # it, so checks are long fissures, several times (here 6-16x) longer along the
-    # log than deep (surface checks) or wide in the section (interior cracks).
+    # Lengthwise: the simulated section is what both end faces show (the ends
+    # dry first and fastest, so that is where checks open widest); from each end
+    # the check runs into the log as a lens-shaped fissure several times (here
+    # 4-14x) longer than it is deep (surface checks) or wide in the section
+    # (interior cracks): wood splits far more easily along the grain than across.
     size = depth if surface else S
-    extent = float(np.clip(rng.uniform(6.0, 16.0) * size, 0.03 * L, 2.2 * L))
-    half = 0.5 * extent
-    p_exp = rng.uniform(1.6, 2.6)
-    q_exp = rng.uniform(0.55, 1.0)
-    g0 = rng.uniform(0.12, 0.35)
-    end_check = surface and rng.random() < END_CHECK_FRACTION
-    if end_check:
-        # widest point near an end face, so the check opens through it
-        side = 1.0 if rng.random() < 0.5 else -1.0
-        xc = side * (0.5 * L - rng.uniform(0.02, 0.2) * min(half, 0.5 * L))
-    else:
-        lim = max(0.5 * L - 0.6 * half, 0.0)
-        xc = rng.uniform(-lim, lim) if lim > 0 else rng.uniform(-0.1, 0.1) * L
-    xc = float(np.clip(xc, -0.5 * L + 1e-3 * L, 0.5 * L - 1e-3 * L))
+    lobes = []
+    for e in (-1.0, 1.0):
+        extent = float(np.clip(rng.uniform(4.0, 14.0) * size, 0.08 * L, 1.6 * L))
+        lobes.append((e, extent, rng.uniform(1.6, 2.6), rng.uniform(0.55, 1.0), rng.uniform(0.12, 0.35)))
     beta = np.deg2rad(rng.uniform(-SPIRAL_GRAIN_DEG, SPIRAL_GRAIN_DEG))
-    margin = 0.02 * L
-    x0, x1 = xc - half, xc + half
-    lo, hi = max(x0, -0.5 * L - margin), min(x1, 0.5 * L + margin)
-    pinch_lo, pinch_hi = x0 >= -0.5 * L - margin, x1 <= 0.5 * L + margin
-    # rows along the log: fewer for short checks (their taper is short too)
-    J = int(max(4, np.ceil(max(6, int(spec.crack_detail) // 6) * min(1.0, extent / L))))
-    # rows evenly spaced in t with xi = sin(pi t / 2): dense towards the lens ends,
-    # where the taper changes fastest, sparse around the widest point
-    t_lo = np.arcsin(np.clip((lo - xc) / half, -1.0, 1.0)) * 2.0 / np.pi
-    t_hi = np.arcsin(np.clip((hi - xc) / half, -1.0, 1.0)) * 2.0 / np.pi
-    xi = np.sin(0.5 * np.pi * np.linspace(t_lo, t_hi, J + 1))
-    xs = xc + half * xi
-    xs[0], xs[-1] = lo, hi
-    xi = np.clip((xs - xc) / half, -1.0, 1.0)
-    env = np.clip(1.0 - np.abs(xi) ** p_exp, 0.0, 1.0)
-    f = env ** q_exp
-    g = g0 + (1.0 - g0) * env ** (0.5 * q_exp)
-    if pinch_lo:
-        f[0] = 0.0
-    if pinch_hi:
-        f[-1] = 0.0
-    # include the exact widest point as a row so the slice there is the simulated crack
-    if lo < xc < hi:
-        near = int(np.argmin(np.abs(xs - xc)))
-        if abs(xs[near] - xc) <= 1e-9 * L and 0 < near < len(xs) - 1:
-            xs[near], f[near], g[near] = xc, 1.0, 1.0
-        else:
-            kx = int(np.searchsorted(xs, xc))
-            xs = np.insert(xs, kx, xc)
-            f = np.insert(f, kx, 1.0)
-            g = np.insert(g, kx, 1.0)
+    shapes = []
+    for e, extent, p_exp, q_exp, g0 in lobes:
+        xs, f, g, pinch_lo, pinch_hi = _lobe_rows(e, extent, p_exp, q_exp, g0, L, spec.crack_detail)
+        shapes.append(_lobe_cutter(crack, c, hw, s, surface, pith, radius, xs, f, g,
+                                   pinch_lo, pinch_hi, beta, L))
+    reach = [lb[1] for lb in lobes]
+    info = {"id": int(crack.id), "kind": str(crack.kind), "opened_section": int(crack.opened_section),
+            "x_widest": -0.5 * L * (1.0 - 2e-6), "lobe_extent": (float(reach[0]), float(reach[1])),
+            "x_extent": (-0.5 * L, 0.5 * L), "reaches_ends": (True, True),
+            "end_check": True, "reaches_surface": surface,
+            "opening_area": (crack_opening_area(crack) if len(crack.polyline) >= 2 else
+                             float(np.sum((hw[1:] + hw[:-1]) * np.diff(s)))),
+            "end_rotation": (float(-0.5 * L * np.tan(beta) / max(radius, 1e-9)),
+                             float(0.5 * L * np.tan(beta) / max(radius, 1e-9))),
+            "drift": float(abs(np.tan(beta)) * 0.5 * L * (np.hypot(*(c - pith).T).max() / max(radius, 1e-9))),
+            "centre_line": c.copy()}
+    shapes[0].info = info
+    return shapes
 
+
+def _lobe_cutter(crack, c, hw, s, surface, pith, radius, xs, f, g, pinch_lo, pinch_hi, beta, L):
+    """The closed cutter of one lobe: rows ``xs`` along the log with width and
+    depth factors ``f``, ``g``; the spiral grain rotates each row about the pith by
+    ``x tan(beta) / radius`` (no drift at the log's middle)."""
+    xc = 0.0
     # ---- section profile per row ----------------------------------------
     n_hat = _normals2d(c)
     # parameter of the points: scaled about the mouth (surface cracks) or the
@@ -689,15 +709,7 @@ def _crack_shape(crack, positions, lattice, spec, pith, radius, ds_target) -> _C
     tris = tris[ok]
     # The merged copies must sit exactly on their targets.
     props[merge_from, 0:3] = props[merge_to, 0:3]
-    info = {"id": int(crack.id), "kind": str(crack.kind), "opened_section": int(crack.opened_section),
-            "x_widest": float(xc), "x_extent": (float(x0), float(x1)),
-            "reaches_ends": (bool(x0 < -0.5 * L), bool(x1 > 0.5 * L)),
-            "end_check": bool(end_check), "reaches_surface": surface,
-            "opening_area": (crack_opening_area(crack) if len(crack.polyline) >= 2 else
-                             float(np.sum((hw[1:] + hw[:-1]) * np.diff(s)))),
-            "drift": float(abs(np.tan(beta)) * max(abs(x0 - xc), abs(x1 - xc)) * (np.hypot(*(c - pith).T).max() / max(radius, 1e-9))),
-            "centre_line": c.copy()}
-    return _CrackShape(int(crack.id), props, tris, merge_from, merge_to, info)
+    return _CrackShape(int(crack.id), props, tris, merge_from, merge_to, None)
 
 
 # --------------------------------------------------------------------------
@@ -799,9 +811,7 @@ def _build(result, state, cracks, spec) -> _Built:
 
     shapes = []
     for cr in sorted(cracks, key=lambda c: c.id):
-        sh = _crack_shape(cr, pos, lat, spec, pith, radius, ds_target)
-        if sh is not None:
-            shapes.append(sh)
+        shapes += _crack_shape(cr, pos, lat, spec, pith, radius, ds_target)
     id_to_label = {base_id: SIDE, base_id + 1: END}
     id_to_crack = {}
     cutters = []
@@ -875,7 +885,8 @@ def _build(result, state, cracks, spec) -> _Built:
               "uncracked_volume": float(uncracked_volume),
               "uv_raw": uvs.astype(np.float64), "wall_side": wall_side, "atlas": atlas,
               "ring_pos": ringpos.astype(np.float32), "pith": pith.copy(),
-              "cracks": [{k: v for k, v in sh.info.items() if k != "centre_line"} for sh in shapes]})
+              "cracks": [{k: v for k, v in sh.info.items() if k != "centre_line"}
+                         for sh in shapes if sh.info is not None]})
     return _Built(mesh, centre, delta, vcrack, shapes)
 
 

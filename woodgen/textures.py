@@ -257,33 +257,28 @@ def _texel_metres(mesh, size: int, label_img: np.ndarray) -> np.ndarray:
     return np.where(np.rint(label_img) == END, side / END_DENSITY, side)
 
 
-def _check_edges(mesh, img, cover, size, time):
-    """Distance, m, from each side texel to the nearest crack mouth on the side,
-    or +inf (no crack nearby)."""
-    from scipy.spatial import cKDTree
+def _check_edges(mesh, img, cover, size):
+    """Distance, m, from each side texel to the nearest crack mouth: the texels
+    of the side island that no side face covers are where the checks cut it."""
+    from scipy import ndimage
 
-    lab = np.rint(img[..., _A_LABEL])
-    side = (cover > 0) & (lab == SIDE)
-    mouth = (mesh.vertex_label == CRACK) & (mesh.radius_norm > 0.97)
     d = np.full(img.shape[:2], np.inf)
-    if not mouth.any() or not side.any():
+    isl = mesh.meta["atlas"].island(("side",))
+    if isl is None or not (mesh.vertex_label == CRACK).any():
         return d
-    outline = np.asarray(mesh.meta["outline"], float)
-    seg = np.hypot(*np.diff(np.vstack([outline, outline[:1]]), axis=0).T)
-    perim = float(seg.sum())
-    # crack mouth points in (arc length, x), m
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    from .mesh import to_section
-
-    sec, xs = to_section(mesh.vertices[mouth])
-    nearest = cKDTree(outline).query(sec)[1]
-    arc = cum[nearest]
-    pts = np.c_[arc, xs]
-    pts = np.vstack([pts, pts + [perim, 0.0], pts - [perim, 0.0]])  # the seam
-    band = EDGE_BAND + EDGE_BAND_PER_YEAR * time
-    q = np.c_[img[side, _A_S] * perim, img[side, _A_X]]
-    dist, _ = cKDTree(pts).query(q, distance_upper_bound=6 * band)
-    d[side] = dist
+    c0 = int(np.ceil(isl.offset[0] * size - 0.5))
+    c1 = int(np.floor((isl.offset[0] + isl.size[0]) * size - 0.5))
+    r0 = int(np.ceil((1.0 - isl.offset[1] - isl.size[1]) * size - 0.5))
+    r1 = int(np.floor((1.0 - isl.offset[1]) * size - 0.5))
+    if c1 <= c0 or r1 <= r0:
+        return d
+    box = (slice(r0 + 1, r1), slice(c0 + 1, c1))  # inside the island's border texels
+    lab = np.rint(img[box + (_A_LABEL,)])
+    solid = (cover[box] > 0) & (lab == SIDE)
+    if solid.all():
+        return d
+    texel_m = 1.0 / (mesh.meta["atlas"].texel_per_metre * size)
+    d[box] = ndimage.distance_transform_edt(solid) * texel_m
     return d
 
 
@@ -339,12 +334,14 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None) -> Tex
     lab_col = ap.weathered_lab(fresh, flat(exposure), L_, flat(phase), species, up=flat(up))
     # fibre streaks on the side and in crack walls, fine grain on the end
     lab_col[:, 0] += np.where(L_ == END, 1.5 * flat(fine), 3.0 * flat(streak))
+    # weathering is uneven: broad blotches on the side (more with age)
+    lab_col[:, 0] += np.where(L_ == SIDE, (2.0 + 0.6 * min(t, 10.0)) * flat(blotch), 0.0)
     # cavity: crack walls darken with depth into the check
     depth = flat(img[..., _A_DEPTH])
     cav = np.where(L_ == CRACK, CAVITY_MIN + (1 - CAVITY_MIN) * np.exp(-depth / CAVITY_DEPTH), 1.0)
     lab_col[:, 0] *= cav
     # check edges on the side: darkened, wider with age (rounded, dirty)
-    edge = flat(_check_edges(mesh, img, cover, size, t))
+    edge = flat(_check_edges(mesh, img, cover, size))
     band = EDGE_BAND + EDGE_BAND_PER_YEAR * t
     lab_col[:, 0] *= 1.0 - 0.35 * np.exp(-np.maximum(edge, 0.0) / band)
     rgb = ap.linear_to_srgb(ap.lab_to_linear(lab_col))
