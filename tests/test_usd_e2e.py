@@ -130,5 +130,6 @@ def test_real_run_closed_and_exact_at_every_time(run, topo, name):
         if topo == "varying":  # no closed crack walls: (nearly) every position once
             assert n_dup <= 0.005 * len(pts)
         # what the split points gave before: the seams were open
-        split_boundary = max(split_boundary, edge_report(m.faces.ravel(), np.full(len(m.faces), 3))["boundary"])
+        split = edge_report(m.faces.ravel(), np.full(len(m.faces), 3))
+        split_boundary = max(split_boundary, split["boundary"])
     assert split_boundary > 0
