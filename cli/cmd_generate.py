@@ -1,6 +1,6 @@
 """``woodgen generate [PRESET] [-o OUT ...]``: one aged log asset.
 
-With no arguments: hinoki, 0.3 m x 1.0 m, 5 years, written as ``aged_log.usda``.
+With no arguments: hinoki, 0.3 m x 1.0 m, 5 years, written as ``aged_log.usd``.
 Every preset value can be overridden by a flag; the format follows each output's
 extension, and several outputs share one simulation. ``--age Y`` / ``--section N``
 write one static asset of that age in every format (USD and glTF).
@@ -22,7 +22,7 @@ def register(sub):
     add_spec_flags(p, preset=True)
     p.add_argument("-o", "--output", action="append", dest="outputs", metavar="FILE",
                    help="output file (.usda .usdc .usdz .glb); repeat for several "
-                        "(default aged_log.usda)")
+                        "(default aged_log.usd)")
     p.add_argument("--section", type=int, default=None,
                    help="write one static asset of this Section (USD and glTF)")
     p.add_argument("--age", type=float, default=None,
@@ -42,7 +42,7 @@ def run(args) -> int:
         raise WoodgenError("give either --section or --age, not both")
     if args.age is not None and not 0 <= args.age <= spec.years:
         raise WoodgenError(f"--age must be in [0, {spec.years:g}] years, got {args.age:g}")
-    outputs = args.outputs or ["aged_log.usda"]
+    outputs = args.outputs or ["aged_log.usd"]
     with StageProgress(enabled=False if (args.quiet or args.json) else None) as progress:
         summary = generate(spec, outputs, progress=progress, section=args.section, age=args.age)
     if args.json:

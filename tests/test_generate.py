@@ -19,7 +19,7 @@ def test_default_writes_aged_log(tmp_path, monkeypatch, capsys):
     """The README's main command: no arguments, a real aged log asset."""
     monkeypatch.chdir(tmp_path)
     assert main([]) == 0
-    out = tmp_path / "aged_log.usda"
+    out = tmp_path / "aged_log.usd"
     assert out.exists() and out.stat().st_size > 100_000
     assert validate_file(out) == []
     from pxr import Usd
@@ -28,7 +28,10 @@ def test_default_writes_aged_log(tmp_path, monkeypatch, capsys):
     # Spec().sections Sections, 12 frames each at 24 fps
     assert stage.GetEndTimeCode() - stage.GetStartTimeCode() == 24 * 12
     assert stage.GetTimeCodesPerSecond() == stage.GetFramesPerSecond() == 24
-    assert [p.name for p in tmp_path.iterdir()] == ["aged_log.usda"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["aged_log.usd", "aged_log_textures"]
+    tex = sorted(p.name for p in (tmp_path / "aged_log_textures").iterdir())
+    # one UDIM tile per Section for each of the three maps, nothing else
+    assert len(tex) == 3 * (24 + 1) and all(n.endswith(".png") for n in tex)
 
 
 @pytest.mark.parametrize("preset", SAMPLES, ids=lambda p: p.stem)
@@ -53,7 +56,11 @@ def test_flags_override_and_multiple_outputs(tmp_path, capsys):
     assert main(argv) == 0
     summary = json.loads(capsys.readouterr().out)
     assert (summary["spec"]["species"], summary["spec"]["years"], summary["spec"]["length"]) == ("sugi", 2.0, 0.6)
-    assert [Path(o["path"]).name for o in summary["outputs"]] == ["a.usda", "a.glb", "a.usdz"]
+    names = [Path(o["path"]).name for o in summary["outputs"]]
+    assert [n for n in names if not n.endswith(".png")] == ["a.usda", "a.glb", "a.usdz"]
+    # the .usda's textures sit next to it (the .glb and .usdz carry theirs inside)
+    pngs = [Path(o["path"]) for o in summary["outputs"] if o["path"].endswith(".png")]
+    assert pngs and all(p.parent == tmp_path / "a_textures" for p in pngs)
     for o in summary["outputs"]:
         assert hashlib.sha256(Path(o["path"]).read_bytes()).hexdigest() == o["sha256"]
     assert set(summary["timings"]) == {"lattice", "simulate", "mesh", "export"}

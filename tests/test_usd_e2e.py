@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import woodgen  # noqa: F401
+from woodgen.export.texturing import udim_offset
 from woodgen import Spec
 from woodgen.appearance import mean_lightness_chroma
 from woodgen.export.usd import stage_frame, variant_name, write_usd
@@ -62,7 +63,9 @@ def test_real_run_round_trip(run, topo):
         np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get(t)), wf.ravel())
         labels = per_corner(mesh, "surfaceLabel", t)
         np.testing.assert_array_equal(labels, np.repeat(m.face_label, 3))
-        np.testing.assert_array_equal(per_corner(mesh, "st", t), m.uv[m.faces.ravel()])
+        # each Section's atlas in its own UDIM tile (1001 + Section)
+        np.testing.assert_array_equal(per_corner(mesh, "st", t),
+                                      m.uv[m.faces.ravel()] + udim_offset(m.section))
         np.testing.assert_allclose(per_corner(mesh, "normals", t), m.normals[m.faces.ravel()], atol=1e-7)
     root = stage.GetDefaultPrim()
     for s in result.states:

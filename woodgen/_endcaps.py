@@ -48,13 +48,18 @@ def _roots(n: int, mfrom: np.ndarray, mto: np.ndarray) -> np.ndarray:
     return root
 
 
+def _edge_keys(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a.astype(np.int64) * (1 << 31) + b.astype(np.int64)
+
+
 def _boundary(faces_root: np.ndarray) -> np.ndarray:
     """Oriented boundary edges (E, 2) of a set of oriented triangles (root ids):
     the edges whose reverse no triangle of the set has."""
     e = np.concatenate([faces_root[:, [0, 1]], faces_root[:, [1, 2]], faces_root[:, [2, 0]]])
-    fwd = {(int(a), int(b)) for a, b in e}
-    keep = np.array([(int(b), int(a)) not in fwd for a, b in e], bool)
-    return e[keep]
+    fwd = np.sort(_edge_keys(e[:, 0], e[:, 1]))
+    rev = _edge_keys(e[:, 1], e[:, 0])
+    pos = np.clip(np.searchsorted(fwd, rev), 0, len(fwd) - 1)
+    return e[fwd[pos] != rev]
 
 
 def _triangulate(pts: np.ndarray, edges: np.ndarray, extra: np.ndarray):
@@ -93,11 +98,9 @@ def _one_end(vp, tv, sel, root, x_end, top, diameter, pith, label_end):
     # each boundary root's end-grain property vertex (the smallest index of those
     # the end faces use, so the choice does not depend on the face order)
     use = tv[sel].ravel()
-    prop_of = {}
-    for r, p in zip(root[use], use):
-        r, p = int(r), int(p)
-        if r not in prop_of or p < prop_of[r]:
-            prop_of[r] = p
+    order_u = np.lexsort((use, root[use]))  # by root, then property index
+    ru, first = np.unique(root[use][order_u], return_index=True)
+    prop_of = dict(zip(ru.tolist(), use[order_u][first].tolist()))
     broots = np.unique(bnd)
     xy = vp[[prop_of[int(r)] for r in broots], 0:2]
     order = np.lexsort((xy[:, 1], xy[:, 0]))
@@ -209,10 +212,18 @@ def _split_neighbours(vp, tv, label, crack, mfrom, mto, splits):
     the boolean's own end faces)."""
     root = _roots(len(vp), mfrom, mto)
     fr = root[tv]
-    owner = {}
-    for f in range(len(tv)):
-        for c in range(3):
-            owner[(int(fr[f, c]), int(fr[f, (c + 1) % 3]))] = f
+    keys = np.concatenate([_edge_keys(fr[:, c], fr[:, (c + 1) % 3]) for c in range(3)])
+    fids = np.tile(np.arange(len(tv)), 3)
+    ko = np.argsort(keys, kind="stable")
+    keys, fids = keys[ko], fids[ko]
+
+    class _Owner:
+        def get(self, edge):
+            k = _edge_keys(np.array([edge[0]]), np.array([edge[1]]))[0]
+            i = int(np.searchsorted(keys, k))
+            return int(fids[i]) if i < len(keys) and keys[i] == k else None
+
+    owner = _Owner()
     rows, faces, flab, fcr, mf, mt = [], [], [], [], [], []
     dead = np.zeros(len(tv), bool)
     n = len(vp)

@@ -105,8 +105,32 @@ def lab_to_linear(lab: np.ndarray) -> np.ndarray:
     return np.clip(xyz @ _M_XYZ2RGB.T, 0.0, 1.0)
 
 
-def fresh_lab(species, radius_norm, ring_phase, heartwood, label) -> np.ndarray:
+def species_params(species) -> np.ndarray:
+    """The species' figures the colour kernels read, one float64 vector:
+    sapwood, heartwood, earlywood, latewood CIELAB (12), latewood fraction,
+    greying time, darkening time (years)."""
+    lab = [srgb_to_lab(hex_to_srgb(species.colours[k])) for k in ("sapwood", "heartwood", "earlywood", "latewood")]
+    return np.concatenate(lab + [np.array([species.latewood_fraction, species.greying_time,
+                                           species.darkening_time])]).astype(np.float64)
+
+
+def _k():
+    from . import _appearance_kernels as K
+
+    return K.fresh_loop, K.weather_loop, K.rough_loop, K.surface_loop
+
+
+def _vec(x, n, default):
+    if x is None:
+        return np.full(n, default, np.float64)
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(x, np.float64), (n,)))
+
+
+def fresh_lab(species, radius_norm, ring_phase, heartwood, label, contrast=None) -> np.ndarray:
     """Fresh-wood CIELAB (V, 3) of each vertex.
+
+    Sapwood or heartwood base, banded by earlywood/latewood (the side, grain
+    along its surface, shows the bands at 0.35 of the contrast).
 
     Parameters
     ----------
@@ -115,32 +139,40 @@ def fresh_lab(species, radius_norm, ring_phase, heartwood, label) -> np.ndarray:
         From the mesh (see :class:`woodgen.mesh.SectionMesh`).
     label : (V,) uint8
         Surface label (0 side, 1 end grain, 2 crack).
+    contrast : (V,) ring contrast 0..1 (:func:`ring_contrast`), optional
     """
-    lab = {k: srgb_to_lab(hex_to_srgb(v)) for k, v in species.colours.items()}
-    hw = np.clip(np.asarray(heartwood, float), 0, 1)[:, None]
-    base = (1 - hw) * lab["sapwood"] + hw * lab["heartwood"]
-    # Latewood weight: a smooth band at the end of each ring.
+    lab_ = np.ascontiguousarray(np.asarray(label, np.int64).reshape(-1))
+    n = len(lab_)
+    out = np.empty((n, 3))
+    _k()[0](species_params(species), lab_, _vec(heartwood, n, 0.0), _vec(ring_phase, n, 0.0),
+            _vec(contrast, n, -1.0), out)
+    return out
+
+
+def latewood_weight(ring_phase, species, contrast=None) -> np.ndarray:
+    """0 in earlywood .. 1 in latewood: a smooth band at the end of each ring.
+
+    ``contrast`` (0..1 per point, optional) blends towards the ring's mean
+    weight: a texel wider than a fraction of a ring must show the rings' average,
+    not an aliased sample of them (see :func:`ring_contrast`)."""
     lwf = species.latewood_fraction
-    w = np.clip((np.asarray(ring_phase, float) - (1 - 1.3 * lwf)) / (0.5 * lwf), 0, 1)[:, None]
-    band = (1 - w) * (lab["earlywood"] - lab["sapwood"]) + w * (lab["latewood"] - lab["sapwood"])
-    # Side grain shows the bands as long streaks of lower contrast.
-    contrast = np.where(np.asarray(label) == 0, 0.35, 1.0)[:, None]
-    return base + contrast * band
+    w = np.clip((np.asarray(ring_phase, float) - (1 - 1.3 * lwf)) / (0.5 * lwf), 0, 1)
+    if contrast is None:
+        return w
+    mean = 0.55 * lwf  # the band's mean over a ring: 1.3 lwf of ramp-and-plateau
+    return mean + np.asarray(contrast, float) * (w - mean)
 
 
-def latewood_weight(ring_phase, species) -> np.ndarray:
-    """0 in earlywood .. 1 in latewood: a smooth band at the end of each ring."""
-    lwf = species.latewood_fraction
-    return np.clip((np.asarray(ring_phase, float) - (1 - 1.3 * lwf)) / (0.5 * lwf), 0, 1)
-
-
-def _orientation(up, n):
-    up = np.zeros(n) if up is None else np.clip(np.asarray(up, float), -1.0, 1.0)
-    return np.maximum(up, 0.0), np.maximum(-up, 0.0)
+def ring_contrast(texel_m, ring_width) -> np.ndarray:
+    """Band-limiting factor of the ring pattern for a footprint of ``texel_m`` (m):
+    1 when a ring spans many texels, falling as exp(-(2 texel / ring)^2) so the
+    rings fade out before they alias (a 512 texture of a 0.3 m end face)."""
+    d = np.asarray(texel_m, float) / max(float(ring_width), 1e-9)
+    return np.exp(-(2.0 * d) ** 2)
 
 
 def weathering_fractions(exposure_years, label, species, up=None):
-    """(f_yellow, f_grey, f_dark) of each point, 0..1.
+    """(f_yellow, f_grey, f_dark) of each point, 0..1 (the kernels' formula, in numpy).
 
     Greying (months) is faster on faces looking up, which take the most light and
     rain, and slower underneath; the later darkening by dirt and surface moulds
@@ -149,30 +181,38 @@ def weathering_fractions(exposure_years, label, species, up=None):
     """
     tau = np.maximum(np.asarray(exposure_years, float), 0.0)
     lab_ = np.asarray(label, int)
-    top, under = _orientation(up, len(tau))
+    up = np.zeros(len(tau)) if up is None else np.clip(np.asarray(up, float), -1.0, 1.0)
+    top, under = np.maximum(up, 0.0), np.maximum(-up, 0.0)
     tg = species.greying_time * np.asarray(SURFACE_RATE)[lab_] / (1.0 + UP_GREYING * top) * (1.0 + UNDER_GREYING * under)
     td = species.darkening_time * np.asarray(DARKENING_RATE)[lab_] * (1.0 + UP_DARKENING * top) / (1.0 + UNDER_DARKENING * under)
     return (1 - np.exp(-tau / (0.1 * tg)), 1 - np.exp(-tau / tg), 1 - np.exp(-tau / td))
 
 
 def weathered_lab(fresh: np.ndarray, exposure_years: np.ndarray, label: np.ndarray,
-                  ring_phase: np.ndarray, species, up=None) -> np.ndarray:
+                  ring_phase: np.ndarray, species, up=None, contrast=None) -> np.ndarray:
     """CIELAB after ``exposure_years`` (V,) outdoors (<= 0: fresh).
 
     ``up`` (V,) is the surface normal's vertical component (+1 facing the sky);
     None treats every point as a vertical face.
     """
-    fy, fg, fd = weathering_fractions(exposure_years, label, species, up)
-    n = len(fy)
-    top, under = _orientation(up, n)
-    w = latewood_weight(ring_phase, species) * np.where(np.asarray(label) == 0, 0.35, 1.0)
-    grey = np.tile(GREY_LAB, (n, 1))
-    grey[:, 0] += GREY_TOP_DL * top + GREY_LATEWOOD_DL * w
-    dark = (1 - under)[:, None] * DARK_LAB + under[:, None] * DARK_DAMP_LAB
-    dark[:, 0] += 0.5 * GREY_LATEWOOD_DL * w
-    aged = (1 - fd)[:, None] * grey + fd[:, None] * dark
-    fg = fg[:, None]
-    return (1 - fg) * (fresh + fy[:, None] * YELLOWING_LAB) + fg * aged
+    lab_ = np.ascontiguousarray(np.asarray(label, np.int64).reshape(-1))
+    n = len(lab_)
+    out = np.empty((n, 3))
+    _k()[1](species_params(species), np.ascontiguousarray(fresh, np.float64), _vec(exposure_years, n, 0.0),
+            lab_, _vec(ring_phase, n, 0.0), _vec(up, n, 0.0), _vec(contrast, n, -1.0), out)
+    return out
+
+
+def surface(species, label, heartwood, ring_phase, exposure_years, up=None, contrast=None):
+    """(CIELAB (V, 3), roughness (V,)) of points in one pass: fresh colour,
+    weathered by ``exposure_years``, and roughness (the texture baker's call)."""
+    lab_ = np.ascontiguousarray(np.asarray(label, np.int64).reshape(-1))
+    n = len(lab_)
+    lab = np.empty((n, 3))
+    r = np.empty(n)
+    _k()[3](species_params(species), lab_, _vec(heartwood, n, 0.0), _vec(ring_phase, n, 0.0),
+            _vec(exposure_years, n, 0.0), _vec(up, n, 0.0), _vec(contrast, n, -1.0), lab, r)
+    return lab, r
 
 
 def relief_depth(exposure_years, species) -> np.ndarray:
@@ -183,13 +223,15 @@ def relief_depth(exposure_years, species) -> np.ndarray:
     return species.erosion_rate * tau * (1.0 - LATEWOOD_EROSION)
 
 
-def roughness(label, exposure_years, ring_phase, species, up=None) -> np.ndarray:
+def roughness(label, exposure_years, ring_phase, species, up=None, contrast=None) -> np.ndarray:
     """Roughness 0..1 (UsdPreviewSurface / glTF): fresh sawn wood is semi-matte,
     weathered wood fibrous and matte; raised latewood stays a little smoother."""
-    _, fg, _ = weathering_fractions(exposure_years, label, species, up)
-    base = np.asarray(FRESH_ROUGHNESS)[np.asarray(label, int)]
-    w = latewood_weight(ring_phase, species)
-    return np.clip(base + (WEATHERED_ROUGHNESS - base) * fg - 0.08 * w * fg, 0.3, 1.0)
+    lab_ = np.ascontiguousarray(np.asarray(label, np.int64).reshape(-1))
+    n = len(lab_)
+    out = np.empty(n)
+    _k()[2](species_params(species), lab_, _vec(exposure_years, n, 0.0), _vec(ring_phase, n, 0.0),
+            _vec(up, n, 0.0), _vec(contrast, n, -1.0), out)
+    return out
 
 
 def vertex_colours(mesh, species, section_times: np.ndarray) -> np.ndarray:

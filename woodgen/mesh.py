@@ -81,7 +81,7 @@ import numpy as np
 
 from ._endcaps import retriangulate_end_faces
 from ._mesh_kernels import barycentric_pick
-from .uvatlas import build_atlas
+from .uvatlas import build_atlas, shared_atlas
 from .errors import WoodgenError
 
 #: Surface labels, per face and per vertex.
@@ -289,6 +289,7 @@ def build_meshes(result, spec, topology: str | None = None, sections=None) -> Me
     times = np.array([result.states[s].time for s in secs], dtype=float)
     if topology == "varying":
         meshes = [build_section_mesh(result, s, spec) for s in secs]
+        shared_atlas(meshes)  # one UV layout for every Section (textures fit any frame)
     else:
         meshes = _build_stable(result, spec, secs)
     return MeshSequence(meshes=meshes, topology=topology, times=times)
@@ -884,6 +885,7 @@ def _build(result, state, cracks, spec) -> _Built:
               "face_crack": face_crack, "weld": weld, "length": L, "outline": outline,
               "uncracked_volume": float(uncracked_volume),
               "uv_raw": uvs.astype(np.float64), "wall_side": wall_side, "atlas": atlas,
+              "perimeter": perim, "diameter": diameter,
               "ring_pos": ringpos.astype(np.float32), "pith": pith.copy(),
               "cracks": [{k: v for k, v in sh.info.items() if k != "centre_line"}
                          for sh in shapes if sh.info is not None]})

@@ -57,6 +57,7 @@ class TextureSet:
     base_color: np.ndarray  # (H, W, 3) uint8, sRGB
     roughness: np.ndarray  # (H, W) uint8, linear
     normal: np.ndarray  # (H, W, 3) uint8, linear, OpenGL convention
+    section: int = -1  # the Section it was baked for
 
     def png_bytes(self, name: str) -> bytes:
         import io
@@ -87,61 +88,19 @@ class TextureSet:
 # rasterisation
 
 
-def _raster_kernel():
-    from numba import njit
-
-    @njit(cache=True)
-    def raster(px, attr, out, cover):
-        """Rasterise triangles px (T, 3, 2) in pixel units (pixel (i, j) centre at
-        (i + 0.5, j + 0.5)) with per-corner attributes attr (T, 3, C) into out
-        (H, W, C); cover (H, W) is set to 1. Later triangles win on shared pixels."""
-        H, W = cover.shape
-        C = attr.shape[2]
-        for t in range(px.shape[0]):
-            x0, y0 = px[t, 0, 0], px[t, 0, 1]
-            x1, y1 = px[t, 1, 0], px[t, 1, 1]
-            x2, y2 = px[t, 2, 0], px[t, 2, 1]
-            den = (y1 - y2) * (x0 - x2) + (x2 - x1) * (y0 - y2)
-            if abs(den) < 1e-18:
-                continue
-            xmin = max(int(np.floor(min(x0, x1, x2) - 0.5)), 0)
-            xmax = min(int(np.ceil(max(x0, x1, x2) - 0.5)), W - 1)
-            ymin = max(int(np.floor(min(y0, y1, y2) - 0.5)), 0)
-            ymax = min(int(np.ceil(max(y0, y1, y2) - 0.5)), H - 1)
-            for j in range(ymin, ymax + 1):
-                py = j + 0.5
-                for i in range(xmin, xmax + 1):
-                    pxx = i + 0.5
-                    a = ((y1 - y2) * (pxx - x2) + (x2 - x1) * (py - y2)) / den
-                    b = ((y2 - y0) * (pxx - x2) + (x0 - x2) * (py - y2)) / den
-                    c = 1.0 - a - b
-                    if a < -1e-9 or b < -1e-9 or c < -1e-9:
-                        continue
-                    for k in range(C):
-                        out[j, i, k] = a * attr[t, 0, k] + b * attr[t, 1, k] + c * attr[t, 2, k]
-                    cover[j, i] = 1
-
-    return raster
-
-
-_RASTER = None
-
-
 def rasterise(uv_tri: np.ndarray, attr: np.ndarray, size: int, out=None, cover=None):
     """Rasterise triangles given in atlas UV (T, 3, 2) with attributes (T, 3, C)
-    into (size, size, C) float64 images (row 0 = v 1); returns (out, cover)."""
-    global _RASTER
-    if _RASTER is None:
-        _RASTER = _raster_kernel()
+    into (size, size, C) float32 images (row 0 = v 1); returns (out, cover)."""
+    from ._texture_kernels import raster
     C = attr.shape[2]
     if out is None:
-        out = np.zeros((size, size, C))
+        out = np.zeros((size, size, C), np.float32)
     if cover is None:
         cover = np.zeros((size, size), np.uint8)
     px = np.empty(uv_tri.shape, float)
     px[..., 0] = uv_tri[..., 0] * size
     px[..., 1] = (1.0 - uv_tri[..., 1]) * size
-    _RASTER(np.ascontiguousarray(px), np.ascontiguousarray(attr, dtype=float), out, cover)
+    raster(np.ascontiguousarray(px), np.ascontiguousarray(attr, dtype=float), out, cover)
     return out, cover
 
 
@@ -149,58 +108,19 @@ def rasterise(uv_tri: np.ndarray, attr: np.ndarray, size: int, out=None, cover=N
 # noise
 
 
-def _noise_kernel():
-    from numba import njit
-
-    @njit(cache=True, inline="always")
-    def _hash(ix, iy, seed):
-        v = (ix * 0x27D4EB2F + iy * 0x165667B1 + seed * 0x9E3779B1) & 0xFFFFFFFF
-        v = ((v ^ (v >> 15)) * 0x2C1B3C6D) & 0xFFFFFFFF
-        v = ((v ^ (v >> 12)) * 0x297A2D39) & 0xFFFFFFFF
-        v ^= v >> 15
-        return (v & 0xFFFFFF) / float(0x7FFFFF) - 1.0
-
-    @njit(cache=True)
-    def fbm(x, y, seed, octaves, out):
-        """Value-noise fBm in -1..1 at points (x, y) (lattice units), seeded."""
-        for n in range(x.shape[0]):
-            tot = 0.0
-            amp = 1.0
-            acc = 0.0
-            for o in range(octaves):
-                f = 2.0 ** o
-                xx, yy = x[n] * f, y[n] * f
-                xi, yi = np.int64(np.floor(xx)), np.int64(np.floor(yy))
-                fx, fy = xx - xi, yy - yi
-                sx, sy = fx * fx * (3 - 2 * fx), fy * fy * (3 - 2 * fy)
-                so = np.int64(seed + 7919 * o)
-                a, b = _hash(xi, yi, so), _hash(xi + 1, yi, so)
-                c, d = _hash(xi, yi + 1, so), _hash(xi + 1, yi + 1, so)
-                acc += amp * ((a + (b - a) * sx) * (1 - sy) + (c + (d - c) * sx) * sy)
-                tot += amp
-                amp *= 0.5
-            out[n] = acc / tot
-
-    return fbm
-
-
-_FBM = None
-
-
 def fbm(x: np.ndarray, y: np.ndarray, seed: int, octaves: int = 3) -> np.ndarray:
     """Value-noise fBm in -1..1 at points (x, y) in lattice units (any shape)."""
-    global _FBM
-    if _FBM is None:
-        _FBM = _noise_kernel()
+    from ._texture_kernels import fbm as kernel
+
     xf = np.ascontiguousarray(np.asarray(x, float).ravel())
     yf = np.ascontiguousarray(np.asarray(y, float).ravel())
     out = np.empty(len(xf))
-    _FBM(xf, yf, np.int64(seed), int(octaves), out)
+    kernel(xf, yf, np.int64(seed), int(octaves), out)
     return out.reshape(np.shape(x))
 
 
 # --------------------------------------------------------------------------
-# the bake
+# the bake (kernels in woodgen._texture_kernels)
 
 # attribute channels of the mesh raster
 _A_LABEL, _A_UP, _A_RING, _A_RN, _A_HW, _A_DEPTH, _A_OPEN, _A_S, _A_X = range(9)
@@ -278,7 +198,11 @@ def _check_edges(mesh, img, cover, size):
     if solid.all():
         return d
     texel_m = 1.0 / (mesh.meta["atlas"].texel_per_metre * size)
-    d[box] = ndimage.distance_transform_edt(solid) * texel_m
+    # a hairline check is narrower than a texel: the texels its slit happens to
+    # cover are specks in a row along the log; join them into one line
+    reach = max(1, int(round(3e-3 / texel_m)))
+    holes = ndimage.binary_dilation(~solid, structure=np.ones((2 * reach + 1, 1), bool))
+    d[box] = ndimage.distance_transform_edt(~holes) * texel_m
     return d
 
 
@@ -308,96 +232,31 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None) -> Tex
     img, cover = rasterise(np.asarray(mesh.uv, float)[f[order]], attr[f[order]], size)
     _end_rings(mesh, result.lattice, result.states[mesh.section].positions, size, img)
 
+    from ._texture_kernels import shade
     inside = cover > 0
-    lab = np.rint(img[..., _A_LABEL]).astype(np.int64)
-    lab[~inside] = SIDE
-    ring = img[..., _A_RING]
-    phase = ring - np.floor(ring)
-    exposure = np.where(lab == CRACK, t - img[..., _A_OPEN], t)
-    up = img[..., _A_UP]
     tex_m = _texel_metres(mesh, size, img[..., _A_LABEL])
-    # noise coordinates in metres on each surface: side (around, along), end
-    # (section position from the atlas), crack (depth, along)
-    seed = int(spec.seed)
-    rows, cols = np.nonzero(inside)
-    m_per_unit = 1.0 / mesh.meta["atlas"].texel_per_metre
-    nx = (cols + 0.5) / size * m_per_unit  # metres in the atlas (side density)
-    ny = (size - rows - 0.5) / size * m_per_unit
-    streak_f = fbm(nx / 1.2e-3, ny / 40e-3, seed, 4)  # fibres: fine around, long along
-    fine_f = fbm(nx / 0.35e-3, ny / 0.35e-3, seed + 1, 2)
-    blotch_f = fbm(nx / 60e-3, ny / 150e-3, seed + 2, 3)  # weathering blotches
-    streak, fine, blotch = (_fill(a, inside, 0.0) for a in (streak_f, fine_f, blotch_f))
-
-    flat = lambda a: a[inside]  # noqa: E731
-    L_ = flat(lab)
-    fresh = ap.fresh_lab(species, flat(img[..., _A_RN]), flat(phase), flat(img[..., _A_HW]), L_)
-    lab_col = ap.weathered_lab(fresh, flat(exposure), L_, flat(phase), species, up=flat(up))
-    # fibre streaks on the side and in crack walls, fine grain on the end
-    lab_col[:, 0] += np.where(L_ == END, 1.5 * flat(fine), 3.0 * flat(streak))
-    # weathering is uneven: broad blotches on the side (more with age)
-    lab_col[:, 0] += np.where(L_ == SIDE, (2.0 + 0.6 * min(t, 10.0)) * flat(blotch), 0.0)
-    # cavity: crack walls darken with depth into the check
-    depth = flat(img[..., _A_DEPTH])
-    cav = np.where(L_ == CRACK, CAVITY_MIN + (1 - CAVITY_MIN) * np.exp(-depth / CAVITY_DEPTH), 1.0)
-    lab_col[:, 0] *= cav
-    # check edges on the side: darkened, wider with age (rounded, dirty)
-    edge = flat(_check_edges(mesh, img, cover, size))
-    band = EDGE_BAND + EDGE_BAND_PER_YEAR * t
-    lab_col[:, 0] *= 1.0 - 0.35 * np.exp(-np.maximum(edge, 0.0) / band)
-    rgb = ap.linear_to_srgb(ap.lab_to_linear(lab_col))
-    rough = ap.roughness(L_, flat(exposure), flat(phase), species, up=flat(up))
-    rough = np.clip(rough + 0.04 * flat(streak), 0.0, 1.0)
-
-    # height, m: eroded earlywood (latewood stands), fibre grooves
-    relief = ap.relief_depth(flat(exposure), species)
-    w_late = ap.latewood_weight(flat(phase), species)
-    h = relief * (w_late - 1.0)
-    h += np.where(L_ == END, FIBRE_RELIEF * 0.5 * flat(fine),
-                  (FIBRE_RELIEF + 0.5 * relief) * flat(streak))
-    full = lambda vals, fill: _fill(vals, inside, fill)  # noqa: E731
-    height = full(h, 0.0)
+    edge = _check_edges(mesh, img, cover, size)
+    rgb8 = np.zeros((size, size, 3), np.uint8)
+    rough8 = np.full((size, size), 255, np.uint8)
+    height = np.zeros((size, size))
+    shade(img, cover, edge, tex_m, ap.species_params(species), t, np.int64(spec.seed),
+           1.0 / mesh.meta["atlas"].texel_per_metre, float(species.ring_width),
+           EDGE_BAND + EDGE_BAND_PER_YEAR * t, float(species.erosion_rate), float(ap.LATEWOOD_EROSION),
+           rgb8, rough8, height)
     # fill the texels outside the islands from the nearest inside (no bleeding)
     if not inside.all():
-        idx = ndimage.distance_transform_edt(~inside, return_distances=False, return_indices=True)
-    else:
-        idx = None
-    base = _spread(full_rgb := _fill(rgb, inside, 0.0), idx)
-    del full_rgb
-    rough_img = _spread(full(rough, 1.0), idx)
-    height = _spread(height, idx)
-    tm = _spread(tex_m, idx)
-    normal = _normal_map(height, tm, inside if idx is None else None)
-    return TextureSet(size=size,
-                      base_color=np.clip(np.rint(base * 255), 0, 255).astype(np.uint8),
-                      roughness=np.clip(np.rint(rough_img * 255), 0, 255).astype(np.uint8),
-                      normal=normal)
+        ii, jj = ndimage.distance_transform_edt(~inside, return_distances=False, return_indices=True)
+        rgb8, rough8, height, tex_m = rgb8[ii, jj], rough8[ii, jj], height[ii, jj], tex_m[ii, jj]
+    return TextureSet(size=size, base_color=rgb8, roughness=rough8, normal=_normal_map(height, tex_m))
 
 
-def _fill(vals: np.ndarray, inside: np.ndarray, fill: float) -> np.ndarray:
-    shape = inside.shape + vals.shape[1:]
-    out = np.full(shape, fill, float)
-    out[inside] = vals
-    return out
-
-
-def _spread(img: np.ndarray, idx) -> np.ndarray:
-    if idx is None:
-        return img
-    return img[idx[0], idx[1]]
-
-
-def _normal_map(height: np.ndarray, texel_m: np.ndarray, _unused=None) -> np.ndarray:
+def _normal_map(height: np.ndarray, texel_m: np.ndarray) -> np.ndarray:
     """Tangent-space normal map (uint8 RGB) of a height field (m) with texel size
-    (m): n = normalise(-dh/du, -dh/dv, 1), +v up the image."""
-    dhdx = np.zeros_like(height)
-    dhdy = np.zeros_like(height)
-    dhdx[:, 1:-1] = 0.5 * (height[:, 2:] - height[:, :-2])
-    dhdy[1:-1, :] = 0.5 * (height[:-2, :] - height[2:, :])  # row 0 is the top: +v is up
-    nx, ny = -dhdx / texel_m, -dhdy / texel_m
-    nz = np.ones_like(height)
-    ln = np.sqrt(nx * nx + ny * ny + nz * nz)
-    n = np.stack([nx / ln, ny / ln, nz / ln], axis=-1)
-    return np.clip(np.rint((n * 0.5 + 0.5) * 255), 0, 255).astype(np.uint8)
+    (m): n = normalise(-dh/du, -dh/dv, 1) by central differences, +v up the image."""
+    from ._texture_kernels import normals
+    out = np.empty(height.shape + (3,), np.uint8)
+    normals(np.ascontiguousarray(height, np.float64), np.ascontiguousarray(texel_m, np.float64), out)
+    return out
 
 
 def vertex_tangents(mesh, flip_v: bool = False) -> np.ndarray:

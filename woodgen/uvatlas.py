@@ -116,6 +116,32 @@ def _skyline(sizes: np.ndarray, scale: float, pad: float):
     return pos
 
 
+def shared_atlas(meshes) -> None:
+    """Give every mesh of a sequence one atlas (in place): each island's rectangle
+    is the union of its extents over the Sections, so a raw surface point maps to
+    the same texel in every Section and any Section's textures fit every
+    Section's mesh (what a DCC that reads only the default texture shows)."""
+    rows = []
+    for m in meshes:
+        rows.append((np.asarray(m.meta["uv_raw"], float), m.vertex_label, m.vertices[:, 0],
+                     m.meta["crack_id"], m.meta["wall_side"]))
+    uv = np.concatenate([r[0] for r in rows])
+    label = np.concatenate([r[1] for r in rows])
+    x = np.concatenate([r[2] for r in rows])
+    cid = np.concatenate([r[3] for r in rows])
+    side = np.concatenate([r[4] for r in rows])
+    last = meshes[-1]
+    perim = float(last.meta.get("perimeter", 1.0))
+    diameter = float(last.meta.get("diameter", 1.0))
+    atlas_uv, atlas = build_atlas(uv, label, x, cid, side, perim, diameter)
+    start = 0
+    for m in meshes:
+        n = len(m.vertices)
+        m.uv = atlas_uv[start:start + n]
+        m.meta["atlas"] = atlas
+        start += n
+
+
 def build_atlas(raw_uv: np.ndarray, label: np.ndarray, x: np.ndarray, crack_id: np.ndarray,
                 wall_side: np.ndarray, perimeter: float, diameter: float):
     """(atlas UV (V, 2) float32, :class:`Atlas`) of a mesh's vertices.

@@ -168,8 +168,70 @@ def _usd_validation(stage) -> list[str]:
                           str(s.GetLayer().identifier if s.GetLayer() else "")
                           for s in err.GetSites())
         msg = " ".join(err.GetMessage().split())
+        if name.endswith("NormalMapTextureValidator.InvalidFile") and "<UDIM>" in msg:
+            continue  # pxr cannot open a UDIM set by its pattern: _udim_checks looks at the tiles
         out.append(f"UsdValidation {kind} {name}: {msg}" + (f" (at {sites})" if sites else ""))
-    return sorted(out)
+    return sorted(out + _udim_checks(stage))
+
+
+def _udim_checks(stage) -> list[str]:
+    """UDIM textures: every tile that a mesh's ``st`` reaches, at any time sample,
+    exists next to the layer and is a readable image (8-bit normal maps with scale
+    2 and bias -1, as pxr's own normal-map check asks of a single file)."""
+    import math
+
+    from pxr import Usd, UsdGeom, UsdShade
+
+    out = []
+    tiles = set()
+    for prim in stage.Traverse():
+        if prim.IsA(UsdGeom.Mesh):
+            st = UsdGeom.PrimvarsAPI(prim).GetPrimvar("st")
+            if not st:
+                continue
+            times = st.GetAttr().GetTimeSamples() or [Usd.TimeCode.Default()]
+            for t in times:
+                vals = np.asarray(st.Get(t) if not isinstance(t, float) else st.Get(Usd.TimeCode(t)))
+                if len(vals):
+                    tu = np.floor(vals[:, 0] - 1e-6).astype(int)
+                    tv = np.floor(vals[:, 1] - 1e-6).astype(int)
+                    tiles |= {1001 + int(a) + 10 * int(b) for a, b in set(zip(tu.tolist(), tv.tolist()))}
+    for prim in stage.Traverse():
+        shader = UsdShade.Shader(prim)
+        if not shader or shader.GetIdAttr().Get() != "UsdUVTexture":
+            continue
+        f = shader.GetInput("file")
+        value = f.Get() if f else None
+        if value is None or "<UDIM>" not in value.path:
+            continue
+        layer = f.GetAttr().GetPropertyStack(Usd.TimeCode.Default())[0].layer
+        base = Path(layer.realPath).parent if layer.realPath else Path(".")
+        for tile in sorted(tiles):
+            rel = value.path.replace("<UDIM>", str(tile))
+            tile_path = (base / rel).resolve()
+            if not tile_path.exists():
+                if layer.realPath.endswith(".usdz") or ".usdz[" in layer.identifier:
+                    continue  # inside a package: checked by the package's own listing
+                out.append(f"UDIM tile {rel} of {prim.GetPath()} is missing")
+                continue
+            try:
+                from PIL import Image
+
+                with Image.open(tile_path) as im:
+                    im.load()
+                    mode = im.mode
+            except Exception as exc:  # noqa: BLE001 - any unreadable image is a problem
+                out.append(f"UDIM tile {rel} of {prim.GetPath()} is not a readable image ({exc})")
+                continue
+            if prim.GetName().lower().startswith("normal"):
+                scale, bias = shader.GetInput("scale"), shader.GetInput("bias")
+                ok = (mode == "RGB" and scale and bias and
+                      all(math.isclose(a, b) for a, b in zip(scale.Get(), (2, 2, 2, 1))) and
+                      all(math.isclose(a, b) for a, b in zip(bias.Get(), (-1, -1, -1, 0))))
+                if not ok:
+                    out.append(f"UDIM normal map {rel} of {prim.GetPath()}: 8-bit RGB needs scale "
+                               f"(2, 2, 2, 1) and bias (-1, -1, -1, 0)")
+    return out
 
 
 def _mesh_checks(stage) -> list[str]:

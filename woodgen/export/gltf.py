@@ -110,6 +110,7 @@ import numpy as np
 
 from ..errors import WoodgenError
 from ..io import atomic_write
+from . import texturing
 
 #: Default cap on the Sections an animated file holds (see "Size limits").
 MAX_SECTIONS = 64
@@ -173,6 +174,21 @@ class _Buffer:
             acc["max"] = [conv(v) for v in a2.max(axis=0)]
         self.accessors.append(acc)
         self._seen[key] = len(self.accessors) - 1
+        return self._seen[key]
+
+    def add_image(self, data: bytes) -> int:
+        """Append an image's bytes as a bufferView (no accessor); return its index."""
+        key = (hashlib.sha256(data).digest(), "image")
+        if key in self._seen:
+            return self._seen[key]
+        pad = (-self.size) % 4
+        if pad:
+            self.parts.append(b"\0" * pad)
+            self.size += pad
+        self.views.append({"buffer": 0, "byteOffset": self.size, "byteLength": len(data)})
+        self.parts.append(data)
+        self.size += len(data)
+        self._seen[key] = len(self.views) - 1
         return self._seen[key]
 
     def blob(self) -> bytes:
@@ -271,15 +287,23 @@ class _Writer:
         q = np.round(rgba * 255.0).astype(np.uint8)
         return self.buf.add(q, "VEC4", _UBYTE, normalized=True, target=_ARRAY_BUFFER)
 
-    def attributes(self, m, rgb=None) -> dict:
-        """POSITION, NORMAL, TEXCOORD_0 and (when ``rgb`` is given) quantised COLOR_0."""
+    def attributes(self, m, rgb=None, tangents: bool = False) -> dict:
+        """POSITION, NORMAL, TEXCOORD_0 (v flipped: glTF's images start at the top
+        row, as woodgen's do), TANGENT when textured, and (when ``rgb`` is given)
+        quantised COLOR_0."""
         b = self.buf
+        uv = np.asarray(m.uv, np.float64).copy()
+        uv[:, 1] = 1.0 - uv[:, 1]
         out = {
             "POSITION": b.add(np.asarray(m.vertices, np.float32), "VEC3", _FLOAT,
                               target=_ARRAY_BUFFER, minmax=True),
             "NORMAL": b.add(_unit_normals(m.normals, m.section), "VEC3", _FLOAT, target=_ARRAY_BUFFER),
-            "TEXCOORD_0": b.add(np.asarray(m.uv, np.float32), "VEC2", _FLOAT, target=_ARRAY_BUFFER),
+            "TEXCOORD_0": b.add(uv.astype(np.float32), "VEC2", _FLOAT, target=_ARRAY_BUFFER),
         }
+        if tangents:
+            from ..textures import vertex_tangents
+
+            out["TANGENT"] = b.add(vertex_tangents(m, flip_v=True), "VEC4", _FLOAT, target=_ARRAY_BUFFER)
         if rgb is not None:
             out["COLOR_0"] = self.colour(rgb)
         if self.shader_attributes:
@@ -328,6 +352,7 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
         _check_mesh(m)
     species = spec.resolved_species()
     times = _section_times(result, meshes)
+    textured = texturing.can_bake(meshes, result)
     colours = [vertex_colours(m, species, times) for m in chosen]
     for m, c in zip(chosen, colours):
         if not np.all(np.isfinite(c)):
@@ -340,11 +365,31 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
         "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, 1.0],
                                  "metallicFactor": 0.0, "roughnessFactor": 0.8},
     }
+    materials = [material]
     nodes, gmeshes, animations, scene_nodes, ext_used = [], [], [], [], []
+    tex_doc = {"images": [], "textures": [], "samplers": []}
+    mat_of = {}  # index into chosen -> material index
+    if textured:
+        # the textures of each written Section (module docstring, "Textures"):
+        # static and morph layouts one set, the nodes layout one per Section node
+        idx = [picked.index(i) for i in picked]
+        if static:
+            plan = {picked[0]: int(spec.texture_size)}
+        elif mode == "morph":
+            plan = {picked[-1]: int(spec.texture_size)}
+        else:
+            plan = texturing.texture_plan(len(meshes.meshes), picked, spec, static=False)
+        sets = texturing.bake_plan(result, meshes, spec, plan)
+        materials = []
+        for i, key in sorted((i, (i, size)) for i, size in plan.items()):
+            materials.append(_textured_material(w.buf, tex_doc, sets[key], meshes.meshes[i].section))
+        for j, i in zip(idx, picked):
+            mat_of[j] = 0 if (static or mode == "morph") else sorted(plan).index(i)
+        colours = [None] * len(chosen)
 
     if static:
         m = chosen[0]
-        prim = {"attributes": w.attributes(m, colours[0]), "indices": w.indices(m),
+        prim = {"attributes": w.attributes(m, colours[0], tangents=textured), "indices": w.indices(m),
                 "material": 0, "mode": _TRIANGLES}
         gmeshes.append({"name": f"log_section_{m.section}", "primitives": [prim]})
         nodes.append({"name": "woodgen_log", "mesh": 0, "extras": _node_extras(m)})
@@ -353,8 +398,8 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
     elif mode == "nodes":
         kids = []
         for j, (m, rgb) in enumerate(zip(chosen, colours)):
-            prim = {"attributes": w.attributes(m, rgb), "indices": w.indices(m),
-                    "material": 0, "mode": _TRIANGLES}
+            prim = {"attributes": w.attributes(m, rgb, tangents=textured), "indices": w.indices(m),
+                    "material": mat_of.get(j, 0), "mode": _TRIANGLES}
             gmeshes.append({"name": f"log_section_{m.section}", "primitives": [prim]})
             node = {"name": f"section_{m.section}", "mesh": j, "extras": _node_extras(m)}
             if j > 0:
@@ -380,25 +425,28 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
                                    "and faces at every Section): mesh with topology='stable' "
                                    "or use mode='nodes'")
         base = chosen[0]
-        attrs = w.attributes(base)
+        attrs = w.attributes(base, tangents=textured)
         # Morph mode: COLOR_0 as float so base + delta is the exact colour
         # (quantised bases and deltas would not add up to the quantised colour).
-        attrs["COLOR_0"] = w.buf.add(_rgba(colours[0]), "VEC4", _FLOAT, target=_ARRAY_BUFFER)
+        if not textured:
+            attrs["COLOR_0"] = w.buf.add(_rgba(colours[0]), "VEC4", _FLOAT, target=_ARRAY_BUFFER)
+            c0 = _rgba(colours[0])
         p0 = np.asarray(base.vertices, np.float32)
         n0 = _unit_normals(base.normals, base.section)
-        c0 = _rgba(colours[0])
         targets = []
         for m, rgb in zip(chosen[1:], colours[1:]):
             # Delta against the float32 base, computed in float64: base32 + delta32
             # is then the float32 nearest the builder's position (to rounding).
             dp = (np.asarray(m.vertices, np.float64) - p0.astype(np.float64)).astype(np.float32)
             dn = (_unit_normals(m.normals, m.section).astype(np.float64) - n0).astype(np.float32)
-            dc = (_rgba(rgb) - c0).astype(np.float32)
-            targets.append({
+            target = {
                 "POSITION": w.buf.add(dp, "VEC3", _FLOAT, target=_ARRAY_BUFFER, minmax=True),
                 "NORMAL": w.buf.add(dn, "VEC3", _FLOAT, target=_ARRAY_BUFFER),
-                "COLOR_0": w.buf.add(dc, "VEC4", _FLOAT, target=_ARRAY_BUFFER),
-            })
+            }
+            if not textured:
+                dc = (_rgba(rgb) - c0).astype(np.float32)
+                target["COLOR_0"] = w.buf.add(dc, "VEC4", _FLOAT, target=_ARRAY_BUFFER)
+            targets.append(target)
         prim = {"attributes": attrs, "indices": w.indices(base), "material": 0, "mode": _TRIANGLES}
         gmesh = {"name": "log", "primitives": [prim]}
         if targets:
@@ -432,8 +480,11 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
         "scenes": [{"name": "woodgen", "nodes": scene_nodes}],
         "nodes": nodes,
         "meshes": gmeshes,
-        "materials": [material],
+        "materials": materials,
     }
+    for key in ("images", "textures", "samplers"):
+        if tex_doc[key]:
+            doc[key] = tex_doc[key]
     if animations:
         doc["animations"] = animations
     if ext_used:
@@ -443,6 +494,28 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
     doc["bufferViews"] = w.buf.views
     doc["buffers"] = [{"byteLength": len(blob)}]
     return doc, blob
+
+
+def _textured_material(buf: _Buffer, tex_doc: dict, ts, section: int) -> dict:
+    """A metallic-roughness material of one baked texture set: base colour
+    (sRGB), metallic-roughness (G roughness, B metallic 0) and normal map."""
+    if not tex_doc["samplers"]:
+        # linear mipmapped filtering, clamped (the atlas has padded islands)
+        tex_doc["samplers"].append({"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071})
+    index = {}
+    for name, data in texturing.gltf_images(ts).items():
+        view = buf.add_image(data)
+        tex_doc["images"].append({"bufferView": view, "mimeType": "image/png",
+                                  "name": f"section_{section}_{name}"})
+        tex_doc["textures"].append({"sampler": 0, "source": len(tex_doc["images"]) - 1})
+        index[name] = len(tex_doc["textures"]) - 1
+    return {
+        "name": f"weathered_wood_section_{section}",
+        "pbrMetallicRoughness": {"baseColorTexture": {"index": index["base_color"]},
+                                 "metallicRoughnessTexture": {"index": index["metallic_roughness"]},
+                                 "metallicFactor": 1.0, "roughnessFactor": 1.0},
+        "normalTexture": {"index": index["normal"]},
+    }
 
 
 def _rgba(rgb: np.ndarray) -> np.ndarray:

@@ -116,6 +116,7 @@ from ..appearance import vertex_colours
 from ..errors import WoodgenError
 from ..io import atomic_write
 from ..mesh import CRACK, END, SIDE
+from . import texturing
 
 #: Time codes (and frames) per second written to the stage (film/game default);
 #: Section k is at time code ``k * spec.frames_per_section``.
@@ -208,19 +209,26 @@ def write_usd(path, result, meshes, spec, section: int | None = None,
         static = (variant_name(age) if age is not None
                   else f"section_{int(meshes.meshes[k].section)}", k)
     _schema.register()
-    built = _build(path, result, meshes, spec, static)
+    entry, payload, textures = _build(path, result, meshes, spec, static)
+    built = (entry, payload)
     fmt = FORMATS[ext]
     if fmt == "usdz":
-        _write_usdz(path, built, spec)
+        _write_usdz(path, built, spec, textures)
         return [path]
-    entry, payload = built
+    # textures first, so a layer never points at files that are not there yet
+    tex_files = texturing.write_texture_sets(path.parent, asset_stem(path), *textures)
     if payload is not None:
         with atomic_write(payload_path(path)) as tmp:
             _export(payload, tmp)
     with atomic_write(path) as tmp:
         # '.usd' is crate by default in pxr; usda is chosen by extension
         _export(entry, tmp)
-    return [path] if payload is None else [path, payload_path(path)]
+    return ([path] if payload is None else [path, payload_path(path)]) + tex_files
+
+
+def asset_stem(path) -> str:
+    """The stem that names the asset's texture folder (``<stem>_textures``)."""
+    return Path(path).stem
 
 
 def _export(layer, tmp) -> None:
@@ -228,7 +236,7 @@ def _export(layer, tmp) -> None:
         raise WoodgenError(f"pxr could not write {tmp}")
 
 
-def _write_usdz(path: Path, built, spec) -> None:
+def _write_usdz(path: Path, built, spec, textures=None) -> None:
     """Package the layer(s) as crate files in a usdz archive (root layer first).
 
     A usdz is a zip with stored (uncompressed) members whose data start on
@@ -246,6 +254,10 @@ def _write_usdz(path: Path, built, spec) -> None:
         for f, layer in files:
             _export(layer, f)
             members.append((f.name, f.read_bytes()))
+        if textures and textures[0]:
+            tex = Path(d) / "tex"
+            for f in texturing.write_texture_sets(tex, asset_stem(path), *textures):
+                members.append((f.relative_to(tex).as_posix(), f.read_bytes()))
     with atomic_write(path) as tmp:
         write_usdz_archive(tmp, members)
 
@@ -340,8 +352,24 @@ def _build(path: Path, result, meshes, spec, static=None):
     UsdGeom.Scope.Define(geo_stage, root_path.AppendChild("geo"))
     mesh = UsdGeom.Mesh.Define(geo_stage, mesh_path)
     _author_mesh_static(mesh, layout)
-    material = _author_material(geo_stage, root_path)
+    textured = texturing.can_bake(meshes, result)
+    material = _author_material(geo_stage, root_path, textured)
     UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(material)
+    # Baked textures: which Section at which size (module docstring, "Textures")
+    n = len(meshes.meshes)
+    full = int(spec.texture_size)
+    if static is None:
+        anim = set(texturing.texture_plan(n, used, spec, static=False).items())
+    else:
+        anim = set()
+    want = anim | {(k, full) for _, k in ages}
+    if not textured:
+        anim, want = set(), set()
+    textures = texturing.bake_plan(result, meshes, spec, want)
+    stem = asset_stem(path)
+
+    def names(i, size):
+        return texturing.texture_names(stem, meshes.meshes[i].section, size)
 
     # extentsHint on the model root: the union of the held Sections' extents, so
     # it bounds the asset at any time and in any age variant, and lets a DCC
@@ -358,19 +386,27 @@ def _build(path: Path, result, meshes, spec, static=None):
         # animated: every Section as time samples
         vset.SetVariantSelection(ANIMATED_VARIANT)
         with vset.GetVariantEditContext():
-            _author_animated(geo_stage, mesh_path, layout, [prepared[i] for i in used],
+            # each Section's st in its own UDIM tile
+            tiled = [dict(prepared[i], **{"pv:st": prepared[i]["pv:st"]
+                                          + texturing.udim_offset(meshes.meshes[i].section)})
+                     for i in used]
+            _author_animated(geo_stage, mesh_path, layout, tiled if textured else [prepared[i] for i in used],
                              sections, meshes.stable, fps)
             _author_aging(geo_root, result, sections, fps, static_section=None)
+            if textured:
+                texturing.set_usd_files(geo_stage, material.GetPath(), texturing.udim_names(stem))
     for vname, k in ages:
         vset.SetVariantSelection(vname)
         with vset.GetVariantEditContext():
             _author_static(geo_stage, mesh_path, layout, prepared[k])
             _author_aging(geo_root, result, sections, fps, static_section=meshes.meshes[k].section)
+            if textured:
+                texturing.set_usd_files(geo_stage, material.GetPath(), names(k, full))
     vset.SetVariantSelection(selection)
     if payload_layout:
         # The selection is also authored in the entry layer (stronger), where users change it.
         root.GetVariantSets().GetVariantSet(VARIANT_SET).SetVariantSelection(selection)
-    return entry_layer, payload_layer
+    return entry_layer, payload_layer, (textures, anim, {(k, full) for _, k in ages} if textured else set())
 
 
 def _unique_ages(ages) -> list[float]:
@@ -495,9 +531,11 @@ def _author_mesh_static(mesh, layout: dict) -> None:
             primvar.CreateIndicesAttr()
 
 
-def _author_material(stage, root_path):
-    """The one material bound to the whole mesh: UsdPreviewSurface whose diffuse
-    colour reads the ``displayColor`` primvar (see "Materials" above)."""
+def _author_material(stage, root_path, textured: bool = True):
+    """The one material bound to the whole mesh: UsdPreviewSurface fed by the
+    baked textures (diffuse colour, roughness, normal), or, for meshes without a
+    UV atlas, whose diffuse colour reads the ``displayColor`` primvar (see
+    "Materials" above)."""
     from pxr import Sdf, UsdGeom, UsdShade
 
     mtl_path = root_path.AppendChild("mtl")
@@ -505,16 +543,21 @@ def _author_material(stage, root_path):
     material = UsdShade.Material.Define(stage, mtl_path.AppendChild("wood"))
     surf = UsdShade.Shader.Define(stage, material.GetPath().AppendChild("PreviewSurface"))
     surf.CreateIdAttr("UsdPreviewSurface")
-    reader = UsdShade.Shader.Define(stage, material.GetPath().AppendChild("displayColorReader"))
-    reader.CreateIdAttr("UsdPrimvarReader_float3")
-    reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("displayColor")
-    reader.CreateInput("fallback", Sdf.ValueTypeNames.Float3).Set((0.5, 0.45, 0.4))
-    out = reader.CreateOutput("result", Sdf.ValueTypeNames.Float3)
-    surf.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(out)
     surf.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(ROUGHNESS)
     surf.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(0.0)
     surf_out = surf.CreateOutput("surface", Sdf.ValueTypeNames.Token)
     material.CreateSurfaceOutput().ConnectToSource(surf_out)
+    if textured:
+        # the baked textures drive diffuse colour, roughness and normal; the
+        # displayColor primvar stays for viewers that draw without materials
+        texturing.author_usd_network(stage, material, surf)
+    else:
+        reader = UsdShade.Shader.Define(stage, material.GetPath().AppendChild("displayColorReader"))
+        reader.CreateIdAttr("UsdPrimvarReader_float3")
+        reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("displayColor")
+        reader.CreateInput("fallback", Sdf.ValueTypeNames.Float3).Set((0.5, 0.45, 0.4))
+        out = reader.CreateOutput("result", Sdf.ValueTypeNames.Float3)
+        surf.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(out)
     return material
 
 

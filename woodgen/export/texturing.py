@@ -1,0 +1,220 @@
+"""Textures for the exporters: which Sections get which resolution, baking them,
+and the USD shading network / glTF material that use them.
+
+Resolution policy (:func:`texture_plan`) and layout
+----------------------------------------------------
+* A **static** asset (``--age``, ``--section``, each ``years_*`` age variant)
+  carries the textures of its own Section at ``spec.texture_size``.
+* The **animated** asset carries one texture set per Section (the growth rings,
+  checks and weathering of that age). USD: as UDIM tiles, Section k in tile
+  ``1001 + k`` (ten a row): its ``st`` is the atlas moved into that tile, and
+  the three UsdUVTexture nodes read ``<map>.<UDIM>.png``, so no asset path is
+  time-sampled (Blender, like other DCCs, reads texture paths once; it does
+  read ``st`` at every frame and resolves UDIM tiles). glTF: one material per
+  Section node. The last Section (also every attribute's default-time value)
+  is baked at ``spec.texture_size``, the others at :data:`ANIMATION_FRACTION`
+  of it (at least :data:`ANIMATION_MIN`), fine enough for the growth rings.
+
+File names, next to the layer (inside the package for ``.usdz``; embedded in
+the ``.glb``): ``<stem>_textures/<map>.<tile>.png`` (animated) and
+``<stem>_textures/s<Section>_<size>_<map>.png`` (static assets and age variants).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+#: Animated assets: resolution of the Sections before the last, as a fraction
+#: of ``spec.texture_size``.
+ANIMATION_FRACTION = 0.5
+ANIMATION_MIN = 256
+
+
+def texture_plan(n_meshes: int, used, spec, static: bool) -> dict:
+    """{mesh index: texture size} for the Sections a file holds."""
+    full = int(spec.texture_size)
+    if static:
+        return {int(i): full for i in used}
+    small = max(ANIMATION_MIN, int(full * ANIMATION_FRACTION))
+    small = min(small, full)
+    return {int(i): (full if int(i) == n_meshes - 1 else small) for i in used}
+
+
+def can_bake(meshes, result) -> bool:
+    """Whether the meshes carry what the baker needs (the mesh builder's atlas and
+    raw UVs, and a lattice): hand-made meshes are exported without textures."""
+    lattice = getattr(result, "lattice", None)
+    return lattice is not None and all(
+        m.meta and all(k in m.meta for k in ("atlas", "uv_raw", "ring_pos", "outline")) for m in meshes.meshes)
+
+
+def bake_plan(result, meshes, spec, plan: dict) -> dict:
+    """{(mesh index, size): TextureSet}; several sizes of one Section are baked once each."""
+    from ..textures import bake
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    times = np.array([s.time for s in result.states], float)
+    pairs = plan.items() if isinstance(plan, dict) else plan
+    keys = sorted({(int(i), int(size)) for i, size in pairs})
+    if not keys:
+        return {}
+
+    def one(key):
+        ts = bake(meshes.meshes[key[0]], result, spec, key[1], section_times=times)
+        ts.section = int(meshes.meshes[key[0]].section)
+        return ts
+
+    last = one(keys[-1])  # compiles the kernels once, outside the threads
+    # the kernels release the GIL: bake Sections side by side (each is independent,
+    # so the result does not depend on the number of threads)
+    with ThreadPoolExecutor(_workers(len(keys) - 1)) as pool:
+        sets = list(pool.map(one, keys[:-1]))
+    return dict(zip(keys, sets + [last]))
+
+
+def _workers(n: int) -> int:
+    return max(1, min(n, os.cpu_count() or 1, 4))
+
+
+def udim_tile(section: int) -> int:
+    """The UDIM tile of a Section in the animated asset: 1001 + k, ten a row."""
+    k = int(section)
+    return 1001 + k % 10 + 10 * (k // 10)
+
+
+def udim_offset(section: int) -> np.ndarray:
+    """The UV offset (u, v) that moves the atlas into the Section's UDIM tile."""
+    k = int(section)
+    return np.array([k % 10, k // 10], np.float32)
+
+
+def udim_names(stem: str) -> dict:
+    """{map: relative path with the <UDIM> token} of the animated asset's textures."""
+    from ..textures import MAPS
+
+    return {name: f"{stem}_textures/{name}.<UDIM>.png" for name in MAPS}
+
+
+def udim_files(stem: str, section: int) -> dict:
+    return {name: rel.replace("<UDIM>", str(udim_tile(section))) for name, rel in udim_names(stem).items()}
+
+
+def texture_names(stem: str, section: int, size: int) -> dict:
+    """{map: relative path} of one texture set (POSIX separators, as USD wants)."""
+    from ..textures import MAPS
+
+    return {name: f"{stem}_textures/s{int(section):03d}_{int(size)}_{name}.png" for name in MAPS}
+
+
+def write_texture_sets(folder: Path, stem: str, sets: dict, udim=(), static=()) -> list:
+    """Write the sets as PNGs under ``folder`` (temporary names, then renamed);
+    returns the paths written. ``sets`` maps (mesh index, size) to a TextureSet;
+    the keys in ``udim`` are written as the animated asset's tiles
+    (:func:`udim_files`), those in ``static`` as static sets
+    (:func:`texture_names`); a key may be both."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    jobs = []
+    for key, ts in sorted(sets.items()):
+        rels = {}
+        if key in udim:
+            rels.update({("u", k): v for k, v in udim_files(stem, ts.section).items()})
+        if key in static:
+            rels.update({("s", k): v for k, v in texture_names(stem, ts.section, key[1]).items()})
+        jobs += [(ts, name[1], Path(folder) / rel) for name, rel in rels.items()]
+
+    def one(job):  # PNG encoding (zlib) releases the GIL
+        ts, name, path = job
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        tmp.write_bytes(ts.png_bytes(name))
+        os.replace(tmp, path)
+        return path
+
+    with ThreadPoolExecutor(_workers(len(jobs))) as pool:
+        return list(pool.map(one, jobs))
+
+
+# --------------------------------------------------------------------------
+# USD
+
+
+def author_usd_network(stage, material, surf):
+    """UsdPrimvarReader_float2 for ``st`` and three UsdUVTexture nodes feeding the
+    UsdPreviewSurface ``surf``: base colour (sRGB) -> diffuseColor, roughness
+    (raw, red channel) -> roughness, normal map (raw, scale 2 bias -1) ->
+    normal. Returns {map: the UsdUVTexture's ``inputs:file`` UsdShade.Input}."""
+    from pxr import Sdf, UsdShade
+
+    mpath = material.GetPath()
+    st = UsdShade.Shader.Define(stage, mpath.AppendChild("stReader"))
+    st.CreateIdAttr("UsdPrimvarReader_float2")
+    st.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
+    st_out = st.CreateOutput("result", Sdf.ValueTypeNames.Float2)
+    files = {}
+    spec = (("base_color", "baseColorTexture", "sRGB", "rgb", Sdf.ValueTypeNames.Float3,
+             "diffuseColor", Sdf.ValueTypeNames.Color3f),
+            ("roughness", "roughnessTexture", "raw", "r", Sdf.ValueTypeNames.Float,
+             "roughness", Sdf.ValueTypeNames.Float),
+            ("normal", "normalTexture", "raw", "rgb", Sdf.ValueTypeNames.Float3,
+             "normal", Sdf.ValueTypeNames.Normal3f))
+    for name, node, cs, out_name, out_type, target, target_type in spec:
+        tex = UsdShade.Shader.Define(stage, mpath.AppendChild(node))
+        tex.CreateIdAttr("UsdUVTexture")
+        files[name] = tex.CreateInput("file", Sdf.ValueTypeNames.Asset)
+        tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(st_out)
+        tex.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set(cs)
+        tex.CreateInput("wrapS", Sdf.ValueTypeNames.Token).Set("clamp")
+        tex.CreateInput("wrapT", Sdf.ValueTypeNames.Token).Set("clamp")
+        if name == "normal":
+            tex.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set((2.0, 2.0, 2.0, 1.0))
+            tex.CreateInput("bias", Sdf.ValueTypeNames.Float4).Set((-1.0, -1.0, -1.0, 0.0))
+        out = tex.CreateOutput(out_name, out_type)
+        inp = surf.GetInput(target) or surf.CreateInput(target, target_type)
+        inp.ConnectToSource(out)
+    return files
+
+
+def set_usd_files(stage, material_path, names: dict, time=None) -> None:
+    """Author the three ``inputs:file`` values (relative asset paths) on the
+    material's texture nodes in the current edit target; ``time`` None authors the
+    default value."""
+    from pxr import Sdf, Usd
+
+    nodes = {"base_color": "baseColorTexture", "roughness": "roughnessTexture", "normal": "normalTexture"}
+    for name, rel in names.items():
+        prim = stage.OverridePrim(material_path.AppendChild(nodes[name]))
+        attr = prim.GetAttribute("inputs:file")
+        if not attr:
+            attr = prim.CreateAttribute("inputs:file", Sdf.ValueTypeNames.Asset)
+        value = Sdf.AssetPath("./" + rel)
+        if time is None:
+            attr.Set(value)
+        else:
+            attr.Set(value, Usd.TimeCode(float(time)))
+
+
+# --------------------------------------------------------------------------
+# glTF
+
+
+def gltf_images(ts) -> dict:
+    """PNG bytes of a set in glTF's layout: base colour (sRGB), metallic-roughness
+    (roughness in G, metallic 0 in B, R unused = 255), normal (OpenGL, as glTF)."""
+    from ..textures import TextureSet
+
+    r = ts.roughness
+    mr = np.stack([np.full_like(r, 255), r, np.zeros_like(r)], axis=-1)
+    tmp = TextureSet(size=ts.size, base_color=ts.base_color, roughness=r, normal=ts.normal)
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(mr, "RGB").save(buf, "PNG", compress_level=4)
+    return {"base_color": tmp.png_bytes("base_color"), "metallic_roughness": buf.getvalue(),
+            "normal": tmp.png_bytes("normal")}
