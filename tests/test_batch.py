@@ -26,6 +26,7 @@ years = 1.0
 sections = 3
 nodes = 2000
 segments = 48
+texture_size = 128
 [vary]
 species = ["hinoki", "sugi", "norway_spruce"]
 diameter = [0.2]
@@ -67,7 +68,12 @@ def test_local_batch_makes_everything(local_run):
         folder = out / r["name"]
         manifest = json.loads((folder / "manifest.json").read_text())
         assert manifest["input_hash"] == r["input_hash"]
-        assert {o["file"] for o in manifest["outputs"]} == {f"{r['name']}.usdc", f"{r['name']}.glb"}
+        files = {o["file"] for o in manifest["outputs"]}
+        assert {f for f in files if not f.endswith(".png")} == {f"{r['name']}.usdc", f"{r['name']}.glb"}
+        # the USD's textures (one UDIM tile per Section and map) are listed and there
+        pngs = {f for f in files if f.endswith(".png")}
+        assert len(pngs) == 3 * 4 and all(f.startswith(f"{r['name']}_textures/") for f in pngs)
+        assert all((folder / f).is_file() for f in files)
         assert manifest["generator"]["name"] == "woodgen"
         assert manifest["libraries"]["numpy"]
         assert set(manifest["timings"]) == {"lattice", "simulate", "mesh", "export"}
@@ -188,4 +194,5 @@ def test_sample_farm_runs(tmp_path, capsys):
     assert len(manifests) == len(load_farm(farm)["tasks"]) == 8
     m = json.loads(manifests[0].read_text())
     for o in m["outputs"]:
-        assert validate_file(manifests[0].parent / o["file"]) == []
+        if not o["file"].endswith(".png"):  # the USD's textures are checked with it
+            assert validate_file(manifests[0].parent / o["file"]) == []

@@ -226,7 +226,8 @@ def run_asset(task: dict, out_dir: str) -> dict:
             "libraries": library_versions(),
             "spec": spec.to_dict(),
             "formats": task["formats"],
-            "outputs": [{"file": Path(o["path"]).name, "bytes": o["bytes"], "sha256": o["sha256"]}
+            "outputs": [{"file": Path(o["path"]).relative_to(tmp).as_posix(), "bytes": o["bytes"],
+                         "sha256": o["sha256"]}
                         for o in summary["outputs"]],
             "cracks": summary["cracks"],
             "timings": summary["timings"],
