@@ -12,7 +12,7 @@ from woodgen_cli.main import main
 
 SAMPLES = sorted(p for p in (Path(__file__).parent.parent / "samples").glob("*.toml")
                  if p.name != "farm.toml")
-QUICK = ["--nodes", "2000", "--sections", "3", "--segments", "48"]
+QUICK = ["--nodes", "2000", "--sections", "3", "--segments", "48", "--texture-size", "256"]
 
 
 def test_default_writes_aged_log(tmp_path, monkeypatch, capsys):

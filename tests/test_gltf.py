@@ -524,7 +524,8 @@ def built(tmp_path_factory):
     """The real mesh builder on its own synthetic result (real lattice, radial checks)."""
     from woodgen.mesh import build_meshes, synthetic_result
 
-    spec = Spec(nodes=3000, sections=4, years=2.0, seed=3, topology="stable", segments=64)
+    spec = Spec(nodes=3000, sections=4, years=2.0, seed=3, topology="stable", segments=64,
+                texture_size=256)
     result = synthetic_result(spec)
     meshes = build_meshes(result, spec, topology="stable")
     varying = build_meshes(result, spec, topology="varying")
@@ -538,7 +539,8 @@ def real(tmp_path_factory):
     from woodgen.mesh import build_meshes
     from woodgen.simulation import simulate
 
-    spec = Spec(nodes=3000, sections=4, years=2.0, seed=3, topology="stable", segments=64)
+    spec = Spec(nodes=3000, sections=4, years=2.0, seed=3, topology="stable", segments=64,
+                texture_size=256)
     result = simulate(spec)
     meshes = build_meshes(result, spec, topology="stable")
     files = _write_all(tmp_path_factory.mktemp("gltf_real"), result, meshes, spec)

@@ -31,7 +31,7 @@ AGES = (0.0, 0.6, 2.0)
 
 def make(topology="varying", **kw):
     seq = synthetic_sequence(N_SECTIONS, YEARS, topology=topology)
-    spec = Spec(nodes=2000, sections=N_SECTIONS - 1, years=YEARS, topology=topology,
+    spec = Spec(nodes=2000, sections=N_SECTIONS - 1, years=YEARS, topology=topology, texture_size=256,
                 age_variants=AGES, **kw)
     return seq, synthetic_result(spec, seq), spec
 
@@ -477,7 +477,7 @@ def test_byte_identical_across_processes(tmp_path, out):
         "from woodgen import Spec\n"
         "from woodgen.export.usd import write_usd\n"
         "seq = synthetic_sequence(%d, %r, topology='varying')\n"
-        "spec = Spec(nodes=2000, sections=%d, years=%r, topology='varying', age_variants=%r)\n"
+        "spec = Spec(nodes=2000, sections=%d, years=%r, topology='varying', age_variants=%r, texture_size=256)\n"
         "write_usd(%r, synthetic_result(spec, seq), seq, spec)\n"
     ) % (str(Path(__file__).parent), N_SECTIONS, YEARS, N_SECTIONS - 1, YEARS, AGES, str(target))
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

@@ -25,7 +25,8 @@ AGES = (0.0, 1.0, 2.0)
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    spec = Spec(nodes=3000, sections=4, years=2.0, segments=64, crack_detail=16, age_variants=AGES)
+    spec = Spec(nodes=3000, sections=4, years=2.0, segments=64, crack_detail=16, age_variants=AGES,
+                texture_size=256)
     result = simulate(spec)
     d = tmp_path_factory.mktemp("e2e")
     out = {}

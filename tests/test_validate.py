@@ -24,7 +24,8 @@ def write(path, topology="varying", **kw):
     # are authored at time codes 0..N-1)
     kw.setdefault("frames_per_section", 1)
     seq = synthetic_sequence(N, 1.5, topology=topology)
-    spec = Spec(nodes=2000, sections=N - 1, years=1.5, topology=topology, age_variants=AGES, **kw)
+    spec = Spec(nodes=2000, sections=N - 1, years=1.5, topology=topology, age_variants=AGES,
+                texture_size=256, **kw)
     return write_usd(path, synthetic_result(spec, seq), seq, spec)
 
 
@@ -305,6 +306,6 @@ def test_gltf_real_file(tmp_path):
     from woodgen.export.gltf import write_glb
 
     seq = synthetic_sequence(N, 1.5, topology="stable")
-    spec = Spec(nodes=2000, sections=N - 1, years=1.5, topology="stable")
+    spec = Spec(nodes=2000, sections=N - 1, years=1.5, topology="stable", texture_size=256)
     write_glb(tmp_path / "x.glb", synthetic_result(spec, seq), seq, spec)
     assert validate_file(tmp_path / "x.glb") == []

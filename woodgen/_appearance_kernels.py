@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .appearance import (_D65, _M_XYZ2RGB, DARK_DAMP_LAB, DARK_LAB, DARKENING_RATE, FRESH_ROUGHNESS,
+from .appearance import (_D65, _M_XYZ2RGB, DARK_DAMP_LAB, DARK_LAB, DARKENING_RATE, END_MEMORY,
+                         FRESH_ROUGHNESS,
                          GREY_LAB, GREY_LATEWOOD_DL, GREY_TOP_DL, SURFACE_RATE, UNDER_DARKENING,
                          UNDER_GREYING, UP_DARKENING, UP_GREYING, WEATHERED_ROUGHNESS, YELLOWING_LAB)
 
@@ -68,7 +69,10 @@ def weather(P, lab, tau, label, phase, up, con, out):
             grey += GREY_TOP_DL * top + GREY_LATEWOOD_DL * w
             dark += 0.5 * GREY_LATEWOOD_DL * w
         aged = (1.0 - fd) * grey + fd * dark
-        out[k] = (1.0 - fg) * (lab[k] + fy * YEL[k]) + fg * aged
+        # weathered end grain keeps part of what set it apart from sapwood when
+        # fresh (heartwood darker and browner, latewood bands)
+        keep = END_MEMORY * (lab[k] - P[k]) if label == 1 else 0.0
+        out[k] = (1.0 - fg) * (lab[k] + fy * YEL[k]) + fg * (aged + keep)
 
 
 @njit(cache=True, inline="always")

@@ -105,7 +105,7 @@ def shade(img, cover, edge, texel, P, t, seed, m_per_unit, ring_width, band, ero
                 lab[0] += 1.5 * fine
             else:
                 fine = 0.0
-                lab[0] += 3.0 * streak
+                lab[0] += (3.0 + 0.4 * min(t, 10.0)) * streak  # fibres open up with age
             if label == 0:  # uneven weathering: broad blotches, more with age
                 lab[0] += (2.0 + 0.6 * min(t, 10.0)) * fbm1(nx / 60e-3, ny / 150e-3, seed + 2, 3)
                 lab[0] *= 1.0 - 0.35 * np.exp(-max(edge[r, c], 0.0) / band)  # check edges

@@ -47,8 +47,12 @@ DARK_LAB = np.array([40.0, 1.0, 5.0])
 DARK_DAMP_LAB = np.array([31.0, -1.5, 7.0])
 #: Silver-grey of faces that look up (bleached by sun and washed by rain): dL*.
 GREY_TOP_DL = 6.0
-#: Darkening-time factor by surface label (crack interiors collect dirt first).
-DARKENING_RATE = (1.0, 0.8, 0.6)
+#: Darkening-time factor by surface label: end grain (open cell lumens take up
+#: water and dirt) and crack interiors darken first.
+DARKENING_RATE = (1.0, 0.55, 0.6)
+#: Fraction of the fresh end grain's difference from sapwood (heartwood tone,
+#: latewood bands) that weathered end grain keeps.
+END_MEMORY = 0.35
 #: Orientation: greying up to 1/(1 + 0.6) times faster on top, (1 + 1.5) times
 #: slower underneath; darkening (1 + 0.5) times slower on top, (1 + 1.0) faster below.
 UP_GREYING, UNDER_GREYING, UP_DARKENING, UNDER_DARKENING = 0.6, 1.5, 0.5, 1.0
