@@ -96,7 +96,7 @@ def shade(img, cover, edge, texel, P, t, seed, m_per_unit, ring_width, band, ero
             hw = img[r, c, 4]
             tau = t - img[r, c, 6] if label == 2 else t
             d = texel[r, c] / ring_width
-            con = np.exp(-(2.0 * d) ** 2)
+            con = np.exp(-(2.5 * d) ** 2)  # appearance.ring_contrast
             fresh(P, label, hw, phase, con, tmp)
             weather(P, tmp, tau, label, phase, up, con, lab)
             streak = fbm1(nx / 1.2e-3, ny / 40e-3, seed, 4)  # fibres: fine around, long along

@@ -169,10 +169,10 @@ def latewood_weight(ring_phase, species, contrast=None) -> np.ndarray:
 
 def ring_contrast(texel_m, ring_width) -> np.ndarray:
     """Band-limiting factor of the ring pattern for a footprint of ``texel_m`` (m):
-    1 when a ring spans many texels, falling as exp(-(2 texel / ring)^2) so the
-    rings fade out before they alias (a 512 texture of a 0.3 m end face)."""
+    1 when a ring spans many texels, falling as exp(-(2.5 texel / ring)^2) so the
+    rings fade out before they alias (the texture baker's kernel uses the same)."""
     d = np.asarray(texel_m, float) / max(float(ring_width), 1e-9)
-    return np.exp(-(2.0 * d) ** 2)
+    return np.exp(-(2.5 * d) ** 2)
 
 
 def weathering_fractions(exposure_years, label, species, up=None):
