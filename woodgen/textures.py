@@ -45,6 +45,9 @@ CAVITY_MIN = 0.25
 #: Width of the darkened band along a check's edges on the side: fresh, and its
 #: growth per year of exposure, m.
 EDGE_BAND, EDGE_BAND_PER_YEAR = 0.8e-3, 0.5e-3
+#: zlib level of the PNG files: 2 writes 2048 maps about 2x faster than 4 for
+#: files a few per cent larger.
+PNG_LEVEL = 2
 #: Relief of fresh sawn/split wood (fibres), m.
 FIBRE_RELIEF = 0.04e-3
 
@@ -66,7 +69,7 @@ class TextureSet:
 
         arr = getattr(self, name)
         buf = io.BytesIO()
-        Image.fromarray(arr, "L" if arr.ndim == 2 else "RGB").save(buf, "PNG", compress_level=4)
+        Image.fromarray(arr, "L" if arr.ndim == 2 else "RGB").save(buf, "PNG", compress_level=PNG_LEVEL)
         return buf.getvalue()
 
     def write(self, folder, stem: str) -> dict:

@@ -153,17 +153,8 @@ class _Buffer:
         key = (hashlib.sha256(raw).digest(), type_, component, normalized, target, minmax)
         if key in self._seen:
             return self._seen[key]
-        pad = (-self.size) % 4
-        if pad:
-            self.parts.append(b"\0" * pad)
-            self.size += pad
-        view = {"buffer": 0, "byteOffset": self.size, "byteLength": len(raw)}
-        if target is not None:
-            view["target"] = target
-        self.views.append(view)
-        self.parts.append(raw)
-        self.size += len(raw)
-        acc = {"bufferView": len(self.views) - 1, "componentType": component,
+        view = self._view(raw, target)
+        acc = {"bufferView": view, "componentType": component,
                "count": int(arr.shape[0]), "type": type_}
         if normalized:
             acc["normalized"] = True
@@ -179,17 +170,23 @@ class _Buffer:
     def add_image(self, data: bytes) -> int:
         """Append an image's bytes as a bufferView (no accessor); return its index."""
         key = (hashlib.sha256(data).digest(), "image")
-        if key in self._seen:
-            return self._seen[key]
+        if key not in self._seen:
+            self._seen[key] = self._view(data, None)
+        return self._seen[key]
+
+    def _view(self, raw: bytes, target) -> int:
+        """Append ``raw`` 4-byte aligned as a new bufferView; return its index."""
         pad = (-self.size) % 4
         if pad:
             self.parts.append(b"\0" * pad)
             self.size += pad
-        self.views.append({"buffer": 0, "byteOffset": self.size, "byteLength": len(data)})
-        self.parts.append(data)
-        self.size += len(data)
-        self._seen[key] = len(self.views) - 1
-        return self._seen[key]
+        view = {"buffer": 0, "byteOffset": self.size, "byteLength": len(raw)}
+        if target is not None:
+            view["target"] = target
+        self.views.append(view)
+        self.parts.append(raw)
+        self.size += len(raw)
+        return len(self.views) - 1
 
     def blob(self) -> bytes:
         out = b"".join(self.parts)
@@ -378,7 +375,8 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
         elif mode == "morph":
             plan = {picked[-1]: int(spec.texture_size)}
         else:
-            plan = texturing.texture_plan(len(meshes.meshes), picked, spec, static=False)
+            plan = texturing.texture_plan(len(meshes.meshes), picked, spec, static=False,
+                                          fraction=texturing.GLB_ANIMATION_FRACTION)
         sets = texturing.bake_plan(result, meshes, spec, plan)
         materials = []
         for i, key in sorted((i, (i, size)) for i, size in plan.items()):

@@ -28,17 +28,20 @@ from pathlib import Path
 import numpy as np
 
 #: Animated assets: resolution of the Sections before the last, as a fraction
-#: of ``spec.texture_size``.
+#: of ``spec.texture_size`` (USD; the GLB, which embeds them, uses
+#: :data:`GLB_ANIMATION_FRACTION` to stay light for engines).
 ANIMATION_FRACTION = 0.5
+GLB_ANIMATION_FRACTION = 0.25
 ANIMATION_MIN = 256
 
 
-def texture_plan(n_meshes: int, used, spec, static: bool) -> dict:
-    """{mesh index: texture size} for the Sections a file holds."""
+def texture_plan(n_meshes: int, used, spec, static: bool, fraction: float = ANIMATION_FRACTION) -> dict:
+    """{mesh index: texture size} for the Sections a file holds (``fraction``: of
+    the Sections before the last in an animated file)."""
     full = int(spec.texture_size)
     if static:
         return {int(i): full for i in used}
-    small = max(ANIMATION_MIN, int(full * ANIMATION_FRACTION))
+    small = max(ANIMATION_MIN, int(full * fraction))
     small = min(small, full)
     return {int(i): (full if int(i) == n_meshes - 1 else small) for i in used}
 
@@ -205,7 +208,7 @@ def set_usd_files(stage, material_path, names: dict, time=None) -> None:
 def gltf_images(ts) -> dict:
     """PNG bytes of a set in glTF's layout: base colour (sRGB), metallic-roughness
     (roughness in G, metallic 0 in B, R unused = 255), normal (OpenGL, as glTF)."""
-    from ..textures import TextureSet
+    from ..textures import PNG_LEVEL, TextureSet
 
     r = ts.roughness
     mr = np.stack([np.full_like(r, 255), r, np.zeros_like(r)], axis=-1)
@@ -215,6 +218,6 @@ def gltf_images(ts) -> dict:
     from PIL import Image
 
     buf = io.BytesIO()
-    Image.fromarray(mr, "RGB").save(buf, "PNG", compress_level=4)
+    Image.fromarray(mr, "RGB").save(buf, "PNG", compress_level=PNG_LEVEL)
     return {"base_color": tmp.png_bytes("base_color"), "metallic_roughness": buf.getvalue(),
             "normal": tmp.png_bytes("normal")}
