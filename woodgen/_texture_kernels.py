@@ -109,6 +109,8 @@ def shade(img, cover, edge, texel, P, t, seed, m_per_unit, ring_width, band, ero
             if label == 0:  # uneven weathering: broad blotches, more with age
                 lab[0] += (2.0 + 0.6 * min(t, 10.0)) * fbm1(nx / 60e-3, ny / 150e-3, seed + 2, 3)
                 lab[0] *= 1.0 - 0.35 * np.exp(-max(edge[r, c], 0.0) / band)  # check edges
+            if label == 1:  # end grain stains unevenly (water and dirt soak in), more with age
+                lab[0] += (1.0 + 0.8 * min(tau, 10.0)) * fbm1(nx / 25e-3, ny / 25e-3, seed + 3, 3)
             if label == 2:  # cavity: darker with depth into the check
                 lab[0] *= CAVITY_MIN + (1.0 - CAVITY_MIN) * np.exp(-img[r, c, 5] / CAVITY_DEPTH)
             lab_to_srgb(lab, srgb)

@@ -27,6 +27,7 @@ glTF (``.glb``/``.gltf``): :func:`woodgen.gltf_validator.validate_gltf_file`
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -155,7 +156,8 @@ def _usd_validation(stage) -> list[str]:
     validators = registry.GetOrLoadAllValidators()
     ctx = UsdValidation.ValidationContext(validators)
     time_range = UsdValidation.ValidationTimeRange(Gf.Interval.GetFullInterval(), True)
-    errors = ctx.Validate(stage, time_range)
+    with _quiet_udim_warnings():
+        errors = ctx.Validate(stage, time_range)
     out = []
     for err in errors:
         if err.HasNoError():
@@ -172,6 +174,37 @@ def _usd_validation(stage) -> list[str]:
             continue  # pxr cannot open a UDIM set by its pattern: _udim_checks looks at the tiles
         out.append(f"UsdValidation {kind} {name}: {msg}" + (f" (at {sites})" if sites else ""))
     return sorted(out + _udim_checks(stage))
+
+
+class _quiet_udim_warnings:
+    """pxr's dependency walk prints a warning to stderr (from C++) for every
+    ``<UDIM>`` asset path it cannot resolve as one file; the tiles are checked by
+    :func:`_udim_checks`. Capture stderr at the file-descriptor level and pass on
+    every other line."""
+
+    def __enter__(self):
+        import sys
+        import tempfile
+
+        sys.stderr.flush()
+        self._tmp = tempfile.TemporaryFile(mode="w+b")
+        self._saved = os.dup(2)
+        os.dup2(self._tmp.fileno(), 2)
+        return self
+
+    def __exit__(self, *exc):
+        import sys
+
+        sys.stderr.flush()
+        os.dup2(self._saved, 2)
+        os.close(self._saved)
+        self._tmp.seek(0)
+        text = self._tmp.read().decode("utf-8", "replace")
+        self._tmp.close()
+        keep = [line for line in text.splitlines() if "<UDIM>" not in line]
+        if keep:
+            sys.stderr.write("\n".join(keep) + "\n")
+        return False
 
 
 def _udim_checks(stage) -> list[str]:
