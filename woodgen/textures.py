@@ -27,9 +27,7 @@ seeded by ``spec.seed``.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -63,28 +61,18 @@ class TextureSet:
     section: int = -1  # the Section it was baked for
 
     def png_bytes(self, name: str) -> bytes:
-        import io
+        return png_bytes(getattr(self, name))
 
-        from PIL import Image
 
-        arr = getattr(self, name)
-        buf = io.BytesIO()
-        Image.fromarray(arr, "L" if arr.ndim == 2 else "RGB").save(buf, "PNG", compress_level=PNG_LEVEL)
-        return buf.getvalue()
+def png_bytes(arr: np.ndarray) -> bytes:
+    """PNG of a uint8 image (H, W) grey or (H, W, 3) RGB."""
+    import io
 
-    def write(self, folder, stem: str) -> dict:
-        """Write ``<stem>_<map>.png`` into ``folder`` (temporary name, then rename);
-        returns {map: Path}."""
-        folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        out = {}
-        for name in MAPS:
-            path = folder / f"{stem}_{name}.png"
-            tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-            tmp.write_bytes(self.png_bytes(name))
-            os.replace(tmp, path)
-            out[name] = path
-        return out
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(arr, "L" if arr.ndim == 2 else "RGB").save(buf, "PNG", compress_level=PNG_LEVEL)
+    return buf.getvalue()
 
 
 # --------------------------------------------------------------------------

@@ -350,8 +350,9 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
     species = spec.resolved_species()
     times = _section_times(result, meshes)
     textured = texturing.can_bake(meshes, result)
-    colours = [vertex_colours(m, species, times) for m in chosen]
-    for m, c in zip(chosen, colours):
+    # vertex colour only without textures: glTF multiplies COLOR_0 into the base colour
+    colours = [None] * len(chosen) if textured else [vertex_colours(m, species, times) for m in chosen]
+    for m, c in zip(chosen, [] if textured else colours):
         if not np.all(np.isfinite(c)):
             raise WoodgenError(f"Section {m.section}: non-finite vertex colours (check the mesh's "
                                f"radius_norm, ring_phase, heartwood and crack_section)")
@@ -369,7 +370,6 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
     if textured:
         # the textures of each written Section (module docstring, "Textures"):
         # static and morph layouts one set, the nodes layout one per Section node
-        idx = [picked.index(i) for i in picked]
         if static:
             plan = {picked[0]: int(spec.texture_size)}
         elif mode == "morph":
@@ -378,12 +378,10 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
             plan = texturing.texture_plan(len(meshes.meshes), picked, spec, static=False,
                                           fraction=texturing.GLB_ANIMATION_FRACTION)
         sets = texturing.bake_plan(result, meshes, spec, plan)
-        materials = []
-        for i, key in sorted((i, (i, size)) for i, size in plan.items()):
-            materials.append(_textured_material(w.buf, tex_doc, sets[key], meshes.meshes[i].section))
-        for j, i in zip(idx, picked):
-            mat_of[j] = 0 if (static or mode == "morph") else sorted(plan).index(i)
-        colours = [None] * len(chosen)
+        materials = [_textured_material(w.buf, tex_doc, ts, meshes.meshes[i].section)
+                     for (i, _), ts in sorted(sets.items())]
+        if not static and mode == "nodes":  # one set per written Section, in order
+            mat_of = {j: j for j in range(len(chosen))}
 
     if static:
         m = chosen[0]

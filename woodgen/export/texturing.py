@@ -146,11 +146,15 @@ def write_texture_sets(folder: Path, stem: str, sets: dict, udim=(), static=()) 
 # USD
 
 
-def author_usd_network(stage, material, surf):
+#: The UsdUVTexture node of each map.
+_NODES = {"base_color": "baseColorTexture", "roughness": "roughnessTexture", "normal": "normalTexture"}
+
+
+def author_usd_network(stage, material, surf) -> None:
     """UsdPrimvarReader_float2 for ``st`` and three UsdUVTexture nodes feeding the
     UsdPreviewSurface ``surf``: base colour (sRGB) -> diffuseColor, roughness
-    (raw, red channel) -> roughness, normal map (raw, scale 2 bias -1) ->
-    normal. Returns {map: the UsdUVTexture's ``inputs:file`` UsdShade.Input}."""
+    (raw, red channel) -> roughness, normal map (raw, scale 2 bias -1) -> normal.
+    The files are authored per variant by :func:`set_usd_files`."""
     from pxr import Sdf, UsdShade
 
     mpath = material.GetPath()
@@ -158,17 +162,13 @@ def author_usd_network(stage, material, surf):
     st.CreateIdAttr("UsdPrimvarReader_float2")
     st.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
     st_out = st.CreateOutput("result", Sdf.ValueTypeNames.Float2)
-    files = {}
-    spec = (("base_color", "baseColorTexture", "sRGB", "rgb", Sdf.ValueTypeNames.Float3,
-             "diffuseColor", Sdf.ValueTypeNames.Color3f),
-            ("roughness", "roughnessTexture", "raw", "r", Sdf.ValueTypeNames.Float,
-             "roughness", Sdf.ValueTypeNames.Float),
-            ("normal", "normalTexture", "raw", "rgb", Sdf.ValueTypeNames.Float3,
-             "normal", Sdf.ValueTypeNames.Normal3f))
-    for name, node, cs, out_name, out_type, target, target_type in spec:
-        tex = UsdShade.Shader.Define(stage, mpath.AppendChild(node))
+    wiring = (("base_color", "sRGB", "rgb", Sdf.ValueTypeNames.Float3, "diffuseColor", Sdf.ValueTypeNames.Color3f),
+              ("roughness", "raw", "r", Sdf.ValueTypeNames.Float, "roughness", Sdf.ValueTypeNames.Float),
+              ("normal", "raw", "rgb", Sdf.ValueTypeNames.Float3, "normal", Sdf.ValueTypeNames.Normal3f))
+    for name, cs, out_name, out_type, target, target_type in wiring:
+        tex = UsdShade.Shader.Define(stage, mpath.AppendChild(_NODES[name]))
         tex.CreateIdAttr("UsdUVTexture")
-        files[name] = tex.CreateInput("file", Sdf.ValueTypeNames.Asset)
+        tex.CreateInput("file", Sdf.ValueTypeNames.Asset)
         tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(st_out)
         tex.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set(cs)
         tex.CreateInput("wrapS", Sdf.ValueTypeNames.Token).Set("clamp")
@@ -179,26 +179,17 @@ def author_usd_network(stage, material, surf):
         out = tex.CreateOutput(out_name, out_type)
         inp = surf.GetInput(target) or surf.CreateInput(target, target_type)
         inp.ConnectToSource(out)
-    return files
 
 
-def set_usd_files(stage, material_path, names: dict, time=None) -> None:
-    """Author the three ``inputs:file`` values (relative asset paths) on the
-    material's texture nodes in the current edit target; ``time`` None authors the
-    default value."""
-    from pxr import Sdf, Usd
+def set_usd_files(stage, material_path, names: dict) -> None:
+    """Author the three ``inputs:file`` values (relative asset paths, {map: path})
+    on the material's texture nodes in the current edit target."""
+    from pxr import Sdf
 
-    nodes = {"base_color": "baseColorTexture", "roughness": "roughnessTexture", "normal": "normalTexture"}
     for name, rel in names.items():
-        prim = stage.OverridePrim(material_path.AppendChild(nodes[name]))
-        attr = prim.GetAttribute("inputs:file")
-        if not attr:
-            attr = prim.CreateAttribute("inputs:file", Sdf.ValueTypeNames.Asset)
-        value = Sdf.AssetPath("./" + rel)
-        if time is None:
-            attr.Set(value)
-        else:
-            attr.Set(value, Usd.TimeCode(float(time)))
+        prim = stage.OverridePrim(material_path.AppendChild(_NODES[name]))
+        attr = prim.GetAttribute("inputs:file") or prim.CreateAttribute("inputs:file", Sdf.ValueTypeNames.Asset)
+        attr.Set(Sdf.AssetPath("./" + rel))
 
 
 # --------------------------------------------------------------------------
@@ -208,16 +199,9 @@ def set_usd_files(stage, material_path, names: dict, time=None) -> None:
 def gltf_images(ts) -> dict:
     """PNG bytes of a set in glTF's layout: base colour (sRGB), metallic-roughness
     (roughness in G, metallic 0 in B, R unused = 255), normal (OpenGL, as glTF)."""
-    from ..textures import PNG_LEVEL, TextureSet
+    from ..textures import png_bytes
 
     r = ts.roughness
     mr = np.stack([np.full_like(r, 255), r, np.zeros_like(r)], axis=-1)
-    tmp = TextureSet(size=ts.size, base_color=ts.base_color, roughness=r, normal=ts.normal)
-    import io
-
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(mr, "RGB").save(buf, "PNG", compress_level=PNG_LEVEL)
-    return {"base_color": tmp.png_bytes("base_color"), "metallic_roughness": buf.getvalue(),
-            "normal": tmp.png_bytes("normal")}
+    return {"base_color": ts.png_bytes("base_color"), "metallic_roughness": png_bytes(mr),
+            "normal": ts.png_bytes("normal")}

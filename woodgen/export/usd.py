@@ -236,7 +236,7 @@ def _export(layer, tmp) -> None:
         raise WoodgenError(f"pxr could not write {tmp}")
 
 
-def _write_usdz(path: Path, built, spec, textures=None) -> None:
+def _write_usdz(path: Path, built, spec, textures) -> None:
     """Package the layer(s) as crate files in a usdz archive (root layer first).
 
     A usdz is a zip with stored (uncompressed) members whose data start on
@@ -254,7 +254,7 @@ def _write_usdz(path: Path, built, spec, textures=None) -> None:
         for f, layer in files:
             _export(layer, f)
             members.append((f.name, f.read_bytes()))
-        if textures and textures[0]:
+        if textures[0]:
             tex = Path(d) / "tex"
             for f in texturing.write_texture_sets(tex, asset_stem(path), *textures):
                 members.append((f.relative_to(tex).as_posix(), f.read_bytes()))
@@ -356,20 +356,14 @@ def _build(path: Path, result, meshes, spec, static=None):
     material = _author_material(geo_stage, root_path, textured)
     UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(material)
     # Baked textures: which Section at which size (module docstring, "Textures")
-    n = len(meshes.meshes)
     full = int(spec.texture_size)
-    if static is None:
-        anim = set(texturing.texture_plan(n, used, spec, static=False).items())
-    else:
-        anim = set()
-    want = anim | {(k, full) for _, k in ages}
-    if not textured:
-        anim, want = set(), set()
-    textures = texturing.bake_plan(result, meshes, spec, want)
+    anim, still = set(), set()  # (mesh index, size) of the UDIM tiles and of the static sets
+    if textured:
+        if static is None:
+            anim = set(texturing.texture_plan(len(meshes.meshes), used, spec, static=False).items())
+        still = {(k, full) for _, k in ages}
+    textures = texturing.bake_plan(result, meshes, spec, anim | still)
     stem = asset_stem(path)
-
-    def names(i, size):
-        return texturing.texture_names(stem, meshes.meshes[i].section, size)
 
     # extentsHint on the model root: the union of the held Sections' extents, so
     # it bounds the asset at any time and in any age variant, and lets a DCC
@@ -386,12 +380,11 @@ def _build(path: Path, result, meshes, spec, static=None):
         # animated: every Section as time samples
         vset.SetVariantSelection(ANIMATED_VARIANT)
         with vset.GetVariantEditContext():
-            # each Section's st in its own UDIM tile
-            tiled = [dict(prepared[i], **{"pv:st": prepared[i]["pv:st"]
-                                          + texturing.udim_offset(meshes.meshes[i].section)})
-                     for i in used]
-            _author_animated(geo_stage, mesh_path, layout, tiled if textured else [prepared[i] for i in used],
-                             sections, meshes.stable, fps)
+            samples = [prepared[i] for i in used]
+            if textured:  # each Section's st in its own UDIM tile
+                samples = [dict(p, **{"pv:st": p["pv:st"] + texturing.udim_offset(meshes.meshes[i].section)})
+                           for i, p in zip(used, samples)]
+            _author_animated(geo_stage, mesh_path, layout, samples, sections, meshes.stable, fps)
             _author_aging(geo_root, result, sections, fps, static_section=None)
             if textured:
                 texturing.set_usd_files(geo_stage, material.GetPath(), texturing.udim_names(stem))
@@ -401,12 +394,13 @@ def _build(path: Path, result, meshes, spec, static=None):
             _author_static(geo_stage, mesh_path, layout, prepared[k])
             _author_aging(geo_root, result, sections, fps, static_section=meshes.meshes[k].section)
             if textured:
-                texturing.set_usd_files(geo_stage, material.GetPath(), names(k, full))
+                texturing.set_usd_files(geo_stage, material.GetPath(),
+                                        texturing.texture_names(stem, meshes.meshes[k].section, full))
     vset.SetVariantSelection(selection)
     if payload_layout:
         # The selection is also authored in the entry layer (stronger), where users change it.
         root.GetVariantSets().GetVariantSet(VARIANT_SET).SetVariantSelection(selection)
-    return entry_layer, payload_layer, (textures, anim, {(k, full) for _, k in ages} if textured else set())
+    return entry_layer, payload_layer, (textures, anim, still)
 
 
 def _unique_ages(ages) -> list[float]:
