@@ -59,6 +59,12 @@ def fresh(P, label, hw, phase, con, out):
 @njit(cache=True, inline="always")
 def weather(P, lab, tau, label, phase, up, con, out):
     fy, fg, fd = fractions(P, tau, label, up)
+    weather_f(P, lab, fy, fg, fd, label, phase, up, con, out)
+
+
+@njit(cache=True, inline="always")
+def weather_f(P, lab, fy, fg, fd, label, phase, up, con, out):
+    """:func:`weather` with its three :func:`fractions` given (computed once a texel)."""
     u = min(max(up, -1.0), 1.0)
     top, under = max(u, 0.0), max(-u, 0.0)
     w = latewood(P, phase, con) * (0.35 if label == 0 else 1.0)
@@ -78,6 +84,12 @@ def weather(P, lab, tau, label, phase, up, con, out):
 @njit(cache=True, inline="always")
 def rough(P, label, tau, phase, up, con):
     _, fg, _ = fractions(P, tau, label, up)
+    return rough_f(P, label, fg, phase, con)
+
+
+@njit(cache=True, inline="always")
+def rough_f(P, label, fg, phase, con):
+    """:func:`rough` with the greying fraction given."""
     b = ROUGH0[label]
     w = latewood(P, phase, con)
     return min(max(b + (WEATHERED_ROUGHNESS - b) * fg - 0.08 * w * fg, 0.3), 1.0)
@@ -111,8 +123,8 @@ def surface_loop(P, label, hw, phase, tau, up, con, lab_out, rough_out):
 
 
 @njit(cache=True, inline="always")
-def lab_to_srgb(lab, out):
-    """CIELAB -> sRGB 0..1 (clipped), the scalar twin of lab_to_linear + linear_to_srgb."""
+def lab_to_linear(lab, out):
+    """CIELAB -> linear sRGB 0..1 (clipped), the scalar twin of appearance.lab_to_linear."""
     fy = (lab[0] + 16.0) / 116.0
     f = (fy + lab[1] / 500.0, fy, fy - lab[2] / 200.0)
     xyz = np.empty(3)
@@ -121,5 +133,13 @@ def lab_to_srgb(lab, out):
         xyz[k] = (t * t * t if t > 6.0 / 29.0 else 3.0 * (6.0 / 29.0) ** 2 * (t - 4.0 / 29.0)) * D65[k]
     for k in range(3):
         c = M_INV[k, 0] * xyz[0] + M_INV[k, 1] * xyz[1] + M_INV[k, 2] * xyz[2]
-        c = min(max(c, 0.0), 1.0)
+        out[k] = min(max(c, 0.0), 1.0)
+
+
+@njit(cache=True, inline="always")
+def lab_to_srgb(lab, out):
+    """CIELAB -> sRGB 0..1 (clipped), the scalar twin of lab_to_linear + linear_to_srgb."""
+    lab_to_linear(lab, out)
+    for k in range(3):
+        c = out[k]
         out[k] = 12.92 * c if c <= 0.0031308 else 1.055 * c ** (1.0 / 2.4) - 0.055

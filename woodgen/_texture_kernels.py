@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._appearance_kernels import fresh, lab_to_srgb, latewood, rough, weather
+from ._appearance_kernels import fractions, fresh, lab_to_linear, latewood, rough_f, weather_f
 from .textures import CAVITY_DEPTH, CAVITY_MIN, FIBRE_RELIEF
 
 @njit(cache=True, nogil=True)
@@ -70,53 +70,83 @@ def fbm1(x, y, seed, octaves):
         amp *= 0.5
     return acc / tot
 
-@njit(cache=True, nogil=True)
-def fbm(x, y, seed, octaves, out):
-    for n in range(x.shape[0]):
-        out[n] = fbm1(x[n], y[n], seed, octaves)
+#: 8-bit sRGB of linear values 0..1 in SRGB_STEPS steps: the transfer curve's
+#: steepest slope (12.92 x 255) moves less than 0.05 of a level a step, so the
+#: table rounds as the formula does but in rare ties; the power law is the
+#: costliest part of a texel otherwise.
+SRGB_STEPS = 65536
+_lin = np.linspace(0.0, 1.0, SRGB_STEPS + 1)
+SRGB8 = np.rint(255.0 * np.where(_lin <= 0.0031308, 12.92 * _lin,
+                                 1.055 * _lin ** (1.0 / 2.4) - 0.055)).clip(0, 255).astype(np.uint8)
+del _lin
+
+#: channels of the noise fields (:func:`noise_fields`)
+N_STREAK, N_FINE, N_BLOTCH, N_STAIN = range(4)
 
 
 @njit(cache=True, nogil=True)
-def shade(img, cover, edge, texel, P, t, seed, m_per_unit, ring_width, band, erosion, late_eros,
+def noise_fields(m_per_unit, seed, r0, r1, out):
+    """The bake's seeded noise at the texels of rows r0..r1 of an (H, W) atlas,
+    into out (H, W, 4): fibre streaks (fine around the log, long along it), fine
+    end-grain speckle, broad weathering blotches on the side, end-grain stains.
+    They depend only on the texel's place in the atlas (metres), so one
+    computation serves every Section of a shared atlas."""
+    H, W = out.shape[0], out.shape[1]
+    for r in range(r0, r1):
+        ny = (H - r - 0.5) / H * m_per_unit
+        for c in range(W):
+            nx = (c + 0.5) / W * m_per_unit
+            out[r, c, 0] = fbm1(nx / 1.2e-3, ny / 40e-3, seed, 4)
+            out[r, c, 1] = fbm1(nx / 0.35e-3, ny / 0.35e-3, seed + 1, 2)
+            out[r, c, 2] = fbm1(nx / 60e-3, ny / 150e-3, seed + 2, 3)
+            out[r, c, 3] = fbm1(nx / 25e-3, ny / 25e-3, seed + 3, 3)
+
+
+@njit(cache=True, nogil=True)
+def shade(img, cover, edge, texel, noise, P, t, ring_width, band, erosion, late_eros,
           rgb8, rough8, height):
+    """Colour (sRGB), roughness and relief height (m) of every covered texel from
+    the raster's attributes (textures._A_*), the check-edge distance (m), the
+    texel size (m) and the noise fields."""
     H, W = cover.shape
     tmp = np.empty(3)
     lab = np.empty(3)
-    srgb = np.empty(3)
+    lin = np.empty(3)
+    last_texel, con = -1.0, 0.0
     for r in range(H):
-        ny = (H - r - 0.5) / H * m_per_unit
         for c in range(W):
             if cover[r, c] == 0:
                 continue
-            nx = (c + 0.5) / W * m_per_unit
             label = np.int64(np.rint(img[r, c, 0]))
             up = img[r, c, 1]
             ring = img[r, c, 2]
             phase = ring - np.floor(ring)
             hw = img[r, c, 4]
             tau = t - img[r, c, 6] if label == 2 else t
-            d = texel[r, c] / ring_width
-            con = np.exp(-(2.5 * d) ** 2)  # appearance.ring_contrast
+            if texel[r, c] != last_texel:  # one texel size an island kind
+                last_texel = texel[r, c]
+                con = np.exp(-(2.5 * last_texel / ring_width) ** 2)  # appearance.ring_contrast
             fresh(P, label, hw, phase, con, tmp)
-            weather(P, tmp, tau, label, phase, up, con, lab)
-            streak = fbm1(nx / 1.2e-3, ny / 40e-3, seed, 4)  # fibres: fine around, long along
+            fy, fg, fd = fractions(P, tau, label, up)
+            weather_f(P, tmp, fy, fg, fd, label, phase, up, con, lab)
+            streak = noise[r, c, 0]
             if label == 1:
-                fine = fbm1(nx / 0.35e-3, ny / 0.35e-3, seed + 1, 2)
+                fine = noise[r, c, 1]
                 lab[0] += 1.5 * fine
             else:
                 fine = 0.0
                 lab[0] += (3.0 + 0.4 * min(t, 10.0)) * streak  # fibres open up with age
             if label == 0:  # uneven weathering: broad blotches, more with age
-                lab[0] += (2.0 + 0.6 * min(t, 10.0)) * fbm1(nx / 60e-3, ny / 150e-3, seed + 2, 3)
+                lab[0] += (2.0 + 0.6 * min(t, 10.0)) * noise[r, c, 2]
                 lab[0] *= 1.0 - 0.35 * np.exp(-max(edge[r, c], 0.0) / band)  # check edges
             if label == 1:  # end grain stains unevenly (water and dirt soak in), more with age
-                lab[0] += (1.0 + 0.8 * min(tau, 10.0)) * fbm1(nx / 25e-3, ny / 25e-3, seed + 3, 3)
+                lab[0] += (1.0 + 0.8 * min(tau, 10.0)) * noise[r, c, 3]
             if label == 2:  # cavity: darker with depth into the check
                 lab[0] *= CAVITY_MIN + (1.0 - CAVITY_MIN) * np.exp(-img[r, c, 5] / CAVITY_DEPTH)
-            lab_to_srgb(lab, srgb)
+            lab_to_linear(lab, lin)
             for k in range(3):
-                rgb8[r, c, k] = np.uint8(min(max(np.rint(srgb[k] * 255.0), 0.0), 255.0))
-            ro = min(max(rough(P, label, tau, phase, up, con) + 0.04 * streak, 0.0), 1.0)
+                rgb8[r, c, k] = SRGB8[np.int64(lin[k] * SRGB_STEPS + 0.5)]
+            ro = min(max(rough_f(P, label, fg, phase, con) + 0.04 * streak, 0.0), 1.0)
             rough8[r, c] = np.uint8(np.rint(ro * 255.0))
             relief = erosion * max(tau, 0.0) * (1.0 - late_eros)
             h = relief * (latewood(P, phase, con) - 1.0)
@@ -125,6 +155,55 @@ def shade(img, cover, edge, texel, P, t, seed, m_per_unit, ring_width, band, ero
             else:
                 h += (FIBRE_RELIEF + 0.5 * relief) * streak
             height[r, c] = h
+
+
+@njit(cache=True, nogil=True)
+def fill_outside(cover, rgb8, rough8, height, texel):
+    """Give every texel outside the islands (cover 0) the values of its nearest
+    covered texel, so filtering and mipmaps do not bleed background into the
+    surface. Two raster sweeps propagate the nearest seed (8-neighbour sequential
+    Euclidean distance transform, Danielsson): O(texels), exact to within a texel
+    of the true nearest in the few ambiguous places."""
+    H, W = cover.shape
+    BIG = np.int64(1) << 40
+    sr = np.full((H, W), -1, np.int64)
+    sc = np.full((H, W), -1, np.int64)
+    dist = np.full((H, W), BIG, np.int64)
+    any_ = False
+    for r in range(H):
+        for c in range(W):
+            if cover[r, c] != 0:
+                sr[r, c], sc[r, c], dist[r, c] = r, c, 0
+                any_ = True
+    if not any_:
+        return
+    for sweep in range(2):
+        step = 1 if sweep == 0 else -1
+        r0, r1 = (0, H) if sweep == 0 else (H - 1, -1)
+        c0, c1 = (0, W) if sweep == 0 else (W - 1, -1)
+        for r in range(r0, r1, step):
+            for c in range(c0, c1, step):
+                if dist[r, c] == 0:
+                    continue
+                for k in range(4):  # the neighbours already swept past
+                    dr = -step if k < 3 else 0
+                    dc = (k - 1) * step if k < 3 else -step
+                    rr, cc = r + dr, c + dc
+                    if rr < 0 or rr >= H or cc < 0 or cc >= W or sr[rr, cc] < 0:
+                        continue
+                    a, b = sr[rr, cc], sc[rr, cc]
+                    dd = (a - r) * (a - r) + (b - c) * (b - c)
+                    if dd < dist[r, c]:
+                        dist[r, c], sr[r, c], sc[r, c] = dd, a, b
+    for r in range(H):
+        for c in range(W):
+            if cover[r, c] == 0 and sr[r, c] >= 0:
+                a, b = sr[r, c], sc[r, c]
+                for k in range(3):
+                    rgb8[r, c, k] = rgb8[a, b, k]
+                rough8[r, c] = rough8[a, b]
+                height[r, c] = height[a, b]
+                texel[r, c] = texel[a, b]
 
 
 @njit(cache=True, nogil=True)

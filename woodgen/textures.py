@@ -43,9 +43,9 @@ CAVITY_MIN = 0.25
 #: Width of the darkened band along a check's edges on the side: fresh, and its
 #: growth per year of exposure, m.
 EDGE_BAND, EDGE_BAND_PER_YEAR = 0.8e-3, 0.5e-3
-#: zlib level of the PNG files: 2 writes 2048 maps about 2x faster than 4 for
-#: files a few per cent larger.
-PNG_LEVEL = 2
+#: zlib level of the PNG files (with the Up filter on every row: as small as
+#: Pillow's adaptive filters at level 2, in a third of the time).
+PNG_LEVEL = 1
 #: Relief of fresh sawn/split wood (fibres), m.
 FIBRE_RELIEF = 0.04e-3
 
@@ -65,49 +65,52 @@ class TextureSet:
 
 
 def png_bytes(arr: np.ndarray) -> bytes:
-    """PNG of a uint8 image (H, W) grey or (H, W, 3) RGB."""
-    import io
+    """PNG of a uint8 image (H, W) grey or (H, W, 3) RGB: 8 bits a channel, every
+    row with the Up filter (PNG spec 9.2: the difference from the row above), one
+    zlib stream (which releases the GIL, so maps encode side by side in threads)."""
+    import struct
+    import zlib
 
-    from PIL import Image
+    a = np.ascontiguousarray(arr, np.uint8)
+    h, w = a.shape[:2]
+    channels = 1 if a.ndim == 2 else a.shape[2]
+    if channels not in (1, 3):
+        raise ValueError(f"png_bytes: 1 or 3 channels, not {channels}")
+    rows = a.reshape(h, w * channels)
+    raw = np.empty((h, w * channels + 1), np.uint8)
+    raw[:, 0] = 2  # filter type Up
+    raw[0, 1:] = rows[0]
+    np.subtract(rows[1:], rows[:-1], out=raw[1:, 1:])  # modulo 256
 
-    buf = io.BytesIO()
-    Image.fromarray(arr, "L" if arr.ndim == 2 else "RGB").save(buf, "PNG", compress_level=PNG_LEVEL)
-    return buf.getvalue()
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    ihdr = struct.pack(">IIBBBBB", w, h, 8, 0 if channels == 1 else 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr)
+            + chunk(b"IDAT", zlib.compress(raw.tobytes(), PNG_LEVEL)) + chunk(b"IEND", b""))
 
 
 # --------------------------------------------------------------------------
 # rasterisation
 
 
-def rasterise(uv_tri: np.ndarray, attr: np.ndarray, size: int, out=None, cover=None):
+def rasterise(uv_tri: np.ndarray, attr: np.ndarray, size: int, out=None, cover=None, window=None):
     """Rasterise triangles given in atlas UV (T, 3, 2) with attributes (T, 3, C)
-    into (size, size, C) float32 images (row 0 = v 1); returns (out, cover)."""
+    into (size, size, C) float32 images (row 0 = v 1); returns (out, cover).
+    ``window = (row0, col0, rows, cols)`` rasterises only that part of the image
+    (the returned arrays are the window)."""
     from ._texture_kernels import raster
     C = attr.shape[2]
+    r0, c0, h, w = window if window is not None else (0, 0, size, size)
     if out is None:
-        out = np.zeros((size, size, C), np.float32)
+        out = np.zeros((h, w, C), np.float32)
     if cover is None:
-        cover = np.zeros((size, size), np.uint8)
+        cover = np.zeros((h, w), np.uint8)
     px = np.empty(uv_tri.shape, float)
-    px[..., 0] = uv_tri[..., 0] * size
-    px[..., 1] = (1.0 - uv_tri[..., 1]) * size
+    px[..., 0] = uv_tri[..., 0] * size - c0
+    px[..., 1] = (1.0 - uv_tri[..., 1]) * size - r0
     raster(np.ascontiguousarray(px), np.ascontiguousarray(attr, dtype=float), out, cover)
     return out, cover
-
-
-# --------------------------------------------------------------------------
-# noise
-
-
-def fbm(x: np.ndarray, y: np.ndarray, seed: int, octaves: int = 3) -> np.ndarray:
-    """Value-noise fBm in -1..1 at points (x, y) in lattice units (any shape)."""
-    from ._texture_kernels import fbm as kernel
-
-    xf = np.ascontiguousarray(np.asarray(x, float).ravel())
-    yf = np.ascontiguousarray(np.asarray(y, float).ravel())
-    out = np.empty(len(xf))
-    kernel(xf, yf, np.int64(seed), int(octaves), out)
-    return out.reshape(np.shape(x))
 
 
 # --------------------------------------------------------------------------
@@ -152,12 +155,23 @@ def _end_rings(mesh, lattice, positions, size, img):
         if isl is None:
             continue
         uv = isl.offset + (p / diameter + 0.5 - isl.raw_min) * isl.scale
-        out, cov = rasterise(uv, attr, size)
+        win = _island_window(isl, size)
+        out, cov = rasterise(uv, attr, size, window=win)
         # only texels of this island that the mesh's end face covers
-        sel = (cov > 0) & (img[..., _A_LABEL] > 0.5) & (img[..., _A_LABEL] < 1.5)
-        img[sel, _A_RING] = out[sel, 0]
-        img[sel, _A_RN] = out[sel, 1]
-        img[sel, _A_HW] = out[sel, 2]
+        sub = img[win[0]:win[0] + win[2], win[1]:win[1] + win[3]]
+        sel = (cov > 0) & (sub[..., _A_LABEL] > 0.5) & (sub[..., _A_LABEL] < 1.5)
+        sub[sel, _A_RING] = out[sel, 0]
+        sub[sel, _A_RN] = out[sel, 1]
+        sub[sel, _A_HW] = out[sel, 2]
+
+
+def _island_window(isl, size: int, pad: int = 2) -> tuple:
+    """(row0, col0, rows, cols) of the texels an atlas island covers, padded."""
+    c0 = max(int(np.floor(isl.offset[0] * size)) - pad, 0)
+    c1 = min(int(np.ceil((isl.offset[0] + isl.size[0]) * size)) + pad, size)
+    r0 = max(int(np.floor((1.0 - isl.offset[1] - isl.size[1]) * size)) - pad, 0)
+    r1 = min(int(np.ceil((1.0 - isl.offset[1]) * size)) + pad, size)
+    return r0, c0, max(r1 - r0, 0), max(c1 - c0, 0)
 
 
 def _texel_metres(mesh, size: int, label_img: np.ndarray) -> np.ndarray:
@@ -197,7 +211,22 @@ def _check_edges(mesh, img, cover, size):
     return d
 
 
-def bake(mesh, result, spec, size: int | None = None, section_times=None) -> TextureSet:
+def noise_fields(mesh, spec, size: int, pool=None) -> np.ndarray:
+    """The bake's noise at every texel, (size, size, 4) (``_texture_kernels.N_*``):
+    a function of the atlas and the seed only, so Sections sharing an atlas share
+    it. ``pool`` (a thread pool) computes bands of rows side by side."""
+    from ._texture_kernels import noise_fields as kernel
+
+    out = np.empty((size, size, 4))
+    m_per_unit = 1.0 / mesh.meta["atlas"].texel_per_metre
+    bands = np.linspace(0, size, 9 if pool is not None else 2).astype(int)
+    jobs = [(int(a), int(b)) for a, b in zip(bands[:-1], bands[1:])]
+    run = (lambda job: kernel(m_per_unit, np.int64(spec.seed), job[0], job[1], out))
+    list(pool.map(run, jobs) if pool is not None else map(run, jobs))
+    return out
+
+
+def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=None) -> TextureSet:
     """Bake the texture set of one :class:`~woodgen.mesh.SectionMesh`.
 
     Parameters
@@ -208,9 +237,8 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None) -> Tex
     spec : Spec (species, seed; ``texture_size`` when ``size`` is None)
     size : texture resolution, texels
     section_times : (S,) years of every Section (crack exposure); default from result
+    noise : :func:`noise_fields` of this mesh's atlas at ``size`` (computed when None)
     """
-    from scipy import ndimage
-
     size = int(size if size is not None else getattr(spec, "texture_size", 2048))
     species = spec.resolved_species()
     if section_times is None:
@@ -223,21 +251,18 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None) -> Tex
     img, cover = rasterise(np.asarray(mesh.uv, float)[f[order]], attr[f[order]], size)
     _end_rings(mesh, result.lattice, result.states[mesh.section].positions, size, img)
 
-    from ._texture_kernels import shade
-    inside = cover > 0
+    from ._texture_kernels import fill_outside, shade
+    if noise is None:
+        noise = noise_fields(mesh, spec, size)
     tex_m = _texel_metres(mesh, size, img[..., _A_LABEL])
     edge = _check_edges(mesh, img, cover, size)
     rgb8 = np.zeros((size, size, 3), np.uint8)
     rough8 = np.full((size, size), 255, np.uint8)
     height = np.zeros((size, size))
-    shade(img, cover, edge, tex_m, ap.species_params(species), t, np.int64(spec.seed),
-           1.0 / mesh.meta["atlas"].texel_per_metre, float(species.ring_width),
-           EDGE_BAND + EDGE_BAND_PER_YEAR * t, float(species.erosion_rate), float(ap.LATEWOOD_EROSION),
-           rgb8, rough8, height)
-    # fill the texels outside the islands from the nearest inside (no bleeding)
-    if not inside.all():
-        ii, jj = ndimage.distance_transform_edt(~inside, return_distances=False, return_indices=True)
-        rgb8, rough8, height, tex_m = rgb8[ii, jj], rough8[ii, jj], height[ii, jj], tex_m[ii, jj]
+    shade(img, cover, edge, tex_m, noise, ap.species_params(species), t, float(species.ring_width),
+          EDGE_BAND + EDGE_BAND_PER_YEAR * t, float(species.erosion_rate), float(ap.LATEWOOD_EROSION),
+          rgb8, rough8, height)
+    fill_outside(cover, rgb8, rough8, height, tex_m)  # no background bleeds into mipmaps
     return TextureSet(size=size, base_color=rgb8, roughness=rough8, normal=_normal_map(height, tex_m))
 
 

@@ -56,9 +56,9 @@ def can_bake(meshes, result) -> bool:
 
 def bake_plan(result, meshes, spec, plan: dict) -> dict:
     """{(mesh index, size): TextureSet}; several sizes of one Section are baked once each."""
-    from ..textures import bake
-
     from concurrent.futures import ThreadPoolExecutor
+
+    from ..textures import bake, noise_fields
 
     times = np.array([s.time for s in result.states], float)
     pairs = plan.items() if isinstance(plan, dict) else plan
@@ -67,16 +67,22 @@ def bake_plan(result, meshes, spec, plan: dict) -> dict:
         return {}
 
     def one(key):
-        ts = bake(meshes.meshes[key[0]], result, spec, key[1], section_times=times)
+        ts = bake(meshes.meshes[key[0]], result, spec, key[1], section_times=times, noise=noise.get(key[1]))
         ts.section = int(meshes.meshes[key[0]].section)
         return ts
 
-    last = one(keys[-1])  # compiles the kernels once, outside the threads
-    # the kernels release the GIL: bake Sections side by side (each is independent,
-    # so the result does not depend on the number of threads)
-    with ThreadPoolExecutor(_workers(len(keys) - 1)) as pool:
-        sets = list(pool.map(one, keys[:-1]))
-    return dict(zip(keys, sets + [last]))
+    bake(meshes.meshes[keys[0][0]], result, spec, 16, section_times=times)  # loads the kernels, once
+    # the kernels release the GIL: bake Sections side by side, the largest first
+    # (each is independent, so the result does not depend on the number of threads)
+    with ThreadPoolExecutor(_workers(len(keys))) as pool:
+        # the noise depends on the atlas and the size only: once a size when the
+        # Sections share one atlas (the mesh builder's default)
+        shared = len({id(m.meta["atlas"]) for m in meshes.meshes}) == 1
+        noise = ({s: noise_fields(meshes.meshes[0], spec, s, pool) for s in sorted({k[1] for k in keys})}
+                 if shared else {})
+        order = sorted(keys, key=lambda k: (-k[1], k[0]))
+        sets = dict(zip(order, pool.map(one, order)))
+    return {k: sets[k] for k in keys}
 
 
 def _workers(n: int) -> int:
