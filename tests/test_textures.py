@@ -151,3 +151,68 @@ def test_tangents_follow_the_uvs(meshes):
     # on the side, u runs around the log: the tangent is perpendicular to its axis
     side = m.vertex_label == SIDE
     assert np.abs(t[side, 0]).max() < 0.05
+
+
+def _end_texels_by_edge_distance(m, size):
+    """(rows, cols, distance to the outline m) of the +X end island's texels
+    that lie inside the section outline."""
+    isl = m.meta["atlas"].island(("end", 1))
+    diameter = m.meta["diameter"]
+    rr, cc = np.mgrid[0:size, 0:size]
+    uv = np.c_[(cc.ravel() + 0.5) / size, 1.0 - (rr.ravel() + 0.5) / size]
+    inside_isl = np.all((uv >= isl.offset) & (uv <= isl.offset + isl.size), axis=1)
+    uv, rr, cc = uv[inside_isl], rr.ravel()[inside_isl], cc.ravel()[inside_isl]
+    p = (isl.to_raw(uv) - 0.5) * diameter  # section coordinates
+    o = np.asarray(m.meta["outline"], float)
+    a, b = o, np.roll(o, -1, axis=0)
+    ab = b - a
+    t = np.clip(np.einsum("pij,ij->pi", p[:, None] - a[None], ab) / np.einsum("ij,ij->i", ab, ab), 0, 1)
+    d = np.linalg.norm(p[:, None] - (a[None] + t[..., None] * ab[None]), axis=2).min(axis=1)
+    pith = m.meta["pith"]
+    inside = np.hypot(*(p - pith).T) < np.hypot(*(o - pith).T).mean()
+    return rr[inside], cc[inside], d[inside]
+
+
+def test_arrises_and_check_edges_round_and_darken_with_age(synth, meshes, baked):
+    """The end face's arris: at 10 years its normal map tilts over the outer
+    2 mm (a rounded edge) and the edge band is darker than the face inside; a
+    one-year-old arris is sharper (less tilt). Along the side's check mouths the
+    darkening is a continuous line (no specks of point-sampled slits)."""
+    from dataclasses import replace
+
+    from woodgen.textures import edge_radius
+
+    old = meshes[-1]
+    young = replace(old, time=1.0)
+    tilt, dark = {}, {}
+    for name, m, ts in (("old", old, baked[-1]), ("young", young, bake(young, synth, SPEC, SIZE))):
+        rr, cc, d = _end_texels_by_edge_distance(m, SIZE)
+        n = ts.normal[rr, cc].astype(float) / 255 * 2 - 1
+        t = np.hypot(n[:, 0], n[:, 1])
+        rim, inner = d < 0.6 * edge_radius(m.time), (d > 10e-3) & (d < 20e-3)
+        assert rim.sum() > 50 and inner.sum() > 500
+        tilt[name] = (float(t[rim].mean()), float(t[inner].mean()))
+        L = _lightness(ts)[rr, cc]
+        dark[name] = float(np.median(L[inner]) - np.median(L[d < 1e-3]))
+    assert edge_radius(10.0) > 3 * edge_radius(1.0)
+    assert tilt["old"][0] > 3 * tilt["old"][1], tilt  # the rounded rim tilts
+    assert tilt["old"][0] > 1.5 * tilt["young"][0], tilt
+    assert dark["old"] > 2.0 and dark["young"] > 1.0, dark  # L*
+    print("arris tilt (rim, inside) and darkening", tilt, dark)
+    # the side along each check's mouth: a dark line without gaps
+    L = _lightness(baked[-1])
+    rs, cs, _ = _island_pixels(old, ("side",), SIZE)
+    ref = np.median(L[rs, cs])
+    f = old.faces[old.face_label == SIDE]
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    key, cnt = np.unique(e, axis=0, return_counts=True)
+    bnd = key[cnt == 1]
+    raw = old.meta["uv_raw"]
+    x0 = old.vertices[bnd[:, 0], 0]
+    interior = (np.abs(x0) < 0.35 * SPEC.length) & (raw[bnd[:, 0], 0] > 1e-9) & (raw[bnd[:, 0], 0] < 1 - 1e-9)
+    pts = old.uv[bnd[interior]].mean(axis=1)  # midpoints of mouth edges, away from the ends
+    assert len(pts) > 20
+    rows = np.clip(((1 - pts[:, 1]) * SIZE).astype(int), 0, SIZE - 1)
+    cols = np.clip((pts[:, 0] * SIZE).astype(int), 0, SIZE - 1)
+    near = np.array([L[r - 1:r + 2, c - 1:c + 2].min() for r, c in zip(rows, cols)])
+    assert np.mean(near < ref - 3.0) > 0.95, (np.mean(near < ref - 3.0), ref)

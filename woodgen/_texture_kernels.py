@@ -103,10 +103,11 @@ def noise_fields(m_per_unit, seed, r0, r1, out):
 
 
 @njit(cache=True, nogil=True)
-def shade(img, cover, edge, texel, noise, P, t, ring_width, band, erosion, late_eros,
+def shade(img, cover, edge, texel, noise, P, t, ring_width, band, radius, erosion, late_eros,
           rgb8, rough8, height):
     """Colour (sRGB), roughness and relief height (m) of every covered texel from
-    the raster's attributes (textures._A_*), the check-edge distance (m), the
+    the raster's attributes (textures._A_*), the distance to an edge (m; checks'
+    mouths and arrises, darkened over ``band`` and rounded to ``radius``), the
     texel size (m) and the noise fields."""
     H, W = cover.shape
     tmp = np.empty(3)
@@ -138,9 +139,11 @@ def shade(img, cover, edge, texel, noise, P, t, ring_width, band, erosion, late_
                 lab[0] += (3.0 + 0.4 * min(t, 10.0)) * streak  # fibres open up with age
             if label == 0:  # uneven weathering: broad blotches, more with age
                 lab[0] += (2.0 + 0.6 * min(t, 10.0)) * noise[r, c, 2]
-                lab[0] *= 1.0 - 0.35 * np.exp(-max(edge[r, c], 0.0) / band)  # check edges
             if label == 1:  # end grain stains unevenly (water and dirt soak in), more with age
                 lab[0] += (1.0 + 0.8 * min(tau, 10.0)) * noise[r, c, 3]
+            e = max(edge[r, c], 0.0)
+            if label != 2:  # edges of checks and arrises: darker (dirt), rounded
+                lab[0] *= 1.0 - 0.35 * np.exp(-e / band)
             if label == 2:  # cavity: darker with depth into the check
                 lab[0] *= CAVITY_MIN + (1.0 - CAVITY_MIN) * np.exp(-img[r, c, 5] / CAVITY_DEPTH)
             lab_to_linear(lab, lin)
@@ -154,7 +157,38 @@ def shade(img, cover, edge, texel, noise, P, t, ring_width, band, erosion, late_
                 h += FIBRE_RELIEF * 0.5 * fine
             else:
                 h += (FIBRE_RELIEF + 0.5 * relief) * streak
+            if label != 2 and e < radius:  # a quarter circle down to the edge
+                q = radius - e
+                h -= radius - np.sqrt(max(radius * radius - q * q, 0.0))
             height[r, c] = h
+
+
+@njit(cache=True, nogil=True)
+def segment_distance(seg, reach, dist):
+    """Distance, in texels, from every texel centre to the nearest of the line
+    segments seg (S, 2, 2) (pixel units, (column, row)), into dist (H, W) where
+    it is smaller than what dist holds; texels farther than ``reach`` from every
+    segment are left alone. Analytic, so a mouth narrower than a texel draws a
+    continuous line, not the specks its point samples would hit."""
+    H, W = dist.shape
+    for k in range(seg.shape[0]):
+        ax, ay = seg[k, 0, 0], seg[k, 0, 1]
+        bx, by = seg[k, 1, 0], seg[k, 1, 1]
+        dx, dy = bx - ax, by - ay
+        ln2 = dx * dx + dy * dy
+        c0 = max(int(np.floor(min(ax, bx) - reach)), 0)
+        c1 = min(int(np.ceil(max(ax, bx) + reach)), W - 1)
+        r0 = max(int(np.floor(min(ay, by) - reach)), 0)
+        r1 = min(int(np.ceil(max(ay, by) + reach)), H - 1)
+        for r in range(r0, r1 + 1):
+            py = r + 0.5
+            for c in range(c0, c1 + 1):
+                px = c + 0.5
+                t = 0.0 if ln2 <= 0.0 else min(max(((px - ax) * dx + (py - ay) * dy) / ln2, 0.0), 1.0)
+                ex, ey = px - (ax + t * dx), py - (ay + t * dy)
+                d = np.sqrt(ex * ex + ey * ey)
+                if d < dist[r, c]:
+                    dist[r, c] = d
 
 
 @njit(cache=True, nogil=True)

@@ -12,10 +12,11 @@ Every texel is evaluated from the model, not painted:
   bands come from its fractional part per texel);
 * **its colour and roughness with age**: :mod:`woodgen.appearance` (the same
   model as ``displayColor``), plus a cavity term in cracks (darker with depth),
-  darkened check edges on the side, and seeded fibre streaks along the grain;
+  darkened edges along checks and the arrises, and seeded fibre streaks along
+  the grain;
 * **relief**: a height field (earlywood eroded below latewood by
   ``appearance.relief_depth``, fibre grooves along the side, fibres in crack
-  walls), turned into a normal map by finite differences in metres, with the
+  walls, check edges and arrises rounded to :func:`edge_radius`), turned into a normal map by finite differences in metres, with the
   OpenGL convention (+Y = +v, what glTF and UsdPreviewSurface expect).
 
 Texels outside every island are filled from the nearest texel inside (so
@@ -40,9 +41,15 @@ MAPS = ("base_color", "roughness", "normal")
 CAVITY_DEPTH = 0.008
 #: Darkest cavity factor on lightness (deep inside a check).
 CAVITY_MIN = 0.25
-#: Width of the darkened band along a check's edges on the side: fresh, and its
-#: growth per year of exposure, m.
+#: Width of the darkened band along a check's edges and the arrises: fresh, and
+#: its growth per year of exposure, m.
 EDGE_BAND, EDGE_BAND_PER_YEAR = 0.8e-3, 0.5e-3
+#: Radius to which the edges of checks and the arrises of the end faces round
+#: as fibres loosen and wash out: sharp when sawn or split, then growing by
+#: EDGE_ROUND_PER_YEAR up to EDGE_ROUND_MAX, m. Estimates: weathered edges lose
+#: millimetres in a decade (Williams 2005, FPL-GTR-190 ch. 16: surface erosion
+#: of about 6 mm a century, faster at edges, which weather from two sides).
+EDGE_ROUND, EDGE_ROUND_PER_YEAR, EDGE_ROUND_MAX = 0.3e-3, 0.35e-3, 4.0e-3
 #: zlib level of the PNG files (with the Up filter on every row: as small as
 #: Pillow's adaptive filters at level 2, in a third of the time).
 PNG_LEVEL = 1
@@ -182,33 +189,49 @@ def _texel_metres(mesh, size: int, label_img: np.ndarray) -> np.ndarray:
     return np.where(np.rint(label_img) == END, side / END_DENSITY, side)
 
 
-def _check_edges(mesh, img, cover, size):
-    """Distance, m, from each side texel to the nearest crack mouth: the texels
-    of the side island that no side face covers are where the checks cut it."""
-    from scipy import ndimage
+def _edge_segments(mesh, labels) -> np.ndarray:
+    """(S, 2, 2) atlas UV segments of the boundary of the faces labelled
+    ``labels`` (edges that one of those faces has and no other): the arrises and
+    the checks' mouths, less the side's seam (where u wraps from 1 to 0)."""
+    f = mesh.faces[np.isin(mesh.face_label, labels)]
+    if len(f) == 0:
+        return np.zeros((0, 2, 2))
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    key = np.sort(e, axis=1)
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    e = e[cnt[inv.reshape(-1)] == 1]
+    raw_u = np.asarray(mesh.meta["uv_raw"], float)[:, 0]
+    lab = np.asarray(mesh.vertex_label)
+    on_seam = lambda i: (lab[i] == SIDE) & ((raw_u[i] < 1e-9) | (raw_u[i] > 1.0 - 1e-9))  # noqa: E731
+    e = e[~(on_seam(e[:, 0]) & on_seam(e[:, 1]))]
+    return np.asarray(mesh.uv, float)[e]
 
+
+def _edges(mesh, img, size: int, reach_m: float) -> np.ndarray:
+    """Distance, m, from each side and end-grain texel to the nearest edge of its
+    face (a check's mouth, or the arris where the side meets an end face), up to
+    ``reach_m``; inf elsewhere and farther."""
+    from ._texture_kernels import segment_distance
+    from .uvatlas import END_DENSITY
+
+    side_m = 1.0 / (mesh.meta["atlas"].texel_per_metre * size)
+    lab = np.rint(img[..., _A_LABEL])
     d = np.full(img.shape[:2], np.inf)
-    isl = mesh.meta["atlas"].island(("side",))
-    if isl is None or not (mesh.vertex_label == CRACK).any():
-        return d
-    c0 = int(np.ceil(isl.offset[0] * size - 0.5))
-    c1 = int(np.floor((isl.offset[0] + isl.size[0]) * size - 0.5))
-    r0 = int(np.ceil((1.0 - isl.offset[1] - isl.size[1]) * size - 0.5))
-    r1 = int(np.floor((1.0 - isl.offset[1]) * size - 0.5))
-    if c1 <= c0 or r1 <= r0:
-        return d
-    box = (slice(r0 + 1, r1), slice(c0 + 1, c1))  # inside the island's border texels
-    lab = np.rint(img[box + (_A_LABEL,)])
-    solid = (cover[box] > 0) & (lab == SIDE)
-    if solid.all():
-        return d
-    texel_m = 1.0 / (mesh.meta["atlas"].texel_per_metre * size)
-    # a hairline check is narrower than a texel: the texels its slit happens to
-    # cover are specks in a row along the log; join them into one line
-    reach = max(1, int(round(3e-3 / texel_m)))
-    holes = ndimage.binary_dilation(~solid, structure=np.ones((2 * reach + 1, 1), bool))
-    d[box] = ndimage.distance_transform_edt(~holes) * texel_m
+    for labels, texel_m in (((SIDE,), side_m), ((END,), side_m / END_DENSITY)):
+        uv = _edge_segments(mesh, labels)
+        px = np.empty_like(uv)
+        px[..., 0] = uv[..., 0] * size
+        px[..., 1] = (1.0 - uv[..., 1]) * size
+        dist = np.full(img.shape[:2], np.inf)
+        segment_distance(np.ascontiguousarray(px), reach_m / texel_m, dist)
+        sel = np.isin(lab, labels)
+        d[sel] = dist[sel] * texel_m
     return d
+
+
+def edge_radius(t: float) -> float:
+    """Rounding radius of check edges and arrises after t years outdoors, m."""
+    return float(min(EDGE_ROUND + EDGE_ROUND_PER_YEAR * max(t, 0.0), EDGE_ROUND_MAX))
 
 
 def noise_fields(mesh, spec, size: int, pool=None) -> np.ndarray:
@@ -255,12 +278,14 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=
     if noise is None:
         noise = noise_fields(mesh, spec, size)
     tex_m = _texel_metres(mesh, size, img[..., _A_LABEL])
-    edge = _check_edges(mesh, img, cover, size)
+    band, radius = EDGE_BAND + EDGE_BAND_PER_YEAR * t, edge_radius(t)
+    edge = _edges(mesh, img, size, max(5.0 * band, radius))
     rgb8 = np.zeros((size, size, 3), np.uint8)
     rough8 = np.full((size, size), 255, np.uint8)
     height = np.zeros((size, size))
     shade(img, cover, edge, tex_m, noise, ap.species_params(species), t, float(species.ring_width),
-          EDGE_BAND + EDGE_BAND_PER_YEAR * t, float(species.erosion_rate), float(ap.LATEWOOD_EROSION),
+          band, radius, float(species.erosion_rate),
+          float(ap.LATEWOOD_EROSION),
           rgb8, rough8, height)
     fill_outside(cover, rgb8, rough8, height, tex_m)  # no background bleeds into mipmaps
     return TextureSet(size=size, base_color=rgb8, roughness=rough8, normal=_normal_map(height, tex_m))
