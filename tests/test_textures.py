@@ -216,3 +216,22 @@ def test_arrises_and_check_edges_round_and_darken_with_age(synth, meshes, baked)
     cols = np.clip((pts[:, 0] * SIZE).astype(int), 0, SIZE - 1)
     near = np.array([L[r - 1:r + 2, c - 1:c + 2].min() for r, c in zip(rows, cols)])
     assert np.mean(near < ref - 3.0) > 0.95, (np.mean(near < ref - 3.0), ref)
+
+
+def test_side_weathering_checks_grow_with_age(meshes, baked):
+    """The side's small weathering checks: none on fresh wood, more and wider
+    (thin texels much darker than their neighbourhood) as the years pass."""
+    from scipy import ndimage
+
+    from woodgen.textures import weather_checks
+
+    assert weather_checks(0.0) == (0.0, 0.0)
+    counts = []
+    for m, ts in zip(meshes, baked):
+        rr, cc, _ = _island_pixels(m, ("side",), SIZE)
+        L = _lightness(ts)[rr, cc]
+        local = ndimage.median_filter(L, size=(1, 9))  # across the grain
+        counts.append(float(np.mean(L < local - 6.0)))
+    print("side texels in a weathering check, by Section", [round(c, 4) for c in counts])
+    assert counts[0] < 0.002, counts
+    assert counts[-1] > 3 * max(counts[1], 1e-4) and counts[-1] > 0.01, counts

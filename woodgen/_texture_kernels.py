@@ -8,7 +8,8 @@ import numpy as np
 from numba import njit
 
 from ._appearance_kernels import fractions, fresh, lab_to_linear, latewood, rough_f, weather_f
-from .textures import CAVITY_DEPTH, CAVITY_MIN, FIBRE_RELIEF
+from .textures import (CAVITY_DEPTH, CAVITY_MIN, FIBRE_RELIEF, WEATHER_CHECK_CELL, WEATHER_CHECK_DEPTH,
+                       WEATHER_CHECK_LENGTH)
 
 @njit(cache=True, nogil=True)
 def raster(px, attr, out, cover):
@@ -102,13 +103,43 @@ def noise_fields(m_per_unit, seed, r0, r1, out):
             out[r, c, 3] = fbm1(nx / 25e-3, ny / 25e-3, seed + 3, 3)
 
 
+@njit(cache=True, inline="always")
+def weather_check(x, y, texel, seed, share, width):
+    """Cover (0..1) of the texel at (x around, y along the log; m) by the small
+    weathering checks of the side: one candidate a cell of WEATHER_CHECK_CELL,
+    present with probability ``share``, a lens along the grain of half-length
+    WEATHER_CHECK_LENGTH (drawn) and up to ``width`` wide in its middle,
+    anti-aliased over the texel (m)."""
+    cw, ch = WEATHER_CHECK_CELL
+    ix = np.int64(np.floor(x / cw))
+    best = 0.0
+    for dy in range(-1, 2):
+        iy = np.int64(np.floor(y / ch)) + dy
+        if 0.5 * (_hash(ix, iy, seed) + 1.0) >= share:
+            continue
+        u0 = (ix + 0.5 + 0.35 * _hash(ix, iy, seed + 1)) * cw
+        v0 = (iy + 0.5 + 0.5 * _hash(ix, iy, seed + 2)) * ch
+        half = WEATHER_CHECK_LENGTH[0] + (WEATHER_CHECK_LENGTH[1] - WEATHER_CHECK_LENGTH[0]) * 0.5 * (
+            _hash(ix, iy, seed + 3) + 1.0)
+        s = (y - v0) / half
+        if abs(s) >= 1.0:
+            continue
+        w = width * (0.5 + 0.25 * (_hash(ix, iy, seed + 4) + 1.0)) * (1.0 - s * s)
+        # the slit follows the grain with a slight lean
+        du = abs(x - (u0 + 0.02 * (y - v0) * _hash(ix, iy, seed + 5)))
+        cover = min(max((0.5 * w - du) / texel + 0.5, 0.0), 1.0) * min(w / texel, 1.0)
+        best = max(best, cover)
+    return best
+
+
 @njit(cache=True, nogil=True)
 def shade(img, cover, edge, texel, noise, P, t, ring_width, band, radius, erosion, late_eros,
-          rgb8, rough8, height):
+          check_share, check_width, m_per_unit, seed, rgb8, rough8, height):
     """Colour (sRGB), roughness and relief height (m) of every covered texel from
     the raster's attributes (textures._A_*), the distance to an edge (m; checks'
     mouths and arrises, darkened over ``band`` and rounded to ``radius``), the
-    texel size (m) and the noise fields."""
+    texel size (m) and the noise fields; the side's weathering checks
+    (:func:`weather_check`) at their share of cells and width."""
     H, W = cover.shape
     tmp = np.empty(3)
     lab = np.empty(3)
@@ -137,8 +168,13 @@ def shade(img, cover, edge, texel, noise, P, t, ring_width, band, radius, erosio
             else:
                 fine = 0.0
                 lab[0] += (3.0 + 0.4 * min(t, 10.0)) * streak  # fibres open up with age
+            wc = 0.0
             if label == 0:  # uneven weathering: broad blotches, more with age
                 lab[0] += (2.0 + 0.6 * min(t, 10.0)) * noise[r, c, 2]
+                if check_share > 0.0:
+                    wc = weather_check((c + 0.5) / W * m_per_unit, (H - r - 0.5) / H * m_per_unit,
+                                       texel[r, c], seed + 17, check_share, check_width)
+                    lab[0] *= 1.0 - 0.55 * wc
             if label == 1:  # end grain stains unevenly (water and dirt soak in), more with age
                 lab[0] += (1.0 + 0.8 * min(tau, 10.0)) * noise[r, c, 3]
             e = max(edge[r, c], 0.0)
@@ -149,7 +185,7 @@ def shade(img, cover, edge, texel, noise, P, t, ring_width, band, radius, erosio
             lab_to_linear(lab, lin)
             for k in range(3):
                 rgb8[r, c, k] = SRGB8[np.int64(lin[k] * SRGB_STEPS + 0.5)]
-            ro = min(max(rough_f(P, label, fg, phase, con) + 0.04 * streak, 0.0), 1.0)
+            ro = min(max(rough_f(P, label, fg, phase, con) + 0.04 * streak + 0.1 * wc, 0.0), 1.0)
             rough8[r, c] = np.uint8(np.rint(ro * 255.0))
             relief = erosion * max(tau, 0.0) * (1.0 - late_eros)
             h = relief * (latewood(P, phase, con) - 1.0)
@@ -160,6 +196,7 @@ def shade(img, cover, edge, texel, noise, P, t, ring_width, band, radius, erosio
             if label != 2 and e < radius:  # a quarter circle down to the edge
                 q = radius - e
                 h -= radius - np.sqrt(max(radius * radius - q * q, 0.0))
+            h -= WEATHER_CHECK_DEPTH * wc
             height[r, c] = h
 
 

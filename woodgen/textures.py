@@ -16,7 +16,8 @@ Every texel is evaluated from the model, not painted:
   the grain;
 * **relief**: a height field (earlywood eroded below latewood by
   ``appearance.relief_depth``, fibre grooves along the side, fibres in crack
-  walls, check edges and arrises rounded to :func:`edge_radius`), turned into a normal map by finite differences in metres, with the
+  walls, check edges and arrises rounded to :func:`edge_radius`, the side's
+  weathering checks, :func:`weather_checks`), turned into a normal map by finite differences in metres, with the
   OpenGL convention (+Y = +v, what glTF and UsdPreviewSurface expect).
 
 Texels outside every island are filled from the nearest texel inside (so
@@ -50,6 +51,18 @@ EDGE_BAND, EDGE_BAND_PER_YEAR = 0.8e-3, 0.5e-3
 #: millimetres in a decade (Williams 2005, FPL-GTR-190 ch. 16: surface erosion
 #: of about 6 mm a century, faster at edges, which weather from two sides).
 EDGE_ROUND, EDGE_ROUND_PER_YEAR, EDGE_ROUND_MAX = 0.3e-3, 0.35e-3, 4.0e-3
+#: Weathering checks: the small checks along the grain that sun and rain open in
+#: the side within a few years, besides the drying checks the simulation makes
+#: (Williams 2005, FPL-GTR-190 ch. 16; Feist & Hon 1984). One candidate a cell
+#: (around x along, m); the share of cells with a check grows as
+#: 1 - exp(-t / WEATHER_CHECK_ONSET) up to WEATHER_CHECK_SHARE; half-length
+#: range, m; width at the middle grows by WEATHER_CHECK_WIDTH_PER_YEAR up to
+#: WEATHER_CHECK_WIDTH_MAX, m; depth of the groove in the relief, m. Estimates.
+WEATHER_CHECK_CELL = (7e-3, 0.1)
+WEATHER_CHECK_LENGTH = (0.015, 0.05)
+WEATHER_CHECK_SHARE, WEATHER_CHECK_ONSET = 0.7, 2.0
+WEATHER_CHECK_WIDTH_PER_YEAR, WEATHER_CHECK_WIDTH_MAX = 0.12e-3, 1.0e-3
+WEATHER_CHECK_DEPTH = 0.6e-3
 #: zlib level of the PNG files (with the Up filter on every row: as small as
 #: Pillow's adaptive filters at level 2, in a third of the time).
 PNG_LEVEL = 1
@@ -229,6 +242,13 @@ def _edges(mesh, img, size: int, reach_m: float) -> np.ndarray:
     return d
 
 
+def weather_checks(t: float) -> tuple:
+    """(share of cells with a check, width at the middle m) after t years."""
+    t = max(float(t), 0.0)
+    share = WEATHER_CHECK_SHARE * (1.0 - np.exp(-t / WEATHER_CHECK_ONSET))
+    return float(share), float(min(WEATHER_CHECK_WIDTH_PER_YEAR * t, WEATHER_CHECK_WIDTH_MAX))
+
+
 def edge_radius(t: float) -> float:
     """Rounding radius of check edges and arrises after t years outdoors, m."""
     return float(min(EDGE_ROUND + EDGE_ROUND_PER_YEAR * max(t, 0.0), EDGE_ROUND_MAX))
@@ -284,8 +304,8 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=
     rough8 = np.full((size, size), 255, np.uint8)
     height = np.zeros((size, size))
     shade(img, cover, edge, tex_m, noise, ap.species_params(species), t, float(species.ring_width),
-          band, radius, float(species.erosion_rate),
-          float(ap.LATEWOOD_EROSION),
+          band, radius, float(species.erosion_rate), float(ap.LATEWOOD_EROSION),
+          *weather_checks(t), 1.0 / mesh.meta["atlas"].texel_per_metre, np.int64(spec.seed),
           rgb8, rough8, height)
     fill_outside(cover, rgb8, rough8, height, tex_m)  # no background bleeds into mipmaps
     return TextureSet(size=size, base_color=rgb8, roughness=rough8, normal=_normal_map(height, tex_m))
