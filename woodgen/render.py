@@ -214,12 +214,14 @@ def _usd_info(path: Path) -> dict:
 
 def _gltf_info(path: Path) -> dict:
     try:
+        import pygltflib
+    except ImportError:
+        raise WoodgenError("rendering a glTF file needs pygltflib: pip install 'woodgen[render]'") from None
+    try:
         if path.suffix.lower() == ".glb":
             with open(path, "rb") as fh:
                 if fh.read(4) != b"glTF":
                     raise ValueError("no glTF header")
-        import pygltflib
-
         gltf = pygltflib.GLTF2().load(str(path))
         if gltf is None or not gltf.meshes:
             raise ValueError("no mesh in it")
