@@ -20,7 +20,7 @@ from woodgen.appearance import mean_lightness_chroma, srgb_to_linear, vertex_col
 from woodgen.errors import WoodgenError
 from woodgen.export import exporter_for
 from woodgen.export.gltf import build_gltf, subsample, write_glb
-from woodgen.gltf_validator import find_node, find_validator, validate_gltf_file
+from woodgen.gltf_validator import ensure_validator, find_node, validate_gltf_file
 from woodgen.mesh import CRACK, END, SIDE, MeshSequence, SectionMesh
 from woodgen.spec import Spec
 
@@ -424,9 +424,8 @@ def test_non_finite_mesh_rejected(tmp_path, spec):
 
 @needs_node
 def test_validator_package_installed():
-    pkg, seen = find_validator()
-    assert pkg is not None, ("npm package gltf-validator not found (looked in " + ", ".join(seen)
-                             + "): run `npm ci` at the repository top level")
+    pkg, why = ensure_validator()  # found, or installed into the user cache on first use
+    assert pkg is not None, why
 
 
 @needs_node
@@ -466,6 +465,8 @@ def test_validator_unavailable_is_reported(files, monkeypatch, tmp_path):
     if NODE is not None:
         monkeypatch.setattr(gv, "find_node", lambda: NODE)
         monkeypatch.setenv("WOODGEN_NODE_MODULES", str(tmp_path))
+        monkeypatch.setenv("WOODGEN_CACHE", str(tmp_path / "cache"))
+        monkeypatch.setenv("WOODGEN_NO_NPM_INSTALL", "1")
         monkeypatch.setattr(gv, "_repo_node_modules", lambda: tmp_path / "none")
         monkeypatch.setattr(gv, "_npm_global_root", lambda: None)
         available, problems = validate_gltf_file(files["static"])

@@ -113,6 +113,9 @@ def test_plugin_dir_falls_back_to_the_source_checkout(monkeypatch):
     not exist; the schema is then read from the repository's usd_schemas/."""
     from woodgen import schema
 
+    if not (Path(schema.__file__).resolve().parent.parent / "usd_schemas").is_dir():
+        pytest.skip("woodgen is installed, not imported from a source checkout")
+
     def missing(name):
         raise ModuleNotFoundError(f"No module named '{name}'")
 

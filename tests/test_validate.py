@@ -300,9 +300,9 @@ def test_gltf_dispatch(monkeypatch, tmp_path):
 
 def test_gltf_real_file(tmp_path):
     """A glb the glTF exporter writes passes (when Node and the validator exist)."""
-    from woodgen.gltf_validator import find_validator
+    from woodgen.gltf_validator import ensure_validator
 
-    pkg, _ = find_validator()
+    pkg, _ = ensure_validator()
     if pkg is None:
         pytest.skip("Khronos glTF-Validator not installed")
     from woodgen.export.gltf import write_glb
@@ -340,6 +340,7 @@ def test_validator_absent_is_reported(monkeypatch, tmp_path):
     f.write_bytes(b"glTF")
     problems = validate_file(f)
     assert len(problems) == 1 and problems[0].startswith("not validated: Khronos glTF-Validator not run")
+    print(problems[0])
     assert "WOODGEN_NO_NPM_INSTALL" in problems[0] and str(tmp_path / "cache") in problems[0]
     assert gv.find_validator()[0] is None
 

@@ -135,6 +135,23 @@ def find_validator() -> tuple[Path | None, list[str]]:
     return None, seen
 
 
+def ensure_validator() -> tuple[Path | None, str]:
+    """(the validator's package directory, "") -- found, or installed into the user
+    cache on first use -- or (None, one line saying where it was looked for and why
+    it is not there)."""
+    pkg, seen = find_validator()
+    if pkg is not None:
+        return pkg, ""
+    why = "installing it on first use is turned off (WOODGEN_NO_NPM_INSTALL)"
+    if not os.environ.get("WOODGEN_NO_NPM_INSTALL"):
+        pkg, why = install_validator()
+        if pkg is not None:
+            return pkg, ""
+    return None, (f"npm package '{PACKAGE}' not found (looked in {', '.join(seen)}) and {why}; "
+                  f"run `npm ci` in the woodgen repository or set WOODGEN_NODE_MODULES to a "
+                  f"node_modules folder holding it")
+
+
 def validator_report(path) -> tuple[bool, dict | str]:
     """(available, the validator's report as a dict, or the reason it is unavailable).
 
@@ -147,14 +164,9 @@ def validator_report(path) -> tuple[bool, dict | str]:
     if node is None:
         return False, ("Khronos glTF-Validator not run: Node.js ('node') is not on PATH "
                        "(install Node.js >= 18, then `npm ci` in the woodgen repository)")
-    pkg, seen = find_validator()
-    why = "installing it on first use is turned off (WOODGEN_NO_NPM_INSTALL)"
-    if pkg is None and not os.environ.get("WOODGEN_NO_NPM_INSTALL"):
-        pkg, why = install_validator()
+    pkg, why = ensure_validator()
     if pkg is None:
-        return False, (f"Khronos glTF-Validator not run: npm package '{PACKAGE}' not found "
-                       f"(looked in {', '.join(seen)}) and {why}; run `npm ci` in the woodgen "
-                       f"repository or set WOODGEN_NODE_MODULES to a node_modules folder holding it")
+        return False, f"Khronos glTF-Validator not run: {why}"
     script = resources.files("woodgen") / "data" / "validate_gltf.mjs"
     with resources.as_file(script) as script_path:
         try:
