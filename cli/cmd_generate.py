@@ -33,16 +33,12 @@ def register(sub):
 
 
 def run(args) -> int:
-    from woodgen.errors import WoodgenError
+    from woodgen.pipeline import check_outputs, check_static
 
     spec = spec_from_args(args)
-    if args.section is not None and not 0 <= args.section <= spec.sections:
-        raise WoodgenError(f"--section must be in [0, {spec.sections}], got {args.section}")
-    if args.section is not None and args.age is not None:
-        raise WoodgenError("give either --section or --age, not both")
-    if args.age is not None and not 0 <= args.age <= spec.years:
-        raise WoodgenError(f"--age must be in [0, {spec.years:g}] years, got {args.age:g}")
+    check_static(spec, args.section, args.age)
     outputs = args.outputs or ["aged_log.usd"]
+    check_outputs(outputs)  # before the progress display starts
     with StageProgress(enabled=False if (args.quiet or args.json) else None) as progress:
         summary = generate(spec, outputs, progress=progress, section=args.section, age=args.age)
     if args.json:

@@ -10,7 +10,7 @@ cells coloured by wood, cracks in the thesis's three patterns, and with
 from __future__ import annotations
 
 from woodgen.lattice import lattice_for
-from woodgen.preview import contact_sheet, draw_section, save_png
+from woodgen.preview import check_png_path, contact_sheet, draw_section, save_png
 
 from .common import add_spec_flags, spec_from_args
 
@@ -34,6 +34,7 @@ def run(args) -> int:
     spec = spec_from_args(args)
     if args.size < 64 or args.size > 8192:
         raise WoodgenError(f"--size must be in [64, 8192], got {args.size}")
+    check_png_path(args.output)
     if args.sheet is None:
         lat = lattice_for(spec)
         save_png(draw_section(lat, size=args.size), args.output)

@@ -12,3 +12,9 @@ class WoodgenError(ValueError):
 
 class SpecError(WoodgenError):
     """A simulation or export parameter is missing, malformed or out of range."""
+
+
+class SpecTypeError(SpecError, TypeError):
+    """A parameter has the wrong type (a bool or a string where a number belongs, a
+    fraction where a whole number belongs). Both ``except TypeError`` and ``except
+    SpecError`` catch it; the CLI reports it as one line like any input error."""

@@ -1,15 +1,33 @@
 """Atomic output: every file woodgen writes goes to a temporary name with the
 same extension in the destination folder and is renamed into place, so a run
-killed at any moment leaves no half-written file."""
+killed at any moment leaves no half-written file.
+
+Several outputs of one run land together or not at all (:class:`Staging`): they
+are written into a hidden staging folder next to their destination and moved
+into place only when every one of them is complete. Temporary files and staging
+folders carry the writing process's id, so a later run removes those of killed
+runs (:func:`clean_stale`) and never those of a run still going.
+
+Write failures (disk full, permission denied, a folder that takes no files) are
+raised as :class:`~woodgen.errors.WoodgenError` naming the path and the cause.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import os
+import re
+import shutil
 from pathlib import Path
 
 from .errors import WoodgenError
+
+#: Below this much free space in an output folder nothing is started (bytes).
+MIN_FREE_BYTES = 1 << 20
+STAGE_PREFIX = ".woodgen-stage-"
+_PID_IN_NAME = re.compile(r"(?:\.tmp|\.partial-|\.old-|^\.woodgen-stage-)(\d+)")
 
 
 @contextlib.contextmanager
@@ -18,24 +36,75 @@ def atomic_write(path):
 
     The temporary name keeps the extension (``.name.tmp1234.usda``) because some
     writers (pxr, trimesh) pick the format from it. On error the temporary file is
-    removed and an unwritable destination raises :class:`WoodgenError`.
+    removed and a failed write (disk full, permission denied, pxr unable to write)
+    raises :class:`WoodgenError` naming ``path`` and the cause.
     """
     path = Path(path)
-    folder = check_writable(path)
+    folder = check_writable(path, probe=False)
     tmp = folder / f".{path.stem}.tmp{os.getpid()}{path.suffix}"
     try:
         yield tmp
         os.replace(tmp, path)
-    except PermissionError as exc:
-        raise WoodgenError(f"cannot write {path}: {exc.strerror}") from None
+    except WoodgenError:
+        raise
+    except OSError as exc:
+        raise WoodgenError(f"cannot write {path}: {os_error_text(exc)}") from None
+    except Exception as exc:  # noqa: BLE001 - a writer library's own error type (pxr)
+        raise write_error(path, exc) from None
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        with contextlib.suppress(OSError):
+            if tmp.exists():
+                tmp.unlink()
+        _remove_pxr_temps(tmp)
 
 
-def check_writable(path) -> Path:
+def write_error(path, exc: BaseException) -> WoodgenError:
+    """One-line :class:`WoodgenError` for a failed write of ``path``: the disk being
+    full when it is, else the writer's own message (pxr's error commentary)."""
+    path = Path(path)
+    if isinstance(exc, OSError):
+        return WoodgenError(f"cannot write {path}: {os_error_text(exc)}")
+    free = free_bytes(path.parent if str(path.parent) else Path("."))
+    if free is not None and free < MIN_FREE_BYTES:
+        return WoodgenError(f"cannot write {path}: {os.strerror(errno.ENOSPC)} "
+                            f"({free} bytes free)")
+    return WoodgenError(f"cannot write {path}: {error_text(exc)}")
+
+
+def error_text(exc: BaseException) -> str:
+    """An exception's message on one line; for pxr's Tf.ErrorException (whose text
+    starts with a newline and a C++ location) the error commentaries."""
+    parts = [str(a.commentary) for a in getattr(exc, "args", ()) if hasattr(a, "commentary")]
+    text = "; ".join(p for p in parts if p) or " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if not parts else text
+
+
+def os_error_text(exc: OSError) -> str:
+    return exc.strerror or os.strerror(exc.errno) if exc.errno else str(exc)
+
+
+def free_bytes(folder) -> int | None:
+    try:
+        st = os.statvfs(folder)
+    except (OSError, AttributeError):
+        return None
+    return st.f_bavail * st.f_frsize
+
+
+def _remove_pxr_temps(tmp: Path) -> None:
+    # pxr's TfSafeOutputFile writes '<name minus extension>.XXXXXX' next to the
+    # target and leaves it behind when the write fails.
+    for p in tmp.parent.glob(f"{tmp.stem}.??????"):
+        with contextlib.suppress(OSError):
+            p.unlink()
+
+
+def check_writable(path, probe: bool = True) -> Path:
     """Raise :class:`WoodgenError` unless ``path`` can be created or replaced; returns
-    its folder."""
+    its folder. With ``probe`` a file is really created (and removed) in the folder,
+    which catches folders that look writable but take no files (``/proc``, a
+    read-only mount), and a folder with less than :data:`MIN_FREE_BYTES` free is
+    refused as full."""
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
@@ -44,7 +113,115 @@ def check_writable(path) -> Path:
         raise WoodgenError(f"cannot write {path}: folder {folder} is not writable")
     if path.is_dir():
         raise WoodgenError(f"cannot write {path}: it is a folder")
+    if probe:
+        test = folder / f".woodgen-probe{os.getpid()}"
+        try:
+            os.close(os.open(test, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+            os.unlink(test)
+        except FileExistsError:
+            pass
+        except OSError as exc:
+            raise WoodgenError(f"cannot write {path}: folder {folder} takes no new files "
+                               f"({os_error_text(exc)})") from None
+        free = free_bytes(folder)
+        if free is not None and free < MIN_FREE_BYTES:
+            raise WoodgenError(f"cannot write {path}: {os.strerror(errno.ENOSPC)} "
+                               f"({free} bytes free in {folder})")
     return folder
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this id exists on this machine."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def owner_pid(name: str) -> int | None:
+    """The process id in a temporary, partial or staging name woodgen made."""
+    m = _PID_IN_NAME.search(name)
+    return int(m.group(1)) if m else None
+
+
+def clean_stale(folder, patterns=(".*.tmp*", f"{STAGE_PREFIX}*")) -> int:
+    """Remove hidden temporary files and staging folders in ``folder`` whose writing
+    process is dead (a killed run's leftovers); those of live processes stay."""
+    n = 0
+    folder = Path(folder)
+    for pattern in patterns:
+        for p in folder.glob(pattern):
+            pid = owner_pid(p.name)
+            if pid is None or pid == os.getpid() or pid_alive(pid):
+                continue
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    p.unlink()
+            n += 1
+    return n
+
+
+class Staging:
+    """Write several outputs so that they land together or not at all.
+
+    ``stage(path)`` gives the path to write ``path`` at: the same name inside a
+    hidden folder ``.woodgen-stage-PID`` next to it, so relative references between
+    the files (textures, payload layers) are the same bytes. ``commit()`` moves
+    every file written under the staging folders into place (renames on one file
+    system); leaving the ``with`` block without a commit removes them all.
+    """
+
+    def __init__(self):
+        self._stages: dict[Path, Path] = {}
+
+    def __enter__(self):
+        return self
+
+    def stage(self, path) -> Path:
+        path = Path(path)
+        folder = path.parent if str(path.parent) else Path(".")
+        key = folder.resolve()
+        if key not in self._stages:
+            clean_stale(folder)
+            st = folder / f"{STAGE_PREFIX}{os.getpid()}"
+            if st.exists():
+                shutil.rmtree(st)
+            try:
+                st.mkdir()
+            except OSError as exc:
+                raise WoodgenError(f"cannot write {path}: {os_error_text(exc)}") from None
+            self._stages[key] = st
+        return self._stages[key] / path.name
+
+    def final(self, staged) -> Path:
+        """Where a file written at ``staged`` (or under its staging folder) lands."""
+        staged = Path(staged)
+        for st in self._stages.values():
+            with contextlib.suppress(ValueError):
+                return st.parent / staged.relative_to(st)
+        return staged
+
+    def commit(self) -> None:
+        for st in self._stages.values():
+            for f in sorted(p for p in st.rglob("*") if p.is_file()):
+                dest = st.parent / f.relative_to(st)
+                try:
+                    dest.parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(f, dest)
+                except OSError as exc:
+                    raise WoodgenError(f"cannot write {dest}: {os_error_text(exc)}") from None
+
+    def __exit__(self, *exc):
+        for st in self._stages.values():
+            shutil.rmtree(st, ignore_errors=True)
+        return False
 
 
 def sha256_file(path) -> str:

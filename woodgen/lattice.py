@@ -167,6 +167,7 @@ def build_lattice(species: Species, diameter: float, nodes: int, seed: int,
     -------
     Lattice
     """
+    _check_lattice_args(species, diameter, nodes, seed, ring_boundary_strength)
     R = 0.5 * diameter
     ss = np.random.SeedSequence([int(seed), 0x5EED])
     rng_shape, rng_rows, rng_strength = (np.random.default_rng(s) for s in ss.spawn(3))
@@ -261,6 +262,40 @@ def build_lattice(species: Species, diameter: float, nodes: int, seed: int,
         meta={"spacing": float(h), "rows": int(len(rows)), "diameter": float(diameter),
               "ring_boundary_strength": float(ring_boundary_strength)},
     )
+
+
+def _check_lattice_args(species, diameter, nodes, seed, ring_boundary_strength) -> None:
+    """The same ranges as :class:`~woodgen.spec.Spec` (callers may skip the spec):
+    :class:`SpecTypeError` for a wrong type, :class:`SpecError` out of range."""
+    import math
+    import numbers
+
+    from .errors import SpecError, SpecTypeError
+    from .spec import MAX_NODES, MIN_NODES
+
+    def real(v):
+        return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+    def whole(v):
+        return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+    if not isinstance(species, Species):
+        raise SpecTypeError(f"build_lattice: species must be a woodgen.Species "
+                            f"(load_species(key)), got {type(species).__name__}")
+    for name, v, ok in (("diameter", diameter, real), ("nodes", nodes, whole), ("seed", seed, whole),
+                        ("ring_boundary_strength", ring_boundary_strength, real)):
+        if not ok(v):
+            raise SpecTypeError(f"build_lattice: {name} must be a "
+                                f"{'number' if ok is real else 'whole number'}, got {v!r}")
+    if not (math.isfinite(diameter) and 0 < diameter <= 3.0):
+        raise SpecError(f"build_lattice: diameter must be in (0, 3] m, got {diameter:g}")
+    if not MIN_NODES <= nodes <= MAX_NODES:
+        raise SpecError(f"build_lattice: nodes must be in [{MIN_NODES}, {MAX_NODES}], got {nodes}")
+    if not 0 <= seed < 2**63:
+        raise SpecError(f"build_lattice: seed must be in [0, 2^63), got {seed}")
+    if not (math.isfinite(ring_boundary_strength) and 0 < ring_boundary_strength <= 1.0):
+        raise SpecError(f"build_lattice: ring_boundary_strength must be in (0, 1], "
+                        f"got {ring_boundary_strength:g}")
 
 
 def lattice_for(spec) -> Lattice:

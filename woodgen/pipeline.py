@@ -7,21 +7,29 @@ same spec gives byte-identical files however it is run. Outputs are checked
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
-from .errors import WoodgenError
-from .io import check_writable, sha256_file
+from .errors import SpecError, WoodgenError
+from .io import Staging, check_writable, sha256_file
 
 STAGES = ("lattice", "simulate", "mesh", "export")
 
 
 def check_outputs(outputs) -> list[Path]:
-    """Validate output paths up front: known extension, existing writable folder,
-    no duplicates. Raises :class:`WoodgenError`."""
+    """Validate output paths up front: known extension, existing folder that takes
+    files and has space, no duplicates. ``outputs`` is a list of paths or one path.
+    Raises :class:`WoodgenError` (:class:`TypeError` for something not a path)."""
+    from .errors import SpecTypeError
     from .export import exporter_for
 
-    paths = [Path(p) for p in outputs]
+    if isinstance(outputs, (str, os.PathLike)):
+        outputs = [outputs]
+    try:
+        paths = [Path(p) for p in outputs]
+    except TypeError:
+        raise SpecTypeError(f"outputs must be a path or a list of paths, got {outputs!r:.60}") from None
     if not paths:
         raise WoodgenError("no output given")
     seen = set()
@@ -33,6 +41,28 @@ def check_outputs(outputs) -> list[Path]:
             raise WoodgenError(f"output {p} given twice")
         seen.add(key)
     return paths
+
+
+def check_static(spec, section=None, age=None) -> None:
+    """Validate ``generate``'s ``section`` / ``age`` against the spec (the same
+    checks and messages as the CLI's ``--section`` / ``--age``)."""
+    import math
+    import numbers
+
+    from .errors import SpecTypeError
+
+    if section is not None and age is not None:
+        raise SpecError("give either --section or --age, not both")
+    if section is not None:
+        if not isinstance(section, numbers.Integral) or isinstance(section, bool):
+            raise SpecTypeError(f"section must be a whole number, got {section!r:.40}")
+        if not 0 <= section <= spec.sections:
+            raise SpecError(f"--section must be in [0, {spec.sections}], got {section}")
+    if age is not None:
+        if not isinstance(age, numbers.Real) or isinstance(age, bool):
+            raise SpecTypeError(f"age must be a number, got {age!r:.40}")
+        if not (math.isfinite(age) and 0 <= age <= spec.years):
+            raise SpecError(f"--age must be in [0, {spec.years:g}] years, got {age:g}")
 
 
 def generate(spec, outputs, progress=None, section: int | None = None,
@@ -57,6 +87,10 @@ def generate(spec, outputs, progress=None, section: int | None = None,
         ``outputs`` (path, bytes, sha256), ``timings`` (seconds per stage),
         ``cracks`` (statistics of the last Section), ``spec`` and ``input_hash``.
     """
+    from .spec import require_spec
+
+    require_spec(spec, "generate")
+    check_static(spec, section, age)
     paths = check_outputs(outputs)
 
     from .export import exporter_for
@@ -90,14 +124,21 @@ def generate(spec, outputs, progress=None, section: int | None = None,
 
     t = time.perf_counter()
     written = []
-    for n, (p, write, topo) in enumerate(writers):
-        report("export", n, len(writers))
-        kwargs = {"section": section, "age": age}
-        if p.suffix.lower() == ".glb":
-            kwargs["mode"] = spec.gltf_mode
-        files = write(p, result, meshes[topo or spec.topology], spec, **kwargs)
-        # An exporter may write side files (a USD payload layer) and returns them all.
-        for f in ([Path(x) for x in files] if files else [p]):
+    # Every output (and its side files) goes to a staging folder next to it and
+    # moves into place only when all are written: together or not at all.
+    with Staging() as staging:
+        staged_files = []
+        for n, (p, write, topo) in enumerate(writers):
+            report("export", n, len(writers))
+            kwargs = {"section": section, "age": age}
+            if p.suffix.lower() == ".glb":
+                kwargs["mode"] = spec.gltf_mode
+            staged = staging.stage(p)
+            files = write(staged, result, meshes[topo or spec.topology], spec, **kwargs)
+            # An exporter may write side files (a USD payload layer) and returns them all.
+            staged_files += [Path(x) for x in files] if files else [staged]
+        staging.commit()
+        for f in (staging.final(x) for x in staged_files):
             written.append({"path": str(f), "bytes": f.stat().st_size, "sha256": sha256_file(f)})
     report("export", 1, 1)
     timings["export"] = time.perf_counter() - t

@@ -234,9 +234,23 @@ def to_pixels(pos: np.ndarray, outer_radius: float, size: int, margin: float = 0
     return out
 
 
+def check_png_path(path) -> None:
+    """Raise :class:`~woodgen.errors.WoodgenError` unless ``path`` ends in ``.png``
+    and its folder takes files (call before drawing or simulating)."""
+    from pathlib import Path
+
+    from .errors import WoodgenError
+    from .io import check_writable
+
+    if Path(path).suffix.lower() != ".png":
+        raise WoodgenError(f"preview writes PNG: the output must end in .png, got {path}")
+    check_writable(path)
+
+
 def save_png(img: Image.Image, path) -> None:
     """Write a PNG atomically (temporary name in the same folder, then rename)."""
     from .io import atomic_write
 
+    check_png_path(path)
     with atomic_write(path) as tmp:
         img.save(tmp, format="PNG")

@@ -802,6 +802,9 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
         ``states[0]`` the green log, ``states[k]`` Section k (time
         ``k * years / sections``).
     """
+    from .spec import require_spec
+
+    require_spec(spec, "simulate")
     if not 0.0 < batch_q <= 1.0:
         raise WoodgenError(f"batch_q must be in (0, 1], got {batch_q}")
     # the stack closes the moisture process however the run ends

@@ -15,14 +15,16 @@ import dataclasses
 import hashlib
 import json
 import math
+import numbers
 import os
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
-from .errors import SpecError, WoodgenError
-from .species import PROPERTIES, Species, load_species, species_keys
+from .errors import SpecError, SpecTypeError, WoodgenError
+from .species import PROPERTIES, Species, check_override, load_species, species_keys
 
 #: Named outdoor climates: mean equilibrium moisture content (EMC) of the air and
 #: the seasonal half-amplitude (winter wetter). Figures from the Wood Handbook
@@ -49,6 +51,9 @@ MIN_NODES, MAX_NODES = 2_000, 1_000_000
 #: Peak resident memory of a run, bytes per lattice node (measured on the
 #: 1M-node benchmark, with margin).
 BYTES_PER_NODE = 3_000
+#: USD metersPerUnit accepted: 0.1 mm to 1 km units (mm 0.001, cm 0.01, inch
+#: 0.0254, foot 0.3048, m 1); outside it positions over- or underflow float32.
+METERS_PER_UNIT_RANGE = (1e-4, 1e3)
 SPECIES_OVERRIDABLE = {attr for attr, _, _ in PROPERTIES.values()}
 
 
@@ -115,8 +120,11 @@ class Spec:
 
         Unknown keys and wrong types raise :class:`SpecError`.
         """
+        if not isinstance(data, Mapping):
+            raise SpecTypeError(f"{origin}: a spec must be a mapping of parameters, got "
+                                f"{type(data).__name__}")
         names = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - names)
+        unknown = sorted(str(k) for k in set(data) - names)
         if unknown:
             raise SpecError(f"{origin}: unknown parameter(s): {', '.join(unknown)}")
         kwargs = {}
@@ -249,9 +257,15 @@ def _coerce(name: str, value: Any, origin: str) -> Any:
             if not isinstance(value, dict):
                 raise TypeError
             return {str(k): float(v) for k, v in value.items()}
-    except (TypeError, ValueError):
-        raise SpecError(f"{origin}: '{name}' has a bad value {value!r} (expected {kind})") from None
+    except (TypeError, ValueError, OverflowError):
+        raise SpecError(f"{origin}: '{name}' has a bad value {_short(value)} (expected {kind})") from None
     return value
+
+
+def _short(v, limit: int = 40) -> str:
+    """``repr(v)``, cut to ``limit`` characters (an error line stays one short line)."""
+    r = repr(v)
+    return r if len(r) <= limit else r[: limit - 3] + "..."
 
 
 def _check(cond: bool, msg: str) -> None:
@@ -260,10 +274,60 @@ def _check(cond: bool, msg: str) -> None:
 
 
 def _finite(name: str, v: float) -> None:
-    _check(isinstance(v, (int, float)) and math.isfinite(v), f"{name} must be a finite number, got {v!r}")
+    try:
+        ok = _is_real(v) and math.isfinite(v)
+    except OverflowError:  # an int too large for a float
+        ok = False
+    _check(ok, f"{name} must be a finite number, got {_short(v)}")
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
+def _is_integral(v) -> bool:
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+
+def _check_types(s: Spec) -> None:
+    """Every field has its declared type (a Python API caller can pass anything):
+    :class:`SpecTypeError` naming the parameter. NumPy scalars become Python ones."""
+    for f in fields(s):
+        name, kind, v = f.name, _TYPES[f.name], getattr(s, f.name)
+        if kind in ("float", "float | None"):
+            if v is None and kind == "float | None":
+                continue
+            if not _is_real(v):
+                raise SpecTypeError(f"{name} must be a number, got {_short(v)} ({type(v).__name__})")
+            if type(v) not in (int, float):
+                object.__setattr__(s, name, float(v))
+        elif kind == "int":
+            if not _is_integral(v):
+                raise SpecTypeError(f"{name} must be a whole number, got {_short(v)} ({type(v).__name__})")
+            if type(v) is not int:
+                object.__setattr__(s, name, int(v))
+        elif kind in ("str", "str | None"):
+            if not (isinstance(v, str) or (v is None and kind == "str | None")):
+                raise SpecTypeError(f"{name} must be a string, got {_short(v)} ({type(v).__name__})")
+        elif kind == "tuple":
+            if isinstance(v, (str, bytes)) or not isinstance(v, (tuple, list)) \
+                    or not all(_is_real(a) for a in v):
+                raise SpecTypeError(f"{name} must be a sequence of numbers, got {_short(v)}")
+            if type(v) is not tuple or not all(type(a) in (int, float) for a in v):
+                object.__setattr__(s, name, tuple(a if type(a) in (int, float) else float(a)
+                                                  for a in v))
+        elif kind == "dict":
+            if not isinstance(v, dict):
+                raise SpecTypeError(f"{name} must be a mapping, got {_short(v)} ({type(v).__name__})")
+            for k, x in v.items():
+                if not isinstance(k, str):
+                    raise SpecTypeError(f"{name} keys must be strings, got {_short(k)}")
+                if not _is_real(x):
+                    raise SpecTypeError(f"{name}.{k} must be a number, got {_short(x)}")
 
 
 def _validate(s: Spec) -> None:
+    _check_types(s)
     for name in ("diameter", "length", "years", "ring_boundary_strength", "meters_per_unit"):
         _finite(name, getattr(s, name))
     if s.species not in species_keys():
@@ -299,12 +363,14 @@ def _validate(s: Spec) -> None:
     _check(not bad, f"unknown species override(s): {', '.join(bad)}")
     for k, v in s.species_overrides.items():
         _finite(f"species_overrides.{k}", v)
-        _check(v >= 0, f"species_overrides.{k} must be >= 0, got {v:g}")
+        check_override(k, float(v))
     _check(s.topology in TOPOLOGIES, f"topology must be one of {', '.join(TOPOLOGIES)}, got '{s.topology}'")
     _check(16 <= s.segments <= 8192, f"segments must be in [16, 8192], got {s.segments}")
     _check(4 <= s.crack_detail <= 4096, f"crack_detail must be in [4, 4096], got {s.crack_detail}")
     _check(s.up_axis in UP_AXES, f"up_axis must be Y or Z, got '{s.up_axis}'")
-    _check(s.meters_per_unit > 0, f"meters_per_unit must be > 0, got {s.meters_per_unit:g}")
+    lo, hi = METERS_PER_UNIT_RANGE
+    _check(lo <= s.meters_per_unit <= hi,
+           f"meters_per_unit must be in [{lo:g}, {hi:g}], got {s.meters_per_unit:g}")
     for a in s.age_variants:
         _finite("age_variants", a)
         _check(0 <= a <= s.years, f"age variant {a:g} must be in [0, years={s.years:g}]")
@@ -328,3 +394,13 @@ def _available_memory() -> int | None:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
     except (ValueError, OSError, AttributeError):
         return None
+
+
+def require_spec(spec, where: str) -> "Spec":
+    """``spec`` itself if it is a :class:`Spec`, else :class:`SpecTypeError` naming
+    ``where`` (a Python API caller passed a species key, None, a dict...)."""
+    if not isinstance(spec, Spec):
+        hint = f"; use Spec(species={spec!r})" if isinstance(spec, str) else ""
+        raise SpecTypeError(f"{where}: spec must be a woodgen.Spec, got {_short(spec)} "
+                            f"({type(spec).__name__}){hint}")
+    return spec

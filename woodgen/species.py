@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
 
-from .errors import WoodgenError
+from .errors import SpecError, WoodgenError
 
 #: property key in the TOML -> (Species attribute, factor to SI, plausible SI range)
 PROPERTIES: dict[str, tuple[str, float, tuple[float, float]]] = {
@@ -39,7 +39,63 @@ PROPERTIES: dict[str, tuple[str, float, tuple[float, float]]] = {
     "erosion_mm_per_century": ("erosion_rate", 1e-5, (0.5e-5, 30e-5)),
     "darkening_time_years": ("darkening_time", 1.0, (0.5, 50.0)),
 }
+#: Where each plausible range comes from. The ranges bound every bundled species
+#: file and every ``species_overrides`` value of a spec; each spans the literature's
+#: figures for temperate softwoods and hardwoods with a margin, and excludes values
+#: the model cannot run with (zero widths, zero diffusivity, FSP far from 30 %).
+RANGE_SOURCES: dict[str, str] = {
+    "shrinkage_radial_pct": "Wood Handbook FPL-GTR-190 Table 4-3: radial shrinkage green to "
+                            "oven-dry of US species about 2-8 %",
+    "shrinkage_tangential_pct": "Wood Handbook FPL-GTR-190 Table 4-3: tangential shrinkage about "
+                                "4-12 %",
+    "fsp_pct": "Wood Handbook FPL-GTR-190 ch. 4 'Fiber Saturation and Maximum Moisture Content': "
+               "FSP averages about 30 %; Siau 1984 (Transport Processes in Wood): 20-35 % by species",
+    "basic_density_kg_m3": "Wood Handbook FPL-GTR-190 Table 5-3a: specific gravity (green volume) "
+                           "of US species about 0.29-0.81",
+    "e_longitudinal_gpa": "Wood Handbook FPL-GTR-190 Table 5-3a: MOE at 12 % MC of US species "
+                          "about 5.5-17 GPa",
+    "er_over_el": "Wood Handbook FPL-GTR-190 Table 5-1: E_R/E_L of softwoods and hardwoods "
+                  "about 0.04-0.17 (white oak 0.163)",
+    "et_over_el": "Wood Handbook FPL-GTR-190 Table 5-1: E_T/E_L about 0.015-0.10",
+    "tensile_perp_mpa": "Wood Handbook FPL-GTR-190 Table 5-3a: tension perpendicular to grain "
+                        "at 12 % MC about 1.5-8 MPa",
+    "fracture_energy_j_m2": "Larsen & Gustafsson 1990 (CIB-W18 23-19-2), Stanzl-Tschegg et al. "
+                            "1995: mode I fracture energy across the grain of order 100-1000 J/m^2",
+    "ring_width_mm": "woodgen estimate: growth rings of logs of 1-6 mm (4-25 rings per inch, the "
+                     "span Wood Handbook FPL-GTR-190 ch. 6 grading rules work with), margin for "
+                     "suppressed and fast growth",
+    "latewood_fraction": "woodgen estimate: latewood share of a ring roughly 10-50 % in softwoods "
+                         "and ring-porous hardwoods (Wood Handbook FPL-GTR-190 ch. 2, qualitative)",
+    "heartwood_fraction": "woodgen estimate from Wood Handbook FPL-GTR-190 ch. 2 (sapwood a few "
+                          "to many cm wide): heartwood radius from 0 to most of the log radius",
+    "green_mc_heartwood_pct": "Wood Handbook FPL-GTR-190 Table 4-1: average green MC of "
+                              "heartwood about 30-120 %",
+    "green_mc_sapwood_pct": "Wood Handbook FPL-GTR-190 Table 4-1: average green MC of sapwood "
+                            "about 40-250 %",
+    "diffusivity_m2_s": "Siau 1984 (Transport Processes in Wood); Wood Handbook FPL-GTR-190 ch. 4: "
+                        "transverse bound-water diffusivity about 1e-11 to 1e-9 m^2/s",
+    "greying_time_years": "Wood Handbook FPL-GTR-190 ch. 16 (weathering: colour change within "
+                          "weeks to months of exposure); Williams 2005",
+    "erosion_mm_per_century": "Wood Handbook FPL-GTR-190 ch. 16 and Williams 2005: weathered "
+                              "surfaces erode about 3-13 mm a century",
+    "darkening_time_years": "Feist & Hon 1984 (Adv. Chem. Ser. 207): surface moulds and dirt "
+                            "darken weathered wood over years to decades",
+}
+#: Species attribute (SI) -> its TOML key.
+ATTRIBUTE_KEYS = {attr: key for key, (attr, _, _) in PROPERTIES.items()}
 COLOURS = ("sapwood", "heartwood", "earlywood", "latewood")
+
+
+def check_override(attr: str, value: float) -> None:
+    """Raise :class:`WoodgenError` unless ``value`` (SI units) of Species attribute
+    ``attr`` lies in its plausible range (:data:`PROPERTIES`, sources in
+    :data:`RANGE_SOURCES`)."""
+    key = ATTRIBUTE_KEYS[attr]
+    _, factor, (lo, hi) = PROPERTIES[key]
+    if not lo <= value <= hi:
+        raise SpecError(
+            f"species_overrides.{attr} = {value:g} is outside the plausible range {lo:g} to "
+            f"{hi:g} (SI units; source: {RANGE_SOURCES[key].split(':')[0]})")
 
 
 @dataclass(frozen=True)
