@@ -15,6 +15,9 @@ def register(sub):
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: cores)")
     p.add_argument("--scheduler", default=None,
                    help="'local' (start a Dask LocalCluster) or tcp://HOST:PORT of a Dask scheduler")
+    p.add_argument("--max-assets", type=int, default=None, metavar="N",
+                   help="refuse a farm of more than N assets (default 10000); counted before "
+                        "anything is expanded")
     p.add_argument("--dry-run", action="store_true", help="list what would be made")
     p.add_argument("--json", action="store_true", help="one JSON line per asset")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
@@ -28,7 +31,11 @@ def run(args) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise WoodgenError(f"--workers must be >= 1, got {args.workers}")
-    farm = load_farm(args.farm)
+    from woodgen.batch import MAX_ASSETS
+
+    if args.max_assets is not None and args.max_assets < 1:
+        raise WoodgenError(f"--max-assets must be >= 1, got {args.max_assets}")
+    farm = load_farm(args.farm, max_assets=args.max_assets or MAX_ASSETS)
     tasks = farm["tasks"]
     out = Path(args.output)
     if args.dry_run:

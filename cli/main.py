@@ -46,8 +46,41 @@ def build_parser() -> Parser:
     return parser
 
 
+def _raise_interrupted(signum, frame):
+    from woodgen.errors import Interrupted
+
+    raise Interrupted(signum)
+
+
+def _signal_name(signum: int) -> str:
+    import signal
+
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        # Render farms stop jobs with SIGTERM (then SIGKILL): handled like Ctrl-C,
+        # so partial work is removed and the exit status is 128 + 15.
+        previous = signal.signal(signal.SIGTERM, _raise_interrupted)
+    try:
+        return _main(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: list[str]) -> int:
+    import signal
+
     try:
         parser = build_parser()
         if not argv:
@@ -66,19 +99,33 @@ def main(argv: list[str] | None = None) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except KeyboardInterrupt:
-        print("woodgen: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        detail = getattr(exc, "detail", "")
+        print(f"woodgen: interrupted ({_signal_name(signum)}){': ' + detail if detail else ''}",
+              file=sys.stderr)
+        return 128 + int(signum)
     except MemoryError:
         print("woodgen: error: out of memory (try fewer --nodes)", file=sys.stderr)
         return 1
-    except Exception as exc:  # noqa: BLE001 - a bug or numerical failure: one line, not a traceback
+    except OSError as exc:  # an I/O failure no stage turned into a WoodgenError
         import os
 
         if os.environ.get("WOODGEN_DEBUG"):
             raise
-        msg = f"{exc}".splitlines()[0] if str(exc) else ""
-        print(f"woodgen: error: internal error ({type(exc).__name__}: {msg}); "
+        where = f"{exc.filename}: " if exc.filename else ""
+        why = exc.strerror or (os.strerror(exc.errno) if exc.errno else str(exc))
+        print(f"woodgen: error: {where}{why}", file=sys.stderr)
+        return 1
+    except Exception as exc:  # noqa: BLE001 - a bug or numerical failure: one line, not a traceback
+        import os
+
+        from woodgen.io import error_text
+
+        if os.environ.get("WOODGEN_DEBUG"):
+            raise
+        msg = error_text(exc)
+        print(f"woodgen: error: internal error ({msg}); "
               f"rerun with WOODGEN_DEBUG=1 for the traceback", file=sys.stderr)
         return 1
 

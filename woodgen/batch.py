@@ -30,9 +30,11 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 import os
 import re
 import shutil
+import signal
 import time
 import traceback
 from pathlib import Path
@@ -46,18 +48,31 @@ VARIABLE = ("species", "diameter", "length", "years", "climate", "sections", "no
 _NAME_OK = re.compile(r"[^A-Za-z0-9_.-]+")
 
 
-def load_farm(path) -> dict:
+#: Most assets one farm may make unless the caller raises it (``--max-assets``):
+#: the farm's size is counted before anything is expanded.
+MAX_ASSETS = 10_000
+
+
+def load_farm(path, max_assets: int = MAX_ASSETS) -> dict:
     """Read and validate a farm spec; returns ``{"tasks": [...], "formats": [...]}``.
 
     Every combination's spec is validated here, before any work starts, so a bad
     value is one error line (with the farm file's name) and nothing is written.
+    The number of assets is counted from the ``vary`` lists and ranges before any
+    is expanded; more than ``max_assets`` is an error.
     """
     p = Path(path)
+    if not isinstance(max_assets, int) or isinstance(max_assets, bool) or max_assets < 1:
+        raise SpecError(f"max_assets must be a whole number >= 1, got {max_assets!r}")
     data = read_toml(p, "farm spec")
     known = {"name", "formats", "count", "seed", "preset", "base", "vary"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise SpecError(f"{p}: unknown farm key(s): {', '.join(unknown)}")
+    for key, kind, what in (("base", dict, "a table"), ("vary", dict, "a table"),
+                            ("preset", str, "a file name"), ("name", str, "a string")):
+        if key in data and not isinstance(data[key], kind):
+            raise SpecError(f"{p}: '{key}' must be {what}, got {data[key]!r:.60}")
 
     base = Spec()
     if "preset" in data:
@@ -69,22 +84,33 @@ def load_farm(path) -> dict:
     formats = data.get("formats", ["usdc"])
     if isinstance(formats, str):
         formats = [formats]
+    if not isinstance(formats, list) or not formats:
+        raise SpecError(f"{p}: formats must be a list of {', '.join(FORMATS)}")
     for f in formats:
         if f not in FORMATS:
-            raise SpecError(f"{p}: unknown format '{f}' (known: {', '.join(FORMATS)})")
+            raise SpecError(f"{p}: unknown format {f!r:.40} (known: {', '.join(FORMATS)})")
+    if len(set(formats)) != len(formats):
+        raise SpecError(f"{p}: formats lists a format twice")
     count = data.get("count", 1)
-    if not isinstance(count, int) or not 1 <= count <= 10_000:
-        raise SpecError(f"{p}: count must be an integer in [1, 10000], got {count!r}")
+    if not isinstance(count, int) or isinstance(count, bool) or not 1 <= count <= 10_000:
+        raise SpecError(f"{p}: count must be an integer in [1, 10000], got {count!r:.40}")
     farm_seed = data.get("seed", 0)
-    if not isinstance(farm_seed, int) or farm_seed < 0:
-        raise SpecError(f"{p}: seed must be a non-negative integer, got {farm_seed!r}")
+    if not isinstance(farm_seed, int) or isinstance(farm_seed, bool) or farm_seed < 0:
+        raise SpecError(f"{p}: seed must be a non-negative integer, got {farm_seed!r:.40}")
     template = str(data.get("name", "{species}_d{diameter}_{years}y_s{seed}"))
 
     vary = data.get("vary", {})
-    axes = []
+    total = count
     for key, values in vary.items():
         if key not in VARIABLE:
             raise SpecError(f"{p}: cannot vary '{key}' (can vary: {', '.join(VARIABLE)})")
+        total *= _count(values, key, p)
+    if total > max_assets:
+        raise SpecError(f"{p}: the farm makes {total:,} assets, more than the limit of "
+                        f"{max_assets:,} (check the vary ranges, or raise the limit with "
+                        f"--max-assets)")
+    axes = []
+    for key, values in vary.items():
         expanded = _expand(values, key, p)
         for v in expanded:  # a value bad on its own is an input error for the whole farm
             try:
@@ -111,8 +137,8 @@ def load_farm(path) -> dict:
             fields["index"] = k
             try:
                 name = template.format(**fields)
-            except (KeyError, IndexError, ValueError) as exc:
-                raise SpecError(f"{p}: bad name template {template!r}: {exc}") from None
+            except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:
+                raise SpecError(f"{p}: bad name template {template!r:.60}: {exc}") from None
             name = _NAME_OK.sub("-", name).strip(".-") or "asset"
             if name in names:
                 raise SpecError(f"{p}: name template gives '{name}' twice; add {{seed}} or {{index}}")
@@ -126,28 +152,56 @@ def load_farm(path) -> dict:
     return {"tasks": tasks, "formats": list(formats)}
 
 
+def _range(values, key, origin) -> tuple[float, float, float | None, int]:
+    """(start, stop, step or None, number of values) of a ``{start, stop, step}`` or
+    ``{start, stop, num}`` range, without expanding it."""
+    try:
+        if set(values) - {"start", "stop", "step", "num"} or ("num" in values) == ("step" in values):
+            raise ValueError
+        for v in values.values():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise TypeError
+        start, stop = float(values["start"]), float(values["stop"])
+        if not (math.isfinite(start) and math.isfinite(stop)):
+            raise ValueError
+        if "num" in values:
+            if not isinstance(values["num"], int) or values["num"] < 1:
+                raise ValueError
+            return start, stop, None, values["num"]
+        step = float(values["step"])
+        if not (math.isfinite(step) and step > 0) or stop < start:
+            raise ValueError
+        n = (stop - start) / step + 1e-9
+        if not math.isfinite(n):
+            raise ValueError
+        return start, stop, step, int(n) + 1
+    except (KeyError, ValueError, TypeError, OverflowError):
+        raise SpecError(f"{origin}: vary.{key} range needs numbers start <= stop and a positive "
+                        f"step, or a whole num >= 1") from None
+
+
+def _count(values, key, origin) -> int:
+    """How many values a ``vary`` entry has, counted without expanding it."""
+    if isinstance(values, list):
+        if not values:
+            raise SpecError(f"{origin}: vary.{key} is empty")
+        return len(values)
+    if isinstance(values, dict):
+        return _range(values, key, origin)[3]
+    return 1
+
+
 def _expand(values, key, origin):
     if isinstance(values, list):
         if not values:
             raise SpecError(f"{origin}: vary.{key} is empty")
         return values
     if isinstance(values, dict):
-        try:
-            start, stop = float(values["start"]), float(values["stop"])
-            if "num" in values:
-                n = int(values["num"])
-                if n < 1:
-                    raise ValueError
-                out = [start + (stop - start) * i / max(n - 1, 1) for i in range(n)]
-            else:
-                step = float(values["step"])
-                if step <= 0:
-                    raise ValueError
-                n = int((stop - start) / step + 1e-9) + 1
-                out = [start + i * step for i in range(n)]
-        except (KeyError, ValueError, TypeError):
-            raise SpecError(f"{origin}: vary.{key} range needs start, stop and a positive "
-                            f"step or num") from None
+        start, stop, step, n = _range(values, key, origin)
+        if step is None:
+            out = [start + (stop - start) * i / max(n - 1, 1) for i in range(n)]
+        else:
+            out = [start + i * step for i in range(n)]
         out = [round(v, 9) for v in out]
         return [int(v) if key in ("sections", "nodes") else v for v in out]
     return [values]
@@ -198,8 +252,7 @@ def library_versions() -> dict:
 def run_asset(task: dict, out_dir: str) -> dict:
     """Make one asset (in whatever process runs it). Never raises: failures come
     back as ``status = "failed"`` with a one-line error."""
-    import woodgen  # registers the USD schema plugin in this worker
-    from .pipeline import generate
+    import woodgen  # noqa: F401 - registers the USD schema plugin in this worker
 
     t0 = time.perf_counter()
     name = task["name"]
@@ -212,6 +265,19 @@ def run_asset(task: dict, out_dir: str) -> dict:
     if asset_is_complete(final, expected):
         return {**base, "status": "skipped", "seconds": 0.0, "error": None}
     tmp = root / f".{name}.partial-{os.getpid()}"
+    try:
+        return _make_asset(task, root, tmp, final, expected, base, t0)
+    finally:
+        # an interrupt (SIGINT, SIGTERM) too: nothing of this asset is left half made
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _make_asset(task, root, tmp, final, expected, base, t0) -> dict:
+    import woodgen
+    from .pipeline import generate
+
+    name = task["name"]
     try:
         if tmp.exists():
             shutil.rmtree(tmp)
@@ -251,23 +317,117 @@ def run_asset(task: dict, out_dir: str) -> dict:
     except WoodgenError as exc:
         err = str(exc)
     except Exception as exc:  # noqa: BLE001 - one asset's failure must not stop the farm
-        err = f"{type(exc).__name__}: {exc}".splitlines()[0]
+        from .io import error_text
+
+        err = error_text(exc)
         if os.environ.get("WOODGEN_DEBUG"):
             traceback.print_exc()
     shutil.rmtree(tmp, ignore_errors=True)
     return {**base, "status": "failed", "seconds": round(time.perf_counter() - t0, 3), "error": err}
 
 
-def clean_partials(out_dir) -> int:
-    """Remove hidden partial/old asset folders left by a killed run."""
+def clean_partials(out_dir, pids=None) -> int:
+    """Remove hidden partial/old asset folders and temporary files in ``out_dir``:
+    those of the given process ids, or (``pids=None``) those whose process is dead
+    (a killed run's). A live process's work in progress is never touched."""
+    from .io import STAGE_PREFIX, owner_pid, pid_alive
+
     n = 0
-    for p in Path(out_dir).glob(".*.partial-*"):
-        shutil.rmtree(p, ignore_errors=True)
-        n += 1
-    for p in Path(out_dir).glob(".*.old-*"):
-        shutil.rmtree(p, ignore_errors=True)
-        n += 1
+    for pattern in (".*.partial-*", ".*.old-*", ".*.tmp*", f"{STAGE_PREFIX}*"):
+        for p in Path(out_dir).glob(pattern):
+            pid = owner_pid(p.name)
+            if pid is None:
+                continue
+            if (pid not in pids) if pids is not None else (pid == os.getpid() or pid_alive(pid)):
+                continue
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                try:
+                    p.unlink()
+                except OSError:
+                    continue
+            n += 1
     return n
+
+
+LOCK_NAME = ".woodgen-batch.lock"
+
+
+class FolderLock:
+    """An exclusive lock on an output folder for one batch run (``flock`` on
+    ``DIR/.woodgen-batch.lock``, holding the run's pid). The kernel drops it when the
+    process dies however it dies, so a killed run never blocks the next one; a
+    second live batch into the folder is refused with one line."""
+
+    def __init__(self, root: Path):
+        self.path = Path(root) / LOCK_NAME
+        self.fd = None
+
+    def __enter__(self):
+        import fcntl
+
+        while True:
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise WoodgenError(f"cannot lock output folder {self.path.parent}: "
+                                   f"{exc.strerror}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                try:
+                    holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
+                finally:
+                    os.close(fd)
+                raise WoodgenError(f"output folder {self.path.parent} is in use by another woodgen "
+                                   f"batch (pid {holder}); wait for it to finish or use another "
+                                   f"folder") from None
+            # The holder before us may have removed the file after we opened it:
+            # the lock must be on the file that is there now.
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self.fd = fd
+        return self
+
+    def __exit__(self, *exc):
+        if self.fd is not None:
+            try:
+                self.path.unlink()
+            except OSError:
+                pass
+            os.close(self.fd)
+            self.fd = None
+        return False
+
+
+def _check_batch_args(farm, workers, scheduler) -> None:
+    from .errors import SpecTypeError
+
+    if not isinstance(farm, dict) or not isinstance(farm.get("tasks"), list) or not all(
+            isinstance(t, dict) and {"name", "spec", "formats"} <= set(t) for t in farm["tasks"]):
+        raise SpecTypeError("run_batch: farm must be what load_farm returns (a dict whose "
+                            "'tasks' list holds name, spec and formats of each asset)")
+    if workers is not None:
+        if not isinstance(workers, int) or isinstance(workers, bool):
+            raise SpecTypeError(f"run_batch: workers must be a whole number, got {workers!r:.40}")
+        if workers < 1:
+            raise SpecError(f"--workers must be >= 1, got {workers}")
+    if scheduler is not None:
+        if not isinstance(scheduler, str):
+            raise SpecTypeError(f"run_batch: scheduler must be a string, got {scheduler!r:.40}")
+        if scheduler != "local" and not scheduler.startswith(_SCHEMES):
+            raise WoodgenError(f"bad --scheduler '{scheduler}' (use 'local' or tcp://HOST:PORT)")
+
+
+_SCHEMES = ("tcp://", "tls://", "inproc://", "ws://", "wss://")
 
 
 def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | None = None,
@@ -290,16 +450,35 @@ def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | 
     on_result : callable(dict), optional
         Called as each asset finishes (in completion order).
     """
+    _check_batch_args(farm, workers, scheduler)
     root = Path(out_dir)
+    created = []
+    probe = root
+    while not probe.exists() and probe != probe.parent:
+        created.append(probe)
+        probe = probe.parent
     try:
         root.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise WoodgenError(f"cannot create output folder {root}: {exc.strerror}") from None
-    if not os.access(root, os.W_OK):
-        raise WoodgenError(f"output folder {root} is not writable")
-    clean_partials(root)
-    tasks = farm["tasks"]
-    workers = max(1, workers or os.cpu_count() or 1)
+    try:
+        with FolderLock(root):
+            from .io import check_writable
+
+            check_writable(root / "x")  # really takes files, and has space
+            clean_partials(root)
+            return _run_locked(farm["tasks"], root, workers, scheduler, on_result)
+    except BaseException:
+        for folder in created:  # a run that failed to start leaves no empty folder
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        raise
+
+
+def _run_locked(tasks, root: Path, workers, scheduler, on_result) -> list[dict]:
+    workers = workers or os.cpu_count() or 1
     callback = on_result or (lambda r: None)
     results: dict[str, dict] = {}
 
@@ -307,13 +486,24 @@ def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | 
         results[r["name"]] = r
         callback(r)
 
-    if scheduler:
-        _run_dask(tasks, str(root), workers, scheduler, done)
-    elif workers == 1:
-        for t in tasks:
-            done(run_asset(t, str(root)))
-    else:
-        _run_processes(tasks, str(root), workers, done)
+    try:
+        if scheduler:
+            _run_dask(tasks, str(root), workers, scheduler, done)
+        elif workers == 1:
+            for t in tasks:
+                done(run_asset(t, str(root)))
+        else:
+            _run_processes(tasks, str(root), workers, done)
+    except KeyboardInterrupt as exc:
+        from .errors import Interrupted
+
+        made = sum(r["status"] == "made" for r in results.values())
+        clean_partials(root)
+        raise Interrupted(getattr(exc, "signum", signal.SIGINT),
+                          f"{made} assets made, {len(tasks) - len(results)} not finished "
+                          f"(their partial folders removed; rerun to make them)") from None
+    finally:
+        clean_partials(root)  # leftovers of workers that died during the run
     return [results[t["name"]] for t in tasks]
 
 
@@ -331,28 +521,175 @@ def _single_thread_env():
 
 
 def _run_processes(tasks, root, workers, done):
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
-
     saved = {v: os.environ.get(v) for v in (*_WORKER_ENV, "WOODGEN_MOISTURE_PROCESS")}
     _single_thread_env()
     try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(run_asset, t, root): t for t in tasks}
-            for fut in as_completed(futures):
-                t = futures[fut]
-                try:
-                    done(fut.result())
-                except BrokenProcessPool:
-                    done({"name": t["name"], "status": "failed", "seconds": 0.0,
-                          "error": "worker process died (out of memory?)"})
+        _Pool(root, min(workers, len(tasks))).run(tasks, done)
     finally:
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+#: Times an asset is started again after the worker making it died.
+RETRIES = 1
+
+
+class _Pool:
+    """Local worker processes (spawned), one task at a time each, handed out by
+    this process only when a worker is free, so nothing is queued in a worker.
+
+    A worker that dies (out of memory, killed) costs only its own asset: that asset
+    is retried once on a fresh worker and the others go on. Workers die with this
+    process however it ends (:func:`_die_with_parent`), and on an exception here
+    (an interrupt) every worker is killed at once and its partial folder removed.
+    """
+
+    def __init__(self, root: str, size: int):
+        import multiprocessing as mp
+
+        self.root = root
+        self.size = max(1, size)
+        self.ctx = mp.get_context("spawn")
+        self.workers = []  # [process, connection, task or None]
+        self.dead_pids = set()
+
+    def _start(self):
+        parent_end, child_end = self.ctx.Pipe()
+        proc = self.ctx.Process(target=_worker_main, args=(child_end, self.root, os.getpid()),
+                                name="woodgen-batch-worker")
+        proc.start()
+        child_end.close()
+        self.workers.append([proc, parent_end, None])
+
+    def run(self, tasks, done):
+        from multiprocessing.connection import wait
+
+        pending = list(reversed(tasks))  # pop() from the end: farm order
+        attempts = {}
+        try:
+            while pending or any(w[2] is not None for w in self.workers):
+                while len(self.workers) < min(self.size, len(pending) + self._busy()):
+                    self._start()
+                for w in self.workers:
+                    if w[2] is None and pending:
+                        w[2] = pending.pop()
+                        w[1].send(w[2])
+                busy = [w for w in self.workers if w[2] is not None]
+                ready = set(wait([w[1] for w in busy] + [w[0].sentinel for w in busy]))
+                for w in busy:
+                    proc, conn, task = w
+                    result = None
+                    if conn in ready:
+                        try:
+                            result = conn.recv()
+                        except (EOFError, OSError):
+                            result = None
+                    if result is not None:
+                        w[2] = None
+                        done(result)
+                        continue
+                    if proc.sentinel in ready or not proc.is_alive():
+                        self._bury(w)
+                        n = attempts.get(task["name"], 0)
+                        if n < RETRIES:
+                            attempts[task["name"]] = n + 1
+                            pending.append(task)  # next to start
+                        else:
+                            done({"name": task["name"], "input_hash": task_hash(task),
+                                  "status": "failed", "seconds": 0.0,
+                                  "error": f"worker process died {n + 1} times making it "
+                                           f"({_exit_text(proc.exitcode)}; out of memory?)"})
+                for w in [w for w in self.workers if w[2] is None and not w[0].is_alive()]:
+                    self._bury(w)
+        except BaseException:
+            self._kill_all()
+            raise
+        finally:
+            self._close()
+
+    def _busy(self) -> int:
+        return sum(w[2] is not None for w in self.workers)
+
+    def _bury(self, w):
+        proc, conn, _ = w
+        proc.join()
+        conn.close()
+        self.workers.remove(w)
+        self.dead_pids.add(proc.pid)
+        clean_partials(self.root, pids={proc.pid})
+
+    def _kill_all(self):
+        for proc, _, _ in self.workers:
+            if proc.is_alive():
+                proc.kill()
+        for w in list(self.workers):
+            self._bury(w)
+
+    def _close(self):
+        for proc, conn, _ in self.workers:
+            try:
+                conn.send(None)
+            except OSError:
+                pass
+        for w in list(self.workers):
+            w[0].join(timeout=30)
+            if w[0].is_alive():
+                w[0].kill()
+            self._bury(w)
+
+
+def _exit_text(code) -> str:
+    if code is not None and code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Make this process die when ``parent_pid`` does, however it dies (SIGKILL
+    included): Linux's PR_SET_PDEATHSIG, else a thread polling the parent."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "prctl")
+    except (OSError, AttributeError):
+        import threading
+
+        def watch():
+            while True:
+                if os.getppid() != parent_pid:
+                    os._exit(1)
+                time.sleep(0.5)
+
+        threading.Thread(target=watch, name="woodgen-parent-watch", daemon=True).start()
+    if os.getppid() != parent_pid:  # the parent died before the signal was armed
+        os._exit(1)
+
+
+def _worker_main(conn, root: str, parent_pid: int) -> None:
+    """A batch worker: make the assets the parent sends, one at a time, until it
+    sends None or goes away."""
+    _die_with_parent(parent_pid)
+    # Ctrl-C reaches the whole process group: the parent decides what stops, and
+    # kills the workers itself, so a worker never goes on to another asset.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        if task is None:
+            return
+        conn.send(run_asset(task, root))
 
 
 def _run_dask(tasks, root, workers, scheduler, done):

@@ -18,3 +18,14 @@ class SpecTypeError(SpecError, TypeError):
     """A parameter has the wrong type (a bool or a string where a number belongs, a
     fraction where a whole number belongs). Both ``except TypeError`` and ``except
     SpecError`` catch it; the CLI reports it as one line like any input error."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was stopped by a signal (SIGINT, SIGTERM): work already finished is
+    kept, unfinished work removed. ``signum`` is the signal; ``detail`` says what
+    was stopped and cleaned up."""
+
+    def __init__(self, signum: int = 2, detail: str = ""):
+        super().__init__(signum, detail)
+        self.signum = signum
+        self.detail = detail

@@ -68,15 +68,17 @@ def write_error(path, exc: BaseException) -> WoodgenError:
     if free is not None and free < MIN_FREE_BYTES:
         return WoodgenError(f"cannot write {path}: {os.strerror(errno.ENOSPC)} "
                             f"({free} bytes free)")
-    return WoodgenError(f"cannot write {path}: {error_text(exc)}")
+    return WoodgenError(f"cannot write {path}: {error_text(exc).split(': ', 1)[-1]}")
 
 
 def error_text(exc: BaseException) -> str:
     """An exception's message on one line; for pxr's Tf.ErrorException (whose text
     starts with a newline and a C++ location) the error commentaries."""
     parts = [str(a.commentary) for a in getattr(exc, "args", ()) if hasattr(a, "commentary")]
-    text = "; ".join(p for p in parts if p) or " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {text}" if not parts else text
+    if parts:
+        return f"{type(exc).__name__}: " + "; ".join(" ".join(p.split()) for p in parts if p)
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return f"{type(exc).__name__}: {lines[0] if lines else ''}"
 
 
 def os_error_text(exc: OSError) -> str:
