@@ -468,7 +468,7 @@ def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | 
             check_writable(root / "x")  # really takes files, and has space
             clean_partials(root)
             return _run_locked(farm["tasks"], root, workers, scheduler, on_result)
-    except BaseException:
+    except Exception:
         for folder in created:  # a run that failed to start leaves no empty folder
             try:
                 folder.rmdir()
