@@ -27,6 +27,9 @@ from .errors import WoodgenError
 #: Below this much free space in an output folder nothing is started (bytes).
 MIN_FREE_BYTES = 1 << 20
 STAGE_PREFIX = ".woodgen-stage-"
+#: Active staging folders -> the folder their files land in (for error messages,
+#: which name the final path, not the staging one).
+_STAGED: dict[Path, Path] = {}
 _PID_IN_NAME = re.compile(r"(?:\.tmp|\.partial-|\.old-|^\.woodgen-stage-)(\d+)")
 
 
@@ -48,7 +51,7 @@ def atomic_write(path):
     except WoodgenError:
         raise
     except OSError as exc:
-        raise WoodgenError(f"cannot write {path}: {os_error_text(exc)}") from None
+        raise WoodgenError(f"cannot write {shown(path)}: {os_error_text(exc)}") from None
     except Exception as exc:  # noqa: BLE001 - a writer library's own error type (pxr)
         raise write_error(path, exc) from None
     finally:
@@ -58,17 +61,32 @@ def atomic_write(path):
         _remove_pxr_temps(tmp)
 
 
+def shown(path) -> Path:
+    """The path a user asked for: a file inside an active staging folder is named
+    by where it will land."""
+    path = Path(path)
+    for st, dest in _STAGED.items():
+        try:
+            return dest / path.relative_to(st)
+        except ValueError:
+            continue
+    return path
+
+
 def write_error(path, exc: BaseException) -> WoodgenError:
     """One-line :class:`WoodgenError` for a failed write of ``path``: the disk being
     full when it is, else the writer's own message (pxr's error commentary)."""
-    path = Path(path)
+    folder = Path(path).parent if str(Path(path).parent) else Path(".")
+    path = shown(path)
     if isinstance(exc, OSError):
         return WoodgenError(f"cannot write {path}: {os_error_text(exc)}")
-    free = free_bytes(path.parent if str(path.parent) else Path("."))
+    free = free_bytes(folder)
     if free is not None and free < MIN_FREE_BYTES:
         return WoodgenError(f"cannot write {path}: {os.strerror(errno.ENOSPC)} "
                             f"({free} bytes free)")
-    return WoodgenError(f"cannot write {path}: {error_text(exc).split(': ', 1)[-1]}")
+    text = error_text(exc)
+    detail = text.split(": ", 1)[1] if ": " in text else ""
+    return WoodgenError(f"cannot write {path}: {detail or text.rstrip(': ')}")
 
 
 def error_text(exc: BaseException) -> str:
@@ -200,6 +218,7 @@ class Staging:
             except OSError as exc:
                 raise WoodgenError(f"cannot write {path}: {os_error_text(exc)}") from None
             self._stages[key] = st
+            _STAGED[st] = folder
         return self._stages[key] / path.name
 
     def final(self, staged) -> Path:
@@ -222,6 +241,7 @@ class Staging:
 
     def __exit__(self, *exc):
         for st in self._stages.values():
+            _STAGED.pop(st, None)
             shutil.rmtree(st, ignore_errors=True)
         return False
 

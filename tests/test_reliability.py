@@ -1,0 +1,308 @@
+"""Farm-grade reliability (issue 21): real processes and real signals.
+
+Workers die with their parent, SIGTERM is handled like SIGINT, a dead worker
+costs only its own asset, a second batch cannot take over a folder in use, and a
+killed run's leftovers are removed by the next one (only a dead run's). Assets are
+the smallest the spec allows, so each batch here takes seconds.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from woodgen.batch import FolderLock, clean_partials, load_farm
+
+FARM = """
+name = "{species}_s{seed}"
+formats = ["usdc"]
+count = 3
+seed = 3
+[base]
+nodes = 2000
+sections = 2
+years = 0.5
+segments = 16
+texture_size = 64
+length = 0.3
+diameter = 0.15
+[vary]
+species = ["hinoki", "sugi"]
+"""
+N_ASSETS = 6
+
+
+@pytest.fixture(scope="module")
+def farm(tmp_path_factory):
+    p = tmp_path_factory.mktemp("relfarm") / "farm.toml"
+    p.write_text(FARM)
+    return p
+
+
+def _batch_args(farm, out, *extra):
+    return [sys.executable, "-m", "woodgen_cli", "batch", str(farm), "-o", str(out),
+            "--workers", "2", "--json", *extra]
+
+
+def _batch(farm, out, *extra, **kw):
+    return subprocess.Popen(_batch_args(farm, out, *extra),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _children(pid) -> list[int]:
+    try:
+        return [int(x) for x in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except FileNotFoundError:
+        return []
+
+
+def _alive(pid) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, IndexError):
+        return False
+    return state != "Z"
+
+
+def _wait_for(cond, what, limit=300):
+    deadline = time.monotonic() + limit
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"gave up waiting for {what}")
+
+
+def _partials(out):
+    return sorted(p.name for p in Path(out).glob(".*.partial-*")) if Path(out).is_dir() else []
+
+
+def _hidden(out):
+    return sorted(p.name for p in Path(out).glob(".*"))
+
+
+def _complete(out):
+    return sorted(p.parent.name for p in Path(out).glob("*/manifest.json"))
+
+
+def _wait_gone(pids):
+    """Processes are gone; polled (kernel reaping takes a moment), not timed."""
+    _wait_for(lambda: not [p for p in pids if _alive(p)], f"processes {pids} to exit", limit=60)
+
+
+def test_sigkill_of_main_takes_workers_along_and_rerun_cleans(farm, tmp_path):
+    out = tmp_path / "out"
+    proc = _batch(farm, out)
+    _wait_for(lambda: len(_partials(out)) >= 2, "two assets in progress")
+    kids = _children(proc.pid)
+    assert len(kids) >= 2  # two workers (and multiprocessing's resource tracker)
+    proc.kill()
+    proc.wait()
+    _wait_gone(kids)  # nothing left running, whatever killed the parent
+    left = _partials(out)
+    assert left, "a SIGKILL leaves the partial folders of the assets in progress"
+    r = subprocess.run(_batch_args(farm, out), capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert len(_complete(out)) == N_ASSETS
+    assert _hidden(out) == []  # the dead run's partials, and the lock file, are gone
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGINT-group"])
+def test_interrupt_stops_at_once_and_cleans(farm, tmp_path, how):
+    out = tmp_path / "out"
+    proc = _batch(farm, out, start_new_session=True)
+    _wait_for(lambda: len(_partials(out)) >= 2, "two assets in progress")
+    kids = _children(proc.pid)
+    before = _complete(out)
+    if how == "SIGTERM":
+        proc.send_signal(signal.SIGTERM)  # what Deadline, OpenCue, Tractor and Slurm send
+    else:
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in a terminal: the whole group
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == (143 if how == "SIGTERM" else 130)
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(
+        f"woodgen: interrupted ({how.split('-')[0]})"), stderr
+    assert "Traceback" not in stderr
+    _wait_gone(kids)
+    # no asset started after the interrupt, and the two in progress were dropped
+    assert len(_complete(out)) <= len(before) + 2 and len(_complete(out)) < N_ASSETS
+    assert _hidden(out) == []
+    made = [json.loads(l)["name"] for l in stdout.splitlines() if l.startswith("{")]
+    assert sorted(made) == _complete(out)
+
+
+def test_worker_death_costs_only_its_asset_once(farm, tmp_path):
+    out = tmp_path / "out"
+    proc = _batch(farm, out)
+    victim = _wait_for(lambda: _partials(out), "an asset in progress")[0]
+    pid = int(victim.rsplit("-", 1)[1])
+    os.kill(pid, signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+    rows = [json.loads(l) for l in stdout.splitlines() if l.startswith("{")]
+    assert sorted(r["status"] for r in rows) == ["made"] * N_ASSETS
+    assert len(_complete(out)) == N_ASSETS and _hidden(out) == []
+
+
+def test_worker_that_keeps_dying_fails_only_its_asset(farm, tmp_path):
+    """The retried asset's second worker dies too: that asset fails with one line
+    naming the cause, the others are made (a real spawned pool, workers killed by
+    a real SIGKILL from inside the asset)."""
+    farm_data = load_farm(farm)
+    doomed = farm_data["tasks"][1]["name"]
+    farm_data["tasks"][1]["spec"]["seed"] = 2**62 + 7  # marks it for the worker's hook
+    code = ("import sys, json\n"
+            "import woodgen.batch as b\n"
+            "if __name__ == '__main__':\n"
+            "    farm = json.load(open(sys.argv[1]))\n"
+            "    rs = b.run_batch(farm, sys.argv[2], workers=2)\n"
+            "    print(json.dumps([[r['name'], r['status'], r['error']] for r in rs]))\n")
+    script = tmp_path / "hook.py"
+    # the worker runs _worker_main in a fresh interpreter: the hook must be in a module
+    # it imports, so it goes into a sitecustomize on the workers' path
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(
+        "import os, signal\n"
+        "def _hook():\n"
+        "    import woodgen.batch as b\n"
+        "    real = b.run_asset\n"
+        "    def run_asset(task, root):\n"
+        "        if task['spec']['seed'] == 2**62 + 7:\n"
+        "            os.kill(os.getpid(), signal.SIGKILL)\n"
+        "        return real(task, root)\n"
+        "    b.run_asset = run_asset\n"
+        "try:\n"
+        "    _hook()\n"
+        "except Exception:\n"
+        "    pass\n")
+    script.write_text(code)
+    fj = tmp_path / "farm.json"
+    farm_data["tasks"] = farm_data["tasks"][:3]
+    fj.write_text(json.dumps(farm_data))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])}
+    r = subprocess.run([sys.executable, str(script), str(fj), str(tmp_path / "out")],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = {n: (s, e) for n, s, e in json.loads(r.stdout.strip().splitlines()[-1])}
+    assert rows[doomed][0] == "failed", r.stderr
+    assert rows[doomed][1] == "worker process died 2 times making it (killed by SIGKILL; out of memory?)"
+    assert [s for n, (s, _) in rows.items() if n != doomed] == ["made", "made"]
+    assert _hidden(tmp_path / "out") == []
+
+
+def test_second_batch_into_a_folder_in_use_is_refused(farm, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    # a live run's work in progress (this process is alive) and a dead run's
+    holder = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                            capture_output=True, text=True)
+    dead = int(holder.stdout)
+    live = out / f".hinoki_s1.partial-{os.getpid()}"
+    stale = out / f".hinoki_s2.partial-{dead}"
+    for d in (live, stale):
+        d.mkdir()
+        (d / "x.usdc").write_bytes(b"x")
+    with FolderLock(out):
+        r = subprocess.run(_batch_args(farm, out), capture_output=True, text=True)
+        assert r.returncode == 2
+        assert r.stderr.strip().splitlines() == [
+            f"woodgen: error: output folder {out} is in use by another woodgen batch "
+            f"(pid {os.getpid()}); wait for it to finish or use another folder"]
+        assert live.is_dir() and stale.is_dir()  # the refused run touched nothing
+    assert not (out / ".woodgen-batch.lock").exists()
+    assert clean_partials(out) == 1
+    assert live.is_dir() and not stale.exists()  # only the dead run's partial goes
+
+
+def _in_process_generate(tmp_path, body: str) -> subprocess.CompletedProcess:
+    """Run ``woodgen generate`` in a real process with a hook from ``body`` applied
+    to the exporters first (for faults at an exact point of the export)."""
+    script = tmp_path / "gen.py"
+    script.write_text("import os, signal, sys\n" + body +
+                      "\nfrom woodgen_cli.main import main\nsys.exit(main(sys.argv[1:]))\n")
+    args = ["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments", "16",
+            "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"]
+    return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
+                          cwd=tmp_path / "w", timeout=300)
+
+
+KILL_IN_USD_EXPORT = """
+import woodgen.export.usd as usd
+real = usd._export
+def _export(layer, tmp):
+    real(layer, tmp)
+    os.kill(os.getpid(), signal.{sig})
+    import time; time.sleep(5)
+usd._export = _export
+"""
+
+
+def test_generate_killed_in_usd_export_leaves_nothing_the_next_run_keeps(tmp_path):
+    (tmp_path / "w").mkdir()
+    r = _in_process_generate(tmp_path, KILL_IN_USD_EXPORT.format(sig="SIGKILL"))
+    assert r.returncode == -signal.SIGKILL
+    w = tmp_path / "w"
+    assert not (w / "first.glb").exists() and not (w / "second.usda").exists()
+    left = _hidden(w)
+    assert left and all(n.startswith(".woodgen-stage-") for n in left)
+    # a pxr temp file of another killed run, next to the outputs
+    (w / f".second.tmp{int(left[0].rsplit('-', 1)[1])}.EmCKrI").write_bytes(b"x" * 100)
+    r = _in_process_generate(tmp_path, "")
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in w.iterdir()) == ["first.glb", "second.usda", "second_textures"]
+
+
+def test_generate_sigterm_one_line_143_nothing_written(tmp_path):
+    (tmp_path / "w").mkdir()
+    r = _in_process_generate(tmp_path, KILL_IN_USD_EXPORT.format(sig="SIGTERM"))
+    assert r.returncode == 143
+    assert r.stderr.strip().splitlines() == ["woodgen: interrupted (SIGTERM)"]
+    assert list((tmp_path / "w").iterdir()) == []
+
+
+DISK_FULL = """
+import errno
+import woodgen.export.usd as usd
+def _export(layer, tmp):
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp))
+usd._export = _export
+"""
+
+
+def test_disk_full_in_second_output_one_line_and_no_first(tmp_path):
+    (tmp_path / "w").mkdir()
+    r = _in_process_generate(tmp_path, DISK_FULL)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "woodgen: error: cannot write second.usda: No space left on device"]
+    assert list((tmp_path / "w").iterdir()) == []  # first.glb did not land alone
+
+
+PXR_SILENT_FAILURE = """
+import woodgen.export.usd as usd, woodgen.io as io
+failed = []
+def _export(layer, tmp):
+    failed.append(tmp)
+    raise RuntimeError("")  # pxr's Tf.ErrorException says nothing in its first line
+usd._export = _export
+def free_bytes(folder):  # plenty at the up-front checks, none once the write failed
+    return 4096 if failed else 10**9
+io.free_bytes = free_bytes
+"""
+
+
+def test_disk_full_behind_a_silent_writer_error_is_named(tmp_path):
+    (tmp_path / "w").mkdir()
+    r = _in_process_generate(tmp_path, PXR_SILENT_FAILURE)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "woodgen: error: cannot write second.usda: No space left on device (4096 bytes free)"]
+    assert list((tmp_path / "w").iterdir()) == []
