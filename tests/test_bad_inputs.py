@@ -179,10 +179,14 @@ def _api_cases():
         (lambda: generate("hinoki", ["a.usda"]), SpecTypeError, "generate: spec must be a woodgen.Spec"),
         (lambda: generate(spec, 5), SpecTypeError, "outputs must be a path or a list of paths"),
         (lambda: generate(spec, "log.obj"), WoodgenError, "unknown output extension '.obj'"),
+        (lambda: woodgen.simulate(spec, tolerance=0.0), SpecError, "simulate: tolerance must be in (0, 0.5]"),
+        (lambda: woodgen.simulate(spec, teeth=0), SpecError, "simulate: teeth must be a whole number"),
+        (lambda: woodgen.simulate(spec, lattice="x"), SpecTypeError, "simulate: lattice must be"),
+        (lambda: woodgen.simulate(spec, batch_q=True), SpecTypeError, "simulate: batch_q must be a number"),
     ]
 
 
-@pytest.mark.parametrize("index", range(26))
+@pytest.mark.parametrize("index", range(30))
 def test_python_api_misuse(index, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     call, kind, message = _api_cases()[index]
@@ -193,7 +197,7 @@ def test_python_api_misuse(index, tmp_path, monkeypatch):
 
 
 def test_api_case_count():
-    assert len(_api_cases()) == 26
+    assert len(_api_cases()) == 30
 
 
 def test_generate_takes_one_path(tmp_path):

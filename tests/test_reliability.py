@@ -138,64 +138,46 @@ def test_interrupt_stops_at_once_and_cleans(farm, tmp_path, how):
     assert sorted(made) == _complete(out)
 
 
-def test_worker_death_costs_only_its_asset_once(farm, tmp_path):
-    out = tmp_path / "out"
-    proc = _batch(farm, out)
-    victim = _wait_for(lambda: _partials(out), "an asset in progress")[0]
-    pid = int(victim.rsplit("-", 1)[1])
-    os.kill(pid, signal.SIGKILL)
-    stdout, stderr = proc.communicate(timeout=300)
-    assert proc.returncode == 0, stderr
-    rows = [json.loads(l) for l in stdout.splitlines() if l.startswith("{")]
-    assert sorted(r["status"] for r in rows) == ["made"] * N_ASSETS
-    assert len(_complete(out)) == N_ASSETS and _hidden(out) == []
-
-
-def test_worker_that_keeps_dying_fails_only_its_asset(farm, tmp_path):
-    """The retried asset's second worker dies too: that asset fails with one line
-    naming the cause, the others are made (a real spawned pool, workers killed by
-    a real SIGKILL from inside the asset)."""
+def test_worker_death_costs_only_its_asset(farm, tmp_path):
+    """Workers killed by a real SIGKILL in the middle of an asset (sent from inside
+    the asset, so the moment is exact): the asset whose worker dies once is made on
+    a fresh worker, the one whose worker dies every time fails alone with one line,
+    and the others are made."""
     farm_data = load_farm(farm)
-    doomed = farm_data["tasks"][1]["name"]
-    farm_data["tasks"][1]["spec"]["seed"] = 2**62 + 7  # marks it for the worker's hook
-    code = ("import sys, json\n"
-            "import woodgen.batch as b\n"
-            "if __name__ == '__main__':\n"
-            "    farm = json.load(open(sys.argv[1]))\n"
-            "    rs = b.run_batch(farm, sys.argv[2], workers=2)\n"
-            "    print(json.dumps([[r['name'], r['status'], r['error']] for r in rs]))\n")
-    script = tmp_path / "hook.py"
-    # the worker runs _worker_main in a fresh interpreter: the hook must be in a module
-    # it imports, so it goes into a sitecustomize on the workers' path
-    site = tmp_path / "site"
-    site.mkdir()
-    (site / "sitecustomize.py").write_text(
-        "import os, signal\n"
-        "def _hook():\n"
-        "    import woodgen.batch as b\n"
-        "    real = b.run_asset\n"
-        "    def run_asset(task, root):\n"
-        "        if task['spec']['seed'] == 2**62 + 7:\n"
-        "            os.kill(os.getpid(), signal.SIGKILL)\n"
-        "        return real(task, root)\n"
-        "    b.run_asset = run_asset\n"
-        "try:\n"
-        "    _hook()\n"
-        "except Exception:\n"
-        "    pass\n")
-    script.write_text(code)
+    farm_data["tasks"] = farm_data["tasks"][:4]
+    once, always = (t["name"] for t in farm_data["tasks"][1:3])
+    farm_data["tasks"][1]["spec"]["seed"] = 2**62 + 1
+    farm_data["tasks"][2]["spec"]["seed"] = 2**62 + 7
     fj = tmp_path / "farm.json"
-    farm_data["tasks"] = farm_data["tasks"][:3]
     fj.write_text(json.dumps(farm_data))
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])}
-    r = subprocess.run([sys.executable, str(script), str(fj), str(tmp_path / "out")],
+    # Spawned workers import the parent's main script (as __mp_main__), so a hook at
+    # its top level is in every worker.
+    script = tmp_path / "run.py"
+    script.write_text(
+        "import json, os, signal, sys\n"
+        "import woodgen.batch as b\n"
+        "real = b.run_asset\n"
+        "def run_asset(task, root):\n"
+        "    seed, marker = task['spec']['seed'], os.environ['WOODGEN_TEST_MARKER']\n"
+        "    if seed == 2**62 + 7 or (seed == 2**62 + 1 and not os.path.exists(marker)):\n"
+        "        open(marker, 'a').close()\n"
+        "        os.kill(os.getpid(), signal.SIGKILL)\n"
+        "    return real(task, root)\n"
+        "b.run_asset = run_asset\n"
+        "if __name__ == '__main__':\n"
+        "    farm = json.load(open(sys.argv[1]))\n"
+        "    rs = b.run_batch(farm, sys.argv[2], workers=2)\n"
+        "    print(json.dumps([[r['name'], r['status'], r['error']] for r in rs]))\n")
+    env = {**os.environ, "WOODGEN_TEST_MARKER": str(tmp_path / "died")}
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, str(script), str(fj), str(out)],
                        capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr
     rows = {n: (s, e) for n, s, e in json.loads(r.stdout.strip().splitlines()[-1])}
-    assert rows[doomed][0] == "failed", r.stderr
-    assert rows[doomed][1] == "worker process died 2 times making it (killed by SIGKILL; out of memory?)"
-    assert [s for n, (s, _) in rows.items() if n != doomed] == ["made", "made"]
-    assert _hidden(tmp_path / "out") == []
+    assert rows.pop(always) == (
+        "failed", "worker process died 2 times making it (killed by SIGKILL; out of memory?)")
+    assert rows == {n: ("made", None) for n in rows} and once in rows and len(rows) == 3
+    assert sorted(rows) == _complete(out) and _hidden(out) == []
 
 
 def test_second_batch_into_a_folder_in_use_is_refused(farm, tmp_path):
@@ -245,7 +227,7 @@ usd._export = _export
 """
 
 
-def test_generate_killed_in_usd_export_leaves_nothing_the_next_run_keeps(tmp_path):
+def test_generate_killed_in_usd_export_leaves_nothing_the_next_run_keeps(tmp_path, monkeypatch):
     (tmp_path / "w").mkdir()
     r = _in_process_generate(tmp_path, KILL_IN_USD_EXPORT.format(sig="SIGKILL"))
     assert r.returncode == -signal.SIGKILL
@@ -255,8 +237,11 @@ def test_generate_killed_in_usd_export_leaves_nothing_the_next_run_keeps(tmp_pat
     assert left and all(n.startswith(".woodgen-stage-") for n in left)
     # a pxr temp file of another killed run, next to the outputs
     (w / f".second.tmp{int(left[0].rsplit('-', 1)[1])}.EmCKrI").write_bytes(b"x" * 100)
-    r = _in_process_generate(tmp_path, "")
-    assert r.returncode == 0, r.stderr
+    from woodgen_cli.main import main
+
+    monkeypatch.chdir(w)
+    assert main(["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments", "16",
+                 "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"]) == 0
     assert sorted(p.name for p in w.iterdir()) == ["first.glb", "second.usda", "second_textures"]
 
 
@@ -268,41 +253,46 @@ def test_generate_sigterm_one_line_143_nothing_written(tmp_path):
     assert list((tmp_path / "w").iterdir()) == []
 
 
-DISK_FULL = """
-import errno
-import woodgen.export.usd as usd
-def _export(layer, tmp):
-    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp))
-usd._export = _export
-"""
+def _generate_two(tmp_path, capsys, monkeypatch):
+    from woodgen_cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    code = main(["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments",
+                 "16", "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"])
+    return code, capsys.readouterr().err
 
 
-def test_disk_full_in_second_output_one_line_and_no_first(tmp_path):
-    (tmp_path / "w").mkdir()
-    r = _in_process_generate(tmp_path, DISK_FULL)
-    assert r.returncode == 2
-    assert r.stderr.strip().splitlines() == [
+def test_disk_full_in_second_output_one_line_and_no_first(tmp_path, capsys, monkeypatch):
+    import errno
+
+    import woodgen.export.usd as usd
+
+    def full(layer, tmp):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp))
+
+    monkeypatch.setattr(usd, "_export", full)
+    code, err = _generate_two(tmp_path, capsys, monkeypatch)
+    assert code == 2
+    assert err.strip().splitlines() == [
         "woodgen: error: cannot write second.usda: No space left on device"]
-    assert list((tmp_path / "w").iterdir()) == []  # first.glb did not land alone
+    assert list(tmp_path.iterdir()) == []  # first.glb did not land alone
 
 
-PXR_SILENT_FAILURE = """
-import woodgen.export.usd as usd, woodgen.io as io
-failed = []
-def _export(layer, tmp):
-    failed.append(tmp)
-    raise RuntimeError("")  # pxr's Tf.ErrorException says nothing in its first line
-usd._export = _export
-def free_bytes(folder):  # plenty at the up-front checks, none once the write failed
-    return 4096 if failed else 10**9
-io.free_bytes = free_bytes
-"""
+def test_disk_full_behind_a_silent_writer_error_is_named(tmp_path, capsys, monkeypatch):
+    import woodgen.export.usd as usd
+    import woodgen.io as io
 
+    failed = []
 
-def test_disk_full_behind_a_silent_writer_error_is_named(tmp_path):
-    (tmp_path / "w").mkdir()
-    r = _in_process_generate(tmp_path, PXR_SILENT_FAILURE)
-    assert r.returncode == 2
-    assert r.stderr.strip().splitlines() == [
+    def silent(layer, tmp):
+        failed.append(tmp)
+        raise RuntimeError("")  # pxr's Tf.ErrorException says nothing in its first line
+
+    monkeypatch.setattr(usd, "_export", silent)
+    # plenty of space at the up-front checks, none once the write failed
+    monkeypatch.setattr(io, "free_bytes", lambda folder: 4096 if failed else 10**9)
+    code, err = _generate_two(tmp_path, capsys, monkeypatch)
+    assert code == 2
+    assert err.strip().splitlines() == [
         "woodgen: error: cannot write second.usda: No space left on device (4096 bytes free)"]
-    assert list((tmp_path / "w").iterdir()) == []
+    assert list(tmp_path.iterdir()) == []

@@ -678,10 +678,11 @@ def _worker_main(conn, root: str, parent_pid: int) -> None:
     """A batch worker: make the assets the parent sends, one at a time, until it
     sends None or goes away."""
     _die_with_parent(parent_pid)
-    # Ctrl-C reaches the whole process group: the parent decides what stops, and
-    # kills the workers itself, so a worker never goes on to another asset.
+    # Ctrl-C reaches the whole process group, and Slurm signals every process of a
+    # job step: the parent decides what stops and kills the workers itself, so a
+    # worker never goes on to another asset (and is not retried as if it had died).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     while True:
         try:
             task = conn.recv()

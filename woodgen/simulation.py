@@ -195,6 +195,7 @@ Sections would otherwise keep ~3 GB of history); ``moisture`` likewise.
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 from typing import Callable
 
@@ -762,6 +763,36 @@ def run_timings(total: float, parts: dict) -> dict:
     return out
 
 
+def _check_options(batch_q, tolerance, mechanosorptive, latewood_shrink, teeth, progress,
+                   lattice) -> None:
+    """The keyword options of :func:`simulate`, checked where they enter: a
+    :class:`SpecTypeError` or :class:`SpecError` naming the option."""
+    import numbers
+
+    from .errors import SpecError, SpecTypeError
+
+    def number(name, v, lo, hi, lo_open=True):
+        if not isinstance(v, numbers.Real) or isinstance(v, bool):
+            raise SpecTypeError(f"simulate: {name} must be a number, got {v!r:.40}")
+        ok = math.isfinite(v) and (lo < v if lo_open else lo <= v) and v <= hi
+        if not ok:
+            raise SpecError(f"simulate: {name} must be in {'(' if lo_open else '['}{lo:g}, {hi:g}], "
+                            f"got {v:g}")
+
+    number("batch_q", batch_q, 0.0, 1.0)
+    number("tolerance", tolerance, 0.0, 0.5)
+    if mechanosorptive is not None:
+        number("mechanosorptive", mechanosorptive, 0.0, 1e3, lo_open=False)
+    number("latewood_shrink", latewood_shrink, 0.0, 10.0)
+    if teeth is not None and (not isinstance(teeth, numbers.Integral) or isinstance(teeth, bool)
+                              or not 1 <= teeth <= 1000):
+        raise SpecError(f"simulate: teeth must be a whole number in [1, 1000], got {teeth!r:.40}")
+    if progress is not None and not callable(progress):
+        raise SpecTypeError(f"simulate: progress must be callable, got {type(progress).__name__}")
+    if lattice is not None and not isinstance(lattice, Lattice):
+        raise SpecTypeError(f"simulate: lattice must be a woodgen Lattice, got {type(lattice).__name__}")
+
+
 def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
              lattice: Lattice | None = None, batch_q: float = BATCH_Q,
              tolerance: float = TOLERANCE, mechanosorptive: float | None = None,
@@ -805,8 +836,7 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
     from .spec import require_spec
 
     require_spec(spec, "simulate")
-    if not 0.0 < batch_q <= 1.0:
-        raise WoodgenError(f"batch_q must be in (0, 1], got {batch_q}")
+    _check_options(batch_q, tolerance, mechanosorptive, latewood_shrink, teeth, progress, lattice)
     # the stack closes the moisture process however the run ends
     with LA.SingleThreadBLAS(), contextlib.ExitStack() as stack:
         return _simulate(spec, progress, lattice, batch_q, tolerance, mechanosorptive, latewood_shrink,
