@@ -183,10 +183,14 @@ def _api_cases():
         (lambda: woodgen.simulate(spec, teeth=0), SpecError, "simulate: teeth must be a whole number"),
         (lambda: woodgen.simulate(spec, lattice="x"), SpecTypeError, "simulate: lattice must be"),
         (lambda: woodgen.simulate(spec, batch_q=True), SpecTypeError, "simulate: batch_q must be a number"),
+        (lambda: run_batch({"tasks": [{"name": "a", "spec": {"nodes": 5}, "formats": ["usda"]}]}, "o"),
+         SpecError, "run_batch: asset 'a': nodes must be in [2000, 1000000], got 5"),
+        (lambda: run_batch({"tasks": [{"name": "../a", "spec": {}, "formats": ["usda"]}]}, "o"),
+         SpecError, "run_batch: bad asset name '../a'"),
     ]
 
 
-@pytest.mark.parametrize("index", range(30))
+@pytest.mark.parametrize("index", range(32))
 def test_python_api_misuse(index, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     call, kind, message = _api_cases()[index]
@@ -197,7 +201,7 @@ def test_python_api_misuse(index, tmp_path, monkeypatch):
 
 
 def test_api_case_count():
-    assert len(_api_cases()) == 30
+    assert len(_api_cases()) == 32
 
 
 def test_generate_takes_one_path(tmp_path):

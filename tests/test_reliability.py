@@ -296,3 +296,13 @@ def test_disk_full_behind_a_silent_writer_error_is_named(tmp_path, capsys, monke
     assert err.strip().splitlines() == [
         "woodgen: error: cannot write second.usda: No space left on device (4096 bytes free)"]
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("name, pid", [
+    (".log.tmp15064.usda", 15064), (".log.tmp15064.EmCKrI", 15064),  # ours, and pxr's beside it
+    (".s000_64_normal.png.tmp42", 42), (".woodgen-stage-9", 9), (".woodgen-probe55", 55),
+    (".a.tmp5.partial-99", 99), (".a.old-8", 8), ("a.tmp", None), ("hinoki_s1", None)])
+def test_cleanup_reads_the_writer_pid(name, pid):
+    from woodgen.io import owner_pid
+
+    assert owner_pid(name) == pid

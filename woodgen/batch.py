@@ -330,10 +330,10 @@ def clean_partials(out_dir, pids=None) -> int:
     """Remove hidden partial/old asset folders and temporary files in ``out_dir``:
     those of the given process ids, or (``pids=None``) those whose process is dead
     (a killed run's). A live process's work in progress is never touched."""
-    from .io import STAGE_PREFIX, owner_pid, pid_alive
+    from .io import PROBE_PREFIX, STAGE_PREFIX, owner_pid, pid_alive
 
     n = 0
-    for pattern in (".*.partial-*", ".*.old-*", ".*.tmp*", f"{STAGE_PREFIX}*"):
+    for pattern in (".*.partial-*", ".*.old-*", ".*.tmp*", f"{STAGE_PREFIX}*", f"{PROBE_PREFIX}*"):
         for p in Path(out_dir).glob(pattern):
             pid = owner_pid(p.name)
             if pid is None:
@@ -415,6 +415,25 @@ def _check_batch_args(farm, workers, scheduler) -> None:
             isinstance(t, dict) and {"name", "spec", "formats"} <= set(t) for t in farm["tasks"]):
         raise SpecTypeError("run_batch: farm must be what load_farm returns (a dict whose "
                             "'tasks' list holds name, spec and formats of each asset)")
+    names = set()
+    for t in farm["tasks"]:  # a hand-made farm: every task checked before any work
+        name = t["name"]
+        if not isinstance(name, str) or not name or _NAME_OK.search(name) or name.startswith("."):
+            raise SpecError(f"run_batch: bad asset name {name!r:.60}")
+        if name in names:
+            raise SpecError(f"run_batch: asset name '{name}' given twice")
+        names.add(name)
+        if not isinstance(t["formats"], list) or not t["formats"] or \
+                not all(isinstance(f, str) and f in FORMATS for f in t["formats"]):
+            raise SpecError(f"run_batch: asset '{name}': formats must be a list of "
+                            f"{', '.join(FORMATS)}")
+        try:
+            Spec.from_mapping(t["spec"], origin=f"run_batch: asset '{name}'")
+        except WoodgenError as exc:
+            msg = str(exc)
+            if not msg.startswith("run_batch"):
+                msg = f"run_batch: asset '{name}': {msg}"
+            raise (type(exc) if isinstance(exc, SpecError) else SpecError)(msg) from None
     if workers is not None:
         if not isinstance(workers, int) or isinstance(workers, bool):
             raise SpecTypeError(f"run_batch: workers must be a whole number, got {workers!r:.40}")

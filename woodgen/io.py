@@ -30,7 +30,12 @@ STAGE_PREFIX = ".woodgen-stage-"
 #: Active staging folders -> the folder their files land in (for error messages,
 #: which name the final path, not the staging one).
 _STAGED: dict[Path, Path] = {}
-_PID_IN_NAME = re.compile(r"(?:\.tmp|\.partial-|\.old-|^\.woodgen-stage-)(\d+)")
+PROBE_PREFIX = ".woodgen-probe"
+#: Where the writer's pid is in each kind of name (checked in this order: an asset
+#: name may itself contain '.tmp5').
+_PID_IN_NAME = [re.compile(p) for p in (r"\.partial-(\d+)$", r"\.old-(\d+)$",
+                                        r"^\.woodgen-stage-(\d+)$", r"^\.woodgen-probe(\d+)$",
+                                        r"\.tmp(\d+)(?:\.[^.]+)?$")]
 
 
 @contextlib.contextmanager
@@ -134,7 +139,7 @@ def check_writable(path, probe: bool = True) -> Path:
     if path.is_dir():
         raise WoodgenError(f"cannot write {path}: it is a folder")
     if probe:
-        test = folder / f".woodgen-probe{os.getpid()}"
+        test = folder / f"{PROBE_PREFIX}{os.getpid()}"
         try:
             os.close(os.open(test, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
             os.unlink(test)
@@ -165,11 +170,14 @@ def pid_alive(pid: int) -> bool:
 
 def owner_pid(name: str) -> int | None:
     """The process id in a temporary, partial or staging name woodgen made."""
-    m = _PID_IN_NAME.search(name)
-    return int(m.group(1)) if m else None
+    for rx in _PID_IN_NAME:
+        m = rx.search(name)
+        if m:
+            return int(m.group(1))
+    return None
 
 
-def clean_stale(folder, patterns=(".*.tmp*", f"{STAGE_PREFIX}*")) -> int:
+def clean_stale(folder, patterns=(".*.tmp*", f"{STAGE_PREFIX}*", f"{PROBE_PREFIX}*")) -> int:
     """Remove hidden temporary files and staging folders in ``folder`` whose writing
     process is dead (a killed run's leftovers); those of live processes stay."""
     n = 0
