@@ -23,6 +23,12 @@ and whose files are intact, and makes the rest.
 
 Tasks exchange plain dicts (specs and paths), never USD objects, so they run the
 same on local worker processes and on any Dask cluster.
+
+Local workers are spawned processes handed one asset at a time (:class:`_Pool`).
+They die with the batch process however it ends (``PR_SET_PDEATHSIG``), ignore
+SIGINT and SIGTERM (the parent stops them), and a worker's death costs only the
+asset it was making, which is retried once. The output folder is locked by the
+run, and cleanup only ever removes what dead processes left.
 """
 
 from __future__ import annotations
@@ -468,6 +474,22 @@ def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | 
         an existing Dask scheduler.
     on_result : callable(dict), optional
         Called as each asset finishes (in completion order).
+
+    The folder is locked for the run (:class:`FolderLock`): a second batch into
+    it raises :class:`WoodgenError`. Start-up removes only dead runs' leftovers
+    (:func:`clean_partials`). A local worker that dies costs only its asset
+    (retried once, :data:`RETRIES`); an interrupt (KeyboardInterrupt, or
+    :class:`~woodgen.errors.Interrupted` from the CLI's SIGTERM handler) stops
+    every worker at once, removes their partial folders and is re-raised as
+    :class:`~woodgen.errors.Interrupted` saying what was kept.
+
+    Raises
+    ------
+    SpecTypeError
+        ``farm``, ``workers`` or ``scheduler`` of the wrong type.
+    SpecError, WoodgenError
+        A bad task, ``workers < 1``, a bad scheduler address, an unreachable
+        scheduler, an output folder in use, unwritable or full.
     """
     _check_batch_args(farm, workers, scheduler)
     root = Path(out_dir)
