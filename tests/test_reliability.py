@@ -306,3 +306,23 @@ def test_cleanup_reads_the_writer_pid(name, pid):
     from woodgen.io import owner_pid
 
     assert owner_pid(name) == pid
+
+
+def test_disk_full_in_a_texture_names_the_final_path(tmp_path, capsys, monkeypatch):
+    import errno
+    from pathlib import Path as P
+
+    real = P.write_bytes
+
+    def full(self, data):
+        if ".png.tmp" in self.name:  # the texture writer's temporary PNGs
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self))
+        return real(self, data)
+
+    monkeypatch.setattr(P, "write_bytes", full)
+    code, err = _generate_two(tmp_path, capsys, monkeypatch)
+    assert code == 2
+    line, = err.strip().splitlines()
+    assert line.startswith("woodgen: error: cannot write second_textures/.") and \
+        line.endswith(": No space left on device"), line
+    assert list(tmp_path.iterdir()) == []

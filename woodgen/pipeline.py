@@ -134,7 +134,12 @@ def generate(spec, outputs, progress=None, section: int | None = None,
             if p.suffix.lower() == ".glb":
                 kwargs["mode"] = spec.gltf_mode
             staged = staging.stage(p)
-            files = write(staged, result, meshes[topo or spec.topology], spec, **kwargs)
+            try:
+                files = write(staged, result, meshes[topo or spec.topology], spec, **kwargs)
+            except OSError as exc:  # a side file (a texture) the exporter wrote itself
+                from .io import write_error
+
+                raise write_error(exc.filename or staged, exc) from None
             # An exporter may write side files (a USD payload layer) and returns them all.
             staged_files += [Path(x) for x in files] if files else [staged]
         staging.commit()
