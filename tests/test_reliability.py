@@ -1,0 +1,328 @@
+"""Farm-grade reliability (issue 21): real processes and real signals.
+
+Workers die with their parent, SIGTERM is handled like SIGINT, a dead worker
+costs only its own asset, a second batch cannot take over a folder in use, and a
+killed run's leftovers are removed by the next one (only a dead run's). Assets are
+the smallest the spec allows, so each batch here takes seconds.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from woodgen.batch import FolderLock, clean_partials, load_farm
+
+FARM = """
+name = "{species}_s{seed}"
+formats = ["usdc"]
+count = 3
+seed = 3
+[base]
+nodes = 2000
+sections = 2
+years = 0.5
+segments = 16
+texture_size = 64
+length = 0.3
+diameter = 0.15
+[vary]
+species = ["hinoki", "sugi"]
+"""
+N_ASSETS = 6
+
+
+@pytest.fixture(scope="module")
+def farm(tmp_path_factory):
+    p = tmp_path_factory.mktemp("relfarm") / "farm.toml"
+    p.write_text(FARM)
+    return p
+
+
+def _batch_args(farm, out, *extra):
+    return [sys.executable, "-m", "woodgen_cli", "batch", str(farm), "-o", str(out),
+            "--workers", "2", "--json", *extra]
+
+
+def _batch(farm, out, *extra, **kw):
+    return subprocess.Popen(_batch_args(farm, out, *extra),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _children(pid) -> list[int]:
+    try:
+        return [int(x) for x in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except FileNotFoundError:
+        return []
+
+
+def _alive(pid) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, IndexError):
+        return False
+    return state != "Z"
+
+
+def _wait_for(cond, what, limit=300):
+    deadline = time.monotonic() + limit
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"gave up waiting for {what}")
+
+
+def _partials(out):
+    return sorted(p.name for p in Path(out).glob(".*.partial-*")) if Path(out).is_dir() else []
+
+
+def _hidden(out):
+    return sorted(p.name for p in Path(out).glob(".*"))
+
+
+def _complete(out):
+    return sorted(p.parent.name for p in Path(out).glob("*/manifest.json"))
+
+
+def _wait_gone(pids):
+    """Processes are gone; polled (kernel reaping takes a moment), not timed."""
+    _wait_for(lambda: not [p for p in pids if _alive(p)], f"processes {pids} to exit", limit=60)
+
+
+def test_sigkill_of_main_takes_workers_along_and_rerun_cleans(farm, tmp_path):
+    out = tmp_path / "out"
+    proc = _batch(farm, out)
+    _wait_for(lambda: len(_partials(out)) >= 2, "two assets in progress")
+    kids = _children(proc.pid)
+    assert len(kids) >= 2  # two workers (and multiprocessing's resource tracker)
+    proc.kill()
+    proc.wait()
+    _wait_gone(kids)  # nothing left running, whatever killed the parent
+    left = _partials(out)
+    assert left, "a SIGKILL leaves the partial folders of the assets in progress"
+    r = subprocess.run(_batch_args(farm, out), capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert len(_complete(out)) == N_ASSETS
+    assert _hidden(out) == []  # the dead run's partials, and the lock file, are gone
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGINT-group"])
+def test_interrupt_stops_at_once_and_cleans(farm, tmp_path, how):
+    out = tmp_path / "out"
+    proc = _batch(farm, out, start_new_session=True)
+    _wait_for(lambda: len(_partials(out)) >= 2, "two assets in progress")
+    kids = _children(proc.pid)
+    before = _complete(out)
+    if how == "SIGTERM":
+        proc.send_signal(signal.SIGTERM)  # what Deadline, OpenCue, Tractor and Slurm send
+    else:
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in a terminal: the whole group
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == (143 if how == "SIGTERM" else 130)
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(
+        f"woodgen: interrupted ({how.split('-')[0]})"), stderr
+    assert "Traceback" not in stderr
+    _wait_gone(kids)
+    # no asset started after the interrupt, and the two in progress were dropped
+    assert len(_complete(out)) <= len(before) + 2 and len(_complete(out)) < N_ASSETS
+    assert _hidden(out) == []
+    made = [json.loads(l)["name"] for l in stdout.splitlines() if l.startswith("{")]
+    assert sorted(made) == _complete(out)
+
+
+def test_worker_death_costs_only_its_asset(farm, tmp_path):
+    """Workers killed by a real SIGKILL in the middle of an asset (sent from inside
+    the asset, so the moment is exact): the asset whose worker dies once is made on
+    a fresh worker, the one whose worker dies every time fails alone with one line,
+    and the others are made."""
+    farm_data = load_farm(farm)
+    farm_data["tasks"] = farm_data["tasks"][:4]
+    once, always = (t["name"] for t in farm_data["tasks"][1:3])
+    farm_data["tasks"][1]["spec"]["seed"] = 2**62 + 1
+    farm_data["tasks"][2]["spec"]["seed"] = 2**62 + 7
+    fj = tmp_path / "farm.json"
+    fj.write_text(json.dumps(farm_data))
+    # Spawned workers import the parent's main script (as __mp_main__), so a hook at
+    # its top level is in every worker.
+    script = tmp_path / "run.py"
+    script.write_text(
+        "import json, os, signal, sys\n"
+        "import woodgen.batch as b\n"
+        "real = b.run_asset\n"
+        "def run_asset(task, root):\n"
+        "    seed, marker = task['spec']['seed'], os.environ['WOODGEN_TEST_MARKER']\n"
+        "    if seed == 2**62 + 7 or (seed == 2**62 + 1 and not os.path.exists(marker)):\n"
+        "        open(marker, 'a').close()\n"
+        "        os.kill(os.getpid(), signal.SIGKILL)\n"
+        "    return real(task, root)\n"
+        "b.run_asset = run_asset\n"
+        "if __name__ == '__main__':\n"
+        "    farm = json.load(open(sys.argv[1]))\n"
+        "    rs = b.run_batch(farm, sys.argv[2], workers=2)\n"
+        "    print(json.dumps([[r['name'], r['status'], r['error']] for r in rs]))\n")
+    env = {**os.environ, "WOODGEN_TEST_MARKER": str(tmp_path / "died")}
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, str(script), str(fj), str(out)],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = {n: (s, e) for n, s, e in json.loads(r.stdout.strip().splitlines()[-1])}
+    assert rows.pop(always) == (
+        "failed", "worker process died 2 times making it (killed by SIGKILL; out of memory?)")
+    assert rows == {n: ("made", None) for n in rows} and once in rows and len(rows) == 3
+    assert sorted(rows) == _complete(out) and _hidden(out) == []
+
+
+def test_second_batch_into_a_folder_in_use_is_refused(farm, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    # a live run's work in progress (this process is alive) and a dead run's
+    holder = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                            capture_output=True, text=True)
+    dead = int(holder.stdout)
+    live = out / f".hinoki_s1.partial-{os.getpid()}"
+    stale = out / f".hinoki_s2.partial-{dead}"
+    for d in (live, stale):
+        d.mkdir()
+        (d / "x.usdc").write_bytes(b"x")
+    with FolderLock(out):
+        r = subprocess.run(_batch_args(farm, out), capture_output=True, text=True)
+        assert r.returncode == 2
+        assert r.stderr.strip().splitlines() == [
+            f"woodgen: error: output folder {out} is in use by another woodgen batch "
+            f"(pid {os.getpid()}); wait for it to finish or use another folder"]
+        assert live.is_dir() and stale.is_dir()  # the refused run touched nothing
+    assert not (out / ".woodgen-batch.lock").exists()
+    assert clean_partials(out) == 1
+    assert live.is_dir() and not stale.exists()  # only the dead run's partial goes
+
+
+def _in_process_generate(tmp_path, body: str) -> subprocess.CompletedProcess:
+    """Run ``woodgen generate`` in a real process with a hook from ``body`` applied
+    to the exporters first (for faults at an exact point of the export)."""
+    script = tmp_path / "gen.py"
+    script.write_text("import os, signal, sys\n" + body +
+                      "\nfrom woodgen_cli.main import main\nsys.exit(main(sys.argv[1:]))\n")
+    args = ["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments", "16",
+            "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"]
+    return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
+                          cwd=tmp_path / "w", timeout=300)
+
+
+KILL_IN_USD_EXPORT = """
+import woodgen.export.usd as usd
+real = usd._export
+def _export(layer, tmp):
+    real(layer, tmp)
+    os.kill(os.getpid(), signal.{sig})
+    import time; time.sleep(5)
+usd._export = _export
+"""
+
+
+def test_generate_killed_in_usd_export_leaves_nothing_the_next_run_keeps(tmp_path, monkeypatch):
+    (tmp_path / "w").mkdir()
+    r = _in_process_generate(tmp_path, KILL_IN_USD_EXPORT.format(sig="SIGKILL"))
+    assert r.returncode == -signal.SIGKILL
+    w = tmp_path / "w"
+    assert not (w / "first.glb").exists() and not (w / "second.usda").exists()
+    left = _hidden(w)
+    assert left and all(n.startswith(".woodgen-stage-") for n in left)
+    # a pxr temp file of another killed run, next to the outputs
+    (w / f".second.tmp{int(left[0].rsplit('-', 1)[1])}.EmCKrI").write_bytes(b"x" * 100)
+    from woodgen_cli.main import main
+
+    monkeypatch.chdir(w)
+    assert main(["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments", "16",
+                 "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"]) == 0
+    assert sorted(p.name for p in w.iterdir()) == ["first.glb", "second.usda", "second_textures"]
+
+
+def test_generate_sigterm_one_line_143_nothing_written(tmp_path):
+    (tmp_path / "w").mkdir()
+    r = _in_process_generate(tmp_path, KILL_IN_USD_EXPORT.format(sig="SIGTERM"))
+    assert r.returncode == 143
+    assert r.stderr.strip().splitlines() == ["woodgen: interrupted (SIGTERM)"]
+    assert list((tmp_path / "w").iterdir()) == []
+
+
+def _generate_two(tmp_path, capsys, monkeypatch):
+    from woodgen_cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    code = main(["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments",
+                 "16", "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"])
+    return code, capsys.readouterr().err
+
+
+def test_disk_full_in_second_output_one_line_and_no_first(tmp_path, capsys, monkeypatch):
+    import errno
+
+    import woodgen.export.usd as usd
+
+    def full(layer, tmp):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp))
+
+    monkeypatch.setattr(usd, "_export", full)
+    code, err = _generate_two(tmp_path, capsys, monkeypatch)
+    assert code == 2
+    assert err.strip().splitlines() == [
+        "woodgen: error: cannot write second.usda: No space left on device"]
+    assert list(tmp_path.iterdir()) == []  # first.glb did not land alone
+
+
+def test_disk_full_behind_a_silent_writer_error_is_named(tmp_path, capsys, monkeypatch):
+    import woodgen.export.usd as usd
+    import woodgen.io as io
+
+    failed = []
+
+    def silent(layer, tmp):
+        failed.append(tmp)
+        raise RuntimeError("")  # pxr's Tf.ErrorException says nothing in its first line
+
+    monkeypatch.setattr(usd, "_export", silent)
+    # plenty of space at the up-front checks, none once the write failed
+    monkeypatch.setattr(io, "free_bytes", lambda folder: 4096 if failed else 10**9)
+    code, err = _generate_two(tmp_path, capsys, monkeypatch)
+    assert code == 2
+    assert err.strip().splitlines() == [
+        "woodgen: error: cannot write second.usda: No space left on device (4096 bytes free)"]
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("name, pid", [
+    (".log.tmp15064.usda", 15064), (".log.tmp15064.EmCKrI", 15064),  # ours, and pxr's beside it
+    (".s000_64_normal.png.tmp42", 42), (".woodgen-stage-9", 9), (".woodgen-probe55", 55),
+    (".a.tmp5.partial-99", 99), (".a.old-8", 8), ("a.tmp", None), ("hinoki_s1", None)])
+def test_cleanup_reads_the_writer_pid(name, pid):
+    from woodgen.io import owner_pid
+
+    assert owner_pid(name) == pid
+
+
+def test_disk_full_in_a_texture_names_the_final_path(tmp_path, capsys, monkeypatch):
+    import errno
+    from pathlib import Path as P
+
+    real = P.write_bytes
+
+    def full(self, data):
+        if ".png.tmp" in self.name:  # the texture writer's temporary PNGs
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self))
+        return real(self, data)
+
+    monkeypatch.setattr(P, "write_bytes", full)
+    code, err = _generate_two(tmp_path, capsys, monkeypatch)
+    assert code == 2
+    line, = err.strip().splitlines()
+    assert line.startswith("woodgen: error: cannot write second_textures/.") and \
+        line.endswith(": No space left on device"), line
+    assert list(tmp_path.iterdir()) == []
