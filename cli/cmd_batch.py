@@ -5,8 +5,6 @@ from __future__ import annotations
 import json
 import sys
 
-from woodgen.batch import asset_is_complete, load_farm, run_batch, task_hash
-
 
 def register(sub):
     p = sub.add_parser("batch", help="make many asset variants (local processes or Dask)")
@@ -22,6 +20,7 @@ def register(sub):
 
 
 def run(args) -> int:
+    from woodgen.batch import asset_is_complete, load_farm, run_batch, task_hash  # here, not at the top: `woodgen --help` stays light
     from pathlib import Path
 
     from woodgen.errors import WoodgenError

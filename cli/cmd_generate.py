@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import sys
 
-from woodgen.pipeline import generate
 
 from .common import add_spec_flags, spec_from_args
 from .progress import StageProgress
@@ -33,6 +32,7 @@ def register(sub):
 
 
 def run(args) -> int:
+    from woodgen.pipeline import generate  # here, not at the top: `woodgen --help` stays light
     from woodgen.errors import WoodgenError
 
     spec = spec_from_args(args)

@@ -9,8 +9,6 @@ cells coloured by wood, cracks in the thesis's three patterns, and with
 
 from __future__ import annotations
 
-from woodgen.lattice import lattice_for
-from woodgen.preview import contact_sheet, draw_section, save_png
 
 from .common import add_spec_flags, spec_from_args
 
@@ -29,6 +27,8 @@ def register(sub):
 
 
 def run(args) -> int:
+    from woodgen.lattice import lattice_for  # here, not at the top: `woodgen --help` stays light
+    from woodgen.preview import contact_sheet, draw_section, save_png
     from woodgen.errors import WoodgenError
 
     spec = spec_from_args(args)

@@ -14,8 +14,6 @@ from __future__ import annotations
 import json
 import sys
 
-from woodgen.simulation import simulate
-from woodgen.states import CRACK_KINDS
 
 from .common import add_spec_flags, spec_from_args
 
@@ -31,6 +29,8 @@ def register(sub):
 
 
 def run(args) -> int:
+    from woodgen.simulation import simulate  # here, not at the top: `woodgen --help` stays light
+    from woodgen.states import CRACK_KINDS
     spec = spec_from_args(args)
     progress = None
     bar = None

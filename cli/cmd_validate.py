@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import json
 
-from woodgen.validate import validate_file
-
 
 def register(sub):
     p = sub.add_parser("validate", help="validate USD / glTF files woodgen wrote",
@@ -24,6 +22,7 @@ def register(sub):
 
 
 def run(args) -> int:
+    from woodgen.validate import validate_file  # here, not at the top: `woodgen --help` stays light
     # Every file is checked before reporting; a missing file raises WoodgenError
     # (exit 2) before anything is printed, so the report is never half a list.
     report = {f: validate_file(f) for f in args.files}

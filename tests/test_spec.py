@@ -91,3 +91,28 @@ def test_playback_and_texture_options():
     with pytest.raises(SpecError) as exc:
         Spec.from_mapping({"texture_size": 100})
     assert "\n" not in str(exc.value)
+
+
+def test_import_is_light_and_the_schema_still_registers():
+    """`import woodgen` loads none of numba, pyamg, scipy or pxr (the CLI's species,
+    --help and usage errors stay fast); the USD schema is still known to pxr when
+    pxr loads afterwards, and the lazy names resolve."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, woodgen\n"
+        "heavy = [m for m in ('numba', 'pyamg', 'scipy', 'pxr', 'manifold3d') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+        "from pxr import Usd\n"
+        "assert Usd.SchemaRegistry().FindAppliedAPIPrimDefinition('WoodgenAgingAPI') is not None\n"
+        "from woodgen.simulation import simulate\n"
+        "assert woodgen.simulate is simulate and callable(woodgen.generate) and callable(woodgen.build_meshes)\n"
+        "print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+    # pxr loaded first: registered on import
+    code2 = ("from pxr import Usd\nimport woodgen\n"
+             "assert Usd.SchemaRegistry().FindAppliedAPIPrimDefinition('WoodgenAgingAPI') is not None\n")
+    out = subprocess.run([sys.executable, "-c", code2], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]

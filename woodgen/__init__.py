@@ -4,17 +4,41 @@ Pipeline, one module a stage::
 
     spec -> lattice -> simulation -> cracks -> mesh -> appearance -> export
 
-Importing woodgen registers the woodgen USD schema plugin (before any stage is
-opened), so ``WoodgenAgingAPI`` is known to pxr.
+``import woodgen`` is light: it loads the spec and species modules only; the
+simulation, mesh builder and exporters (numba, scipy, pyamg, pxr) load on first
+use of :func:`simulate`, :func:`generate`, :func:`build_meshes`, ... Importing
+woodgen makes the woodgen USD schema plugin known to pxr (:mod:`woodgen.schema`),
+so ``WoodgenAgingAPI`` is registered whenever a stage is opened.
 """
 
-__version__ = "0.4.0"
+from ._version import __version__
+from .errors import SpecError, WoodgenError
+from . import schema as _schema  # noqa: F401  makes the USD schema plugin known to pxr
+from .spec import Spec, load_preset
+from .species import Species, load_species, species_keys
 
-from .errors import SpecError, WoodgenError  # noqa: E402
-from . import schema as _schema  # noqa: E402,F401  registers the USD schema plugin
-from .spec import Spec, load_preset  # noqa: E402
-from .species import Species, load_species, species_keys  # noqa: E402
-from .simulation import simulate  # noqa: E402
+#: Public names loaded on first use: name -> module.
+_LAZY = {
+    "simulate": "woodgen.simulation",
+    "build_lattice": "woodgen.lattice",
+    "build_meshes": "woodgen.mesh",
+    "generate": "woodgen.pipeline",
+    "run_batch": "woodgen.batch",
+}
 
 __all__ = ["Spec", "SpecError", "Species", "WoodgenError", "load_preset", "load_species",
-           "species_keys", "simulate", "__version__"]
+           "species_keys", *_LAZY, "__version__"]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'woodgen' has no attribute '{name}'")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))

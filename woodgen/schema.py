@@ -2,9 +2,12 @@
 
 The plugin files (``schema.usda``, ``generatedSchema.usda``, ``plugInfo.json``)
 live in the package ``woodgen.usd_schemas``. pxr builds its schema registry the
-first time a schema is looked up, so the plugin must be registered before any
-stage is opened: ``import woodgen`` calls :func:`register` (pxr is imported
-lazily here, so a missing pxr does not break ``import woodgen``).
+first time a schema is looked up, so the plugin must be known before any stage
+is opened. ``import woodgen`` does that without importing pxr (which takes half
+a second): when pxr is not loaded yet, the plugin folder is added to
+``PXR_PLUGINPATH_NAME``, which pxr reads when it loads; when it is, the plugin
+is registered with it now (:func:`register`). woodgen's exporters and validator
+call :func:`register` again before they open a stage (idempotent).
 
 Attribute names and types of the schema are mirrored in :data:`ATTRIBUTES` so
 the exporter can author every value explicitly (DCCs without the plugin still
@@ -13,6 +16,8 @@ read them as plain attributes).
 
 from __future__ import annotations
 
+import os
+import sys
 from importlib import resources
 from pathlib import Path
 
@@ -73,5 +78,17 @@ def is_registered() -> bool:
     return Usd.SchemaRegistry().FindAppliedAPIPrimDefinition(API_NAME) is not None
 
 
-# Registering on import is the point of this module: `import woodgen` imports it.
-register()
+def announce() -> None:
+    """Make the plugin known to pxr: registered now if pxr is loaded, else through
+    ``PXR_PLUGINPATH_NAME`` when it loads (see the module docstring)."""
+    if "pxr" in sys.modules:
+        register()
+        return
+    folder = str(plugin_dir())
+    paths = [p for p in os.environ.get("PXR_PLUGINPATH_NAME", "").split(os.pathsep) if p]
+    if folder not in paths:
+        os.environ["PXR_PLUGINPATH_NAME"] = os.pathsep.join([folder, *paths])
+
+
+# Announcing the plugin is the point of this module: `import woodgen` imports it.
+announce()

@@ -169,7 +169,7 @@ class Spec:
 
     def input_hash(self) -> str:
         """sha256 of the canonical JSON plus the generator version."""
-        from . import __version__
+        from ._version import __version__
 
         return hashlib.sha256(f"{__version__}\n{self.to_json()}".encode()).hexdigest()
 
