@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import sys
 
-from woodgen.pipeline import generate
 
 from .common import add_spec_flags, spec_from_args
 from .progress import StageProgress
@@ -33,7 +32,8 @@ def register(sub):
 
 
 def run(args) -> int:
-    from woodgen.pipeline import check_outputs, check_static
+    # here, not at the top: `woodgen --help` stays light
+    from woodgen.pipeline import check_outputs, check_static, generate
 
     spec = spec_from_args(args)
     check_static(spec, args.section, args.age)
