@@ -61,6 +61,7 @@ def test_farm_expands(farm_file):
     assert len(seeds) == 6
 
 
+@pytest.mark.slow
 def test_local_batch_makes_everything(local_run):
     out, results = local_run
     assert [r["status"] for r in results] == ["made"] * 6
@@ -98,6 +99,7 @@ def test_damaged_asset_is_remade(local_run, farm_file):
     assert again[0]["status"] == "made"
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_byte_identical(local_run, farm_file, tmp_path):
     out, _ = local_run
     results = run_batch(load_farm(farm_file), tmp_path, workers=2, scheduler="local")
@@ -117,6 +119,7 @@ def test_generate_matches_batch(local_run):
         assert (folder / f"{name}.{ext}").read_bytes() == (out / name / f"{name}.{ext}").read_bytes()
 
 
+@pytest.mark.slow
 def test_failing_asset_does_not_stop_others(tmp_path):
     farm = tmp_path / "farm.toml"
     farm.write_text('count = 1\nformats = ["usda"]\n[base]\nnodes = 2000\nsections = 2\n'
@@ -133,6 +136,7 @@ def test_failing_asset_does_not_stop_others(tmp_path):
     assert "failed" in code.stderr
 
 
+@pytest.mark.slow
 def test_kill_and_resume(farm_file, tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "woodgen_cli", "batch", str(farm_file), "-o", str(out),
@@ -170,6 +174,7 @@ def test_dry_run_lists(farm_file, tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_existing_dask_scheduler_byte_identical(local_run, farm_file, tmp_path):
     """--scheduler tcp://HOST:PORT: a cluster that was already running."""
     from dask.distributed import LocalCluster
@@ -183,6 +188,7 @@ def test_existing_dask_scheduler_byte_identical(local_run, farm_file, tmp_path):
     assert _files(tmp_path) == _files(out)
 
 
+@pytest.mark.slow
 def test_sample_farm_runs(tmp_path, capsys):
     """samples/farm.toml, as the README runs it."""
     from woodgen.validate import validate_file

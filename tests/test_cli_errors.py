@@ -115,12 +115,12 @@ def test_species_listing(capsys):
 
 def test_internal_failure_is_one_line(monkeypatch, capsys, tmp_path):
     """A numerical failure deep in the pipeline: one line, exit 1, no traceback."""
-    import woodgen_cli.cmd_generate as cmd
+    import woodgen.pipeline as pipeline
 
     def boom(*a, **k):
         raise RuntimeError("Section 4: residual 0.006 above tolerance 0.005\nsecond line")
 
-    monkeypatch.setattr(cmd, "generate", boom)
+    monkeypatch.setattr(pipeline, "generate", boom)  # the CLI imports it when it runs
     monkeypatch.chdir(tmp_path)
     code, out, err = run(["generate"], capsys)
     assert code == 1

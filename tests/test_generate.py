@@ -15,6 +15,7 @@ SAMPLES = sorted(p for p in (Path(__file__).parent.parent / "samples").glob("*.t
 QUICK = ["--nodes", "2000", "--sections", "3", "--segments", "48", "--texture-size", "256"]
 
 
+@pytest.mark.slow
 def test_default_writes_aged_log(tmp_path, monkeypatch, capsys):
     """The README's main command: no arguments, a real aged log asset."""
     monkeypatch.chdir(tmp_path)
@@ -34,6 +35,7 @@ def test_default_writes_aged_log(tmp_path, monkeypatch, capsys):
     assert len(tex) == 3 * (24 + 1) and all(n.endswith(".png") for n in tex)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", SAMPLES, ids=lambda p: p.stem)
 def test_presets_run(preset, tmp_path, capsys):
     out = tmp_path / "log.usdc"
@@ -46,6 +48,7 @@ def test_presets_run(preset, tmp_path, capsys):
     assert validate_file(out) == []
 
 
+@pytest.mark.slow
 def test_flags_override_and_multiple_outputs(tmp_path, capsys):
     preset = Path(__file__).parent.parent / "samples" / "hinoki_5y.toml"
     outs = [tmp_path / "a.usda", tmp_path / "a.glb", tmp_path / "a.usdz"]
@@ -69,6 +72,7 @@ def test_flags_override_and_multiple_outputs(tmp_path, capsys):
         assert problems == [], problems
 
 
+@pytest.mark.slow
 def test_same_seed_byte_identical(tmp_path, capsys):
     for sub in ("a", "b"):
         (tmp_path / sub).mkdir()
@@ -82,12 +86,14 @@ def test_same_seed_byte_identical(tmp_path, capsys):
     assert capsys.readouterr().out == ""
 
 
+@pytest.mark.slow
 def test_quiet_on_pipe(tmp_path, capsys):
     assert main(["generate", *QUICK, "-o", str(tmp_path / "x.usda")]) == 0
     out, err = capsys.readouterr()
     assert "wrote" in out and err == ""  # no progress bar when not a terminal
 
 
+@pytest.mark.slow
 def test_gltf_morph_mode_from_cli(tmp_path, capsys):
     """--gltf-mode morph builds the stable topology for the GLB while USD keeps varying."""
     import pygltflib
@@ -105,6 +111,7 @@ def _usd_mesh(stage):
     return UsdGeom.Mesh(stage.GetPrimAtPath(stage.GetDefaultPrim().GetPath().AppendPath("geo/log")))
 
 
+@pytest.mark.slow
 def test_age_writes_static_usd_and_glb(tmp_path, capsys):
     """--age Y: every output is one static asset of the Section nearest Y years
     (USD too: no time samples, no animated variant), the same Section in both."""
@@ -142,6 +149,7 @@ def test_age_writes_static_usd_and_glb(tmp_path, capsys):
     assert validate_file(s_usd) == [] and validate_file(s_glb) == []
 
 
+@pytest.mark.slow
 def test_frames_per_section_timing_usd_and_glb(tmp_path, capsys):
     """--frames-per-section N: Section k at time code k*N in USD (24 time codes and
     frames a second) and at k*N/24 s in the GLB's animation."""

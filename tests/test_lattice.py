@@ -98,6 +98,7 @@ def test_ring_count(key):
     assert len(np.unique(lat.ring_index)) >= 0.8 * lat.n_rings
 
 
+@pytest.mark.slow
 def test_latewood_cells_smaller(hinoki):
     lat = build_lattice(hinoki, 0.3, 200_000, seed=1)
     inner = lat.radius_norm < 0.98

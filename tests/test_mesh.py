@@ -364,6 +364,7 @@ def test_stable_vertex_identity_is_continuous(stable):
 # ---------------------------------------------------------------- the real simulation
 
 
+@pytest.mark.slow
 def test_real_simulation_meshes(real):
     spec, res, seq = real
     unc = []
@@ -466,6 +467,7 @@ def test_real_simulation_slice_areas(real):
         assert abs(cut / crack_opening_area(c) - 1) < 0.03, (c.id, cut, crack_opening_area(c))
 
 
+@pytest.mark.slow
 def test_same_bytes_on_one_or_all_cores(tmp_path):
     """manifold3d and numba run threaded: the mesh must not depend on how many
     cores they get (here: one core pinned with taskset vs all)."""

@@ -18,6 +18,8 @@ import pytest
 
 from woodgen.batch import FolderLock, clean_partials, load_farm
 
+pytestmark = pytest.mark.slow  # real processes and signals: seconds each
+
 FARM = """
 name = "{species}_s{seed}"
 formats = ["usdc"]

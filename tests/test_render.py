@@ -16,6 +16,8 @@ import woodgen
 from woodgen.pipeline import generate
 from woodgen_cli.main import main
 
+pytestmark = pytest.mark.slow  # Blender renders: seconds each
+
 BPY_PYTHON = os.environ.get("WOODGEN_BPY_PYTHON") or (
     sys.executable if importlib.util.find_spec("bpy") else None)
 BPY_PYTHON = BPY_PYTHON and os.path.abspath(os.path.expanduser(BPY_PYTHON))

@@ -173,6 +173,7 @@ def _end_texels_by_edge_distance(m, size):
     return rr[inside], cc[inside], d[inside]
 
 
+@pytest.mark.slow
 def test_arrises_and_check_edges_round_and_darken_with_age(synth, meshes, baked):
     """The end face's arris: at 10 years its normal map tilts over the outer
     2 mm (a rounded edge) and the edge band is darker than the face inside; a

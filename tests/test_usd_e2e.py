@@ -48,6 +48,7 @@ def _mesh(stage):
     return UsdGeom.Mesh(stage.GetPrimAtPath(stage.GetDefaultPrim().GetPath().AppendPath("geo/log")))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("topo", ["varying", "stable"])
 def test_real_run_round_trip(run, topo):
     result, meshes, spec, files = run[topo]

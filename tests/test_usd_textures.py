@@ -34,6 +34,7 @@ def _network(stage):
     return root, mat, surf
 
 
+@pytest.mark.slow
 def test_preview_surface_reads_the_three_maps(written):
     d, _, _ = written
     stage = Usd.Stage.Open(str(d / "log.usdc"))
