@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 import woodgen
-from woodgen import _kernels as K
+from woodgen import _solver_kernels as SK
 from woodgen.lattice import build_lattice
 from woodgen.simulation import EquilibriumSolver, TOLERANCE, directional_shrinkage
 from woodgen.spec import Spec
@@ -58,14 +58,14 @@ def speedup(nodes: int = 5000) -> None:
     g = -0.5 * directional_shrinkage(lat, sp.shrinkage_radial, sp.shrinkage_tangential) * lat.rest_length
     u0 = np.zeros((lat.n_nodes, 2))
     # warm up numba and pyamg
-    K.relax_explicit(u0, lat.springs, solver.n, k, g, 1.0, 2, 0.99, solver.reg)
+    SK.relax_explicit(u0, lat.springs, solver.n, k, g, 1.0, 2, 0.99, solver.reg)
     t = time.perf_counter()
     solver.set_stiffness(k, rebuild=True)
     u_fast, res = solver.solve(k, g, u0)
     t_fast = time.perf_counter() - t
     f_tol = TOLERANCE * solver.f_typ
     t = time.perf_counter()
-    u_ref, its, fmax = K.relax_explicit(u0, lat.springs, solver.n, k, g, f_tol, 2_000_000, 0.995, solver.reg)
+    u_ref, its, fmax = SK.relax_explicit(u0, lat.springs, solver.n, k, g, f_tol, 2_000_000, 0.995, solver.reg)
     t_ref = time.perf_counter() - t
     kind = "Cholesky-preconditioned CG" if solver.direct else "AMG-CG"
     print(f"[speedup] {lat.n_nodes} nodes: {kind} solve (incl. factor/setup) {t_fast:.3f} s, residual {res:.2e}; "
@@ -149,30 +149,27 @@ def run(nodes: int, sections: int, label: str, fracture: str | None = None, year
 
 def sections(nodes: int = 10_000, seeds=(1, 2, 3, 4, 5), counts=(24, 120)) -> None:
     """Mean crack length against the number of Sections (default hinoki), for the
-    time stepping before this work (one step a Section, backward-Euler creep), the
-    exponential creep alone and the current one (exponential, monthly steps)."""
-    import woodgen.simulation as sim
+    time stepping before the mechanical steps (one step a Section, backward-Euler
+    creep), the exponential creep alone and the current one (exponential,
+    monthly steps): each a SolverOptions."""
+    from woodgen.simulation import SolverOptions
 
-    schemes = {"one step a Section, backward Euler": ("implicit", None),
-               "one step a Section, exponential": ("exponential", None),
-               "monthly steps, exponential (current)": ("exponential", sim.MECH_STEP_DAYS)}
-    saved = sim.CREEP_SCHEME, sim.MECH_STEP_DAYS
-    try:
-        for name, (scheme, step) in schemes.items():
-            sim.CREEP_SCHEME, sim.MECH_STEP_DAYS = scheme, step
-            means = []
-            for n_sec in counts:
-                lengths = []
-                for seed in seeds:
-                    spec = Spec(species="hinoki", diameter=0.3, years=5, sections=n_sec, nodes=nodes, seed=seed)
-                    res = woodgen.simulate(spec)
-                    lengths.append(sum(c.total_length for c in res.states[-1].cracks))
-                means.append(float(np.mean(lengths)))
-                print(f"[sections] {name}: {n_sec} Sections, seeds {seeds}: "
-                      + ", ".join(f"{x:.3f}" for x in lengths) + f" m, mean {means[-1]:.3f} m", flush=True)
-            print(f"[sections] {name}: {counts[-1]} vs {counts[0]} Sections {means[-1] / means[0] - 1:+.1%}")
-    finally:
-        sim.CREEP_SCHEME, sim.MECH_STEP_DAYS = saved
+    default = SolverOptions()
+    schemes = {"one step a Section, backward Euler": SolverOptions(creep_scheme="implicit", mech_step_days=None),
+               "one step a Section, exponential": SolverOptions(mech_step_days=None),
+               "monthly steps, exponential (current)": default}
+    for name, opt in schemes.items():
+        means = []
+        for n_sec in counts:
+            lengths = []
+            for seed in seeds:
+                spec = Spec(species="hinoki", diameter=0.3, years=5, sections=n_sec, nodes=nodes, seed=seed)
+                res = woodgen.simulate(spec, options=opt)
+                lengths.append(sum(c.total_length for c in res.states[-1].cracks))
+            means.append(float(np.mean(lengths)))
+            print(f"[sections] {name}: {n_sec} Sections, seeds {seeds}: "
+                  + ", ".join(f"{x:.3f}" for x in lengths) + f" m, mean {means[-1]:.3f} m", flush=True)
+        print(f"[sections] {name}: {counts[-1]} vs {counts[0]} Sections {means[-1] / means[0] - 1:+.1%}")
 
 
 def main() -> None:

@@ -233,7 +233,8 @@ def test_local_axis_matches_eigendecomposition():
     """The closed-form principal axis equals numpy's eigh, point by point, on two
     cracks that cross (each spring sees only its own crack's midpoints): the grid
     kernel and its blocked all-pairs numpy twin."""
-    from woodgen import _kernels as K
+    import kernel_twins as T
+    from woodgen import _crack_kernels as CK
 
     rng = np.random.default_rng(5)
     t = np.linspace(0.0, 0.05, 300)
@@ -247,8 +248,8 @@ def test_local_axis_matches_eigendecomposition():
     radial = np.stack([np.cos(ang), np.sin(ang)], axis=1)
     fallback = rng.uniform(size=600)
     win2 = 0.004 ** 2
-    twin = K.local_axis_cos2_np(mg, group, win2, radial, fallback, block=64)
-    both = K.local_axis_cos2(mg, group, win2, radial, fallback)
+    twin = T.local_axis_cos2_np(mg, group, win2, radial, fallback, block=64)
+    both = CK.local_axis_cos2(mg, group, win2, radial, fallback)
     for a in range(600):
         near = (((mg - mg[a]) ** 2).sum(axis=1) <= win2) & (group == group[a])
         q = mg[near] - mg[near].mean(axis=0)
@@ -267,7 +268,8 @@ def test_bfs_forest_matches_scipy_breadth_first_order():
     import scipy.sparse as sp
     from scipy.sparse import csgraph
 
-    from woodgen import _kernels as K
+    import kernel_twins as T
+    from woodgen import _crack_kernels as CK
 
     rng = np.random.default_rng(3)
     n = 400
@@ -280,8 +282,8 @@ def test_bfs_forest_matches_scipy_breadth_first_order():
     assert ncomp > 20  # several components, some singletons
     sources = np.array([rng.choice(np.flatnonzero(labels == c)) for c in range(ncomp)], dtype=np.int64)
     ip, ix = g.indptr.astype(np.int64), g.indices.astype(np.int64)
-    order, pred, dist, offs = K.bfs_forest(ip, ix, sources)
-    order2, pred2, dist2, offs2 = K.bfs_forest_np(ip, ix, sources)
+    order, pred, dist, offs = CK.bfs_forest(ip, ix, sources)
+    order2, pred2, dist2, offs2 = T.bfs_forest_np(ip, ix, sources)
     assert np.array_equal(order, order2) and np.array_equal(offs, offs2)
     assert np.array_equal(pred, pred2) and np.array_equal(dist, dist2)
     assert sorted(order.tolist()) == list(range(n))

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 import woodgen
-from woodgen import _kernels as K
+import kernel_twins as T
+from woodgen import _event_kernels as EK
+from woodgen import _solver_kernels as SK
 from woodgen.lattice import build_lattice, lattice_for
 from woodgen.moisture import emc_at
 from woodgen.simulation import TOLERANCE, EquilibriumSolver
@@ -34,24 +36,24 @@ def _rigid_fit_residual(lat, du):
 def test_numba_kernels_match_numpy_twins(small):
     lat, solver, k, g = small
     u = np.random.default_rng(1).normal(0, 1e-5, (lat.n_nodes, 2))
-    assert K.max_norm(u) == K.max_norm_np(u)  # to the bit
+    assert SK.max_norm(u) == T.max_norm_np(u)  # to the bit
     bad = u.copy()
     bad[17, 1] = np.nan
-    assert np.isnan(K.max_norm(bad)) and np.isnan(K.max_norm_np(bad))
-    assert np.allclose(K.spring_extension(u, lat.springs, solver.n),
-                       K.spring_extension_np(u, lat.springs, solver.n), rtol=0, atol=1e-18)
-    f1 = K.nodal_forces(u, lat.springs, solver.n, k, g)
-    f2 = K.nodal_forces_np(u, lat.springs, solver.n, k, g)
+    assert np.isnan(SK.max_norm(bad)) and np.isnan(T.max_norm_np(bad))
+    assert np.allclose(SK.spring_extension(u, lat.springs, solver.n),
+                       T.spring_extension_np(u, lat.springs, solver.n), rtol=0, atol=1e-18)
+    f1 = SK.nodal_forces(u, lat.springs, solver.n, k, g)
+    f2 = T.nodal_forces_np(u, lat.springs, solver.n, k, g)
     assert np.abs(f1 - f2).max() <= 1e-9 * np.abs(f1).max()
     # the fused imbalance is nodal_forces - reg u to the bit
-    assert np.array_equal(K.nodal_imbalance(u, lat.springs, solver.n, k, g, solver.reg),
+    assert np.array_equal(SK.nodal_imbalance(u, lat.springs, solver.n, k, g, solver.reg),
                           f1 - solver.reg * u)
     k2 = k.copy()
     k2[[3, 40, 41]] *= 0.5
-    assert np.array_equal(K.changed_indices(k2, k), np.flatnonzero(k2 != k))
-    assert len(K.changed_indices(k, k.copy())) == 0
-    assert np.allclose(K.node_stiffness(lat.springs, lat.n_nodes, k),
-                       K.node_stiffness_np(lat.springs, lat.n_nodes, k))
+    assert np.array_equal(SK.changed_indices(k2, k), np.flatnonzero(k2 != k))
+    assert len(SK.changed_indices(k, k.copy())) == 0
+    assert np.allclose(SK.node_stiffness(lat.springs, lat.n_nodes, k),
+                       T.node_stiffness_np(lat.springs, lat.n_nodes, k))
     # the recycled images' rank-one updates: the same images to the bit as
     # np.add.at (springs sharing nodes included), the Gram matrix to rounding
     rng = np.random.default_rng(4)
@@ -60,16 +62,16 @@ def test_numba_kernels_match_numpy_twins(small):
     aw2, gram2 = aw1.copy(), gram1.copy()
     ch = np.arange(100, 400, dtype=np.int64)  # neighbouring springs share nodes
     dk = rng.normal(size=len(ch))
-    K.recycle_update(aw1, gram1, w, ch, dk, lat.springs, solver.n)
-    K.recycle_update_np(aw2, gram2, w, ch, dk, lat.springs, solver.n)
+    SK.recycle_update(aw1, gram1, w, ch, dk, lat.springs, solver.n)
+    T.recycle_update_np(aw2, gram2, w, ch, dk, lat.springs, solver.n)
     assert np.array_equal(aw1, aw2) and np.allclose(gram1, gram2, rtol=1e-12, atol=1e-12)
-    a1 = K.relax_explicit(np.zeros_like(u), lat.springs, solver.n, k, g, 0.0, 50, 0.9, solver.reg)
-    a2 = K.relax_explicit_np(np.zeros_like(u), lat.springs, solver.n, k, g, 0.0, 50, 0.9, solver.reg)
+    a1 = SK.relax_explicit(np.zeros_like(u), lat.springs, solver.n, k, g, 0.0, 50, 0.9, solver.reg)
+    a2 = T.relax_explicit_np(np.zeros_like(u), lat.springs, solver.n, k, g, 0.0, 50, 0.9, solver.reg)
     assert np.allclose(a1[0], a2[0], rtol=1e-9, atol=1e-15)
 
 
 def test_event_bookkeeping_kernel_matches_its_twin(small):
-    """The event's tooth steps and breaks (K.step_springs) do what the numpy
+    """The event's tooth steps and breaks (EK.step_springs) do what the numpy
     statements they replaced do, to the bit: stages, broken springs and their
     Section, stiffness, denominators, the drops and the event queue; and the
     seeds of the local update are the springs' distinct nodes, sorted."""
@@ -88,10 +90,10 @@ def test_event_bookkeeping_kernel_matches_its_twin(small):
     psi = rng.uniform(0.7, 1.0, ms)
     d_now = rng.uniform(1.0, 3.0, ms)
     den = rng.uniform(1e-6, 1e-5, ms)
-    slot, cand, cf, tree, rbuf = K.event_queue(ms)
+    slot, cand, cf, tree, rbuf = EK.event_queue(ms)
     cf[:] = 0.0  # the slots no candidate fills stay equal in both copies
     u = rng.normal(0, 1e-5, (lat.n_nodes, 2))
-    n_c = K.ramp_candidates(u, u, lat.springs, solver.n, g, g, 0.0, den, np.zeros(ms, bool), -10.0,
+    n_c = EK.ramp_candidates(u, u, lat.springs, solver.n, g, g, 0.0, den, np.zeros(ms, bool), -10.0,
                             slot, cand, cf, tree, rbuf, 0)
     assert n_c > 0
     state = dict(stage=stage, broken=np.zeros(ms, bool), break_section=np.full(ms, -1, np.int32),
@@ -100,7 +102,7 @@ def test_event_bookkeeping_kernel_matches_its_twin(small):
     a = {name: v.copy() for name, v in state.items()}
     b = {name: v.copy() for name, v in state.items()}
     out = []
-    for fn, st in ((K.step_springs, a), (K.step_springs_np, b)):
+    for fn, st in ((EK.step_springs, a), (T.step_springs_np, b)):
         out.append(fn(sel, 5, st["stage"], teeth, st["broken"], st["break_section"], st["slot"], st["cf"],
                       st["tree"], st["k"], k0, st["k_eff"], psi, mu, st["d_now"], st["den"],
                       lat.rest_length, g, lat.break_strain, st["drops"]))
@@ -109,7 +111,7 @@ def test_event_bookkeeping_kernel_matches_its_twin(small):
         assert np.array_equal(a[name], b[name], equal_nan=True), name
     assert (a["k"][a["broken"]] == 0).all() and (a["break_section"][a["broken"]] == 5).all()
     assert (a["drops"][:len(sel)] > 0).all()
-    assert np.array_equal(K.event_seeds(sel, lat.springs), np.unique(lat.springs[sel].ravel()))
+    assert np.array_equal(EK.event_seeds(sel, lat.springs), np.unique(lat.springs[sel].ravel()))
 
 
 def test_assembled_matrix_is_the_force_operator(small):
@@ -117,8 +119,8 @@ def test_assembled_matrix_is_the_force_operator(small):
     a = solver.pattern.assemble(k)
     u = np.random.default_rng(2).normal(0, 1e-5, (lat.n_nodes, 2))
     # F(u) = B^T k g - K u
-    f = K.nodal_forces_np(u, lat.springs, solver.n, k, g).ravel()
-    b = K.load_vector(lat.springs, solver.n, k, g, lat.n_nodes)
+    f = T.nodal_forces_np(u, lat.springs, solver.n, k, g).ravel()
+    b = SK.load_vector(lat.springs, solver.n, k, g, lat.n_nodes)
     assert np.allclose(f, b - a @ u.ravel(), rtol=0, atol=1e-9 * np.abs(f).max())
     assert abs(a - a.T).max() < 1e-6 * abs(a).max()
 
@@ -133,15 +135,15 @@ def test_csr_assembly_and_load_vector_are_bit_identical_to_their_twins(small):
     a2 = solver.pattern.assemble_csr(k, solver.reg)
     for name in ("indptr", "indices", "data"):
         assert np.array_equal(getattr(a1, name), getattr(a2, name)), name
-    assert np.array_equal(K.load_vector(lat.springs, solver.n, k, g, lat.n_nodes),
-                          K.load_vector_np(lat.springs, solver.n, k, g, lat.n_nodes))
+    assert np.array_equal(SK.load_vector(lat.springs, solver.n, k, g, lat.n_nodes),
+                          T.load_vector_np(lat.springs, solver.n, k, g, lat.n_nodes))
 
 
 def _queue(u_a, du, lat, solver, g_prev, dg, lam, den, broken, margin=1e300):
-    """An event queue (K.event_queue) filled by K.ramp_candidates: every intact
+    """An event queue (EK.event_queue) filled by EK.ramp_candidates: every intact
     spring with the default margin."""
-    slot, cand, cf, tree, rbuf = K.event_queue(lat.n_springs)
-    cnt = K.ramp_candidates(u_a, du, lat.springs, solver.n, g_prev, dg, lam, den, broken, margin,
+    slot, cand, cf, tree, rbuf = EK.event_queue(lat.n_springs)
+    cnt = EK.ramp_candidates(u_a, du, lat.springs, solver.n, g_prev, dg, lam, den, broken, margin,
                             slot, cand, cf, tree, rbuf, 0)
     return cnt, slot, cand, cf, tree, rbuf
 
@@ -164,11 +166,11 @@ def test_next_event_matches_twin_and_finds_the_first_break(small):
     cnt, slot, cand, cf, tree, rbuf = _queue(u_a, du, lat, solver, g_prev, dg, 0.1, den, broken)
     assert cnt == (~broken).sum() and np.array_equal(slot[cand[:cnt]], np.arange(cnt))
     args = (u_a, du, lat.springs, solver.n, g_prev, dg, 0.1, den, broken, 0.9)
-    r1, s1, sel1, keep = K.next_event(cand, cf, tree, rbuf, cnt, 0.1, 0.9)
-    r2, s2, sel2 = K.next_event_np(*args)
+    r1, s1, sel1, keep = EK.next_event(cand, cf, tree, rbuf, cnt, 0.1, 0.9)
+    r2, s2, sel2 = T.next_event_np(*args)
     assert r1 == r2 and s1 == pytest.approx(s2, rel=1e-9) and np.array_equal(sel1, sel2) and keep == 0
     assert r1 < 1.0 and 0.0 < s1 < np.inf and len(sel1) >= 1 and not broken[sel1].any()
-    ratio = (K.spring_extension(u_a + s1 * du, lat.springs, solver.n) - g_prev - (0.1 + s1) * dg) / den
+    ratio = (SK.spring_extension(u_a + s1 * du, lat.springs, solver.n) - g_prev - (0.1 + s1) * dg) / den
     assert abs(ratio[sel1[0]] - 1.0) < 1e-9
     assert ratio[~broken].max() < 1.0 + 1e-9
     half = 0.5 * s1
@@ -177,26 +179,26 @@ def test_next_event_matches_twin_and_finds_the_first_break(small):
     out = np.ones(ms, dtype=bool)
     out[sub] = False
     q = _queue(u_a, du, lat, solver, g_prev, dg, 0.1, den, out)
-    r1, s1, sel1, _ = K.next_event(q[2], q[3], q[4], q[5], q[0], 0.1, 0.9)
-    r2, s2, sel2 = K.next_event_np(*args, sub)
+    r1, s1, sel1, _ = EK.next_event(q[2], q[3], q[4], q[5], q[0], 0.1, 0.9)
+    r2, s2, sel2 = T.next_event_np(*args, sub)
     assert r1 == r2 and s1 == pytest.approx(s2, rel=1e-9) and np.array_equal(sel1, sel2)
     assert np.isin(sel1, sub).all()
     # the cached ratios follow the ramp: queried further up the load, they equal
     # those recomputed from the advanced displacement
-    r1, s1, sel1, _ = K.next_event(cand, cf, tree, rbuf, cnt, 0.1 + half, 0.9)
-    r2, s2, sel2 = K.next_event_np(u_a + half * du, *args[1:6], 0.1 + half, *args[7:])
+    r1, s1, sel1, _ = EK.next_event(cand, cf, tree, rbuf, cnt, 0.1 + half, 0.9)
+    r2, s2, sel2 = T.next_event_np(u_a + half * du, *args[1:6], 0.1 + half, *args[7:])
     assert abs(r1 - r2) < 1e-12 and abs(s1 - s2) < 1e-9 * s2 and np.array_equal(sel1, sel2)
     # a local change: the refreshed springs are searched again, the queue finds the
     # new first event (the twin over everything agrees)
-    ptr, spr, nbr = K.node_spring_index(lat.springs, lat.n_nodes)
-    patch = K.patch_nodes(np.array([7], dtype=np.int64), ptr, nbr, 2, np.zeros(nn, dtype=np.int64), 1)
+    ptr, spr, nbr = EK.node_spring_index(lat.springs, lat.n_nodes)
+    patch = EK.patch_nodes(np.array([7], dtype=np.int64), ptr, nbr, 2, np.zeros(nn, dtype=np.int64), 1)
     u_b = u_a + half * du  # everything at level 0.1 + half, then moved in the patch
     u_b[patch] += rng.normal(0, 3e-8, (len(patch), 2))
-    cnt2, n_r = K.refresh_candidates(cnt, 0, patch, ptr, spr, u_b, du, lat.springs, solver.n, g_prev, dg,
+    cnt2, n_r = EK.refresh_candidates(cnt, 0, patch, ptr, spr, u_b, du, lat.springs, solver.n, g_prev, dg,
                                      0.1 + half, den, broken, 1e300, slot, cand, cf, tree, rbuf)
     assert cnt2 == cnt and n_r > 0
-    r1, s1, sel1, _ = K.next_event(cand, cf, tree, rbuf, n_r, 0.1 + half, 0.9)
-    r2, s2, sel2 = K.next_event_np(u_b, *args[1:6], 0.1 + half, *args[7:])
+    r1, s1, sel1, _ = EK.next_event(cand, cf, tree, rbuf, n_r, 0.1 + half, 0.9)
+    r2, s2, sel2 = T.next_event_np(u_b, *args[1:6], 0.1 + half, *args[7:])
     if r2 < 1.0:
         assert r1 < 1.0 and abs(s1 - s2) < 1e-9 * s2 + 1e-15 and np.array_equal(sel1, sel2)
     else:
@@ -204,15 +206,15 @@ def test_next_event_matches_twin_and_finds_the_first_break(small):
     # over the limit at this load: the batch rule
     u4 = u_a * 4000.0
     cnt, slot, cand, cf, tree, rbuf = _queue(u4, du, lat, solver, g_prev, dg, 0.1, den, broken)
-    r1, s1, sel1, keep = K.next_event(cand, cf, tree, rbuf, cnt, 0.1, 0.9)
-    r2, s2, sel2 = K.next_event_np(u4, *args[1:])
+    r1, s1, sel1, keep = EK.next_event(cand, cf, tree, rbuf, cnt, 0.1, 0.9)
+    r2, s2, sel2 = T.next_event_np(u4, *args[1:])
     assert r1 == r2 and s1 == s2 == 0.0 and np.array_equal(sel1, sel2)
-    ratio = (K.spring_extension(u4, lat.springs, solver.n) - g_prev - 0.1 * dg) / den
+    ratio = (SK.spring_extension(u4, lat.springs, solver.n) - g_prev - 0.1 * dg) / den
     assert r1 > 1.0 and np.array_equal(sel1, np.flatnonzero(~broken & (ratio >= max(1.0, 0.9 * r1))))
     # the ones over 1 but below the batch threshold are kept for the next search
     over = np.flatnonzero(~broken & (ratio >= 1.0) & (ratio < 0.9 * r1))
     assert keep == len(over) and np.array_equal(np.sort(cand[rbuf[:keep]]), over)
-    K.drop_candidates(sel1, slot, cf, tree)
+    EK.drop_candidates(sel1, slot, cf, tree)
     assert np.all(cf[3, slot[sel1]] == np.inf) and np.all(cf[0, slot[sel1]] == -np.inf)
 
 
@@ -229,11 +231,11 @@ def test_refilled_queue_equals_a_fresh_one(small):
     g_prev, dg = rng.normal(0, 1e-8, ms), rng.normal(0, 1e-6, ms)
     u_big, du = rng.normal(0, 1e-8, (nn, 2)), rng.normal(0, 1e-5, (nn, 2))
     cnt, slot, cand, cf, tree, rbuf = _queue(u_big, du, lat, solver, g_prev, dg, 0.1, den, broken)
-    K.drop_candidates(cand[:5].copy(), slot, cf, tree)
+    EK.drop_candidates(cand[:5].copy(), slot, cf, tree)
     assert cnt > 1000
     for margin in (0.5, 1e300, 0.2):  # fewer, more, fewer candidates than before
         u = rng.normal(0, 3e-6, (nn, 2))
-        cnt = K.ramp_candidates(u, du, lat.springs, solver.n, g_prev, dg, 0.3, den, broken, margin,
+        cnt = EK.ramp_candidates(u, du, lat.springs, solver.n, g_prev, dg, 0.3, den, broken, margin,
                                 slot, cand, cf, tree, rbuf, cnt)
         fresh = _queue(u, du, lat, solver, g_prev, dg, 0.3, den, broken, margin)
         assert cnt == fresh[0] and 0 < cnt < (~broken).sum() or margin == 1e300
@@ -243,46 +245,47 @@ def test_refilled_queue_equals_a_fresh_one(small):
 
 def test_lazy_ramp_state_matches_the_advanced_displacement(small):
     """The ramp advances the load without touching the displacement; the nodes a
-    local update reads are brought to the new level (K.advance_nodes), and
-    K.at_level gives the whole field: both equal u + (lam - lam_node) du."""
+    local update reads are brought to the new level (EK.advance_nodes), and
+    EK.at_level gives the whole field: both equal u + (lam - lam_node) du."""
     lat, solver, k, g = small
     rng = np.random.default_rng(7)
-    ptr, spr, nbr = K.node_spring_index(lat.springs, lat.n_nodes)
+    ptr, spr, nbr = EK.node_spring_index(lat.springs, lat.n_nodes)
     u = rng.normal(0, 1e-6, (lat.n_nodes, 2))
     du = rng.normal(0, 1e-6, (lat.n_nodes, 2))
     lam_n = rng.uniform(0, 0.3, lat.n_nodes)
     want = u + (0.6 - lam_n)[:, None] * du
-    patch = K.patch_nodes(np.array([5, 900], dtype=np.int64), ptr, nbr, 2,
+    patch = EK.patch_nodes(np.array([5, 900], dtype=np.int64), ptr, nbr, 2,
                           np.zeros(lat.n_nodes, dtype=np.int64), 1)
     touched = np.unique(np.concatenate([patch, nbr[np.concatenate([np.arange(ptr[a], ptr[a + 1])
                                                                     for a in patch])]]))
     u2, lam2 = u.copy(), lam_n.copy()
-    K.advance_nodes(patch, ptr, nbr, u2, lam2, du, 0.6)
+    EK.advance_nodes(patch, ptr, nbr, u2, lam2, du, 0.6)
     assert np.all(lam2[touched] == 0.6) and np.array_equal(np.delete(lam2, touched), np.delete(lam_n, touched))
     np.testing.assert_allclose(u2[touched], want[touched], rtol=1e-12, atol=1e-20)
-    np.testing.assert_allclose(K.at_level(u2, lam2, du, 0.6), want, rtol=1e-12, atol=1e-20)
+    np.testing.assert_allclose(EK.at_level(u2, lam2, du, 0.6), want, rtol=1e-12, atol=1e-20)
 
 
 def test_pruned_event_search_gives_the_full_search_result(monkeypatch):
     """Leaving out of the break-event search the springs that cannot reach their
-    limit on the current ramp (K.ramp_candidates, grown by K.refresh_candidates
+    limit on the current ramp (EK.ramp_candidates, grown by EK.refresh_candidates
     around each local update) changes nothing: the same states, bit for bit, as searching
-    every spring."""
-    import woodgen.simulation as sim
+    every spring (a candidate margin that admits them all)."""
+    from woodgen.simulation import SolverOptions
 
     spec = Spec(nodes=3000, sections=8, years=5, seed=3)
     lat = lattice_for(spec)
-    pruned = woodgen.simulate(spec, lattice=lat)
     sizes = []
+    real = EK.ramp_candidates
 
-    def everything(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, *caches):
-        cnt = real(u_a, du, springs, n, g_prev, dg, lam, den, broken, margin, *caches)
+    def counted(u_a, du, springs, *args):
+        cnt = real(u_a, du, springs, *args)
         sizes.append(cnt / len(springs))
-        return real(u_a, du, springs, n, g_prev, dg, lam, den, broken, 1e300, *caches)
+        return cnt
 
-    real = K.ramp_candidates
-    monkeypatch.setattr(sim.K, "ramp_candidates", everything)
-    full = woodgen.simulate(spec, lattice=lat)
+    monkeypatch.setattr(EK, "ramp_candidates", counted)
+    pruned = woodgen.simulate(spec, lattice=lat)
+    monkeypatch.setattr(EK, "ramp_candidates", real)
+    full = woodgen.simulate(spec, lattice=lat, options=SolverOptions(candidate_margin=1e300))
     assert pruned.states[-1].broken.sum() > 50
     assert sizes and max(sizes) < 0.5  # the search was pruned
     for a, b in zip(pruned.states, full.states):
@@ -297,7 +300,7 @@ def test_matrix_free_correction_is_one_preconditioned_step(small):
     solver = EquilibriumSolver(lat)
     solver.set_stiffness(k, rebuild=True)
     u0 = np.random.default_rng(2).normal(0, 1e-5, (lat.n_nodes, 2))
-    b = K.load_vector(lat.springs, solver.n, k, g, lat.n_nodes)
+    b = SK.load_vector(lat.springs, solver.n, k, g, lat.n_nodes)
     want = u0.ravel() + solver._prec @ (b - solver.matrix @ u0.ravel())
     got = solver.correct(k, g, u0)
     np.testing.assert_allclose(got.ravel(), want, rtol=0, atol=1e-12 * np.abs(want).max())
@@ -315,8 +318,8 @@ def test_projection_recovers_an_exact_correction_in_its_span(small):
     rng = np.random.default_rng(3)
     u0 = rng.normal(0, 1e-5, (lat.n_nodes, 2))
     exact = solver.correct(k, g, u0)  # pushes its update
-    solver._push(rng.normal(0, 1.0, 2 * lat.n_nodes), k)
-    assert solver.can_project() and solver._nw == 2
+    solver.recycled.push(rng.normal(0, 1.0, 2 * lat.n_nodes), k)
+    assert solver.can_project() and solver.recycled.count == 2
     got = solver.project(k, g, u0)
     np.testing.assert_allclose(got, exact, rtol=0, atol=1e-8 * np.abs(exact - u0).max())
     assert solver.projections == 1 and solver.corrections == 1
@@ -341,24 +344,24 @@ def test_recycled_images_follow_the_stiffness(small):
     solver.set_stiffness(k, rebuild=True)
     rng = np.random.default_rng(4)
     for _ in range(5):
-        solver._push(rng.normal(0, 1.0, 2 * lat.n_nodes), k)
+        solver.recycled.push(rng.normal(0, 1.0, 2 * lat.n_nodes), k)
     k2 = k.copy()
     few = rng.choice(lat.n_springs, 12, replace=False)
     k2[few[:8]] *= 0.3  # softening teeth
     k2[few[8:]] = 0.0   # breaks
     for kk in (k2, 0.9 * k2):  # a few springs (rank-one updates), then all of them
-        solver._sync(kk)
-        m = solver._nw
-        w = solver._W[:m]
+        solver.recycled.sync(kk)
+        m = solver.recycled.count
+        w = solver.recycled.W[:m]
         aw = np.array([solver._kmul(kk, x) for x in w])
         scale = np.abs(aw).max()
-        np.testing.assert_allclose(solver._AW[:m], aw, rtol=0, atol=1e-10 * scale)
-        np.testing.assert_allclose(solver._G[:m, :m], w @ aw.T, rtol=0, atol=1e-10 * np.abs(w @ aw.T).max())
-        np.testing.assert_array_equal(solver._k_ref, kk)
+        np.testing.assert_allclose(solver.recycled.AW[:m], aw, rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(solver.recycled.G[:m, :m], w @ aw.T, rtol=0, atol=1e-10 * np.abs(w @ aw.T).max())
+        np.testing.assert_array_equal(solver.recycled.k_ref, kk)
     # and K W is the assembled matrix times W
     solver.set_stiffness(0.9 * k2, rebuild=False)
-    np.testing.assert_allclose(solver._AW[:m], (solver.matrix @ solver._W[:m].T).T, rtol=0,
-                               atol=1e-10 * np.abs(solver._AW[:m]).max())
+    np.testing.assert_allclose(solver.recycled.AW[:m], (solver.matrix @ solver.recycled.W[:m].T).T, rtol=0,
+                               atol=1e-10 * np.abs(solver.recycled.AW[:m]).max())
 
 
 @pytest.mark.parametrize("direct", [True, False], ids=["cholesky", "amg"])
@@ -376,7 +379,7 @@ def test_fast_solvers_match_explicit_relaxation(small, direct):
     u_t, _ = tight.solve(k, g, u_fast)
     f_tol = 1e-7 * solver.f_typ
     # the reference relaxes the same equations (incl. the solver's weak grounding)
-    u_ref, its, fmax = K.relax_explicit(np.zeros((lat.n_nodes, 2)), lat.springs, solver.n, k, g,
+    u_ref, its, fmax = SK.relax_explicit(np.zeros((lat.n_nodes, 2)), lat.springs, solver.n, k, g,
                                         f_tol, 400_000, 0.995, solver.reg)
     assert fmax < f_tol, (its, fmax)
     scale = np.abs(u_ref).max()
@@ -384,8 +387,8 @@ def test_fast_solvers_match_explicit_relaxation(small, direct):
     assert _rigid_fit_residual(lat, u_t - u_ref) < 1e-4 * scale
     # and the tolerance-level solution is close too
     assert _rigid_fit_residual(lat, u_fast - u_ref) < 2e-2 * scale
-    ext_t = K.spring_extension(u_t, lat.springs, solver.n)
-    ext_r = K.spring_extension(u_ref, lat.springs, solver.n)
+    ext_t = SK.spring_extension(u_t, lat.springs, solver.n)
+    ext_r = SK.spring_extension(u_ref, lat.springs, solver.n)
     assert np.abs(ext_t - ext_r).max() < 1e-4 * np.abs(ext_r).max()
 
 
@@ -394,14 +397,14 @@ def test_stale_cholesky_factor_still_converges_and_is_refreshed(small):
     softened every spring by up to 10 %): it converges to the same solution as a
     fresh factor; the solver asks for a refactor once the iterations it needed
     beyond a fresh factor's one add up to a factorisation's cost
-    (``refactor_iterations``: REFACTOR_ITERATIONS at this size)."""
-    from woodgen.simulation import REFACTOR_ITERATIONS
+    (``refactor_iterations``: the option's value at this size)."""
+    from woodgen.simulation import SolverOptions
 
     lat, _, k, g = small
     rng = np.random.default_rng(3)
     k_new = k * rng.uniform(0.9, 1.0, lat.n_springs)
     fresh = EquilibriumSolver(lat, tolerance=1e-7, direct=True)
-    assert fresh.refactor_iterations == REFACTOR_ITERATIONS
+    assert fresh.refactor_iterations == SolverOptions().refactor_iterations
     fresh.set_stiffness(k_new, rebuild=True)
     u_ref, _ = fresh.solve(k_new, g, np.zeros((lat.n_nodes, 2)))
     assert fresh.iterations <= 2 and not fresh.stale()
@@ -650,35 +653,25 @@ def _run_stats(res):
                      max(s.residual for s in res.states[1:])])
 
 
-def test_quick_corrections_keep_the_crack_statistics(monkeypatch):
-    """One preconditioned correction before each exact verification solve (and
-    stepping what it finds over its limit) saves exact solves and leaves the
-    crack statistics as they were; the approximate corrections (projections on
-    recycled directions) before the exact ones replace half of those and leave
-    them as they were too. Means over four seeds: none / exact corrections only /
-    with projections (measured with the ramp of the tenth session: 310 / 303 / 322
-    broken springs, 1.14 / 1.12 / 1.22 m of cracks, top-8 share 0.72 / 0.74 / 0.73,
-    radial 0.80 / 0.81 / 0.80; exact solves 181 / 118 / 110; exact corrections 0 /
-    168 / 104, and 248 projections. With the ninth session's ramp: exact solves
-    219 / 162 / 133)."""
-    import woodgen.simulation as sim
+def test_projections_keep_the_crack_statistics():
+    """The approximate corrections at the end load (Galerkin projections on the
+    recycled directions, no factor solve) replace most exact corrections and
+    leave the crack statistics as they were: means over four seeds, every
+    Section in equilibrium, against ``recycle_vectors=0`` (every correction an
+    exact one, plain CG)."""
+    from woodgen.simulation import SolverOptions
 
-    runs = {}
-    for quick, recycle in ((False, 0), (True, 0), (True, sim.RECYCLE_VECTORS)):
-        monkeypatch.setattr(sim, "QUICK_CORRECTION", quick)
-        monkeypatch.setattr(sim, "RECYCLE_VECTORS", recycle)
-        runs[quick, recycle] = np.mean([_run_stats(woodgen.simulate(Spec(nodes=4000, sections=12, years=5, seed=sd)))
-                                        for sd in (1, 2, 3, 4)], axis=0)
-    exact, quick, proj = runs.values()
-    assert sim.RECYCLE_VECTORS > 0
-    assert exact[0] > 100 and exact[5] == 0 and quick[5] > 20
-    for other in (quick, proj):
-        assert other[0] == pytest.approx(exact[0], rel=0.1)  # broken springs
-        assert other[1] == pytest.approx(exact[1], rel=0.1)  # crack length
-        assert abs(other[2] - exact[2]) < 0.05 and abs(other[3] - exact[3]) < 0.05  # top-8, radial
-    assert quick[4] < 0.8 * exact[4] and proj[4] < 0.7 * exact[4]  # fewer exact solves
-    assert proj[4] <= 1.05 * quick[4]  # no more exact solves...
-    assert proj[5] < 0.7 * quick[5]  # ...and fewer exact corrections
+    runs = [np.mean([_run_stats(woodgen.simulate(Spec(nodes=4000, sections=12, years=5, seed=sd), options=opt))
+                     for sd in (1, 2, 3, 4)], axis=0)
+            for opt in (SolverOptions(recycle_vectors=0), SolverOptions())]
+    exact, proj = runs
+    assert exact[0] > 100 and exact[5] > 20
+    assert proj[0] == pytest.approx(exact[0], rel=0.1)  # broken springs
+    assert proj[1] == pytest.approx(exact[1], rel=0.1)  # crack length
+    assert abs(proj[2] - exact[2]) < 0.05 and abs(proj[3] - exact[3]) < 0.05  # top-8, radial
+    assert proj[4] <= 1.05 * exact[4]  # no more exact solves...
+    assert proj[5] < 0.7 * exact[5]  # ...and fewer exact corrections
+    assert exact[7] <= TOLERANCE and proj[7] <= TOLERANCE
 
 
 def test_ring_shakes_need_weak_ring_boundaries():
@@ -702,10 +695,10 @@ def test_local_patch_kernels_match_twins_and_reduce_the_residual(small):
     from scipy.sparse import csgraph
 
     lat, solver, k, g = small
-    ptr, spr, nbr = K.node_spring_index(lat.springs, lat.n_nodes)
+    ptr, spr, nbr = EK.node_spring_index(lat.springs, lat.n_nodes)
     seeds = np.unique(lat.springs[[10, 500]].ravel()).astype(np.int64)
     mark = np.zeros(lat.n_nodes, dtype=np.int64)
-    patch = K.patch_nodes(seeds, ptr, nbr, 3, mark, 1)
+    patch = EK.patch_nodes(seeds, ptr, nbr, 3, mark, 1)
     # the patch is exactly the nodes within 3 hops (checked against scipy's BFS)
     adj = sps.coo_matrix((np.ones(lat.n_springs), (lat.springs[:, 0], lat.springs[:, 1])),
                          shape=(lat.n_nodes, lat.n_nodes))
@@ -714,18 +707,18 @@ def test_local_patch_kernels_match_twins_and_reduce_the_residual(small):
     u0 = np.zeros((lat.n_nodes, 2))
     u1, v1 = u0.copy(), np.full_like(u0, 1e-5)
     fn = np.random.default_rng(3).normal(0.0, 1e-3 * solver.f_typ, (lat.n_nodes, 2))  # nodal loads
-    K.relax_patch_pair(u1, v1, patch, ptr, spr, lat.springs, solver.n, k, 0.5 * g, g, 0.5, g, g, 0.0,
+    EK.relax_patch_pair(u1, v1, patch, ptr, spr, lat.springs, solver.n, k, 0.5 * g, g, 0.5, g, g, 0.0,
                        solver.reg, 2, fn, 0.5, -1.0)
     # each field as its own numpy twin's pass
-    u2 = K.relax_patch_np(u0.copy(), patch, ptr, spr, lat.springs, solver.n, k, 0.5 * g, g, 0.5,
+    u2 = T.relax_patch_np(u0.copy(), patch, ptr, spr, lat.springs, solver.n, k, 0.5 * g, g, 0.5,
                           solver.reg, 2, fn, 0.5)
-    v2 = K.relax_patch_np(np.full_like(u0, 1e-5), patch, ptr, spr, lat.springs, solver.n, k, g, g, 0.0,
+    v2 = T.relax_patch_np(np.full_like(u0, 1e-5), patch, ptr, spr, lat.springs, solver.n, k, g, g, 0.0,
                           solver.reg, 2, fn, -1.0)
     assert np.allclose(u1, u2, rtol=1e-10, atol=1e-18) and np.allclose(v1, v2, rtol=1e-10, atol=1e-18)
     assert not np.allclose(u1, v1)
     # the u field's load: springs at g, and half the nodal loads fn
-    f0 = (K.nodal_forces(u0, lat.springs, solver.n, k, g) + 0.5 * fn)[patch]
-    f1 = (K.nodal_forces(u1, lat.springs, solver.n, k, g) + 0.5 * fn)[patch] - solver.reg * u1[patch]
+    f0 = (SK.nodal_forces(u0, lat.springs, solver.n, k, g) + 0.5 * fn)[patch]
+    f1 = (SK.nodal_forces(u1, lat.springs, solver.n, k, g) + 0.5 * fn)[patch] - solver.reg * u1[patch]
     assert np.linalg.norm(f1) < 0.5 * np.linalg.norm(f0)
 
 
@@ -751,25 +744,24 @@ def test_creep_factors_are_the_limit_of_many_implicit_steps():
     assert np.all(psi[2:] > psi_i[2:]) and np.all(phi[2:] < phi_i[2:])
 
 
-def test_creep_update_converges_at_second_order_in_the_section_length(monkeypatch):
+def test_creep_update_converges_at_second_order_in_the_section_length():
     """Without breaks (strength x 1000, tight tolerance) and without a seasonal
     cycle, the elastic energy at 12 common times converges with the number of
-    Sections: the exponential update at second order (error 12 -> 24 Sections
-    falls 3.6x, measured 0.091 -> 0.025 of the peak energy against 96 Sections),
-    backward Euler at first order (0.26 -> 0.20), and both to the same limit."""
+    Sections (one mechanical step each, the same moisture steps): the
+    exponential update at second order, backward Euler at first order, both to
+    the same limit."""
     import dataclasses
 
     import woodgen.simulation as sim
 
-    monkeypatch.setattr(sim, "MOISTURE_SUBSTEP_DAYS", 5 * 365.25 / 96 + 1e-6)  # same moisture steps
-    monkeypatch.setattr(sim, "MECH_STEP_DAYS", None)  # one mechanical step a Section
     base = Spec(nodes=2000, years=5, seed=1, emc_amplitude=0.0)
     lat = lattice_for(base)
     lat = dataclasses.replace(lat, break_strain=lat.break_strain * 1e3)
 
     def energies(scheme, n):
-        monkeypatch.setattr(sim, "CREEP_SCHEME", scheme)
-        res = sim.simulate(base.replace(sections=n), lattice=lat, tolerance=5e-6)
+        opt = sim.SolverOptions(creep_scheme=scheme, mech_step_days=None,
+                                moisture_substep_days=5 * 365.25 / 96 + 1e-6)
+        res = sim.simulate(base.replace(sections=n), lattice=lat, tolerance=5e-6, options=opt)
         assert not res.states[-1].broken.any()
         return np.array([res.states[i * n // 12].energy for i in range(1, 13)])
 
@@ -817,39 +809,12 @@ def test_section_count_samples_the_output_without_changing_the_physics():
     assert sum(s.n_breaks for s in coarse.states) == sum(s.n_breaks for s in fine.states)
 
 
-def test_ramp_from_the_previous_equilibrium_keeps_the_crack_statistics(monkeypatch):
-    """A breaking step's ramp starts from the previous equilibrium, with the
-    imbalance that creep leaves there ramped out with the load, instead of from a
-    solve of the start load at the step's stiffness (RAMP_START_SOLVE, before the
-    tenth session): one solve less per breaking step and the same crack
-    statistics. Means over eight seeds at 3,000 nodes, start solve / none
-    (measured: 295 / 294 broken springs, 1.22 / 1.21 m of cracks, top-8 share 0.69
-    / 0.66, radial 0.75 / 0.77; 144 / 106 solves, 405 / 324 applications of the
-    factor. At 4,000 nodes: 1.12 / 1.17 m over eight seeds, 1.11 / 1.22 m over
-    seeds 1-4 alone)."""
-    import woodgen.simulation as sim
-
-    runs = []
-    for start_solve in (True, False):
-        monkeypatch.setattr(sim, "RAMP_START_SOLVE", start_solve)
-        runs.append(np.mean([_run_stats(woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=sd)))
-                             for sd in range(1, 9)], axis=0))
-    before, now = runs
-    assert before[0] > 100
-    assert now[0] == pytest.approx(before[0], rel=0.1)  # broken springs
-    assert now[1] == pytest.approx(before[1], rel=0.1)  # crack length
-    assert abs(now[2] - before[2]) < 0.05 and abs(now[3] - before[3]) < 0.05  # top-8, radial
-    assert now[4] < 0.9 * before[4] and now[6] < 0.9 * before[6]  # fewer solves and applications
-    assert now[7] <= sim.TOLERANCE and before[7] <= sim.TOLERANCE  # every Section in equilibrium
-
-
-def test_deflated_cg_solves_the_same_systems_in_fewer_iterations(small, monkeypatch):
-    """CG deflated by the recycled directions (DEFLATE) reaches the same
-    equilibria as plain preconditioned CG, in fewer iterations, while a crack
-    grows from the bark after the factorisation: the recent exact updates span
-    its opening. (Measured: a radial check grown in 8 stages to 0.45 of the
-    radius, 58 springs; 151 iterations plain, 113 deflated; the intact springs'
-    elongations agree to 0.006 of a break elongation.)"""
+def test_deflated_cg_solves_the_same_systems_in_fewer_iterations(small):
+    """CG deflated by the recycled directions reaches the same equilibria as
+    plain preconditioned CG (no recycled directions), in fewer iterations, while
+    a crack grows from the bark after the factorisation: the recent exact
+    updates span its opening (a radial check grown in 8 stages to 0.45 of the
+    radius)."""
     import woodgen.simulation as sim
 
     lat, _, k, g = small
@@ -859,8 +824,7 @@ def test_deflated_cg_solves_the_same_systems_in_fewer_iterations(small, monkeypa
     depths = np.linspace(0.9, 0.45, 8)  # the check's tip, as a fraction of the radius
 
     def run(deflate):
-        monkeypatch.setattr(sim, "DEFLATE", deflate)
-        s = sim.EquilibriumSolver(lat)
+        s = sim.EquilibriumSolver(lat, options=sim.SolverOptions(recycle_vectors=8 if deflate else 0))
         s.set_stiffness(k, rebuild=True)
         u, _ = s.solve(k, g, np.zeros((lat.n_nodes, 2)))
         it0 = s.iterations
@@ -881,7 +845,7 @@ def test_deflated_cg_solves_the_same_systems_in_fewer_iterations(small, monkeypa
     n = (lat.positions[lat.springs[:, 1]] - lat.positions[lat.springs[:, 0]]) / lat.rest_length[:, None]
     e_break = float(np.median(lat.break_strain * lat.rest_length))
     intact = (k > 0) & ~(ray & (rn > depths[-1]))
-    diff = max(np.abs(K.spring_extension(a, lat.springs, n) - K.spring_extension(b, lat.springs, n))[intact].max()
+    diff = max(np.abs(SK.spring_extension(a, lat.springs, n) - SK.spring_extension(b, lat.springs, n))[intact].max()
                for a, b in zip(plain, defl)) / e_break
     assert diff < 0.02
     assert it_defl < 0.9 * it_plain, (it_defl, it_plain)

@@ -6,7 +6,8 @@ import pytest
 from scipy.spatial import Delaunay
 
 import woodgen
-from woodgen import _kernels as K
+import kernel_twins as T
+from woodgen import _sawtooth_kernels as SWK
 from woodgen import softening as SW
 from woodgen.lattice import lattice_for
 from woodgen.spec import Spec
@@ -90,14 +91,14 @@ def test_sawtooth_kernels_match_their_numpy_twins_to_the_bit():
     mu, teeth = SW.sawtooth(target)
     assert teeth.min() == SW.TEETH and teeth.max() == SW.TEETH_MAX  # both limits met
     soft = teeth > 1
-    mu_np = K.sawtooth_envelope_np(target[soft], teeth[soft], SW.BISECTION_STEPS)
+    mu_np = T.sawtooth_envelope_np(target[soft], teeth[soft], SW.BISECTION_STEPS)
     assert np.array_equal(mu[soft], mu_np)
-    w = K.sawtooth_work(mu, teeth)
-    assert np.array_equal(w, K.sawtooth_work_np(mu, teeth))
+    w = SWK.sawtooth_work(mu, teeth)
+    assert np.array_equal(w, T.sawtooth_work_np(mu, teeth))
     np.testing.assert_allclose(w[soft], target[soft], rtol=1e-12)  # the bisection hit the target
     i = rng.integers(0, teeth)
     d, kappa = SW.tooth(mu, teeth, i)
-    d_np, kappa_np = K.tooth_np(mu, teeth, i)
+    d_np, kappa_np = T.tooth_np(mu, teeth, i)
     assert np.array_equal(d, d_np) and np.array_equal(kappa, kappa_np)
 
 

@@ -113,7 +113,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from . import _kernels as K
+from . import _crack_kernels as K
 from .lattice import Lattice
 from .moisture import triangle_springs
 from .states import CRACK_KINDS, Crack

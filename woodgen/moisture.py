@@ -43,7 +43,7 @@ import scipy.sparse.linalg as spla
 import pyamg
 
 from . import _linalg as LA
-from ._kernels import graph_csr_pattern
+from ._solver_kernels import graph_csr_pattern
 from .lattice import Lattice
 from .species import Species
 

@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _kernels as K
+from . import _sawtooth_kernels as K
 
 #: Fewest teeth of a softening spring (1 = brittle).
 TEETH = 8
@@ -86,8 +86,8 @@ def tooth(mu: np.ndarray, teeth: np.ndarray, i: np.ndarray) -> tuple[np.ndarray,
     teeth: its peak elongation ``d_i = 1 + i (mu - 1) / teeth`` over ``D_c`` and its
     stiffness fraction ``kappa_i = f_i / d_i``, the peak force ``f_i = (mu - d_i) /
     (mu - 1)`` on the linear envelope. Elementwise; brittle springs (one tooth)
-    only have tooth 0 (1, 1). (The numba kernel ``_kernels.tooth``; the simulation's
-    events step their springs' teeth inside ``_kernels.step_springs``, with the
+    only have tooth 0 (1, 1). (The numba kernel ``_sawtooth_kernels.tooth``; the simulation's
+    events step their springs' teeth inside ``_event_kernels.step_springs``, with the
     same per-spring arithmetic.)"""
     mu = np.ascontiguousarray(mu, dtype=np.float64)
     teeth = np.ascontiguousarray(teeth, dtype=np.int64)
