@@ -227,3 +227,126 @@ def _axis_cos2_one(mg, win2, radial, fallback, block):
         bad = (cnt < 3) | (cxx + cyy <= 0.0)
         out[a0:a0 + block] = np.where(bad, fallback[a0:a0 + block], c2)
     return out
+
+
+# --- twins of the kernels that had none --------------------------------------
+
+def nodal_imbalance_np(u, springs, n, k, g, reg):
+    """numpy twin of :func:`nodal_imbalance`."""
+    return nodal_forces_np(u, springs, n, k, g) - reg * u
+
+
+def changed_indices_np(a, b):
+    """numpy twin of :func:`changed_indices`."""
+    return np.flatnonzero(a != b).astype(np.int64)
+
+
+def assemble_csr_np(pattern, k, reg=0.0):
+    """numpy twin of :meth:`StiffnessPattern.assemble_csr`: the BSR matrix as CSR."""
+    return pattern.assemble(k, reg).tocsr()
+
+
+def relax_patch_pair_np(u, v, patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, lamv, ground, sweeps,
+                        fn, fu, fv):
+    """numpy twin of :func:`relax_patch_pair`: each field its own pass."""
+    return (relax_patch_np(u, patch, ptr, spr, springs, n, k, g, gl, lam, ground, sweeps, fn, fu),
+            relax_patch_np(v, patch, ptr, spr, springs, n, k, gv, glv, lamv, ground, sweeps, fn, fv))
+
+
+def _first_occurrences(a):
+    """The distinct values of ``a`` in order of first occurrence."""
+    _, idx = np.unique(a, return_index=True)
+    return a[np.sort(idx)]
+
+
+def patch_nodes_np(seeds, ptr, nbr, depth):
+    """numpy twin of :func:`patch_nodes`: breadth-first layers, each in the order
+    its nodes are first reached."""
+    out = _first_occurrences(np.asarray(seeds, dtype=np.int64))
+    seen = np.zeros(len(ptr) - 1, dtype=bool)
+    seen[out] = True
+    parts, front = [out], out
+    for _ in range(depth):
+        reach = np.concatenate([nbr[ptr[a]:ptr[a + 1]] for a in front] + [np.zeros(0, np.int64)])
+        reach = _first_occurrences(reach)
+        front = reach[~seen[reach]]
+        seen[front] = True
+        parts.append(front)
+    return np.concatenate(parts).astype(np.int64)
+
+
+def event_seeds_np(sel, springs):
+    """numpy twin of :func:`event_seeds`."""
+    return np.unique(springs[sel].ravel()).astype(np.int64)
+
+
+def strength_elongation_np(L0, g, bs, relax, d_now):
+    """numpy twin of :func:`strength_elongation`."""
+    return np.asarray(L0 + g) * bs * d_now / relax
+
+
+def advance_nodes_np(patch, ptr, nbr, u, lam_n, du, lam):
+    """numpy twin of :func:`advance_nodes`, in place: the patch nodes and their
+    neighbours brought from their levels to ``lam``."""
+    nodes = np.unique(np.concatenate([patch] + [nbr[ptr[a]:ptr[a + 1]] for a in patch]))
+    t = lam - lam_n[nodes]
+    move = t != 0.0
+    nodes, t = nodes[move], t[move]
+    u[nodes] += t[:, None] * du[nodes]
+    lam_n[nodes] = lam
+
+
+def _ratios(u, du, springs, n, g_prev, dg, lam, den):
+    """Every spring's ratio at level lam and its rate per unit load."""
+    r = (spring_extension_np(u, springs, n) - (g_prev + lam * dg)) / den
+    d = (spring_extension_np(du, springs, n) - dg) / den
+    return r, d
+
+
+def _levels(r, d, lam):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(d > 0.0, lam + (1.0 - r) / d, np.inf)
+
+
+def ramp_candidates_np(u, du, springs, n, g_prev, dg, lam, den, broken, margin):
+    """numpy twin of :func:`ramp_candidates`: the candidate springs (ascending)
+    and their cached ``cf`` columns (ratio, rate, level, level reaching 1)."""
+    r, d = _ratios(u, du, springs, n, g_prev, dg, lam, den)
+    cand = np.flatnonzero(~broken & (np.maximum(r, r + (1.0 - lam) * d) >= 1.0 - margin))
+    rc, dc = r[cand], d[cand]
+    return cand, np.stack([rc, dc, np.full(len(cand), lam), _levels(rc, dc, lam)])
+
+
+def refresh_candidates_np(cand, patch, ptr, spr, u, du, springs, n, g_prev, dg, lam, den, broken, margin):
+    """numpy twin of :func:`refresh_candidates`: from the candidate springs
+    ``cand`` (in queue order), the new list (newcomers appended in the order the
+    patch's springs are met) and, per refreshed incidence in that order, its
+    queue position and fresh ``cf`` column."""
+    inc = np.concatenate([spr[ptr[a]:ptr[a + 1]] for a in patch])
+    inc = inc[~broken[inc]]
+    r, d = _ratios(u, du, springs, n, g_prev, dg, lam, den)
+    rising = np.maximum(r[inc], r[inc] + (1.0 - lam) * d[inc]) >= 1.0 - margin
+    known = np.isin(inc, cand)
+    fresh = _first_occurrences(inc[rising & ~known])
+    new = np.concatenate([np.asarray(cand, dtype=np.int64), fresh])
+    pos = {int(s): q for q, s in enumerate(new)}
+    hit = inc[known | np.isin(inc, fresh)]
+    rb = np.array([pos[int(s)] for s in hit], dtype=np.int64)
+    cf = np.stack([r[hit], d[hit], np.full(len(hit), lam), _levels(r[hit], d[hit], lam)])
+    return new, rb, cf
+
+
+def drop_candidates_np(springs_broken, slot, cf, tree):
+    """numpy twin of :func:`drop_candidates`: new ``(cf, tree)``, the tree rebuilt
+    from its leaves."""
+    cf, tree = cf.copy(), tree.copy()
+    c = slot[np.asarray(springs_broken, dtype=np.int64)]
+    c = c[c >= 0]
+    cf[0, c], cf[1, c], cf[3, c] = -np.inf, 0.0, np.inf
+    p = len(tree) // 2
+    tree[p + c] = np.inf
+    lo = p
+    while lo > 1:
+        lo //= 2
+        tree[lo:2 * lo] = np.minimum(tree[2 * lo:4 * lo:2], tree[2 * lo + 1:4 * lo:2])
+    return cf, tree

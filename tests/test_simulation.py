@@ -30,44 +30,8 @@ def _rigid_fit_residual(lat, du):
 
 # ---------------------------------------------------------------- kernels ----
 
-# (the `small` lattice fixture is in conftest.py)
-
-
-def test_numba_kernels_match_numpy_twins(small):
-    lat, solver, k, g = small
-    u = np.random.default_rng(1).normal(0, 1e-5, (lat.n_nodes, 2))
-    assert SK.max_norm(u) == T.max_norm_np(u)  # to the bit
-    bad = u.copy()
-    bad[17, 1] = np.nan
-    assert np.isnan(SK.max_norm(bad)) and np.isnan(T.max_norm_np(bad))
-    assert np.allclose(SK.spring_extension(u, lat.springs, solver.n),
-                       T.spring_extension_np(u, lat.springs, solver.n), rtol=0, atol=1e-18)
-    f1 = SK.nodal_forces(u, lat.springs, solver.n, k, g)
-    f2 = T.nodal_forces_np(u, lat.springs, solver.n, k, g)
-    assert np.abs(f1 - f2).max() <= 1e-9 * np.abs(f1).max()
-    # the fused imbalance is nodal_forces - reg u to the bit
-    assert np.array_equal(SK.nodal_imbalance(u, lat.springs, solver.n, k, g, solver.reg),
-                          f1 - solver.reg * u)
-    k2 = k.copy()
-    k2[[3, 40, 41]] *= 0.5
-    assert np.array_equal(SK.changed_indices(k2, k), np.flatnonzero(k2 != k))
-    assert len(SK.changed_indices(k, k.copy())) == 0
-    assert np.allclose(SK.node_stiffness(lat.springs, lat.n_nodes, k),
-                       T.node_stiffness_np(lat.springs, lat.n_nodes, k))
-    # the recycled images' rank-one updates: the same images to the bit as
-    # np.add.at (springs sharing nodes included), the Gram matrix to rounding
-    rng = np.random.default_rng(4)
-    w = rng.normal(size=(5, 2 * lat.n_nodes))
-    aw1, gram1 = rng.normal(size=(5, 2 * lat.n_nodes)), rng.normal(size=(5, 5))
-    aw2, gram2 = aw1.copy(), gram1.copy()
-    ch = np.arange(100, 400, dtype=np.int64)  # neighbouring springs share nodes
-    dk = rng.normal(size=len(ch))
-    SK.recycle_update(aw1, gram1, w, ch, dk, lat.springs, solver.n)
-    T.recycle_update_np(aw2, gram2, w, ch, dk, lat.springs, solver.n)
-    assert np.array_equal(aw1, aw2) and np.allclose(gram1, gram2, rtol=1e-12, atol=1e-12)
-    a1 = SK.relax_explicit(np.zeros_like(u), lat.springs, solver.n, k, g, 0.0, 50, 0.9, solver.reg)
-    a2 = T.relax_explicit_np(np.zeros_like(u), lat.springs, solver.n, k, g, 0.0, 50, 0.9, solver.reg)
-    assert np.allclose(a1[0], a2[0], rtol=1e-9, atol=1e-15)
+# (the `small` lattice fixture is in conftest.py; every kernel against its
+# numpy twin: test_kernel_twins.py)
 
 
 def test_event_bookkeeping_kernel_matches_its_twin(small):
