@@ -393,16 +393,21 @@ def relax_patch_pair(u, v, patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, 
     ``g + lam gl`` and in ``v`` for ``gv + lamv glv``, with nodal loads ``fu fn``
     and ``fv fn`` beside the springs' (``fn`` (N, 2): the ramp's start imbalance,
     :mod:`woodgen.simulation`): the simulation's state and its response to the
-    load increment, updated locally after a break. The fields
-    do not interact, so each equals a pass of its own (tested against the numpy
-    twin).
+    load increment, updated locally after a break. The fields do not interact, so
+    each equals a pass of its own.
 
     What does not change from sweep to sweep is gathered once, in the patch's
-    order: each node's intact springs (ends, constant, direction, the direction
-    signed towards the node, both free elongations) and its 2x2 stiffness. The
-    sweeps then read short contiguous arrays (1.5x faster than re-reading the
-    lattice's arrays every sweep, measured at 50,000 nodes: 0.25 vs 0.38 ms for a
-    440-node patch); the arithmetic, and so every bit, is the same."""
+    order (:func:`_gather_patch`), so the sweeps read short contiguous arrays."""
+    lp = _gather_patch(patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, lamv, ground)
+    _sweep_patch(u, v, patch, lp, ground, sweeps, fn, fu, fv)
+
+
+@nb.njit(cache=True)
+def _gather_patch(patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, lamv, ground):
+    """Per patch node, its intact springs (offsets ``off``; ends, constant,
+    direction, the direction signed towards the node, both fields' free
+    elongations) and its 2x2 stiffness with the grounding (``bxx, bxy, byy`` and
+    the determinant)."""
     npch = len(patch)
     cnt = 0
     for q in range(npch):
@@ -413,17 +418,8 @@ def relax_patch_pair(u, v, patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, 
     off = np.empty(npch + 1, dtype=np.int64)
     ei = np.empty(cnt, dtype=np.int64)
     ej = np.empty(cnt, dtype=np.int64)
-    ek = np.empty(cnt)
-    ex = np.empty(cnt)
-    ey = np.empty(cnt)
-    sx = np.empty(cnt)  # the direction with the sign of the force on the node
-    sy = np.empty(cnt)
-    cu = np.empty(cnt)
-    cv = np.empty(cnt)
-    bxx = np.empty(npch)
-    bxy = np.empty(npch)
-    byy = np.empty(npch)
-    bdet = np.empty(npch)
+    sp = np.empty((7, cnt))  # constant, direction x, y, signed direction x, y, u's and v's free elongation
+    blk = np.empty((4, npch))  # kxx, kxy, kyy, determinant
     c = 0
     off[0] = 0
     for q in range(npch):
@@ -440,27 +436,36 @@ def relax_patch_pair(u, v, patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, 
             ny = n[s, 1]
             ei[c] = springs[s, 0]
             ej[c] = springs[s, 1]
-            ek[c] = ks
-            ex[c] = nx
-            ey[c] = ny
+            sp[0, c] = ks
+            sp[1, c] = nx
+            sp[2, c] = ny
             # the spring pulls its first node along n and its second against it
-            sx[c] = nx if a == springs[s, 0] else -nx
-            sy[c] = ny if a == springs[s, 0] else -ny
-            cu[c] = g[s] + lam * gl[s]
-            cv[c] = gv[s] + lamv * glv[s]
+            sp[3, c] = nx if a == springs[s, 0] else -nx
+            sp[4, c] = ny if a == springs[s, 0] else -ny
+            sp[5, c] = g[s] + lam * gl[s]
+            sp[6, c] = gv[s] + lamv * glv[s]
             kxx += ks * nx * nx
             kxy += ks * nx * ny
             kyy += ks * ny * ny
             c += 1
         off[q + 1] = c
-        bxx[q] = kxx
-        bxy[q] = kxy
-        byy[q] = kyy
-        bdet[q] = kxx * kyy - kxy * kxy
+        blk[0, q] = kxx
+        blk[1, q] = kxy
+        blk[2, q] = kyy
+        blk[3, q] = kxx * kyy - kxy * kxy
+    return off, ei, ej, sp, blk
+
+
+@nb.njit(cache=True)
+def _sweep_patch(u, v, patch, lp, ground, sweeps, fn, fu, fv):
+    """The sweeps of :func:`relax_patch_pair` over the gathered patch ``lp``:
+    forward, then backward, ``sweeps`` times."""
+    off, ei, ej, sp, blk = lp
+    npch = len(patch)
     for sw in range(2 * sweeps):
         for r in range(npch):
             q = r if sw % 2 == 0 else npch - 1 - r
-            det = bdet[q]
+            det = blk[3, q]
             if det <= 0.0:
                 continue
             a = patch[q]
@@ -471,18 +476,18 @@ def relax_patch_pair(u, v, patch, ptr, spr, springs, n, k, g, gl, lam, gv, glv, 
             for e in range(off[q], off[q + 1]):
                 i = ei[e]
                 j = ej[e]
-                ks = ek[e]
-                nx = ex[e]
-                ny = ey[e]
-                t = ks * (nx * (u[j, 0] - u[i, 0]) + ny * (u[j, 1] - u[i, 1]) - cu[e])
-                w = ks * (nx * (v[j, 0] - v[i, 0]) + ny * (v[j, 1] - v[i, 1]) - cv[e])
-                fx += t * sx[e]
-                fy += t * sy[e]
-                hx += w * sx[e]
-                hy += w * sy[e]
-            kxx = bxx[q]
-            kxy = bxy[q]
-            kyy = byy[q]
+                ks = sp[0, e]
+                nx = sp[1, e]
+                ny = sp[2, e]
+                t = ks * (nx * (u[j, 0] - u[i, 0]) + ny * (u[j, 1] - u[i, 1]) - sp[5, e])
+                w = ks * (nx * (v[j, 0] - v[i, 0]) + ny * (v[j, 1] - v[i, 1]) - sp[6, e])
+                fx += t * sp[3, e]
+                fy += t * sp[4, e]
+                hx += w * sp[3, e]
+                hy += w * sp[4, e]
+            kxx = blk[0, q]
+            kxy = blk[1, q]
+            kyy = blk[2, q]
             u[a, 0] += (kyy * fx - kxy * fy) / det
             u[a, 1] += (kxx * fy - kxy * fx) / det
             v[a, 0] += (kyy * hx - kxy * hy) / det
