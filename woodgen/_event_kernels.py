@@ -183,9 +183,8 @@ def ramp_candidates(u, du, springs, n, g_prev, dg, lam, den, broken, margin, slo
     ``hw``: the queue's count before this call (0 for a new queue). Leaves from
     there on are already infinite, so only the leaves and tree nodes below
     ``max(count, hw)`` are rewritten: a search usually keeps a handful of
-    candidates (median 2 at 50,000 nodes), and resetting the whole tree took
-    about a fifth of a call there (0.5 of 2.4 ms) and 3.3 ms at 200,000 nodes
-    (2^21 entries). The tree's values, and so every event, are the same."""
+    candidates, and resetting the whole tree would cost more than the search.
+    The tree's values, and so every event, are the same."""
     m = springs.shape[0]
     cnt = 0
     for s in range(m):

@@ -8,9 +8,8 @@ import numpy as np
 
 #: Lattices up to this many nodes precondition CG with a sparse Cholesky factor
 #: of a recent stiffness matrix (:class:`CholeskyPreconditioner`); larger ones, whose
-#: factor would not fit comfortably in memory, with AMG. The factor of a
-#: 1,000,000-node lattice's stiffness matrix (2M unknowns) peaks at 4.7 GB with
-#: the lattice, and refactorises in 9-17 s (AMG: ~30 s setup, 7 s a solve).
+#: factor would not fit comfortably in memory, with AMG (figures:
+#: ``benchmarks/bench_simulation.py --million``).
 DIRECT_MAX_NODES = 1_200_000
 
 
@@ -52,8 +51,7 @@ class SingleThreadBLAS:
     """Context manager: numpy's bundled OpenBLAS on one thread while simulating.
 
     The solver's BLAS calls are vector dot products and norms (10^4-10^6 long),
-    where a second BLAS thread gains nothing and, on a loaded machine, spin-waits:
-    measured 12 ms per 20k-element dot under load versus ~0.05 ms single-threaded.
+    where a second BLAS thread gains nothing and, on a loaded machine, spin-waits.
     One thread also keeps the reductions' order fixed. Best effort: a no-op when
     the library or its symbols are not found."""
 
@@ -98,9 +96,7 @@ class CholeskyPreconditioner:
     thread). The symbolic analysis (fill-reducing ordering, supernodes) is done
     once for the fixed sparsity pattern of a lattice's matrices (broken springs
     stay as explicit zeros); :meth:`refactor` redoes only the numeric
-    factorisation, about 10 solves' worth of work (measured: 0.016 s / 1.6 ms at 10k
-    nodes, 0.13 s / 16 ms at 50k, 0.89 s / 78 ms at 200k), against 0.82 s for
-    analysis and factorisation together at 50k with cholespy, used before.
+    factorisation, about 10 solves' worth of work.
 
     Used as CG's preconditioner while the matrix drifts from K0: creep softens
     springs smoothly and breaks remove a few, so ``K0^-1 K`` stays close to the
@@ -110,10 +106,8 @@ class CholeskyPreconditioner:
     from :data:`METIS_MIN_NODES` nodes, CHOLMOD's AMD below (kvxopt's CHOLMOD is
     built without METIS). Given an ordering, CHOLMOD keeps it or its AMD, whichever
     gives the sparser factor. On the lattice's stiffness matrix nested dissection
-    gives a sparser factor with larger supernodes; measured (best of several, one
-    thread): 10,000 nodes 1.15M -> 1.08M nonzeros; 50,000 nodes 7.39M -> 6.46M,
-    numeric factorisation 0.13 -> 0.11 s; 200,000 nodes 37.7M -> 30.4M, 0.85 ->
-    0.58 s, solve 77 -> 67 ms.
+    gives a sparser factor with larger supernodes (faster to factor and to apply;
+    tested at 10,000 nodes).
 
     Parameters
     ----------
@@ -177,9 +171,7 @@ class CholeskyPreconditioner:
 
 
 #: Matrices of fewer nodes than this are ordered by CHOLMOD's AMD alone: there
-#: METIS's ordering costs more than its sparser factor saves (10,000 nodes:
-#: 36 ms of METIS against 41 ms for AMD's analysis and factorisation together,
-#: for 8 % fewer nonzeros; 5,000 nodes: 33 ms for 3 %).
+#: METIS's ordering costs more than its sparser factor saves.
 METIS_MIN_NODES = 20_000
 
 #: METIS's random seed: the ordering, and so every bit of the factor, is the same

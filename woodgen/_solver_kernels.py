@@ -49,8 +49,7 @@ def spring_extension(u, springs, n):
 def max_norm(v):
     """Largest Euclidean norm of the rows of ``v`` (N, 2): ``sqrt(max(x^2 + y^2))``,
     which equals the max of the rows' norms to the bit (the square root is
-    correctly rounded and monotone). One pass, no temporaries (numpy's
-    ``sqrt((v * v).sum(axis=1)).max()`` took 0.76 ms at 100,000 rows, this 0.04)."""
+    correctly rounded and monotone). One pass, no temporaries."""
     best = 0.0
     for i in range(v.shape[0]):
         q = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1]

@@ -2,11 +2,9 @@
 
 A brittle spring lattice dissipates ``0.5 k (eps_c L)^2`` when a spring breaks, so
 the fracture energy of the lattice, per unit crack area, shrinks with the spacing
-``h`` (as ``f_t^2 h / E``): the median spring of a 0.3 m hinoki lattice dissipates
-27 J/m^2 of its facet at 10k nodes, 14 J/m^2 at 50k and 7 J/m^2 at 200k, against
-200-300 J/m^2 measured for softwoods perpendicular to the grain. A finer lattice is
-a more brittle wood, and its cracks run further: the total crack length grew
-1.1 -> 4.2 m from 10k to 50k nodes with brittle springs.
+``h`` (as ``f_t^2 h / E``), an order of magnitude below the 200-300 J/m^2 of
+softwoods perpendicular to the grain at the default resolution. A finer lattice
+is a more brittle wood, and its cracks run further.
 
 The remedy (Hillerborg's fictitious crack, in lattice form): a spring that reaches
 its strength does not break but softens along a linear envelope, force falling
@@ -28,11 +26,10 @@ The teeth are spaced in elastic elongations, not in number: a spring whose
 envelope is longer (a tougher spring, or a finer lattice: the envelope's length in
 units of ``D_c`` grows as the spacing shrinks) gets more teeth, at least
 :data:`TEETH`, one per :data:`TOOTH_SPACING` elastic elongations of its envelope.
-With a fixed number of teeth (8) the crack length fell with refinement (0.91 /
-0.84 / 0.61 m at 10k / 20k / 50k nodes) and a 1,000,000-node lattice did not crack
-at all: its first tooth held 0.875 of the strength up to 15 elastic elongations,
-close to perfect plasticity, and the damage spread over 400,000 springs instead of
-localising. Spaced teeth: 0.91 / 0.95 / 0.92 m.
+With a fixed number of teeth the crack length fell with refinement, and a very
+fine lattice did not crack at all: its first tooth held most of the strength over
+many elastic elongations, close to perfect plasticity, and the damage spread
+instead of localising (``benchmarks/bench_simulation.py --only resolution``).
 
 Units: elongations relative to ``D_c`` (so ``d_0 = 1``), stiffness relative to the
 intact spring (``kappa_0 = 1``).
@@ -108,8 +105,8 @@ def sawtooth(target: np.ndarray, n: int = TEETH, spacing: float = TOOTH_SPACING,
     sawtooth itself dissipates the target: the fracture energy is exact, the
     critical opening ``mu D_c`` longer than the envelope's by that fraction.
     (Raising the peaks instead, Rots et al.'s ripple band, keeps the opening but
-    makes the teeth nearly flat, perfectly plastic: measured at 50k nodes with 4
-    teeth, the softening then spread over 9,500 springs and no crack localised.)
+    makes the teeth nearly flat, perfectly plastic: the softening spreads and no
+    crack localises.)
 
     Returns ``(mu, teeth)``, (M,) each: the envelope's end over ``D_c`` (1 for
     brittle springs) and the number of teeth (1 where ``target <= 0.5`` or ``n ==
