@@ -55,8 +55,8 @@ def test_nested_dissection_keeps_nodes_whole_and_repeats(matrices):
 
 
 def test_nested_dissection_gives_a_sparser_factor_than_amd(monkeypatch):
-    """On a 10,000-node lattice METIS's ordering beats CHOLMOD's own AMD (1.08M
-    against 1.15M nonzeros in L, measured), and the factor still solves exactly.
+    """On a 10,000-node lattice METIS's ordering beats CHOLMOD's own AMD (fewer
+    nonzeros in L), and the factor still solves exactly.
     (Below METIS_MIN_NODES the preconditioner uses AMD alone; lowered here.)"""
     monkeypatch.setattr(LA, "METIS_MIN_NODES", 0)
     import woodgen

@@ -379,7 +379,7 @@ def test_stale_cholesky_factor_still_converges_and_is_refreshed(small):
     assert res < 1e-7
     assert np.abs(u - u_ref).max() < 1e-5 * np.abs(u_ref).max()
     assert old.iterations > fresh.iterations
-    assert 1 < old.iterations <= old.refactor_iterations and not old.stale()  # measured: 6
+    assert 1 < old.iterations <= old.refactor_iterations and not old.stale()
     # 5 % of the springs broken since the factor: clearly stale
     k_far = k_new.copy()
     k_far[rng.random(lat.n_springs) < 0.05] = 0.0
@@ -421,11 +421,9 @@ def thesis_runs():
 
 def test_anisotropic_shrink_cracks_radially_and_wider_outside(thesis_runs):
     """Radial checks, open at the bark and widest towards it, in every one of six
-    realisations. (Until the ninth session this looked at seed 2 alone, and also
-    asked that the broken springs outside 0.7 of the radius open wider on average
-    than those inside 0.5: that held for seeds 1 and 2 only, with either patch
-    depth, because the inner tips and the heart checks of a 3,000-node lattice
-    open too; it is not asked any more.)"""
+    realisations. (Not asked: that the broken springs outside 0.7 of the radius
+    open wider on average than those inside 0.5, since the inner tips and heart
+    checks of a 3,000-node lattice open too.)"""
     corr = []
     for res in thesis_runs:
         lat = res.lattice
@@ -434,11 +432,10 @@ def test_anisotropic_shrink_cracks_radially_and_wider_outside(thesis_runs):
         total = sum(c.total_length for c in last.cracks)
         radial = sum(c.total_length * c.radial_fraction for c in last.cracks)
         tangential = sum(c.total_length * c.tangential_fraction for c in last.cracks)
-        # most of the broken length runs within 30 degrees of the rays (measured
-        # 0.54-0.75 of it, 2.3-16x the length within 30 degrees of the rings)
+        # most of the broken length runs within 30 degrees of the rays
         assert radial > 0.5 * total, (radial, total)
         assert radial > 2.0 * tangential, (radial, tangential)
-        # the widest opening is towards the bark (measured at 0.70-1.00 of the radius)
+        # the widest opening is towards the bark
         b = np.flatnonzero(last.broken)
         rn = 0.5 * (lat.radius_norm[lat.springs[b, 0]] + lat.radius_norm[lat.springs[b, 1]])
         assert rn[np.argmax(last.opening[b])] > 0.6
@@ -447,8 +444,8 @@ def test_anisotropic_shrink_cracks_radially_and_wider_outside(thesis_runs):
         assert surface
         main = max(surface, key=lambda c: c.total_length)
         corr.append(np.corrcoef(np.hypot(*(main.polyline - lat.pith).T), main.width)[0, 1])
-    # correlation of width with radius along it: measured -0.27 to 0.65 one by
-    # one, mean 0.21 (patch depth 7) and 0.51 (depth 10) over these seeds
+    # width correlates with radius along the main check, on average (not in
+    # every realisation)
     assert np.mean(corr) > 0.1, corr
 
 
@@ -475,10 +472,8 @@ def test_main_checks_widen_towards_the_bark(moist_runs):
     """The opening grows with radius: in every one of six realisations of the
     default log the main check (the longest that reaches the bark) is wider in
     its outer half than in its inner half, and its width rises with radius along
-    it (measured: outer/inner 1.64-2.55, correlation 0.61-0.70). The broken
-    springs' mean opening does not: the bark side's many narrow process-zone and
-    shallow checks outnumber the deep main checks (outside 0.8 of the radius
-    0.34-0.68 of the mean opening inside)."""
+    it. The broken springs' mean opening does not: the bark side's many narrow
+    process-zone and shallow checks outnumber the deep main checks."""
     for res in moist_runs:
         lat = res.lattice
         surface = [c for c in res.states[-1].cracks if c.reaches_surface]
@@ -574,7 +569,7 @@ def test_batch_rule_matches_one_at_a_time():
     """The batch rule (break every spring within BATCH_Q of the most overstressed at
     a fixed load) gives the crack statistics of breaking one at a time: means over
     three seeds (a single small brittle run varies by +-15 % between equivalent
-    rules: measured 149 vs 183 broken springs for seed 6)."""
+    rules)."""
     def stats(res):
         last = res.states[-1]
         cr = last.cracks

@@ -140,8 +140,7 @@ def test_lattice_toughness_follows_the_species_and_the_ring_boundary():
 
 def test_cohesive_crack_length_does_not_grow_with_resolution():
     """Brittle springs: a finer lattice is a more brittle wood, and cracks run
-    further (measured: 2.3 -> 4.2 m from 3k to 12k nodes). Cohesive springs carry
-    the same fracture energy at any spacing (measured 1.15 -> 1.23 m)."""
+    further. Cohesive springs carry the same fracture energy at any spacing."""
     def length(nodes, fracture):
         res = woodgen.simulate(Spec(nodes=nodes, sections=12, seed=1, fracture=fracture))
         return sum(c.total_length for c in res.states[-1].cracks)
