@@ -810,6 +810,35 @@ def test_deflated_cg_solves_the_same_systems_in_fewer_iterations(small):
     assert it_defl < 0.9 * it_plain, (it_defl, it_plain)
 
 
+def test_each_mechanical_step_ends_in_equilibrium_below_every_strength():
+    """The run's steps one by one (Simulation.dry_and_creep, .equilibrium,
+    .take_up_creep): after each step's equilibrium the nodal imbalance is within
+    the tolerance and no intact spring is over its strength; the creep take-up
+    keeps the stress, leaving ``k psi (ext - g)`` as the next step's elastic
+    elongation; and the cracks open on the way."""
+    import contextlib
+
+    from woodgen.simulation import SectionTally, Simulation
+
+    sim = Simulation(Spec(nodes=2000, sections=1, years=1, seed=3))
+    tally = SectionTally()
+    with contextlib.ExitStack() as stack:
+        sim.start(stack, moisture_process=False)
+        assert len(sim.states) == 1 and len(sim.steps[0]) == 12  # monthly steps
+        for _, frac, _ in sim.steps[0]:
+            load = sim.dry_and_creep(frac)
+            sim.equilibrium(1, load, tally)
+            sp = sim.sp
+            assert sim.solver.residual(sim.u, load.k_eff, load.g) <= sim.tolerance
+            ext = SK.spring_extension(sim.u, sim.lattice.springs, sim.solver.n)
+            intact = ~sp.broken
+            assert ((ext - load.g) / load.den)[intact].max() < 1.0 + 1e-3
+            sim.take_up_creep(load)
+            np.testing.assert_allclose(sp.e_start[intact], (load.psi * (ext - load.g))[intact],
+                                       rtol=1e-9, atol=1e-12 * np.abs(ext).max())
+    assert tally.n_breaks > 0 and sp.broken.sum() == tally.n_breaks and (sp.k[sp.broken] == 0).all()
+
+
 def test_timings_account_for_the_run(moist_run):
     """Where the wall time went: every part is measured (not negative), the parts
     and ``other`` add up to the run's total, which is simulate()'s own time; the

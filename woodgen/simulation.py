@@ -264,6 +264,17 @@ class SpringState:
         """Teeth left on the intact springs."""
         return int((self.n_teeth - self.stage)[~self.broken].sum())
 
+    def step(self, sel: np.ndarray, section: int, load: "StepLoad", queue: EK.EventQueue,
+             drops: np.ndarray) -> tuple[int, int]:
+        """The springs ``sel`` reached their limit in Section ``section``: each
+        steps to its next tooth (new ``k``, the load's ``k_eff`` and ``den``) or
+        breaks after its last (out of the event ``queue``); ``drops`` gets their
+        stiffness drops over the intact stiffness. Returns the (broken, stepped)
+        counts (:func:`woodgen._event_kernels.step_springs`)."""
+        return EK.step_springs(sel, section, self.stage, self.n_teeth, self.broken, self.break_section,
+                               queue.slot, queue.cf, queue.tree, self.k, self.k0, load.k_eff, load.psi,
+                               self.env_mu, self.d_now, load.den, self.L0, load.g, self.bs, drops)
+
 
 @dataclass
 class StepLoad:
@@ -352,29 +363,29 @@ class Simulation:
 
     def run(self, progress=None, stack: contextlib.ExitStack | None = None,
             moisture_process: bool | None = None) -> SimulationResult:
-        """The green state, then every Section; the moisture process (if any) is
-        entered on ``stack``."""
-        stack = contextlib.ExitStack() if stack is None else stack
+        """:meth:`start`, every :meth:`section`, the result. The moisture process
+        (if any) is entered on ``stack`` (default: closed when the run returns)."""
+        with contextlib.ExitStack() as own:
+            self.start(own if stack is None else stack, moisture_process)
+            n_sec = self.spec.sections
+            for s in range(1, n_sec + 1):
+                self.section(s)
+                if progress is not None:
+                    progress(s, n_sec)
+            return self.result()
+
+    def start(self, stack: contextlib.ExitStack, moisture_process: bool | None = None) -> None:
+        """Record the green state and start the drying of every step, computed
+        ahead (in a second process when asked or by default,
+        :class:`woodgen.moisture.DryingSchedule`, entered on ``stack``)."""
         m0 = None if self.moisture is None else self.moisture.m.copy()
         self._record(0, 0.0, np.zeros(self.lattice.n_springs), 0.0, SectionTally(), m0, self.sp.k, 0)
-        self._start_drying(stack, moisture_process)
+        if self.moisture is not None:
+            if moisture_process is None:
+                moisture_process = use_process(self.lattice.n_nodes)
+            times = [(t, n) for section in self.steps for t, _, n in section]
+            self.drying = stack.enter_context(DryingSchedule(self.moisture, times, bool(moisture_process)))
         self.tim["set-up"] = time.perf_counter() - self.t_start
-        n_sec = self.spec.sections
-        for s in range(1, n_sec + 1):
-            self.section(s)
-            if progress is not None:
-                progress(s, n_sec)
-        return self._result()
-
-    def _start_drying(self, stack, moisture_process) -> None:
-        """The drying of every step, computed ahead (in a second process when asked
-        or by default, :class:`woodgen.moisture.DryingSchedule`)."""
-        if self.moisture is None:
-            return
-        if moisture_process is None:
-            moisture_process = use_process(self.lattice.n_nodes)
-        times = [(t, n) for section in self.steps for t, _, n in section]
-        self.drying = stack.enter_context(DryingSchedule(self.moisture, times, bool(moisture_process)))
 
     def section(self, s: int) -> None:
         """Section s: its mechanical steps, then its record."""
@@ -501,7 +512,8 @@ class Simulation:
             seconds=seconds, n_tooth_steps=tally.n_tooth_steps, n_steps=n_steps, n_softening=sp.softening(),
             cracks=cracks))
 
-    def _result(self) -> SimulationResult:
+    def result(self) -> SimulationResult:
+        """The run's states, solver counts and timings."""
         sv, sp, drying = self.solver, self.sp, self.drying
         res = SimulationResult(spec=self.spec, lattice=self.lattice, states=self.states,
                                break_section=sp.break_section, tolerance=self.tolerance,
@@ -610,10 +622,7 @@ class LoadRamp:
         t_loc = time.perf_counter()
         sim, sp, ld = self.sim, self.sim.sp, self.load
         drops = self.drop_buf[:len(sel)]
-        n_done, n_stepped = EK.step_springs(
-            sel, self.s, sp.stage, sp.n_teeth, sp.broken, sp.break_section, self.queue.slot, self.queue.cf,
-            self.queue.tree, sp.k, sp.k0, ld.k_eff, ld.psi, sp.env_mu, sp.d_now, ld.den, sp.L0, ld.g, sp.bs,
-            drops)
+        n_done, n_stepped = sp.step(sel, self.s, ld, self.queue, drops)
         sim.n_soft += n_stepped
         self.tally.n_tooth_steps += n_stepped
         self.tally.n_breaks += n_done
