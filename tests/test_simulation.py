@@ -810,6 +810,19 @@ def test_deflated_cg_solves_the_same_systems_in_fewer_iterations(small):
     assert it_defl < 0.9 * it_plain, (it_defl, it_plain)
 
 
+def test_solver_options_are_frozen_and_checked():
+    from woodgen.errors import WoodgenError
+    from woodgen.simulation import SolverOptions
+
+    opt = SolverOptions()
+    with pytest.raises(AttributeError):
+        opt.recycle_vectors = 0
+    for bad in ({"creep_scheme": "euler"}, {"recycle_vectors": -1}, {"mech_step_days": 0.0}):
+        with pytest.raises(WoodgenError):
+            SolverOptions(**bad)
+    assert opt.depth(1000) == opt.patch_depth and opt.depth(10 ** 6) == opt.patch_depth_fine
+
+
 def test_each_mechanical_step_ends_in_equilibrium_below_every_strength():
     """The run's steps one by one (Simulation.dry_and_creep, .equilibrium,
     .take_up_creep): after each step's equilibrium the nodal imbalance is within

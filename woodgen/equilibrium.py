@@ -106,6 +106,18 @@ class SolverOptions:
     mech_step_days: float | None = 365.25 / 12
     moisture_substep_days: float = 20.0
 
+    def __post_init__(self):
+        from .errors import WoodgenError
+
+        if self.creep_scheme not in ("exponential", "implicit"):
+            raise WoodgenError(f"creep_scheme must be 'exponential' or 'implicit', got {self.creep_scheme!r}")
+        if self.recycle_vectors < 0 or self.patch_sweeps < 0 or self.patch_depth < 0 or self.patch_depth_fine < 0:
+            raise WoodgenError("recycle_vectors, patch_sweeps and the patch depths must be >= 0")
+        if self.mech_step_days is not None and not self.mech_step_days > 0.0:
+            raise WoodgenError(f"mech_step_days must be > 0 or None, got {self.mech_step_days}")
+        if not self.moisture_substep_days > 0.0:
+            raise WoodgenError(f"moisture_substep_days must be > 0, got {self.moisture_substep_days}")
+
     def depth(self, n_nodes: int) -> int:
         """Lattice hops of the local update after a break event."""
         return self.patch_depth if n_nodes <= self.patch_fine_above else self.patch_depth_fine
