@@ -15,7 +15,8 @@ nodes) or smoothed-aggregation multigrid (above). Its parts:
 - :class:`SolverOptions`: every numerical choice of a run, passed in (no module
   globals).
 
-Wall times go to :attr:`EquilibriumSolver.seconds`; they are not results.
+Wall times go to a :class:`WallClock` (:meth:`EquilibriumSolver.timings`); they
+are not results.
 """
 
 from __future__ import annotations
@@ -121,6 +122,31 @@ class SolverOptions:
     def depth(self, n_nodes: int) -> int:
         """Lattice hops of the local update after a break event."""
         return self.patch_depth if n_nodes <= self.patch_fine_above else self.patch_depth_fine
+
+
+class WallClock:
+    """Wall seconds by kind of work, exclusive: ``with clock("kind"):`` adds the
+    block's time less that of the blocks nested in it to ``seconds["kind"]``."""
+
+    def __init__(self, *kinds: str):
+        self.seconds = dict.fromkeys(kinds, 0.0)
+        self._open = []  # [kind, start, seconds of the nested blocks]
+        self._next = None
+
+    def __call__(self, kind: str) -> "WallClock":
+        self._next = kind
+        return self
+
+    def __enter__(self) -> None:
+        self._open.append([self._next, time.perf_counter(), 0.0])
+
+    def __exit__(self, *exc) -> bool:
+        kind, t0, nested = self._open.pop()
+        dt = time.perf_counter() - t0
+        self.seconds[kind] += dt - nested
+        if self._open:
+            self._open[-1][2] += dt
+        return False
 
 
 def _nodal_max(r: np.ndarray) -> float:
@@ -288,9 +314,7 @@ class EquilibriumSolver:
         self.applications = 0  # applications of the preconditioner
         self.corrections = 0  # :meth:`correct` calls
         self.projections = 0  # :meth:`project` calls
-        # wall seconds by kind of work (:meth:`timings`)
-        self.seconds = {"factor applications": 0.0, "first analysis": 0.0, "refactorisations": 0.0,
-                        "global updates": 0.0}
+        self.clock = WallClock("factor applications", "first analysis", "refactorisations", "global updates")
         self.recycled = RecycledDirections(opt.recycle_vectors, 2 * lattice.n_nodes, self.springs, self.n,
                                            self._kmul)
         self._g0 = np.zeros(lattice.n_springs)
@@ -303,12 +327,8 @@ class EquilibriumSolver:
         self._k_matrix = np.array(k, dtype=np.float64)  # the caller may change k later
         self._matrix = None
         if rebuild or self._prec is None:
-            t0 = time.perf_counter()
-            try:
+            with self.clock("refactorisations" if self.n_builds else "first analysis"):
                 self._build(k)
-            finally:
-                kind = "refactorisations" if self.n_builds > 1 else "first analysis"
-                self.seconds[kind] += time.perf_counter() - t0
 
     def _build(self, k: np.ndarray) -> None:
         """A new factor (numeric refactorisation after the first) or AMG hierarchy."""
@@ -383,15 +403,14 @@ class EquilibriumSolver:
         is removed exactly and every search direction is made K-orthogonal to W,
         so the eigenvalues the breaks since the factorisation added cost no
         iterations."""
-        t_in, a_in = time.perf_counter(), self.seconds["factor applications"]
-        x = u0.ravel().copy()
-        it0 = self.iterations
-        r0, r = self._cg(k, g, x, max_iter)
-        u = x.reshape(-1, 2)
-        self.recycled.push(x - u0.ravel(), k)
-        self.policy.solved(self.iterations - it0, r0, _nodal_max(r))
-        res = float("nan") if max_iter is not None else self.residual(u, k, g)
-        self._global_time(t_in, a_in)
+        with self.clock("global updates"):
+            x = u0.ravel().copy()
+            it0 = self.iterations
+            r0, r = self._cg(k, g, x, max_iter)
+            u = x.reshape(-1, 2)
+            self.recycled.push(x - u0.ravel(), k)
+            self.policy.solved(self.iterations - it0, r0, _nodal_max(r))
+            res = float("nan") if max_iter is not None else self.residual(u, k, g)
         return u, res
 
     def _cg(self, k: np.ndarray, g: np.ndarray, x: np.ndarray, max_iter: int | None):
@@ -443,12 +462,11 @@ class EquilibriumSolver:
         a cheap global update between the local ones (it carries the long-range
         part of a redistribution, which the local patches miss). No tolerance is
         checked."""
-        t0, a0 = time.perf_counter(), self.seconds["factor applications"]
-        d = self._apply(self.imbalance(u0, k, g).ravel())
-        self.recycled.push(d, k)
-        self.corrections += 1
-        self._global_time(t0, a0)
-        return (u0.ravel() + d).reshape(-1, 2)
+        with self.clock("global updates"):
+            d = self._apply(self.imbalance(u0, k, g).ravel())
+            self.recycled.push(d, k)
+            self.corrections += 1
+            return (u0.ravel() + d).reshape(-1, 2)
 
     def can_project(self) -> bool:
         """True when :meth:`project` has directions to work with (two or more)."""
@@ -461,14 +479,12 @@ class EquilibriumSolver:
         avalanche are found at the crack tips that just stepped, but their stress
         depends on the whole crack's opening, which opens much as it did in the
         last exact updates."""
-        t0 = time.perf_counter()
-        w, _, G = self.recycled.at(k)
-        r = self.imbalance(u0, k, g).ravel()
-        y = np.linalg.lstsq(G, w @ r, rcond=1e-10)[0]
-        self.projections += 1
-        out = (u0.ravel() + w.T @ y).reshape(-1, 2)
-        self.seconds["global updates"] += time.perf_counter() - t0
-        return out
+        with self.clock("global updates"):
+            w, _, G = self.recycled.at(k)
+            r = self.imbalance(u0, k, g).ravel()
+            y = np.linalg.lstsq(G, w @ r, rcond=1e-10)[0]
+            self.projections += 1
+            return (u0.ravel() + w.T @ y).reshape(-1, 2)
 
     def solve_direct(self, k: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, float]:
         """Sparse LU solve (SuperLU): the fallback when CG stalls above the
@@ -483,23 +499,17 @@ class EquilibriumSolver:
 
     def _apply(self, r: np.ndarray) -> np.ndarray:
         """One application of the preconditioner, counted and timed."""
-        t0 = time.perf_counter()
-        z = self._prec @ r
-        self.applications += 1
-        self.seconds["factor applications"] += time.perf_counter() - t0
-        return z
-
-    def _global_time(self, t0: float, a0: float) -> None:
-        """Add the time since t0, less the factor applications since then, to the
-        global updates' share."""
-        self.seconds["global updates"] += (time.perf_counter() - t0) - (self.seconds["factor applications"] - a0)
+        with self.clock("factor applications"):
+            z = self._prec @ r
+            self.applications += 1
+            return z
 
     def timings(self) -> dict:
         """Wall seconds by kind of work: ``factor applications``, ``first
         analysis`` (ordering, symbolic analysis, first factorisation),
         ``refactorisations`` (or new hierarchies) and ``global updates`` (the rest
         of the solves, corrections and projections)."""
-        return dict(self.seconds)
+        return dict(self.clock.seconds)
 
 
 def _rigid_modes(lattice: Lattice) -> np.ndarray:
