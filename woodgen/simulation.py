@@ -104,7 +104,7 @@ from . import _linalg as LA
 from . import _solver_kernels as SK
 from . import softening as SW
 from .cracks import CrackTracker
-from .equilibrium import TOLERANCE, EquilibriumSolver, SolverOptions
+from .equilibrium import TOLERANCE, EquilibriumSolver, SolverOptions, WallClock
 from .errors import WoodgenError
 from .lattice import Lattice, lattice_for
 from .moisture import DryingSchedule, MoistureField, use_process, zone_means
@@ -339,8 +339,7 @@ class Simulation:
         self.n_soft = 0  # softening tooth steps of the run
         self.drying = None
         # wall seconds by kind of work outside the solver (solver.timings() has the rest)
-        self.tim = {"set-up": 0.0, "drying and creep": 0.0, "local updates": 0.0, "candidate searches": 0.0,
-                    "records": 0.0}
+        self.clock = WallClock("set-up", "drying and creep", "local updates", "candidate searches", "records")
 
     def _init_drying(self) -> None:
         spec, lat = self.spec, self.lattice
@@ -385,21 +384,20 @@ class Simulation:
                 moisture_process = use_process(self.lattice.n_nodes)
             times = [(t, n) for section in self.steps for t, _, n in section]
             self.drying = stack.enter_context(DryingSchedule(self.moisture, times, bool(moisture_process)))
-        self.tim["set-up"] = time.perf_counter() - self.t_start
+        self.clock.seconds["set-up"] = time.perf_counter() - self.t_start
 
     def section(self, s: int) -> None:
         """Section s: its mechanical steps, then its record."""
         t0 = time.perf_counter()
         tally = SectionTally()
         for t_years, frac, _ in self.steps[s - 1]:
-            load = self.dry_and_creep(frac)
+            with self.clock("drying and creep"):
+                load = self.dry_and_creep(frac)
             self.equilibrium(s, load, tally)
             self.take_up_creep(load)
-        t_rec = time.perf_counter()
-        self._record(s, t_years, load.g, load.residual, tally, load.m_node, load.k_eff, len(self.steps[s - 1]),
-                     t_rec - t0)
+        with self.clock("records"):
+            self._record(s, t_years, load.g, load.residual, tally, load.m_node, load.k_eff, len(self.steps[s - 1]))
         self.states[-1].seconds = time.perf_counter() - t0
-        self.tim["records"] += time.perf_counter() - t_rec
 
     # --- the steps --------------------------------------------------------------
 
@@ -408,7 +406,6 @@ class Simulation:
         ``frac`` of the run) and creep: the load increment acts on the stiffness
         ``psi k``, the elastic elongation ``e_start`` relaxes by ``phi`` (its share
         beyond ``psi`` moves the free length)."""
-        t_dry = time.perf_counter()
         sp = self.sp
         if self.moisture is not None:
             m_node = self.drying.next()
@@ -425,7 +422,6 @@ class Simulation:
         psi, phi = creep_factors(a_ms, self.opt.creep_scheme)
         g_free = -eps * sp.L0 + sp.creep
         g = g_free + np.where(sp.broken, 0.0, (1.0 - phi / psi) * sp.e_start)
-        self.tim["drying and creep"] += time.perf_counter() - t_dry
         return StepLoad(m_node=m_node, mc=mc, psi=psi, k_eff=sp.k * psi, g_free=g_free, g=g)
 
     def equilibrium(self, s: int, load: StepLoad, tally: SectionTally) -> None:
@@ -527,7 +523,7 @@ class Simulation:
                             "moisture_preconditioner_builds": 0 if drying is None else drying.n_builds,
                             "moisture_process": drying is not None and drying.parallel}
         # where the wall time went: not a result, it varies from run to run
-        res.timings = run_timings(res.seconds, {**sv.timings(), **self.tim})
+        res.timings = run_timings(res.seconds, {**sv.timings(), **self.clock.seconds})
         return res
 
 
@@ -575,16 +571,16 @@ class LoadRamp:
                         return EK.at_level(self.u_a, self.lam_n, self.du, 1.0), self.du
                     continue
                 self.lam += smin  # to the next event
-            self._event(sel)
+            with sim.clock("local updates"):
+                self._event(sel)
         raise RuntimeError(f"Section {s}: breaking did not settle in {rounds} rounds")
 
     def _search(self, level: float) -> None:
         """The ramp's candidate springs and their event queue, after a global
         update of u_a at the load level ``level``."""
-        t = time.perf_counter()
         ld = self.load
-        self.queue.fill(self.u_a, self.du, self.sim.g_prev, ld.dg, level, ld.den, self.sim.sp.broken)
-        self.sim.tim["candidate searches"] += time.perf_counter() - t
+        with self.sim.clock("candidate searches"):
+            self.queue.fill(self.u_a, self.du, self.sim.g_prev, ld.dg, level, ld.den, self.sim.sp.broken)
 
     def _at_end_load(self) -> bool:
         """At the end load after local updates: first a cheap global correction
@@ -619,7 +615,6 @@ class LoadRamp:
         to its next tooth or breaks after its last; then the local update (block
         Gauss-Seidel sweeps of the state and of the increment's response over the
         nodes around them) and the candidates' refresh there."""
-        t_loc = time.perf_counter()
         sim, sp, ld = self.sim, self.sim.sp, self.load
         drops = self.drop_buf[:len(sel)]
         n_done, n_stepped = sp.step(sel, self.s, ld, self.queue, drops)
@@ -635,4 +630,3 @@ class LoadRamp:
         self.n_local += 1
         self.exact = False
         self.quick = 0
-        sim.tim["local updates"] += time.perf_counter() - t_loc
