@@ -117,7 +117,6 @@ def relax_patch_np(u, patch, ptr, spr, springs, n, k, g, gl, lam, ground, sweeps
     """numpy twin of one field of :func:`relax_patch_pair` (same sweep order,
     per-node numpy)."""
     g = g + lam * gl
-    npch = len(patch)
     for sw in range(2 * sweeps):
         order = patch if sw % 2 == 0 else patch[::-1]
         for a in order:
