@@ -34,6 +34,7 @@ def _rigid_fit_residual(lat, du):
 # numpy twin: test_kernel_twins.py)
 
 
+@pytest.mark.slow
 def test_event_bookkeeping_kernel_matches_its_twin(small):
     """The event's tooth steps and breaks (EK.step_springs) do what the numpy
     statements they replaced do, to the bit: stages, broken springs and their
@@ -229,6 +230,7 @@ def test_lazy_ramp_state_matches_the_advanced_displacement(small):
     np.testing.assert_allclose(EK.at_level(u2, lam2, du, 0.6), want, rtol=1e-12, atol=1e-20)
 
 
+@pytest.mark.slow
 def test_pruned_event_search_gives_the_full_search_result(monkeypatch):
     """Leaving out of the break-event search the springs that cannot reach their
     limit on the current ramp (EK.ramp_candidates, grown by EK.refresh_candidates
@@ -468,6 +470,7 @@ def moist_runs():
     return [woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=sd)) for sd in range(1, 7)]
 
 
+@pytest.mark.slow
 def test_main_checks_widen_towards_the_bark(moist_runs):
     """The opening grows with radius: in every one of six realisations of the
     default log the main check (the longest that reaches the bark) is wider in
@@ -612,6 +615,7 @@ def _run_stats(res):
                      max(s.residual for s in res.states[1:])])
 
 
+@pytest.mark.slow
 def test_projections_keep_the_crack_statistics():
     """The approximate corrections at the end load (Galerkin projections on the
     recycled directions, no factor solve) replace most exact corrections and

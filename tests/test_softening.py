@@ -138,6 +138,7 @@ def test_lattice_toughness_follows_the_species_and_the_ring_boundary():
     assert np.median(brittle) < 0.2 * np.median(sound.toughness)
 
 
+@pytest.mark.slow
 def test_cohesive_crack_length_does_not_grow_with_resolution():
     """Brittle springs: a finer lattice is a more brittle wood, and cracks run
     further. Cohesive springs carry the same fracture energy at any spacing."""
