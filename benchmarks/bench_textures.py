@@ -21,7 +21,7 @@ from pathlib import Path
 from woodgen import Spec, simulate
 from woodgen.export import texturing
 from woodgen.mesh import build_meshes
-from woodgen.textures import MAPS, bake
+from woodgen.textures import MAPS, bake, bake_sets
 
 
 def main() -> None:
@@ -46,7 +46,7 @@ def main() -> None:
     plan = texturing.texture_plan(len(meshes.meshes), range(len(meshes.meshes)), spec, static=False)
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()
-        sets = texturing.bake_plan(result, meshes, spec, plan)
+        sets = bake_sets(result, meshes, spec, plan)
         t_plan = time.perf_counter() - t
         t = time.perf_counter()
         files = texturing.write_texture_sets(Path(d), "aged_log", sets, udim=set(sets))

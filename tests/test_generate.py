@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from woodgen import load_preset
+from woodgen import Spec, load_preset
 from woodgen.validate import validate_file
 from woodgen_cli.main import main
 
@@ -183,3 +183,31 @@ def test_frames_per_section_timing_usd_and_glb(tmp_path, capsys):
         # the node turns on at its Section's USD time code / 24
         assert usd_times[j] / 24 in times.tolist()
         assert section * 6 / 24 in times.tolist()
+
+
+def test_stages_run_once_in_order_and_share_the_look(tmp_path, monkeypatch):
+    """generate visits lattice, simulate, mesh, appearance, export once each, in
+    that order; a USD and a GLB of one run share the appearance stage, so the
+    last Section's full-size texture set is baked once, and every exporter
+    returns the files it wrote."""
+    import woodgen.textures as tx
+    from woodgen.pipeline import STAGES, generate
+
+    baked = []
+    real = tx.bake
+
+    def counting(mesh, result, spec, size=None, **kw):
+        if size is None or size > 16:  # not the kernels' warm-up
+            baked.append((mesh.section, size))
+        return real(mesh, result, spec, size, **kw)
+
+    monkeypatch.setattr(tx, "bake", counting)
+    seen = []
+    spec = Spec(nodes=2000, sections=2, years=0.5, segments=32, texture_size=64)
+    out = generate(spec, [tmp_path / "a.usda", tmp_path / "a.glb"],
+                   progress=lambda stage, done, total: seen.append(stage) if not seen or seen[-1] != stage else None)
+    assert tuple(seen) == STAGES == ("lattice", "simulate", "mesh", "appearance", "export")
+    assert baked.count((2, 64)) == 1, baked  # shared by both files
+    assert len(baked) == len(set(baked)), baked  # nothing baked twice
+    names = {Path(o["path"]).name for o in out["outputs"]}
+    assert {"a.usda", "a.glb"} <= names and any(n.endswith(".png") for n in names)

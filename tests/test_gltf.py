@@ -182,10 +182,12 @@ def flagged_at(glb, t):
 def test_exporter_table_routes_glb():
     from woodgen import Spec
 
-    fn, topo = exporter_for("log.glb", Spec())
-    assert fn is write_glb and topo is None  # node-per-Section layout: the spec's topology
-    fn, topo = exporter_for("log.glb", Spec(gltf_mode="morph"))
-    assert fn is write_glb and topo == "stable"  # morph targets need one topology
+    from woodgen.export import gltf
+
+    ex = exporter_for("log.glb")
+    assert ex.write is gltf.write
+    assert ex.topology(Spec()) is None  # node-per-Section layout: the spec's topology
+    assert ex.topology(Spec(gltf_mode="morph")) == "stable"  # morph targets need one topology
 
 
 def test_static_file_contents(files, seq, spec):
@@ -509,14 +511,17 @@ def test_oversized_glb_refused(monkeypatch, tmp_path, seq, spec):
 # end to end: the real mesh builder (on its synthetic result and on a real run) -----
 
 def _write_all(d, result, meshes, spec, varying=None):
-    write, _ = exporter_for("x.glb")  # the table's route for .glb
+    write = exporter_for("x.glb").write  # the table's route for .glb
     out = {}
     for name, kw in {"nodes": {}, "morph": dict(mode="morph"), "static": dict(age=1.2)}.items():
         out[name] = d / f"{name}.glb"
-        (write if not kw else write_glb)(out[name], result, meshes, spec, **kw)
+        if kw:
+            write_glb(out[name], result, meshes, spec, **kw)
+        else:
+            assert write(meshes, spec, out[name], result=result) == [out[name]]
     if varying is not None:
         out["varying"] = d / "varying.glb"
-        write(out["varying"], result, varying, spec)
+        write(varying, spec, out["varying"], result=result)
     return out
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import zipfile
@@ -386,8 +387,11 @@ def test_attributes_readable_without_plugin(out):
         "out['apiSchemas'] = list(r.GetPrimTypeInfo().GetAppliedAPISchemas())\n"
         "print(json.dumps(out))\n"
     )
+    # a DCC without the plugin: no PXR_PLUGINPATH_NAME entry (import woodgen adds one,
+    # which child processes inherit)
+    env = {k: v for k, v in os.environ.items() if k != "PXR_PLUGINPATH_NAME"}
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd="/",
-                         timeout=120)
+                         timeout=120, env=env)
     assert res.returncode == 0, res.stderr
     vals = json.loads(res.stdout)
     assert vals["apiSchemas"] == ["WoodgenAgingAPI"]
@@ -486,9 +490,11 @@ def test_byte_identical_across_processes(tmp_path, out):
 
 
 def test_exporter_table_and_errors(tmp_path):
+    from woodgen.export import usd
+
     for ext in (".usda", ".usdc", ".usd", ".usdz"):
-        fn, topo = exporter_for(tmp_path / f"x{ext}")
-        assert fn is write_usd and topo is None
+        ex = exporter_for(tmp_path / f"x{ext}")
+        assert ex.write is usd.write and ex.look_request is usd.look_request and ex.topology(None) is None
     seq, result, spec = make()
     with pytest.raises(WoodgenError):
         write_usd(tmp_path / "x.obj", result, seq, spec)

@@ -30,6 +30,8 @@ grain and crack walls (the side shows the outermost ring's tone).
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
 #: Weathered grey, CIELAB (L* 55-65, a* about 1, b* 5-8: measured on weathered
@@ -260,3 +262,55 @@ def mean_lightness_chroma(linear_rgb: np.ndarray) -> tuple[float, float]:
     """Mean L* and mean chroma sqrt(a*^2 + b*^2) of linear-sRGB colours (for tests/reports)."""
     lab = srgb_to_lab(linear_to_srgb(linear_rgb))
     return float(lab[:, 0].mean()), float(np.hypot(lab[:, 1], lab[:, 2]).mean())
+
+
+# --------------------------------------------------------------------------
+# the stage: the look of a mesh sequence, as the exporters need it
+
+
+@dataclass
+class Look:
+    """The appearance stage's output for one :class:`~woodgen.mesh.MeshSequence`:
+    baked texture sets and vertex colours, computed once and shared by every
+    exporter (a USD and a GLB of one run use the same last-Section set)."""
+
+    textured: bool
+    textures: dict = field(default_factory=dict)  # (mesh index, size) -> textures.TextureSet
+    colours: dict = field(default_factory=dict)  # mesh index -> (V, 3) float32 linear sRGB
+
+
+@dataclass(frozen=True)
+class LookRequest:
+    """What one exporter needs of the look: the texture sets ((mesh index, size)
+    pairs) and the meshes whose vertex colours it writes."""
+
+    textures: frozenset = frozenset()
+    colours: frozenset = frozenset()
+
+    def __or__(self, other: "LookRequest") -> "LookRequest":
+        return LookRequest(self.textures | other.textures, self.colours | other.colours)
+
+
+def section_times(result, meshes=None) -> np.ndarray:
+    """Every simulated Section's time, years (the index of ``crack_section``); a
+    hand-made result without states: the meshes' times."""
+    states = getattr(result, "states", None)
+    if states:
+        return np.array([float(s.time) for s in states], dtype=float)
+    return np.asarray(meshes.times, dtype=float)
+
+
+def look(result, meshes, spec, request: LookRequest, into: Look | None = None) -> Look:
+    """The appearance stage: bake the requested texture sets and vertex colours
+    (added to ``into`` when given, skipping what it already holds)."""
+    from . import textures as tx
+
+    out = into if into is not None else Look(textured=tx.can_bake(meshes, result))
+    species = spec.resolved_species()
+    times = section_times(result, meshes)
+    for i in sorted(request.colours - set(out.colours)):
+        out.colours[i] = vertex_colours(meshes.meshes[i], species, times)
+    todo = sorted(request.textures - set(out.textures))
+    if todo and out.textured:
+        out.textures.update(tx.bake_sets(result, meshes, spec, todo))
+    return out

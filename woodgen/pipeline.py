@@ -1,4 +1,4 @@
-"""One asset from one spec: lattice -> simulate -> mesh -> export.
+"""One asset from one spec: lattice -> simulate -> mesh -> appearance -> export.
 
 :func:`generate` is what ``woodgen generate`` and every batch task call, so the
 same spec gives byte-identical files however it is run. Outputs are checked
@@ -14,7 +14,7 @@ from pathlib import Path
 from .errors import SpecError, WoodgenError
 from .io import Staging, check_writable, sha256_file
 
-STAGES = ("lattice", "simulate", "mesh", "export")
+STAGES = ("lattice", "simulate", "mesh", "appearance", "export")
 
 
 def check_outputs(outputs) -> list[Path]:
@@ -22,7 +22,7 @@ def check_outputs(outputs) -> list[Path]:
     files and has space, no duplicates. ``outputs`` is a list of paths or one path.
     Raises :class:`WoodgenError` (:class:`TypeError` for something not a path)."""
     from .errors import SpecTypeError
-    from .export import exporter_for
+    from .export import check_extension
 
     if isinstance(outputs, (str, os.PathLike)):
         outputs = [outputs]
@@ -34,7 +34,7 @@ def check_outputs(outputs) -> list[Path]:
         raise WoodgenError("no output given")
     seen = set()
     for p in paths:
-        exporter_for(p)
+        check_extension(p)
         check_writable(p)
         key = p.resolve()
         if key in seen:
@@ -93,6 +93,7 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     check_static(spec, section, age)
     paths = check_outputs(outputs)
 
+    from .appearance import LookRequest, look
     from .export import exporter_for
     from .lattice import lattice_for
     from .mesh import build_meshes
@@ -112,8 +113,8 @@ def generate(spec, outputs, progress=None, section: int | None = None,
                       progress=lambda k, n: report("simulate", k, n))
     timings["simulate"] = time.perf_counter() - t
 
-    writers = [(p, *exporter_for(p, spec)) for p in paths]
-    topologies = sorted({topo or spec.topology for _, _, topo in writers})
+    writers = [(p, ex, ex.topology(spec) or spec.topology) for p in paths for ex in [exporter_for(p)]]
+    topologies = sorted({topo for _, _, topo in writers})
     t = time.perf_counter()
     meshes = {}
     for n, topo in enumerate(topologies):
@@ -122,26 +123,38 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     report("mesh", 1, 1)
     timings["mesh"] = time.perf_counter() - t
 
+    # the appearance stage: every output says what it needs of the look; one look
+    # a topology, so a texture set two outputs share is baked once
+    t = time.perf_counter()
+    looks = {}
+    for n, topo in enumerate(topologies):
+        report("appearance", n, len(topologies))
+        request = LookRequest()
+        for p, ex, tp in writers:
+            if tp == topo:
+                request = request | ex.look_request(result, meshes[topo], spec, section, age)
+        looks[topo] = look(result, meshes[topo], spec, request)
+    report("appearance", 1, 1)
+    timings["appearance"] = time.perf_counter() - t
+
     t = time.perf_counter()
     written = []
     # Every output (and its side files) goes to a staging folder next to it and
     # moves into place only when all are written: together or not at all.
     with Staging() as staging:
         staged_files = []
-        for n, (p, write, topo) in enumerate(writers):
+        for n, (p, ex, topo) in enumerate(writers):
             report("export", n, len(writers))
-            kwargs = {"section": section, "age": age}
-            if p.suffix.lower() == ".glb":
-                kwargs["mode"] = spec.gltf_mode
             staged = staging.stage(p)
             try:
-                files = write(staged, result, meshes[topo or spec.topology], spec, **kwargs)
+                files = ex.write(meshes[topo], spec, staged, result=result, look=looks[topo],
+                                 section=section, age=age)
             except OSError as exc:  # a side file (a texture) the exporter wrote itself
                 from .io import write_error
 
                 raise write_error(exc.filename or staged, exc) from None
-            # An exporter may write side files (a USD payload layer) and returns them all.
-            staged_files += [Path(x) for x in files] if files else [staged]
+            # An exporter returns every file it wrote: the output, then side files.
+            staged_files += [Path(x) for x in files]
         staging.commit()
         for f in (staging.final(x) for x in staged_files):
             written.append({"path": str(f), "bytes": f.stat().st_size, "sha256": sha256_file(f)})

@@ -6,8 +6,10 @@ first time a schema is looked up, so the plugin must be known before any stage
 is opened. ``import woodgen`` does that without importing pxr (which takes half
 a second): when pxr is not loaded yet, the plugin folder is added to
 ``PXR_PLUGINPATH_NAME``, which pxr reads when it loads; when it is, the plugin
-is registered with it now (:func:`register`). woodgen's exporters and validator
-call :func:`register` again before they open a stage (idempotent).
+is registered with it now (:func:`register`). Child processes inherit the
+variable, so woodgen's farm workers and Blender know the schema too. woodgen's
+exporters and validator call :func:`register` again before they open a stage
+(idempotent).
 
 Attribute names and types of the schema are mirrored in :data:`ATTRIBUTES` so
 the exporter can author every value explicitly (DCCs without the plugin still

@@ -366,3 +366,51 @@ def vertex_tangents(mesh, flip_v: bool = False) -> np.ndarray:
     T /= np.linalg.norm(T, axis=1)[:, None]
     w = np.where(np.einsum("ij,ij->i", np.cross(n, T), B) < 0.0, -1.0, 1.0)
     return np.c_[T, w].astype(np.float32)
+
+
+# --------------------------------------------------------------------------
+# many Sections
+
+
+def can_bake(meshes, result) -> bool:
+    """Whether the meshes carry what the baker needs (the mesh builder's atlas and
+    raw UVs, and a lattice): hand-made meshes are exported without textures."""
+    lattice = getattr(result, "lattice", None)
+    return lattice is not None and all(
+        m.meta and all(k in m.meta for k in ("atlas", "uv_raw", "ring_pos", "outline")) for m in meshes.meshes)
+
+
+def bake_sets(result, meshes, spec, plan) -> dict:
+    """{(mesh index, size): TextureSet} of the pairs in ``plan`` ({index: size} or
+    (index, size) pairs); several sizes of one Section are baked once each."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    times = np.array([s.time for s in result.states], float)
+    pairs = plan.items() if isinstance(plan, dict) else plan
+    keys = sorted({(int(i), int(size)) for i, size in pairs})
+    if not keys:
+        return {}
+
+    def one(key):
+        ts = bake(meshes.meshes[key[0]], result, spec, key[1], section_times=times, noise=noise.get(key[1]))
+        ts.section = int(meshes.meshes[key[0]].section)
+        return ts
+
+    bake(meshes.meshes[keys[0][0]], result, spec, 16, section_times=times)  # loads the kernels, once
+    # the kernels release the GIL: bake Sections side by side, the largest first
+    # (each is independent, so the result does not depend on the number of threads)
+    with ThreadPoolExecutor(_workers(len(keys))) as pool:
+        # the noise depends on the atlas and the size only: once a size when the
+        # Sections share one atlas (the mesh builder's default)
+        shared = len({id(m.meta["atlas"]) for m in meshes.meshes}) == 1
+        noise = ({s: noise_fields(meshes.meshes[0], spec, s, pool) for s in sorted({k[1] for k in keys})}
+                 if shared else {})
+        order = sorted(keys, key=lambda k: (-k[1], k[0]))
+        sets = dict(zip(order, pool.map(one, order)))
+    return {k: sets[k] for k in keys}
+
+
+def _workers(n: int) -> int:
+    import os
+
+    return max(1, min(n, os.cpu_count() or 1, 4))

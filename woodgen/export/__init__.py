@@ -1,45 +1,68 @@
 """Exporters, one module a format, behind one table keyed by file extension.
 
-Each exporter is ``write(path, result, meshes, spec)`` returning the paths written
-(the output first, then side files such as a USD payload layer) or None for the
-output alone, with
-``result`` a :class:`~woodgen.states.SimulationResult`, ``meshes`` a
-:class:`~woodgen.mesh.MeshSequence` and ``spec`` the :class:`~woodgen.spec.Spec`.
-Modules are imported on first use so ``import woodgen`` stays light.
+Every format module has the same two entries, collected in an :class:`Exporter`:
+
+* ``write(meshes, spec, path, *, result, look=None, section=None, age=None)
+  -> list[Path]``: write the file, returning every path written (the output
+  first, then side files: a USD payload layer, texture PNGs);
+* ``look_request(result, meshes, spec, section=None, age=None)``: what the file
+  needs of the appearance stage (:class:`~woodgen.appearance.LookRequest`), so
+  the pipeline bakes every texture set once for all outputs and passes the
+  :class:`~woodgen.appearance.Look` to ``write``;
+
+plus the mesh topology the format needs (``topology(spec)``: None for the
+spec's). The table imports the format modules (and so pxr) when first asked.
 """
 
 from __future__ import annotations
 
-import importlib
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from ..errors import WoodgenError
 
-#: extension -> (module, function, topology the format needs: None for the spec's,
-#: or a function of the spec)
-EXPORTERS = {
-    ".usda": ("woodgen.export.usd", "write_usd", None),
-    ".usdc": ("woodgen.export.usd", "write_usd", None),
-    ".usd": ("woodgen.export.usd", "write_usd", None),
-    ".usdz": ("woodgen.export.usd", "write_usd", None),
-    # glTF morph targets need one topology for every Section; the node-per-Section
-    # layout takes either.
-    ".glb": ("woodgen.export.gltf", "write_glb",
-             lambda spec: "stable" if spec.gltf_mode == "morph" else None),
-}
+#: The file extensions woodgen writes, and the format module of each.
+EXTENSIONS = {".usda": "usd", ".usdc": "usd", ".usd": "usd", ".usdz": "usd", ".glb": "gltf"}
 
 
-def exporter_for(path, spec=None) -> tuple:
-    """(write function, required topology or None) for an output path; ``spec``
-    resolves formats whose topology depends on it.
+@dataclass(frozen=True)
+class Exporter:
+    """One format's entries (see the module docstring)."""
 
-    Raises :class:`WoodgenError` for an unknown extension.
-    """
+    name: str
+    write: Callable
+    look_request: Callable
+    topology: Callable  # spec -> 'stable' | 'varying' | None (the spec's)
+
+
+def table() -> dict:
+    """{extension: Exporter}."""
+    from . import gltf, usd
+
+    formats = {
+        "usd": Exporter("OpenUSD", usd.write, usd.look_request, lambda spec: None),
+        # glTF morph targets need one topology for every Section; the
+        # node-per-Section layout takes either.
+        "gltf": Exporter("glTF", gltf.write,
+                         lambda result, meshes, spec, section=None, age=None: gltf.look_request(
+                             result, meshes, spec, section, age, mode=spec.gltf_mode),
+                         lambda spec: "stable" if spec.gltf_mode == "morph" else None),
+    }
+    return {ext: formats[mod] for ext, mod in EXTENSIONS.items()}
+
+
+def check_extension(path) -> str:
+    """The lower-case extension of an output path; :class:`WoodgenError` for one
+    woodgen does not write (no format module is imported)."""
     ext = Path(path).suffix.lower()
-    if ext not in EXPORTERS:
+    if ext not in EXTENSIONS:
         raise WoodgenError(f"unknown output extension '{ext or path}' "
-                           f"(known: {', '.join(sorted(EXPORTERS))})")
-    mod, fn, topo = EXPORTERS[ext]
-    if callable(topo):
-        topo = topo(spec) if spec is not None else None
-    return getattr(importlib.import_module(mod), fn), topo
+                           f"(known: {', '.join(sorted(EXTENSIONS))})")
+    return ext
+
+
+def exporter_for(path) -> Exporter:
+    """The :class:`Exporter` of an output path. Raises :class:`WoodgenError` for an
+    unknown extension."""
+    return table()[check_extension(path)]

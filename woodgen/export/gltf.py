@@ -105,6 +105,7 @@ import json
 import math
 import numbers
 import struct
+from pathlib import Path
 
 import numpy as np
 
@@ -191,14 +192,6 @@ class _Buffer:
     def blob(self) -> bytes:
         out = b"".join(self.parts)
         return out + b"\0" * ((-len(out)) % 4)
-
-
-def _section_times(result, meshes) -> np.ndarray:
-    """Times (years) of every simulated Section, indexed like ``crack_section``."""
-    states = getattr(result, "states", None)
-    if states:
-        return np.array([float(s.time) for s in states])
-    return np.asarray(meshes.times, dtype=float)
 
 
 def pick_section(meshes, section=None, age=None) -> int:
@@ -319,13 +312,13 @@ def _node_extras(m) -> dict:
 def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nodes",
                max_sections: int | None = MAX_SECTIONS, seconds_per_section: float | None = None,
                interpolation: str = "STEP", colour_bits: int = 16,
-               node_visibility: bool = False, shader_attributes: bool = False) -> tuple[dict, bytes]:
+               node_visibility: bool = False, shader_attributes: bool = False,
+               look=None) -> tuple[dict, bytes]:
     """The glTF JSON document and binary buffer (see the module docstring).
 
     Parameters are those of :func:`write_glb`. Returns ``(gltf_json, bin_bytes)``.
     """
-    from .. import __version__
-    from ..appearance import vertex_colours
+    from .._version import __version__
 
     if not meshes.meshes:
         raise WoodgenError("the mesh sequence is empty: nothing to export")
@@ -340,18 +333,18 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
             and seconds_per_section > 0):
         raise WoodgenError(f"seconds_per_section must be a positive number, got {seconds_per_section!r}")
     static = section is not None or age is not None
-    if static:
-        picked = [pick_section(meshes, section, age)]
-    else:
-        picked = subsample(len(meshes.meshes), max_sections)
+    picked = _picked(meshes, section, age, max_sections)
     chosen = [meshes.meshes[i] for i in picked]
     for m in chosen:
         _check_mesh(m)
-    species = spec.resolved_species()
-    times = _section_times(result, meshes)
-    textured = texturing.can_bake(meshes, result)
+    request = look_request(result, meshes, spec, section, age, mode=mode, max_sections=max_sections)
+    if look is None:
+        from ..appearance import look as appearance_look
+
+        look = appearance_look(result, meshes, spec, request)
+    textured = look.textured
     # vertex colour only without textures: glTF multiplies COLOR_0 into the base colour
-    colours = [None] * len(chosen) if textured else [vertex_colours(m, species, times) for m in chosen]
+    colours = [None] * len(chosen) if textured else [look.colours[i] for i in picked]
     for m, c in zip(chosen, [] if textured else colours):
         if not np.all(np.isfinite(c)):
             raise WoodgenError(f"Section {m.section}: non-finite vertex colours (check the mesh's "
@@ -370,14 +363,7 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
     if textured:
         # the textures of each written Section (module docstring, "Textures"):
         # static and morph layouts one set, the nodes layout one per Section node
-        if static:
-            plan = {picked[0]: int(spec.texture_size)}
-        elif mode == "morph":
-            plan = {picked[-1]: int(spec.texture_size)}
-        else:
-            plan = texturing.texture_plan(len(meshes.meshes), picked, spec, static=False,
-                                          fraction=texturing.GLB_ANIMATION_FRACTION)
-        sets = texturing.bake_plan(result, meshes, spec, plan)
+        sets = {k: look.textures[k] for k in sorted(request.textures)}
         materials = [_textured_material(w.buf, tex_doc, ts, meshes.meshes[i].section)
                      for (i, _), ts in sorted(sets.items())]
         if not static and mode == "nodes":  # one set per written Section, in order
@@ -598,10 +584,47 @@ def glb_bytes(doc: dict, blob: bytes) -> bytes:
     ])
 
 
+def write(meshes, spec, path, *, result, look=None, section=None, age=None) -> list[Path]:
+    """The exporter table's entry (:mod:`woodgen.export`): :func:`write_glb` in the
+    spec's ``gltf_mode``."""
+    return write_glb(path, result, meshes, spec, section, age, mode=spec.gltf_mode, look=look)
+
+
+def _picked(meshes, section, age, max_sections) -> list:
+    """Indices into ``meshes.meshes`` of the Sections a file holds."""
+    if section is not None or age is not None:
+        return [pick_section(meshes, section, age)]
+    return subsample(len(meshes.meshes), max_sections)
+
+
+def look_request(result, meshes, spec, section=None, age=None, *, mode: str = "nodes",
+                 max_sections: int | None = MAX_SECTIONS):
+    """What this file needs of the appearance stage (module docstring,
+    "Textures"): with textures, one set (static and morph layouts) or one per
+    written Section (nodes layout); without, the vertex colours (COLOR_0)."""
+    from ..appearance import LookRequest
+
+    picked = _picked(meshes, section, age, max_sections)
+    from ..textures import can_bake
+
+    if not can_bake(meshes, result):
+        return LookRequest(colours=frozenset(picked))
+    full = int(spec.texture_size)
+    if section is not None or age is not None:
+        plan = {picked[0]: full}
+    elif mode == "morph":
+        plan = {picked[-1]: full}
+    else:
+        plan = texturing.texture_plan(len(meshes.meshes), picked, spec, static=False,
+                                      fraction=texturing.GLB_ANIMATION_FRACTION)
+    return LookRequest(textures=frozenset(plan.items()))
+
+
 def write_glb(path, result, meshes, spec, section=None, age=None, *, mode: str = "nodes",
               max_sections: int | None = MAX_SECTIONS, seconds_per_section: float | None = None,
               interpolation: str = "STEP", colour_bits: int = 16,
-              node_visibility: bool = False, shader_attributes: bool = False) -> None:
+              node_visibility: bool = False, shader_attributes: bool = False,
+              look=None) -> list[Path]:
     """Write a binary glTF 2.0 file of the log (see the module docstring).
 
     Parameters
@@ -637,14 +660,19 @@ def write_glb(path, result, meshes, spec, section=None, age=None, *, mode: str =
         Also write the per-vertex float attributes of :data:`SHADER_ATTRIBUTES`
         (surface label 0 side / 1 end grain / 2 crack, normalised radius, ring
         phase, heartwood, crack opening Section or -1) for custom shaders.
+    look : :class:`~woodgen.appearance.Look`, optional
+        The appearance stage's output holding at least :func:`look_request`'s
+        sets and colours (the pipeline passes it; computed here when None).
 
-    Raises :class:`WoodgenError` for bad parameters or an unwritable path.
+    Returns ``[path]``. Raises :class:`WoodgenError` for bad parameters or an
+    unwritable path.
     """
     doc, blob = build_gltf(result, meshes, spec, section, age, mode=mode, max_sections=max_sections,
                            seconds_per_section=seconds_per_section, interpolation=interpolation,
                            colour_bits=colour_bits, node_visibility=node_visibility,
-                           shader_attributes=shader_attributes)
+                           shader_attributes=shader_attributes, look=look)
     data = glb_bytes(doc, blob)
     with atomic_write(path) as tmp:
         with open(tmp, "wb") as fh:
             fh.write(data)
+    return [Path(path)]

@@ -46,49 +46,6 @@ def texture_plan(n_meshes: int, used, spec, static: bool, fraction: float = ANIM
     return {int(i): (full if int(i) == n_meshes - 1 else small) for i in used}
 
 
-def can_bake(meshes, result) -> bool:
-    """Whether the meshes carry what the baker needs (the mesh builder's atlas and
-    raw UVs, and a lattice): hand-made meshes are exported without textures."""
-    lattice = getattr(result, "lattice", None)
-    return lattice is not None and all(
-        m.meta and all(k in m.meta for k in ("atlas", "uv_raw", "ring_pos", "outline")) for m in meshes.meshes)
-
-
-def bake_plan(result, meshes, spec, plan: dict) -> dict:
-    """{(mesh index, size): TextureSet}; several sizes of one Section are baked once each."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from ..textures import bake, noise_fields
-
-    times = np.array([s.time for s in result.states], float)
-    pairs = plan.items() if isinstance(plan, dict) else plan
-    keys = sorted({(int(i), int(size)) for i, size in pairs})
-    if not keys:
-        return {}
-
-    def one(key):
-        ts = bake(meshes.meshes[key[0]], result, spec, key[1], section_times=times, noise=noise.get(key[1]))
-        ts.section = int(meshes.meshes[key[0]].section)
-        return ts
-
-    bake(meshes.meshes[keys[0][0]], result, spec, 16, section_times=times)  # loads the kernels, once
-    # the kernels release the GIL: bake Sections side by side, the largest first
-    # (each is independent, so the result does not depend on the number of threads)
-    with ThreadPoolExecutor(_workers(len(keys))) as pool:
-        # the noise depends on the atlas and the size only: once a size when the
-        # Sections share one atlas (the mesh builder's default)
-        shared = len({id(m.meta["atlas"]) for m in meshes.meshes}) == 1
-        noise = ({s: noise_fields(meshes.meshes[0], spec, s, pool) for s in sorted({k[1] for k in keys})}
-                 if shared else {})
-        order = sorted(keys, key=lambda k: (-k[1], k[0]))
-        sets = dict(zip(order, pool.map(one, order)))
-    return {k: sets[k] for k in keys}
-
-
-def _workers(n: int) -> int:
-    return max(1, min(n, os.cpu_count() or 1, 4))
-
-
 def udim_tile(section: int) -> int:
     """The UDIM tile of a Section in the animated asset: 1001 + k, ten a row."""
     k = int(section)
@@ -117,6 +74,10 @@ def texture_names(stem: str, section: int, size: int) -> dict:
     from ..textures import MAPS
 
     return {name: f"{stem}_textures/s{int(section):03d}_{int(size)}_{name}.png" for name in MAPS}
+
+
+def _workers(n: int) -> int:
+    return max(1, min(n, os.cpu_count() or 1, 4))
 
 
 def write_texture_sets(folder: Path, stem: str, sets: dict, udim=(), static=()) -> list:

@@ -112,7 +112,6 @@ from pathlib import Path
 import numpy as np
 
 from .. import schema as _schema
-from ..appearance import vertex_colours
 from ..errors import WoodgenError
 from ..io import atomic_write
 from ..mesh import CRACK, END, SIDE
@@ -162,8 +161,56 @@ def stage_frame(up_axis: str, meters_per_unit: float) -> tuple[np.ndarray, float
     return rot, 1.0 / float(meters_per_unit)
 
 
+def write(meshes, spec, path, *, result, look=None, section=None, age=None) -> list[Path]:
+    """The exporter table's entry (:mod:`woodgen.export`): :func:`write_usd`."""
+    return write_usd(path, result, meshes, spec, section, age, look=look)
+
+
+def look_request(result, meshes, spec, section=None, age=None):
+    """What this file needs of the appearance stage (:class:`~woodgen.appearance.LookRequest`):
+    the vertex colours of every Section it holds, and its texture sets (module
+    docstring, "Textures")."""
+    from ..appearance import LookRequest
+
+    ages, used, _, _ = _holdings(meshes, spec, _static(meshes, section, age))
+    from ..textures import can_bake
+
+    if not can_bake(meshes, result):
+        return LookRequest(colours=frozenset(used))
+    anim, still = _texture_keys(meshes, spec, ages, used, _static(meshes, section, age))
+    return LookRequest(textures=frozenset(anim | still), colours=frozenset(used))
+
+
+def _static(meshes, section, age):
+    """(variant name, mesh index) of a static asset, or None for the animation."""
+    if section is None and age is None:
+        return None
+    from .gltf import pick_section
+
+    k = pick_section(meshes, section, age)
+    return (variant_name(age) if age is not None else f"section_{int(meshes.meshes[k].section)}", k)
+
+
+def _holdings(meshes, spec, static):
+    """(age variants [(name, mesh index)], mesh indices held, variant names,
+    selected variant) of a file: the animation and the age variants, or a static
+    asset and the age variants."""
+    ages = [(variant_name(a), _nearest(meshes.meshes, a)) for a in _unique_ages(spec.age_variants)]
+    if static is None:
+        return ages, list(range(len(meshes.meshes))), [ANIMATED_VARIANT] + [v for v, _ in ages], ANIMATED_VARIANT
+    ages = [static] + [(v, k) for v, k in ages if v != static[0]]
+    return ages, sorted({k for _, k in ages}), [v for v, _ in ages], static[0]
+
+
+def _texture_keys(meshes, spec, ages, used, static):
+    """((mesh index, size) of the UDIM tiles, of the static sets)."""
+    anim = (set(texturing.texture_plan(len(meshes.meshes), used, spec, static=False).items())
+            if static is None else set())
+    return anim, {(k, int(spec.texture_size)) for _, k in ages}
+
+
 def write_usd(path, result, meshes, spec, section: int | None = None,
-              age: float | None = None) -> list[Path]:
+              age: float | None = None, look=None) -> list[Path]:
     """Write the asset as OpenUSD; the format follows the extension.
 
     Parameters
@@ -182,6 +229,9 @@ def write_usd(path, result, meshes, spec, section: int | None = None,
         Write a static asset of this Section (its ``SectionMesh.section``) or of
         the Section nearest ``age`` years (the earlier one on a tie) instead of
         the animation (see the module docstring).
+    look : :class:`~woodgen.appearance.Look`, optional
+        The appearance stage's output holding at least :func:`look_request`'s
+        sets and colours (the pipeline passes it; computed here when None).
 
     Returns
     -------
@@ -201,15 +251,13 @@ def write_usd(path, result, meshes, spec, section: int | None = None,
         raise WoodgenError(f"not a USD extension: '{ext}' (use .usda, .usdc, .usd or .usdz)")
     if not meshes.meshes:
         raise WoodgenError("no Section meshes to export")
-    static = None
-    if section is not None or age is not None:
-        from .gltf import pick_section
+    static = _static(meshes, section, age)
+    if look is None:
+        from ..appearance import look as appearance_look
 
-        k = pick_section(meshes, section, age)
-        static = (variant_name(age) if age is not None
-                  else f"section_{int(meshes.meshes[k].section)}", k)
+        look = appearance_look(result, meshes, spec, look_request(result, meshes, spec, section, age))
     _schema.register()
-    entry, payload, textures = _build(path, result, meshes, spec, static)
+    entry, payload, textures = _build(path, result, meshes, spec, static, look)
     built = (entry, payload)
     fmt = FORMATS[ext]
     if fmt == "usdz":
@@ -287,11 +335,12 @@ def write_usdz_archive(path, members) -> None:
 # building -----------------------------------------------------------------
 
 
-def _build(path: Path, result, meshes, spec, static=None):
-    """(entry layer, payload layer or None), both anonymous Sdf layers.
+def _build(path: Path, result, meshes, spec, static, look):
+    """(entry layer, payload layer or None, (texture sets, UDIM keys, static keys)).
 
     ``static``: None for the animated asset, else (variant name, index into
-    ``meshes.meshes``) of the one Section a static asset holds.
+    ``meshes.meshes``) of the one Section a static asset holds; ``look``: the
+    appearance stage's colours and texture sets.
     """
     from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdShade, Vt
 
@@ -330,20 +379,9 @@ def _build(path: Path, result, meshes, spec, static=None):
     else:
         payload_layer, geo_stage, geo_root = None, entry, root
 
-    species = spec.resolved_species()
-    section_times = np.array([s.time for s in result.states], dtype=float)
-    ages = [(variant_name(a), _nearest(meshes.meshes, a)) for a in _unique_ages(spec.age_variants)]
-    if static is None:
-        used = list(range(len(meshes.meshes)))
-        variants = [ANIMATED_VARIANT] + [v for v, _ in ages]
-        selection = ANIMATED_VARIANT
-    else:
-        ages = [static] + [(v, k) for v, k in ages if v != static[0]]
-        used = sorted({k for _, k in ages})
-        variants = [v for v, _ in ages]
-        selection = static[0]
+    ages, used, variants, selection = _holdings(meshes, spec, static)
     # Only the Sections this file holds are prepared (a static asset: its ages).
-    raw = {i: _raw(meshes.meshes[i], species, section_times, rot, scale) for i in used}
+    raw = {i: _raw(meshes.meshes[i], look.colours[i], rot, scale) for i in used}
     layout = _primvar_layout(list(raw.values()))
     prepared = {i: _arrays(r, layout) for i, r in raw.items()}
     del raw
@@ -352,17 +390,14 @@ def _build(path: Path, result, meshes, spec, static=None):
     UsdGeom.Scope.Define(geo_stage, root_path.AppendChild("geo"))
     mesh = UsdGeom.Mesh.Define(geo_stage, mesh_path)
     _author_mesh_static(mesh, layout)
-    textured = texturing.can_bake(meshes, result)
+    textured = look.textured
     material = _author_material(geo_stage, root_path, textured)
     UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(material)
     # Baked textures: which Section at which size (module docstring, "Textures")
     full = int(spec.texture_size)
-    anim, still = set(), set()  # (mesh index, size) of the UDIM tiles and of the static sets
-    if textured:
-        if static is None:
-            anim = set(texturing.texture_plan(len(meshes.meshes), used, spec, static=False).items())
-        still = {(k, full) for _, k in ages}
-    textures = texturing.bake_plan(result, meshes, spec, anim | still)
+    # (mesh index, size) of the UDIM tiles and of the static sets
+    anim, still = _texture_keys(meshes, spec, ages, used, static) if textured else (set(), set())
+    textures = {k: look.textures[k] for k in sorted(anim | still)}
     stem = asset_stem(path)
 
     # extentsHint on the model root: the union of the held Sections' extents, so
@@ -420,7 +455,7 @@ def _nearest(mesh_list, age: float) -> int:
 def _author_asset_info(root, path: Path, spec) -> None:
     from pxr import Sdf, Usd
 
-    from .. import __version__
+    from .._version import __version__
 
     model = Usd.ModelAPI(root)
     model.SetAssetIdentifier(Sdf.AssetPath("./" + path.name))
@@ -433,7 +468,7 @@ def _author_asset_info(root, path: Path, spec) -> None:
 def _author_uniform_schema_attrs(root, spec) -> None:
     from pxr import Sdf
 
-    from .. import __version__
+    from .._version import __version__
 
     root.ApplyAPI(_schema.API_NAME)
     values = {"woodgen:species": spec.species, "woodgen:seed": int(spec.seed),
@@ -569,7 +604,7 @@ def _weld_map(m) -> tuple[np.ndarray, np.ndarray]:
     return weld, first
 
 
-def _raw(m, species, section_times, rot, scale) -> dict:
+def _raw(m, colours, rot, scale) -> dict:
     """One Section in the stage's frame: the shared points, the split mesh's
     faces and weld map, and every primvar's data per split vertex (or per face)."""
     weld, first = _weld_map(m)
@@ -581,7 +616,7 @@ def _raw(m, species, section_times, rot, scale) -> dict:
         "face_label": np.asarray(m.face_label, dtype=np.int32),
         "vertex": {
             "normals": nrm,
-            "displayColor": np.asarray(vertex_colours(m, species, section_times), dtype=np.float32),
+            "displayColor": np.asarray(colours, dtype=np.float32),
             "st": np.asarray(m.uv, dtype=np.float32),
             "radiusNorm": np.asarray(m.radius_norm, dtype=np.float32),
             "ringPhase": np.asarray(m.ring_phase, dtype=np.float32),
