@@ -111,7 +111,9 @@ def test_facets_of_an_equilateral_lattice_are_dual_edges():
     pos = np.array(rows)
     tri = Delaunay(pos).simplices.astype(np.int32)
     e = np.unique(np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1), axis=0)
-    facet = SW.spring_facets(pos, e.astype(np.int32), tri)
+    from woodgen.topology import spring_facets
+
+    facet = spring_facets(pos, e.astype(np.int32), tri)
     length = np.hypot(*(pos[e[:, 1]] - pos[e[:, 0]]).T)
     # every triangle's area is shared by its three edges: sum of facet * L / 2 = area
     p = pos[tri]

@@ -115,7 +115,7 @@ from scipy.sparse import csgraph
 
 from . import _crack_kernels as K
 from .lattice import Lattice
-from .moisture import triangle_springs
+from .topology import triangle_springs
 from .states import CRACK_KINDS, Crack
 
 #: Depth below which a surface-opening crack is a surface check (fraction of R).

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import Delaunay
 
-from .softening import spring_facets
+from .topology import spring_facets
 from .species import Species
 
 #: Cell-size contrast between earlywood and latewood rows: spacing is
@@ -84,7 +84,7 @@ class Lattice:
         The spring joins two different growth rings.
     facet : (M,) float64
         The spring's share of a crack surface, m per m of log (``2 A / L``,
-        :func:`woodgen.softening.spring_facets`).
+        :func:`woodgen.topology.spring_facets`).
     toughness : (M,) float64
         Fracture energy of the spring, J/m^2: the species' figure times the square
         of the earlywood/latewood, sapwood/heartwood and ring-boundary factors of its

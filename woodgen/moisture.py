@@ -46,6 +46,7 @@ from . import _linalg as LA
 from ._solver_kernels import graph_csr_pattern
 from .lattice import Lattice
 from .species import Species
+from .topology import triangle_springs
 
 #: Surface emission coefficient of sawn/debarked wood to still-to-moving air, m/s
 #: (Siau 1995 "Wood: influence of moisture on physical properties" ch. 8, and
@@ -92,20 +93,6 @@ def cotangent_weights(lattice: Lattice, spring_of_edge: np.ndarray | None = None
         cot = dot / np.maximum(cross, 1e-300)
         w += np.bincount(spring_of_edge[:, c], weights=0.5 * cot, minlength=lattice.n_springs)
     return np.maximum(w, 0.0)
-
-
-def triangle_springs(lattice: Lattice) -> np.ndarray:
-    """(T, 3) int64: spring index of triangle edge (v0,v1), (v1,v2), (v2,v0)."""
-    n = lattice.n_nodes
-    code = lattice.springs[:, 0].astype(np.int64) * n + lattice.springs[:, 1]
-    tri = lattice.triangles.astype(np.int64)
-    out = np.empty(tri.shape, dtype=np.int64)
-    for c in range(3):
-        a, b = tri[:, c], tri[:, (c + 1) % 3]
-        q = np.minimum(a, b) * n + np.maximum(a, b)
-        idx = np.searchsorted(code, q)
-        out[:, c] = idx
-    return out
 
 
 def boundary_lengths(lattice: Lattice) -> np.ndarray:

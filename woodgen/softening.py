@@ -51,25 +51,6 @@ TEETH_MAX = 64
 BISECTION_STEPS = 60
 
 
-def spring_facets(positions: np.ndarray, springs: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """(M,) facet length of each spring, m: ``2 A / L``, ``A`` a third of the area
-    of the triangles on either side (the dual Voronoi edge on an equilateral
-    lattice, ``h / sqrt(3)``)."""
-    n = len(positions)
-    p = positions[triangles]
-    area = 0.5 * np.abs((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
-                        - (p[:, 2, 0] - p[:, 0, 0]) * (p[:, 1, 1] - p[:, 0, 1]))
-    e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-    e = np.sort(e, axis=1).astype(np.int64)
-    code = e[:, 0] * n + e[:, 1]
-    scode = springs[:, 0].astype(np.int64) * n + springs[:, 1]
-    order = np.argsort(scode, kind="stable")
-    idx = order[np.searchsorted(scode, code, sorter=order)]
-    share = np.bincount(idx, weights=np.tile(area / 3.0, 3), minlength=len(springs))
-    d = positions[springs[:, 1]] - positions[springs[:, 0]]
-    return 2.0 * share / np.hypot(d[:, 0], d[:, 1])
-
-
 def work_target(lattice) -> np.ndarray:
     """(M,) work each spring of a :class:`~woodgen.lattice.Lattice` must dissipate to
     break, in units of its brittle ``F_c D_c = k (eps_c L0)^2``: its toughness times
