@@ -461,3 +461,22 @@ def test_widths_are_deterministic(run):
     for x, y, z in zip(a, b, st.cracks):
         assert np.array_equal(x.width, y.width)
         assert np.allclose(x.width, z.width, rtol=1e-5, atol=1e-9)   # positions stored as float32 or 64
+
+
+def test_cracks_are_a_stage_of_their_own():
+    """simulate(classify=False) leaves every state's cracks to the cracks stage;
+    cracks.classify fills them, the same cracks simulate's default gives."""
+    from woodgen import Spec, simulate
+    from woodgen.cracks import classify
+
+    spec = Spec(nodes=2000, sections=3, years=1.0, seed=4)
+    bare = simulate(spec, classify=False)
+    assert all(st.cracks is None for st in bare.states)
+    assert classify(bare) is bare
+    full = simulate(spec)
+    assert len(full.cracks) > 0
+    for a, b in zip(bare.states, full.states):
+        assert [(c.id, c.kind, c.opened_section) for c in a.cracks] == [(c.id, c.kind, c.opened_section) for c in b.cracks]
+        for ca, cb in zip(a.cracks, b.cracks):
+            np.testing.assert_array_equal(ca.width, cb.width)
+            np.testing.assert_array_equal(ca.springs, cb.springs)

@@ -206,7 +206,7 @@ def test_stages_run_once_in_order_and_share_the_look(tmp_path, monkeypatch):
     spec = Spec(nodes=2000, sections=2, years=0.5, segments=32, texture_size=64)
     out = generate(spec, [tmp_path / "a.usda", tmp_path / "a.glb"],
                    progress=lambda stage, done, total: seen.append(stage) if not seen or seen[-1] != stage else None)
-    assert tuple(seen) == STAGES == ("lattice", "simulate", "mesh", "appearance", "export")
+    assert tuple(seen) == STAGES == ("lattice", "simulate", "cracks", "mesh", "appearance", "export")
     assert baked.count((2, 64)) == 1, baked  # shared by both files
     assert len(baked) == len(set(baked)), baked  # nothing baked twice
     names = {Path(o["path"]).name for o in out["outputs"]}

@@ -195,6 +195,21 @@ class CrackTracker:
         return find_cracks(self, broken, break_section, positions, opening)
 
 
+def classify(result):
+    """The cracks stage: fill ``cracks`` of every state of a
+    :class:`~woodgen.states.SimulationResult` that has none yet, from its broken
+    springs, node positions and openings (each Section on its own; a crack's id
+    and opening Section come from ``result.break_section``). Returns ``result``."""
+    todo = [st for st in result.states if st.cracks is None]
+    if todo:
+        tracker = CrackTracker(result.lattice)
+        brk = np.asarray(result.break_section)
+        for st in todo:
+            st.cracks = tracker.update(st.index, st.broken, brk, np.asarray(st.positions, float),
+                                       np.asarray(st.opening, float))
+    return result
+
+
 def _flank_geometry(tr: CrackTracker):
     """The green lattice's data the flank widths need, built once: a KD-tree of
     the nodes and each node's triangles (CSR)."""

@@ -1,4 +1,4 @@
-"""One asset from one spec: lattice -> simulate -> mesh -> appearance -> export.
+"""One asset from one spec: lattice -> simulate -> cracks -> mesh -> appearance -> export.
 
 :func:`generate` is what ``woodgen generate`` and every batch task call, so the
 same spec gives byte-identical files however it is run. Outputs are checked
@@ -14,7 +14,7 @@ from pathlib import Path
 from .errors import SpecError, WoodgenError
 from .io import Staging, check_writable, sha256_file
 
-STAGES = ("lattice", "simulate", "mesh", "appearance", "export")
+STAGES = ("lattice", "simulate", "cracks", "mesh", "appearance", "export")
 
 
 def check_outputs(outputs) -> list[Path]:
@@ -94,6 +94,7 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     paths = check_outputs(outputs)
 
     from .appearance import LookRequest, look
+    from .cracks import classify
     from .export import exporter_for
     from .lattice import lattice_for
     from .mesh import build_meshes
@@ -109,9 +110,15 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     timings["lattice"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    result = simulate(spec, lattice=lattice,
-                      progress=lambda k, n: report("simulate", k, n))
+    result = simulate(spec, lattice=lattice, progress=lambda k, n: report("simulate", k, n),
+                      classify=False)
     timings["simulate"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    report("cracks", 0, 1)
+    classify(result)
+    report("cracks", 1, 1)
+    timings["cracks"] = time.perf_counter() - t
 
     writers = [(p, ex, ex.topology(spec) or spec.topology) for p in paths for ex in [exporter_for(p)]]
     topologies = sorted({topo for _, _, topo in writers})

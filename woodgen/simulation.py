@@ -104,7 +104,6 @@ from . import _event_kernels as EK
 from . import _linalg as LA
 from . import _solver_kernels as SK
 from . import softening as SW
-from .cracks import CrackTracker
 from .equilibrium import TOLERANCE, EquilibriumSolver, SolverOptions, WallClock
 from .errors import WoodgenError
 from .lattice import Lattice, lattice_for
@@ -221,7 +220,8 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
              lattice: Lattice | None = None, batch_q: float = BATCH_Q,
              tolerance: float = TOLERANCE, mechanosorptive: float | None = None,
              latewood_shrink: float = LATEWOOD_SHRINK, teeth: int | None = None,
-             moisture_process: bool | None = None, options: SolverOptions | None = None) -> SimulationResult:
+             moisture_process: bool | None = None, options: SolverOptions | None = None,
+             classify: bool = True) -> SimulationResult:
     """Dry and crack a log's cross-section over ``spec.years`` in ``spec.sections``
     Sections.
 
@@ -251,12 +251,16 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
         mechanics (the same results). Default: :func:`woodgen.moisture.use_process`.
     options : SolverOptions, optional
         The run's numerical choices (default: ``SolverOptions()``).
+    classify : bool
+        Also run the cracks stage (:func:`woodgen.cracks.classify`) on the result,
+        so every state's ``cracks`` is filled; the pipeline runs it as a stage of
+        its own (False here), the simulation itself never needs the crack lists.
 
     Returns
     -------
     SimulationResult
         ``states[0]`` the green log, ``states[k]`` Section k (time
-        ``k * years / sections``).
+        ``k * years / sections``); the states' ``cracks`` are None when not ``classify``.
     """
     from .spec import require_spec
 
@@ -267,7 +271,12 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
         sim = Simulation(spec, lattice=lattice, batch_q=batch_q, tolerance=tolerance,
                          mechanosorptive=mechanosorptive, latewood_shrink=latewood_shrink, teeth=teeth,
                          options=options)
-        return sim.run(progress, stack, moisture_process)
+        result = sim.run(progress, stack, moisture_process)
+    if classify:
+        from .cracks import classify as classify_cracks
+
+        classify_cracks(result)
+    return result
 
 
 class SpringState:
@@ -367,7 +376,6 @@ class Simulation:
                                           self.species.shrinkage_tangential, latewood_shrink)
         self._init_drying()
         self.ramp = LoadRamp(self)
-        self.tracker = CrackTracker(lattice)
         self.states: list[SectionState] = []
         self.n_soft = 0  # softening tooth steps of the run
         self.drying = None
@@ -517,7 +525,8 @@ class Simulation:
 
     def _record(self, index, t_years, g, residual, tally, m_node, k_eff, n_steps, seconds=0.0) -> None:
         """Append the state at the end of Section ``index``: positions, openings
-        of the broken springs, elastic energy, moisture, cracks."""
+        of the broken springs, elastic energy, moisture (the cracks are the cracks
+        stage's: :func:`woodgen.cracks.classify`)."""
         lat, sp, u = self.lattice, self.sp, self.u
         el = SK.spring_extension(u, lat.springs, self.solver.n) - g
         opening = np.where(sp.broken, np.maximum(el, 0.0), 0.0)
@@ -533,13 +542,12 @@ class Simulation:
         else:
             mean = surf = core = float("nan")
             m_store = None
-        cracks = self.tracker.update(index, sp.broken, sp.break_section, pos, opening)
         self.states.append(SectionState(
             index=index, time=t_years, positions=pos.astype(self.fdt), broken=sp.broken.copy(),
             opening=opening.astype(self.fdt), moisture=m_store, mc_mean=mean, mc_surface=surf, mc_core=core,
             energy=energy, residual=residual, n_solves=tally.n_solves, n_breaks=tally.n_breaks,
             seconds=seconds, n_tooth_steps=tally.n_tooth_steps, n_steps=n_steps, n_softening=sp.softening(),
-            cracks=cracks))
+            cracks=None))
 
     def result(self) -> SimulationResult:
         """The run's states, solver counts and timings."""

@@ -97,8 +97,9 @@ class SectionState:
     n_steps : int
         Mechanical steps this Section was solved in
         (:func:`woodgen.simulation.mechanical_steps`).
-    cracks : list[Crack]
-        Cracks open at this Section.
+    cracks : list[Crack] or None
+        Cracks open at this Section (the cracks stage's, :func:`woodgen.cracks.classify`;
+        None before it ran).
     """
 
     index: int
@@ -118,7 +119,7 @@ class SectionState:
     n_tooth_steps: int = 0
     n_softening: int = 0
     n_steps: int = 0
-    cracks: list = field(default_factory=list)
+    cracks: list | None = field(default_factory=list)
 
     def summary(self) -> dict:
         """Plain-JSON per-Section summary (the CLI's ``--json`` rows)."""
