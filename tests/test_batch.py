@@ -77,7 +77,7 @@ def test_local_batch_makes_everything(local_run):
         assert all((folder / f).is_file() for f in files)
         assert manifest["generator"]["name"] == "woodgen"
         assert manifest["libraries"]["numpy"]
-        assert set(manifest["timings"]) == {"lattice", "simulate", "mesh", "export"}
+        assert set(manifest["timings"]) == {"lattice", "simulate", "cracks", "mesh", "appearance", "export"}
     assert not list(out.glob(".*"))
 
 

@@ -66,7 +66,7 @@ def test_flags_override_and_multiple_outputs(tmp_path, capsys):
     assert pngs and all(p.parent == tmp_path / "a_textures" for p in pngs)
     for o in summary["outputs"]:
         assert hashlib.sha256(Path(o["path"]).read_bytes()).hexdigest() == o["sha256"]
-    assert set(summary["timings"]) == {"lattice", "simulate", "mesh", "export"}
+    assert set(summary["timings"]) == {"lattice", "simulate", "cracks", "mesh", "appearance", "export"}
     for o in outs:
         problems = validate_file(o)
         assert problems == [], problems

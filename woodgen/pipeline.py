@@ -43,6 +43,59 @@ def check_outputs(outputs) -> list[Path]:
     return paths
 
 
+class _Stages:
+    """Runs the pipeline's stages one after the other, reporting progress and
+    timing each (``seconds``)."""
+
+    def __init__(self, progress):
+        self.report = progress or (lambda *a: None)
+        self.seconds = {}
+
+    def __call__(self, stage: str, work):
+        t = time.perf_counter()
+        self.report(stage, 0, 1)
+        out = work()
+        self.report(stage, 1, 1)
+        self.seconds[stage] = time.perf_counter() - t
+        return out
+
+
+def _look_request(writers, topo, result, meshes, spec, section, age):
+    """The union of what the outputs of one topology need of the appearance stage."""
+    from .appearance import LookRequest
+
+    request = LookRequest()
+    for _, ex, tp in writers:
+        if tp == topo:
+            request = request | ex.look_request(result, meshes, spec, section, age)
+    return request
+
+
+def _export(writers, meshes, looks, spec, result, section, age, report) -> list:
+    """Write every output; [{path, bytes, sha256}] of every file written. Each
+    output (and its side files) goes to a staging folder next to it and moves
+    into place only when all are written: together or not at all."""
+    written = []
+    with Staging() as staging:
+        staged_files = []
+        for n, (p, ex, topo) in enumerate(writers):
+            report("export", n, len(writers))
+            staged = staging.stage(p)
+            try:
+                files = ex.write(meshes[topo], spec, staged, result=result, look=looks[topo],
+                                 section=section, age=age)
+            except OSError as exc:  # a side file (a texture) the exporter wrote itself
+                from .io import write_error
+
+                raise write_error(exc.filename or staged, exc) from None
+            # An exporter returns every file it wrote: the output, then side files.
+            staged_files += [Path(x) for x in files]
+        staging.commit()
+        for f in (staging.final(x) for x in staged_files):
+            written.append({"path": str(f), "bytes": f.stat().st_size, "sha256": sha256_file(f)})
+    return written
+
+
 def check_static(spec, section=None, age=None) -> None:
     """Validate ``generate``'s ``section`` / ``age`` against the spec (the same
     checks and messages as the CLI's ``--section`` / ``--age``)."""
@@ -93,80 +146,29 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     check_static(spec, section, age)
     paths = check_outputs(outputs)
 
-    from .appearance import LookRequest, look
+    from .appearance import look
     from .cracks import classify
     from .export import exporter_for
     from .lattice import lattice_for
     from .mesh import build_meshes
     from .simulation import simulate
 
-    report = progress or (lambda *a: None)
-    timings = {}
-
-    t = time.perf_counter()
-    report("lattice", 0, 1)
-    lattice = lattice_for(spec)
-    report("lattice", 1, 1)
-    timings["lattice"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    result = simulate(spec, lattice=lattice, progress=lambda k, n: report("simulate", k, n),
-                      classify=False)
-    timings["simulate"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    report("cracks", 0, 1)
-    classify(result)
-    report("cracks", 1, 1)
-    timings["cracks"] = time.perf_counter() - t
-
+    run = _Stages(progress)
+    lattice = run("lattice", lambda: lattice_for(spec))
+    result = run("simulate", lambda: simulate(
+        spec, lattice=lattice, progress=lambda k, n: run.report("simulate", k, n), classify=False))
+    run("cracks", lambda: classify(result))
     writers = [(p, ex, ex.topology(spec) or spec.topology) for p in paths for ex in [exporter_for(p)]]
     topologies = sorted({topo for _, _, topo in writers})
-    t = time.perf_counter()
-    meshes = {}
-    for n, topo in enumerate(topologies):
-        report("mesh", n, len(topologies))
-        meshes[topo] = build_meshes(result, spec, topology=topo)
-    report("mesh", 1, 1)
-    timings["mesh"] = time.perf_counter() - t
-
-    # the appearance stage: every output says what it needs of the look; one look
-    # a topology, so a texture set two outputs share is baked once
-    t = time.perf_counter()
-    looks = {}
-    for n, topo in enumerate(topologies):
-        report("appearance", n, len(topologies))
-        request = LookRequest()
-        for p, ex, tp in writers:
-            if tp == topo:
-                request = request | ex.look_request(result, meshes[topo], spec, section, age)
-        looks[topo] = look(result, meshes[topo], spec, request)
-    report("appearance", 1, 1)
-    timings["appearance"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    written = []
-    # Every output (and its side files) goes to a staging folder next to it and
-    # moves into place only when all are written: together or not at all.
-    with Staging() as staging:
-        staged_files = []
-        for n, (p, ex, topo) in enumerate(writers):
-            report("export", n, len(writers))
-            staged = staging.stage(p)
-            try:
-                files = ex.write(meshes[topo], spec, staged, result=result, look=looks[topo],
-                                 section=section, age=age)
-            except OSError as exc:  # a side file (a texture) the exporter wrote itself
-                from .io import write_error
-
-                raise write_error(exc.filename or staged, exc) from None
-            # An exporter returns every file it wrote: the output, then side files.
-            staged_files += [Path(x) for x in files]
-        staging.commit()
-        for f in (staging.final(x) for x in staged_files):
-            written.append({"path": str(f), "bytes": f.stat().st_size, "sha256": sha256_file(f)})
-    report("export", 1, 1)
-    timings["export"] = time.perf_counter() - t
+    meshes = run("mesh", lambda: {topo: build_meshes(result, spec, topology=topo) for topo in topologies})
+    # every output says what it needs of the look; one look a topology, so a
+    # texture set two outputs share is baked once
+    looks = run("appearance", lambda: {
+        topo: look(result, meshes[topo], spec, _look_request(writers, topo, result, meshes[topo], spec,
+                                                             section, age))
+        for topo in topologies})
+    written = run("export", lambda: _export(writers, meshes, looks, spec, result, section, age, run.report))
+    timings = run.seconds
 
     last = result.states[-1].summary()
     return {
