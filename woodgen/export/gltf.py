@@ -106,6 +106,7 @@ import math
 import numbers
 import struct
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -309,6 +310,17 @@ def _node_extras(m) -> dict:
     return {"section": int(m.section), "age_years": float(m.time)}
 
 
+class _Layout(NamedTuple):
+    """One layout's part of the document: glTF nodes, meshes, animations, the
+    scene's root nodes, extensionsUsed and the ``asset.extras`` mode name."""
+    nodes: list
+    meshes: list
+    animations: list
+    scene_nodes: list
+    ext_used: list
+    mode: str
+
+
 def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nodes",
                max_sections: int | None = MAX_SECTIONS, seconds_per_section: float | None = None,
                interpolation: str = "STEP", colour_bits: int = 16,
@@ -318,8 +330,32 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
 
     Parameters are those of :func:`write_glb`. Returns ``(gltf_json, bin_bytes)``.
     """
-    from .._version import __version__
+    seconds_per_section = _checked_arguments(meshes, spec, mode, interpolation, seconds_per_section)
+    static = section is not None or age is not None
+    picked, chosen = _chosen_sections(meshes, section, age, max_sections)
+    request = look_request(result, meshes, spec, section, age, mode=mode, max_sections=max_sections)
+    if look is None:
+        from ..appearance import look as appearance_look
 
+        look = appearance_look(result, meshes, spec, request)
+    colours = _vertex_colours(look, picked, chosen)
+
+    w = _Writer(colour_bits, shader_attributes)
+    materials, tex_doc, mat_of = _materials(w.buf, look, request, meshes, chosen,
+                                            per_section=not static and mode == "nodes")
+    if static:
+        layout = _static_layout(w, chosen[0], colours[0], look.textured)
+    elif mode == "nodes":
+        layout = _nodes_layout(w, chosen, colours, mat_of, look.textured, seconds_per_section,
+                               node_visibility)
+    else:
+        layout = _morph_layout(w, chosen, colours, look.textured, seconds_per_section, interpolation)
+    return _document(w.buf, layout, materials, tex_doc, meshes, spec, chosen, seconds_per_section)
+
+
+def _checked_arguments(meshes, spec, mode, interpolation, seconds_per_section) -> float:
+    """Check :func:`build_gltf`'s arguments; return the seconds a Section (the
+    spec's default when None)."""
     if not meshes.meshes:
         raise WoodgenError("the mesh sequence is empty: nothing to export")
     if mode not in MODES:
@@ -332,16 +368,21 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
             isinstance(seconds_per_section, (int, float)) and math.isfinite(seconds_per_section)
             and seconds_per_section > 0):
         raise WoodgenError(f"seconds_per_section must be a positive number, got {seconds_per_section!r}")
-    static = section is not None or age is not None
+    return seconds_per_section
+
+
+def _chosen_sections(meshes, section, age, max_sections) -> tuple[list, list]:
+    """(indices into ``meshes.meshes``, their checked SectionMeshes) of the
+    Sections the file holds."""
     picked = _picked(meshes, section, age, max_sections)
     chosen = [meshes.meshes[i] for i in picked]
     for m in chosen:
         _check_mesh(m)
-    request = look_request(result, meshes, spec, section, age, mode=mode, max_sections=max_sections)
-    if look is None:
-        from ..appearance import look as appearance_look
+    return picked, chosen
 
-        look = appearance_look(result, meshes, spec, request)
+
+def _vertex_colours(look, picked, chosen) -> list:
+    """Each chosen Section's checked vertex colours, or all None when textured."""
     textured = look.textured
     # vertex colour only without textures: glTF multiplies COLOR_0 into the base colour
     colours = [None] * len(chosen) if textured else [look.colours[i] for i in picked]
@@ -349,131 +390,160 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
         if not np.all(np.isfinite(c)):
             raise WoodgenError(f"Section {m.section}: non-finite vertex colours (check the mesh's "
                                f"radius_norm, ring_phase, heartwood and crack_section)")
+    return colours
 
-    w = _Writer(colour_bits, shader_attributes)
-    material = {
+
+def _materials(buf: _Buffer, look, request, meshes, chosen, *, per_section: bool):
+    """(materials, the images/textures/samplers lists, {index into chosen:
+    material index}): the vertex-colour material, or one textured material per
+    baked set (``per_section``: the nodes layout, one set per written Section)."""
+    materials = [{
         "name": "weathered_wood",
         "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, 1.0],
                                  "metallicFactor": 0.0, "roughnessFactor": 0.8},
-    }
-    materials = [material]
-    nodes, gmeshes, animations, scene_nodes, ext_used = [], [], [], [], []
+    }]
     tex_doc = {"images": [], "textures": [], "samplers": []}
     mat_of = {}  # index into chosen -> material index
-    if textured:
+    if look.textured:
         # the textures of each written Section (module docstring, "Textures"):
         # static and morph layouts one set, the nodes layout one per Section node
         sets = {k: look.textures[k] for k in sorted(request.textures)}
-        materials = [_textured_material(w.buf, tex_doc, ts, meshes.meshes[i].section)
+        materials = [_textured_material(buf, tex_doc, ts, meshes.meshes[i].section)
                      for (i, _), ts in sorted(sets.items())]
-        if not static and mode == "nodes":  # one set per written Section, in order
+        if per_section:  # one set per written Section, in order
             mat_of = {j: j for j in range(len(chosen))}
+    return materials, tex_doc, mat_of
 
-    if static:
-        m = chosen[0]
-        prim = {"attributes": w.attributes(m, colours[0], tangents=textured), "indices": w.indices(m),
-                "material": 0, "mode": _TRIANGLES}
+
+def _static_layout(w: _Writer, m, rgb, textured: bool) -> _Layout:
+    """One node, one mesh of Section ``m``, no animation."""
+    prim = {"attributes": w.attributes(m, rgb, tangents=textured), "indices": w.indices(m),
+            "material": 0, "mode": _TRIANGLES}
+    gmeshes = [{"name": f"log_section_{m.section}", "primitives": [prim]}]
+    nodes = [{"name": "woodgen_log", "mesh": 0, "extras": _node_extras(m)}]
+    return _Layout(nodes, gmeshes, [], [0], [], "static")
+
+
+def _nodes_layout(w: _Writer, chosen, colours, mat_of, textured: bool, seconds_per_section,
+                  node_visibility: bool) -> _Layout:
+    """A root node with one child node and mesh per Section, switched by scale
+    (and optionally KHR_node_visibility)."""
+    nodes, gmeshes, animations, ext_used = [], [], [], []
+    kids = []
+    for j, (m, rgb) in enumerate(zip(chosen, colours)):
+        prim = {"attributes": w.attributes(m, rgb, tangents=textured), "indices": w.indices(m),
+                "material": mat_of.get(j, 0), "mode": _TRIANGLES}
         gmeshes.append({"name": f"log_section_{m.section}", "primitives": [prim]})
-        nodes.append({"name": "woodgen_log", "mesh": 0, "extras": _node_extras(m)})
-        scene_nodes = [0]
-        mode_name = "static"
-    elif mode == "nodes":
-        kids = []
-        for j, (m, rgb) in enumerate(zip(chosen, colours)):
-            prim = {"attributes": w.attributes(m, rgb, tangents=textured), "indices": w.indices(m),
-                    "material": mat_of.get(j, 0), "mode": _TRIANGLES}
-            gmeshes.append({"name": f"log_section_{m.section}", "primitives": [prim]})
-            node = {"name": f"section_{m.section}", "mesh": j, "extras": _node_extras(m)}
-            if j > 0:
-                node["scale"] = [0.0, 0.0, 0.0]
-            if node_visibility:
-                node["extensions"] = {"KHR_node_visibility": {"visible": j == 0}}
-            kids.append(len(nodes) + 1)
-            nodes.append(node)
-        nodes.insert(0, {"name": "woodgen_log", "children": kids})
-        scene_nodes = [0]
-        nodes_anim = _scale_switch(w.buf, _key_times(chosen, seconds_per_section), node_visibility)
+        node = {"name": f"section_{m.section}", "mesh": j, "extras": _node_extras(m)}
+        if j > 0:
+            node["scale"] = [0.0, 0.0, 0.0]
         if node_visibility:
-            # Optional: viewers that know them hide nodes by flag; all others use the scale.
-            ext_used = ["KHR_animation_pointer", "KHR_node_visibility"]
-        if nodes_anim is not None:
-            animations.append(nodes_anim)
-        mode_name = "nodes"
-    else:
-        nv, faces0 = len(chosen[0].vertices), np.asarray(chosen[0].faces)
-        for m in chosen[1:]:
-            if len(m.vertices) != nv or not np.array_equal(np.asarray(m.faces), faces0):
-                raise WoodgenError("glTF morph mode needs the stable topology (the same vertices "
-                                   "and faces at every Section): mesh with topology='stable' "
-                                   "or use mode='nodes'")
-        base = chosen[0]
-        attrs = w.attributes(base, tangents=textured)
-        # Morph mode: COLOR_0 as float so base + delta is the exact colour
-        # (quantised bases and deltas would not add up to the quantised colour).
+            node["extensions"] = {"KHR_node_visibility": {"visible": j == 0}}
+        kids.append(len(nodes) + 1)
+        nodes.append(node)
+    nodes.insert(0, {"name": "woodgen_log", "children": kids})
+    nodes_anim = _scale_switch(w.buf, _key_times(chosen, seconds_per_section), node_visibility)
+    if node_visibility:
+        # Optional: viewers that know them hide nodes by flag; all others use the scale.
+        ext_used = ["KHR_animation_pointer", "KHR_node_visibility"]
+    if nodes_anim is not None:
+        animations.append(nodes_anim)
+    return _Layout(nodes, gmeshes, animations, [0], ext_used, "nodes")
+
+
+def _morph_layout(w: _Writer, chosen, colours, textured: bool, seconds_per_section,
+                  interpolation: str) -> _Layout:
+    """One node, one mesh based on the first Section with a morph target per
+    later Section and a one-hot weights animation (stable topology only)."""
+    nv, faces0 = len(chosen[0].vertices), np.asarray(chosen[0].faces)
+    for m in chosen[1:]:
+        if len(m.vertices) != nv or not np.array_equal(np.asarray(m.faces), faces0):
+            raise WoodgenError("glTF morph mode needs the stable topology (the same vertices "
+                               "and faces at every Section): mesh with topology='stable' "
+                               "or use mode='nodes'")
+    base = chosen[0]
+    attrs = w.attributes(base, tangents=textured)
+    # Morph mode: COLOR_0 as float so base + delta is the exact colour
+    # (quantised bases and deltas would not add up to the quantised colour).
+    if not textured:
+        attrs["COLOR_0"] = w.buf.add(_rgba(colours[0]), "VEC4", _FLOAT, target=_ARRAY_BUFFER)
+    targets = _morph_targets(w.buf, chosen, colours, textured)
+    prim = {"attributes": attrs, "indices": w.indices(base), "material": 0, "mode": _TRIANGLES}
+    gmesh = {"name": "log", "primitives": [prim]}
+    if targets:
+        prim["targets"] = targets
+        gmesh["weights"] = [0.0] * len(targets)
+        gmesh["extras"] = {"targetNames": [f"section_{m.section}" for m in chosen[1:]]}
+    nodes = [{"name": "woodgen_log", "mesh": 0,
+              "extras": {"sections": [int(m.section) for m in chosen],
+                         "ages_years": [float(m.time) for m in chosen]}}]
+    animations = []
+    if targets:
+        animations.append(_weights_anim(w.buf, _key_times(chosen, seconds_per_section),
+                                        interpolation))
+    return _Layout(nodes, [gmesh], animations, [0], [], "morph")
+
+
+def _morph_targets(buf: _Buffer, chosen, colours, textured: bool) -> list:
+    """POSITION, NORMAL (and without textures COLOR_0) deltas of each later
+    Section against the first."""
+    base = chosen[0]
+    if not textured:
+        c0 = _rgba(colours[0])
+    p0 = np.asarray(base.vertices, np.float32)
+    n0 = _unit_normals(base.normals, base.section)
+    targets = []
+    for m, rgb in zip(chosen[1:], colours[1:]):
+        # Delta against the float32 base, computed in float64: base32 + delta32
+        # is then the float32 nearest the builder's position (to rounding).
+        dp = (np.asarray(m.vertices, np.float64) - p0.astype(np.float64)).astype(np.float32)
+        dn = (_unit_normals(m.normals, m.section).astype(np.float64) - n0).astype(np.float32)
+        target = {
+            "POSITION": buf.add(dp, "VEC3", _FLOAT, target=_ARRAY_BUFFER, minmax=True),
+            "NORMAL": buf.add(dn, "VEC3", _FLOAT, target=_ARRAY_BUFFER),
+        }
         if not textured:
-            attrs["COLOR_0"] = w.buf.add(_rgba(colours[0]), "VEC4", _FLOAT, target=_ARRAY_BUFFER)
-            c0 = _rgba(colours[0])
-        p0 = np.asarray(base.vertices, np.float32)
-        n0 = _unit_normals(base.normals, base.section)
-        targets = []
-        for m, rgb in zip(chosen[1:], colours[1:]):
-            # Delta against the float32 base, computed in float64: base32 + delta32
-            # is then the float32 nearest the builder's position (to rounding).
-            dp = (np.asarray(m.vertices, np.float64) - p0.astype(np.float64)).astype(np.float32)
-            dn = (_unit_normals(m.normals, m.section).astype(np.float64) - n0).astype(np.float32)
-            target = {
-                "POSITION": w.buf.add(dp, "VEC3", _FLOAT, target=_ARRAY_BUFFER, minmax=True),
-                "NORMAL": w.buf.add(dn, "VEC3", _FLOAT, target=_ARRAY_BUFFER),
-            }
-            if not textured:
-                dc = (_rgba(rgb) - c0).astype(np.float32)
-                target["COLOR_0"] = w.buf.add(dc, "VEC4", _FLOAT, target=_ARRAY_BUFFER)
-            targets.append(target)
-        prim = {"attributes": attrs, "indices": w.indices(base), "material": 0, "mode": _TRIANGLES}
-        gmesh = {"name": "log", "primitives": [prim]}
-        if targets:
-            prim["targets"] = targets
-            gmesh["weights"] = [0.0] * len(targets)
-            gmesh["extras"] = {"targetNames": [f"section_{m.section}" for m in chosen[1:]]}
-        gmeshes.append(gmesh)
-        nodes.append({"name": "woodgen_log", "mesh": 0,
-                      "extras": {"sections": [int(m.section) for m in chosen],
-                                 "ages_years": [float(m.time) for m in chosen]}})
-        scene_nodes = [0]
-        if targets:
-            animations.append(_weights_anim(w.buf, _key_times(chosen, seconds_per_section),
-                                            interpolation))
-        mode_name = "morph"
+            dc = (_rgba(rgb) - c0).astype(np.float32)
+            target["COLOR_0"] = buf.add(dc, "VEC4", _FLOAT, target=_ARRAY_BUFFER)
+        targets.append(target)
+    return targets
+
+
+def _document(buf: _Buffer, layout: _Layout, materials, tex_doc, meshes, spec, chosen,
+              seconds_per_section) -> tuple[dict, bytes]:
+    """The glTF JSON document (asset and its extras, scene, the layout, the
+    materials and textures, the buffer's accessors and views) and the BIN chunk."""
+    from .._version import __version__
 
     extras = {
         "generator_version": __version__,
         "species": spec.species,
         "seed": int(spec.seed),
-        "mode": mode_name,
+        "mode": layout.mode,
         "sections": [int(m.section) for m in chosen],
         "ages": [float(m.time) for m in chosen],
-        "seconds_per_section": float(seconds_per_section) if mode_name != "static" else None,
+        "seconds_per_section": float(seconds_per_section) if layout.mode != "static" else None,
         "topology": str(meshes.topology),
         "spec": spec.to_dict(),
     }
     doc = {
         "asset": {"version": "2.0", "generator": f"woodgen {__version__}", "extras": extras},
         "scene": 0,
-        "scenes": [{"name": "woodgen", "nodes": scene_nodes}],
-        "nodes": nodes,
-        "meshes": gmeshes,
+        "scenes": [{"name": "woodgen", "nodes": layout.scene_nodes}],
+        "nodes": layout.nodes,
+        "meshes": layout.meshes,
         "materials": materials,
     }
     for key in ("images", "textures", "samplers"):
         if tex_doc[key]:
             doc[key] = tex_doc[key]
-    if animations:
-        doc["animations"] = animations
-    if ext_used:
-        doc["extensionsUsed"] = ext_used
-    blob = w.buf.blob()
-    doc["accessors"] = w.buf.accessors
-    doc["bufferViews"] = w.buf.views
+    if layout.animations:
+        doc["animations"] = layout.animations
+    if layout.ext_used:
+        doc["extensionsUsed"] = layout.ext_used
+    blob = buf.blob()
+    doc["accessors"] = buf.accessors
+    doc["bufferViews"] = buf.views
     doc["buffers"] = [{"byteLength": len(blob)}]
     return doc, blob
 
