@@ -108,6 +108,7 @@ import struct
 import tempfile
 import zipfile
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -335,6 +336,18 @@ def write_usdz_archive(path, members) -> None:
 # building -----------------------------------------------------------------
 
 
+class _Geometry(NamedTuple):
+    """Where the geometry is authored: the stage and model root holding it (the
+    payload's in the 'payload' layout), the mesh's path, its material, the
+    primvar layout and the prepared arrays of the held Sections."""
+    stage: object
+    root: object
+    mesh_path: object
+    material: object
+    layout: dict
+    prepared: dict
+
+
 def _build(path: Path, result, meshes, spec, static, look):
     """(entry layer, payload layer or None, (texture sets, UDIM keys, static keys)).
 
@@ -342,100 +355,151 @@ def _build(path: Path, result, meshes, spec, static, look):
     ``meshes.meshes``) of the one Section a static asset holds; ``look``: the
     appearance stage's colours and texture sets.
     """
-    from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdShade, Vt
+    from pxr import Sdf
 
-    name = asset_prim_name(path)
-    root_path = Sdf.Path(f"/{name}")
+    root_path = Sdf.Path(f"/{asset_prim_name(path)}")
+    entry_layer, entry, root = _author_root(path, spec, meshes, static, root_path)
+    payload_layer, geo_stage, geo_root = _geometry_stage(path, spec, meshes, static, root_path,
+                                                         entry, root)
+    ages, used, variants, selection = _holdings(meshes, spec, static)
+    layout, prepared = _prepared(meshes, spec, look, used)
+    mesh_path, material = _author_mesh_and_material(geo_stage, root_path, layout, look.textured)
+    geo = _Geometry(geo_stage, geo_root, mesh_path, material, layout, prepared)
+    # Baked textures: which Section at which size (module docstring, "Textures")
+    # (mesh index, size) of the UDIM tiles and of the static sets
+    anim, still = _texture_keys(meshes, spec, ages, used, static) if look.textured else (set(), set())
+    textures = {k: look.textures[k] for k in sorted(anim | still)}
+    _author_extents_hint(root, prepared)
+    _author_variants(geo, root, path, result, meshes, spec, static, (ages, used, variants, selection),
+                     look.textured)
+    return entry_layer, payload_layer, (textures, anim, still)
+
+
+def _new_stage(tag, spec, meshes, static):
+    """(anonymous layer, stage on it) with the spec's up axis, metres per unit,
+    time codes a second and (animated asset) the Sections' time range."""
+    from pxr import Sdf, Usd, UsdGeom
+
     fps = int(spec.frames_per_section)
     sections = [m.section for m in meshes.meshes]
-    rot, scale = stage_frame(spec.up_axis, spec.meters_per_unit)
-    payload_layout = spec.layout == "payload"
+    layer = Sdf.Layer.CreateAnonymous(tag)
+    stage = Usd.Stage.Open(layer, Usd.Stage.LoadNone)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if spec.up_axis == "Z" else UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, float(spec.meters_per_unit))
+    stage.SetTimeCodesPerSecond(TIME_CODES_PER_SECOND)
+    stage.SetFramesPerSecond(TIME_CODES_PER_SECOND)
+    if static is None:  # a static asset has no time range
+        stage.SetStartTimeCode(float(min(sections) * fps))
+        stage.SetEndTimeCode(float(max(sections) * fps))
+    return layer, stage
 
-    def new_stage(tag):
-        layer = Sdf.Layer.CreateAnonymous(tag)
-        stage = Usd.Stage.Open(layer, Usd.Stage.LoadNone)
-        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if spec.up_axis == "Z" else UsdGeom.Tokens.y)
-        UsdGeom.SetStageMetersPerUnit(stage, float(spec.meters_per_unit))
-        stage.SetTimeCodesPerSecond(TIME_CODES_PER_SECOND)
-        stage.SetFramesPerSecond(TIME_CODES_PER_SECOND)
-        if static is None:  # a static asset has no time range
-            stage.SetStartTimeCode(float(min(sections) * fps))
-            stage.SetEndTimeCode(float(max(sections) * fps))
-        return layer, stage
 
-    entry_layer, entry = new_stage("entry.usda")
+def _author_root(path: Path, spec, meshes, static, root_path):
+    """(entry layer, entry stage, model root prim): the component root with its
+    asset info and uniform WoodgenAgingAPI attributes."""
+    from pxr import Kind, Usd, UsdGeom
+
+    entry_layer, entry = _new_stage("entry.usda", spec, meshes, static)
     root = UsdGeom.Xform.Define(entry, root_path).GetPrim()
     entry.SetDefaultPrim(root)
     Usd.ModelAPI(root).SetKind(Kind.Tokens.component)
     _author_asset_info(root, path, spec)
     _author_uniform_schema_attrs(root, spec)
+    return entry_layer, entry, root
 
-    if payload_layout:
-        payload_layer, geo_stage = new_stage("payload.usdc")
-        geo_root = UsdGeom.Xform.Define(geo_stage, root_path).GetPrim()
-        geo_stage.SetDefaultPrim(geo_root)
-        rel = "./" + payload_path(path).name
-        root.GetPayloads().AddPayload(Sdf.Payload(rel, root_path))
-    else:
-        payload_layer, geo_stage, geo_root = None, entry, root
 
-    ages, used, variants, selection = _holdings(meshes, spec, static)
+def _geometry_stage(path: Path, spec, meshes, static, root_path, entry, root):
+    """(payload layer or None, stage, root prim) that hold the geometry: a
+    payload layer the entry root loads in the 'payload' layout, else the entry."""
+    from pxr import Sdf, UsdGeom
+
+    if spec.layout != "payload":
+        return None, entry, root
+    payload_layer, geo_stage = _new_stage("payload.usdc", spec, meshes, static)
+    geo_root = UsdGeom.Xform.Define(geo_stage, root_path).GetPrim()
+    geo_stage.SetDefaultPrim(geo_root)
+    rel = "./" + payload_path(path).name
+    root.GetPayloads().AddPayload(Sdf.Payload(rel, root_path))
+    return payload_layer, geo_stage, geo_root
+
+
+def _prepared(meshes, spec, look, used):
+    """(primvar layout, {mesh index: arrays}) of the Sections this file holds."""
+    rot, scale = stage_frame(spec.up_axis, spec.meters_per_unit)
     # Only the Sections this file holds are prepared (a static asset: its ages).
     raw = {i: _raw(meshes.meshes[i], look.colours[i], rot, scale) for i in used}
     layout = _primvar_layout(list(raw.values()))
     prepared = {i: _arrays(r, layout) for i, r in raw.items()}
-    del raw
+    return layout, prepared
+
+
+def _author_mesh_and_material(geo_stage, root_path, layout, textured: bool):
+    """(mesh path, material): the mesh's unchanging opinions and its bound material."""
+    from pxr import UsdGeom, UsdShade
 
     mesh_path = root_path.AppendChild("geo").AppendChild("log")
     UsdGeom.Scope.Define(geo_stage, root_path.AppendChild("geo"))
     mesh = UsdGeom.Mesh.Define(geo_stage, mesh_path)
     _author_mesh_static(mesh, layout)
-    textured = look.textured
     material = _author_material(geo_stage, root_path, textured)
     UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(material)
-    # Baked textures: which Section at which size (module docstring, "Textures")
-    full = int(spec.texture_size)
-    # (mesh index, size) of the UDIM tiles and of the static sets
-    anim, still = _texture_keys(meshes, spec, ages, used, static) if textured else (set(), set())
-    textures = {k: look.textures[k] for k in sorted(anim | still)}
-    stem = asset_stem(path)
+    return mesh_path, material
 
-    # extentsHint on the model root: the union of the held Sections' extents, so
-    # it bounds the asset at any time and in any age variant, and lets a DCC
-    # draw the bounding box of an unloaded payload.
+
+def _author_extents_hint(root, prepared) -> None:
+    """extentsHint on the model root: the union of the held Sections' extents, so
+    it bounds the asset at any time and in any age variant, and lets a DCC
+    draw the bounding box of an unloaded payload."""
+    from pxr import Gf, UsdGeom, Vt
+
     lo = np.min([p["extent"][0] for p in prepared.values()], axis=0)
     hi = np.max([p["extent"][1] for p in prepared.values()], axis=0)
     UsdGeom.ModelAPI(root).SetExtentsHint(Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)),
                                                           Gf.Vec3f(*map(float, hi))]))
 
-    vset = geo_root.GetVariantSets().AddVariantSet(VARIANT_SET)
+
+def _author_variants(geo: _Geometry, root, path: Path, result, meshes, spec, static, holdings,
+                     textured: bool) -> None:
+    """The 'age' variant set: the animated variant (animated asset) and one
+    static variant per age, then the selection (also in the entry layer in the
+    'payload' layout)."""
+    ages, used, variants, selection = holdings
+    fps = int(spec.frames_per_section)
+    sections = [m.section for m in meshes.meshes]
+    stem = asset_stem(path)
+    vset = geo.root.GetVariantSets().AddVariantSet(VARIANT_SET)
     for vname in variants:
         vset.AddVariant(vname)
     if static is None:
-        # animated: every Section as time samples
-        vset.SetVariantSelection(ANIMATED_VARIANT)
-        with vset.GetVariantEditContext():
-            samples = [prepared[i] for i in used]
-            if textured:  # each Section's st in its own UDIM tile
-                samples = [dict(p, **{"pv:st": p["pv:st"] + texturing.udim_offset(meshes.meshes[i].section)})
-                           for i, p in zip(used, samples)]
-            _author_animated(geo_stage, mesh_path, layout, samples, sections, meshes.stable, fps)
-            _author_aging(geo_root, result, sections, fps, static_section=None)
-            if textured:
-                texturing.set_usd_files(geo_stage, material.GetPath(), texturing.udim_names(stem))
+        _author_animated_variant(vset, geo, result, meshes, used, sections, fps, textured, stem)
+    full = int(spec.texture_size)
     for vname, k in ages:
         vset.SetVariantSelection(vname)
         with vset.GetVariantEditContext():
-            _author_static(geo_stage, mesh_path, layout, prepared[k])
-            _author_aging(geo_root, result, sections, fps, static_section=meshes.meshes[k].section)
+            _author_static(geo.stage, geo.mesh_path, geo.layout, geo.prepared[k])
+            _author_aging(geo.root, result, sections, fps, static_section=meshes.meshes[k].section)
             if textured:
-                texturing.set_usd_files(geo_stage, material.GetPath(),
+                texturing.set_usd_files(geo.stage, geo.material.GetPath(),
                                         texturing.texture_names(stem, meshes.meshes[k].section, full))
     vset.SetVariantSelection(selection)
-    if payload_layout:
+    if spec.layout == "payload":
         # The selection is also authored in the entry layer (stronger), where users change it.
         root.GetVariantSets().GetVariantSet(VARIANT_SET).SetVariantSelection(selection)
-    return entry_layer, payload_layer, (textures, anim, still)
+
+
+def _author_animated_variant(vset, geo: _Geometry, result, meshes, used, sections, fps: int,
+                             textured: bool, stem: str) -> None:
+    """The 'animated' variant: every Section as time samples."""
+    vset.SetVariantSelection(ANIMATED_VARIANT)
+    with vset.GetVariantEditContext():
+        samples = [geo.prepared[i] for i in used]
+        if textured:  # each Section's st in its own UDIM tile
+            samples = [dict(p, **{"pv:st": p["pv:st"] + texturing.udim_offset(meshes.meshes[i].section)})
+                       for i, p in zip(used, samples)]
+        _author_animated(geo.stage, geo.mesh_path, geo.layout, samples, sections, meshes.stable, fps)
+        _author_aging(geo.root, result, sections, fps, static_section=None)
+        if textured:
+            texturing.set_usd_files(geo.stage, geo.material.GetPath(), texturing.udim_names(stem))
 
 
 def _unique_ages(ages) -> list[float]:
