@@ -71,6 +71,28 @@ def load_farm(path, max_assets: int = MAX_ASSETS) -> dict:
     if not isinstance(max_assets, int) or isinstance(max_assets, bool) or max_assets < 1:
         raise SpecError(f"max_assets must be a whole number >= 1, got {max_assets!r}")
     data = read_toml(p, "farm spec")
+    _check_farm_keys(data, p)
+    base = _farm_base(data, p)
+    formats = _farm_formats(data, p)
+    count, farm_seed = _farm_count_and_seed(data, p)
+    template = str(data.get("name", "{species}_d{diameter}_{years}y_s{seed}"))
+    axes = _farm_axes(data.get("vary", {}), count, max_assets, p)
+    tasks, names = [], set()
+    for combo in itertools.product(*[v for _, v in axes]):
+        values = dict(zip([k for k, _ in axes], combo))
+        combo_key = json.dumps(values, sort_keys=True)
+        for k in range(count):
+            task = _farm_task(base, values, _derive_seed(farm_seed, combo_key, k), k, template, formats, p)
+            if task["name"] in names:
+                raise SpecError(f"{p}: name template gives '{task['name']}' twice; add {{seed}} or {{index}}")
+            names.add(task["name"])
+            tasks.append(task)
+    if not tasks:
+        raise SpecError(f"{p}: the farm makes no assets")
+    return {"tasks": tasks, "formats": list(formats)}
+
+
+def _check_farm_keys(data: dict, p: Path) -> None:
     known = {"name", "formats", "count", "seed", "preset", "base", "vary"}
     unknown = sorted(set(data) - known)
     if unknown:
@@ -80,13 +102,18 @@ def load_farm(path, max_assets: int = MAX_ASSETS) -> dict:
         if key in data and not isinstance(data[key], kind):
             raise SpecError(f"{p}: '{key}' must be {what}, got {data[key]!r:.60}")
 
+
+def _farm_base(data: dict, p: Path) -> Spec:
+    """The spec every task starts from: defaults, the preset, then ``[base]``."""
     base = Spec()
     if "preset" in data:
         base = load_preset(p.parent / str(data["preset"]))
     base_values = base.to_dict()
     base_values.update(data.get("base", {}))
-    base = Spec.from_mapping(base_values, origin=f"{p} [base]")
+    return Spec.from_mapping(base_values, origin=f"{p} [base]")
 
+
+def _farm_formats(data: dict, p: Path) -> list:
     formats = data.get("formats", ["usdc"])
     if isinstance(formats, str):
         formats = [formats]
@@ -97,15 +124,22 @@ def load_farm(path, max_assets: int = MAX_ASSETS) -> dict:
             raise SpecError(f"{p}: unknown format {f!r:.40} (known: {', '.join(FORMATS)})")
     if len(set(formats)) != len(formats):
         raise SpecError(f"{p}: formats lists a format twice")
+    return formats
+
+
+def _farm_count_and_seed(data: dict, p: Path) -> tuple[int, int]:
     count = data.get("count", 1)
     if not isinstance(count, int) or isinstance(count, bool) or not 1 <= count <= 10_000:
         raise SpecError(f"{p}: count must be an integer in [1, 10000], got {count!r:.40}")
     farm_seed = data.get("seed", 0)
     if not isinstance(farm_seed, int) or isinstance(farm_seed, bool) or farm_seed < 0:
         raise SpecError(f"{p}: seed must be a non-negative integer, got {farm_seed!r:.40}")
-    template = str(data.get("name", "{species}_d{diameter}_{years}y_s{seed}"))
+    return count, farm_seed
 
-    vary = data.get("vary", {})
+
+def _farm_axes(vary: dict, count: int, max_assets: int, p: Path) -> list:
+    """[(key, values)] of the varied parameters, counted against ``max_assets``
+    before any range is expanded, each value checked on its own."""
     total = count
     for key, values in vary.items():
         if key not in VARIABLE:
@@ -124,38 +158,30 @@ def load_farm(path, max_assets: int = MAX_ASSETS) -> dict:
             except SpecError as exc:
                 raise SpecError(f"{p}: vary.{key} = {v!r}: {exc}") from None
         axes.append((key, expanded))
+    return axes
 
-    tasks, names = [], set()
-    for combo in itertools.product(*[v for _, v in axes]):
-        values = dict(zip([k for k, _ in axes], combo))
-        combo_key = json.dumps(values, sort_keys=True)
-        for k in range(count):
-            seed = _derive_seed(farm_seed, combo_key, k)
-            try:
-                spec = base.replace(**values, seed=seed)
-                error = None
-            except SpecError as exc:
-                # Values fine one by one but not together (an age variant past this
-                # combination's years, say): this asset fails, the others go on.
-                spec, error = base.replace(seed=seed), str(exc)
-            fields = spec.to_dict()
-            fields.update(values)
-            fields["index"] = k
-            try:
-                name = template.format(**fields)
-            except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:
-                raise SpecError(f"{p}: bad name template {template!r:.60}: {exc}") from None
-            name = _NAME_OK.sub("-", name).strip(".-") or "asset"
-            if name in names:
-                raise SpecError(f"{p}: name template gives '{name}' twice; add {{seed}} or {{index}}")
-            names.add(name)
-            task = {"name": name, "spec": spec.to_dict(), "formats": list(formats)}
-            if error:
-                task["error"] = error
-            tasks.append(task)
-    if not tasks:
-        raise SpecError(f"{p}: the farm makes no assets")
-    return {"tasks": tasks, "formats": list(formats)}
+
+def _farm_task(base: Spec, values: dict, seed: int, k: int, template: str, formats: list, p: Path) -> dict:
+    """One task: its name (from the template), spec and formats."""
+    try:
+        spec = base.replace(**values, seed=seed)
+        error = None
+    except SpecError as exc:
+        # Values fine one by one but not together (an age variant past this
+        # combination's years, say): this asset fails, the others go on.
+        spec, error = base.replace(seed=seed), str(exc)
+    fields = spec.to_dict()
+    fields.update(values)
+    fields["index"] = k
+    try:
+        name = template.format(**fields)
+    except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:
+        raise SpecError(f"{p}: bad name template {template!r:.60}: {exc}") from None
+    name = _NAME_OK.sub("-", name).strip(".-") or "asset"
+    task = {"name": name, "spec": spec.to_dict(), "formats": list(formats)}
+    if error:
+        task["error"] = error
+    return task
 
 
 def _range(values, key, origin) -> tuple[float, float, float | None, int]:
