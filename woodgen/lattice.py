@@ -173,76 +173,28 @@ def build_lattice(species: Species, diameter: float, nodes: int, seed: int,
     rng_shape, rng_rows, rng_strength = (np.random.default_rng(s) for s in ss.spawn(3))
 
     geom = _ring_geometry(species, R, rng_shape)
-    # Mean node spacing of a triangular packing with `nodes` points over the disc;
-    # rescale twice so the realised count lands on the budget.
-    h = np.sqrt(2.0 * np.pi * R * R / (np.sqrt(3.0) * nodes))
-    best = None
-    for _ in range(12):
-        rows = _row_radii(geom, h)
-        count = _count_nodes(rows, geom, h)
-        if best is None or abs(count - nodes) < abs(best[1] - nodes):
-            best = (h, count)
-        if abs(count - nodes) <= 0.01 * nodes:
-            break
-        h *= (count / nodes) ** 0.5
-    h = best[0]
+    h = _node_spacing(geom, R, nodes)
     rows = _row_radii(geom, h)
     r, phi = _place_nodes(rows, geom, h, rng_rows, nodes)
     pos = _to_physical(r, phi, geom)
 
-    tri = Delaunay(pos)
-    triangles = tri.simplices.astype(np.int32)
-    a, b, c = (pos[triangles[:, k]] for k in range(3))
-    area2 = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
-    flip = area2 < 0
-    triangles[flip] = triangles[flip][:, [0, 2, 1]]
-    # Qhull can leave zero-area slivers along a nearly straight outline; drop them.
-    keep = np.abs(area2) > 1e-12 * h * h
-    triangles = triangles[keep]
-    area = 0.5 * np.abs(area2[keep])
-
+    triangles, area = _triangulate_nodes(pos, h)
     n = len(pos)
-    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-    edges.sort(axis=1)
-    code = np.unique(edges[:, 0].astype(np.int64) * n + edges[:, 1])
-    springs = np.stack([code // n, code % n], axis=1).astype(np.int32)
+    springs = _edges_of(triangles, n)
 
     node_area = np.bincount(triangles.ravel(), weights=np.repeat(area / 3.0, 3), minlength=n)
     boundary = np.flatnonzero(r >= geom["R"] * (1 - 1e-12)).astype(np.int32)
     boundary = boundary[np.argsort(phi[boundary], kind="stable")]
 
-    ring_index = np.clip(np.searchsorted(geom["ring_radii"], r, side="right") - 1, 0, geom["n_rings"] - 1)
-    lo, hi = geom["ring_radii"][ring_index], geom["ring_radii"][ring_index + 1]
-    ring_phase = np.clip((r - lo) / (hi - lo), 0.0, 1.0)
-    latewood = ring_phase > 1.0 - species.latewood_fraction
-    heartwood = r < species.heartwood_fraction * R
+    ring_index, ring_phase, latewood, heartwood = _ring_fields(r, geom, species, R)
     radial_dir = _radial_direction(r, phi, geom)
 
     i, j = springs[:, 0], springs[:, 1]
-    d = pos[j] - pos[i]
-    rest = np.hypot(d[:, 0], d[:, 1])
-    u = radial_dir[i] + radial_dir[j]
-    un = np.hypot(u[:, 0], u[:, 1])
-    # At the pith the two endpoints' radial directions can cancel: use the spring.
-    bad = un < 1e-6
-    u[bad] = d[bad]
-    un[bad] = rest[bad]
-    u /= un[:, None]
-    cos2 = np.clip(((d * u).sum(axis=1) / rest) ** 2, 0.0, 1.0)
-    sin2 = 1.0 - cos2
-
-    # Modulus by orientation (Hankinson-type compliance interpolation).
-    e_dir = 1.0 / (cos2 / species.e_radial + sin2 / species.e_tangential)
+    rest, cos2, sin2 = _spring_orientation(pos, springs, radial_dir)
     lw = 0.5 * (latewood[i].astype(float) + latewood[j])
-    dens = EARLYWOOD_STIFFNESS + (LATEWOOD_STIFFNESS - EARLYWOOD_STIFFNESS) * lw
-    # A triangular spring lattice of spring constant k has Young's modulus 2k/sqrt(3).
-    stiffness = (np.sqrt(3.0) / 2.0) * e_dir * dens
-
-    hw = 0.5 * (heartwood[i].astype(float) + heartwood[j])
-    strength = (EARLYWOOD_STRENGTH + (LATEWOOD_STRENGTH - EARLYWOOD_STRENGTH) * lw) * \
-               (SAPWOOD_STRENGTH + (HEARTWOOD_STRENGTH - SAPWOOD_STRENGTH) * hw)
-    crosses_ring = ring_index[i] != ring_index[j]
-    strength = np.where(crosses_ring, strength * ring_boundary_strength, strength)
+    e_dir, stiffness = _spring_stiffness(species, cos2, sin2, lw)
+    strength, crosses_ring = _spring_strength(springs, ring_index, heartwood, lw,
+                                              ring_boundary_strength)
     weibull = rng_strength.weibull(WEIBULL_SHAPE, size=len(springs))
     weibull /= _weibull_mean(WEIBULL_SHAPE)
     # Strength perpendicular to the grain is given for the weaker (radial-tangential)
@@ -262,6 +214,96 @@ def build_lattice(species: Species, diameter: float, nodes: int, seed: int,
         meta={"spacing": float(h), "rows": int(len(rows)), "diameter": float(diameter),
               "ring_boundary_strength": float(ring_boundary_strength)},
     )
+
+
+def _node_spacing(geom: dict, R: float, nodes: int) -> float:
+    """The mean row spacing h whose realised node count lands nearest the budget."""
+    # Mean node spacing of a triangular packing with `nodes` points over the disc;
+    # rescale twice so the realised count lands on the budget.
+    h = np.sqrt(2.0 * np.pi * R * R / (np.sqrt(3.0) * nodes))
+    best = None
+    for _ in range(12):
+        rows = _row_radii(geom, h)
+        count = _count_nodes(rows, geom, h)
+        if best is None or abs(count - nodes) < abs(best[1] - nodes):
+            best = (h, count)
+        if abs(count - nodes) <= 0.01 * nodes:
+            break
+        h *= (count / nodes) ** 0.5
+    return best[0]
+
+
+def _triangulate_nodes(pos: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Counter-clockwise Delaunay triangles of the nodes (no slivers) and their areas."""
+    tri = Delaunay(pos)
+    triangles = tri.simplices.astype(np.int32)
+    a, b, c = (pos[triangles[:, k]] for k in range(3))
+    area2 = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    flip = area2 < 0
+    triangles[flip] = triangles[flip][:, [0, 2, 1]]
+    # Qhull can leave zero-area slivers along a nearly straight outline; drop them.
+    keep = np.abs(area2) > 1e-12 * h * h
+    triangles = triangles[keep]
+    area = 0.5 * np.abs(area2[keep])
+    return triangles, area
+
+
+def _edges_of(triangles: np.ndarray, n: int) -> np.ndarray:
+    """(M, 2) int32 unique triangle edges, lower node index first, sorted."""
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    edges.sort(axis=1)
+    code = np.unique(edges[:, 0].astype(np.int64) * n + edges[:, 1])
+    return np.stack([code // n, code % n], axis=1).astype(np.int32)
+
+
+def _ring_fields(r: np.ndarray, geom: dict, species: Species, R: float):
+    """Per node: ring index, phase within the ring, latewood and heartwood flags."""
+    ring_index = np.clip(np.searchsorted(geom["ring_radii"], r, side="right") - 1, 0, geom["n_rings"] - 1)
+    lo, hi = geom["ring_radii"][ring_index], geom["ring_radii"][ring_index + 1]
+    ring_phase = np.clip((r - lo) / (hi - lo), 0.0, 1.0)
+    latewood = ring_phase > 1.0 - species.latewood_fraction
+    heartwood = r < species.heartwood_fraction * R
+    return ring_index, ring_phase, latewood, heartwood
+
+
+def _spring_orientation(pos: np.ndarray, springs: np.ndarray, radial_dir: np.ndarray):
+    """Rest length, cos^2 and sin^2 of the angle to the local radial direction."""
+    i, j = springs[:, 0], springs[:, 1]
+    d = pos[j] - pos[i]
+    rest = np.hypot(d[:, 0], d[:, 1])
+    u = radial_dir[i] + radial_dir[j]
+    un = np.hypot(u[:, 0], u[:, 1])
+    # At the pith the two endpoints' radial directions can cancel: use the spring.
+    bad = un < 1e-6
+    u[bad] = d[bad]
+    un[bad] = rest[bad]
+    u /= un[:, None]
+    cos2 = np.clip(((d * u).sum(axis=1) / rest) ** 2, 0.0, 1.0)
+    sin2 = 1.0 - cos2
+    return rest, cos2, sin2
+
+
+def _spring_stiffness(species: Species, cos2: np.ndarray, sin2: np.ndarray,
+                      lw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The modulus along each spring and its spring constant (``lw``: latewood share)."""
+    # Modulus by orientation (Hankinson-type compliance interpolation).
+    e_dir = 1.0 / (cos2 / species.e_radial + sin2 / species.e_tangential)
+    dens = EARLYWOOD_STIFFNESS + (LATEWOOD_STIFFNESS - EARLYWOOD_STIFFNESS) * lw
+    # A triangular spring lattice of spring constant k has Young's modulus 2k/sqrt(3).
+    stiffness = (np.sqrt(3.0) / 2.0) * e_dir * dens
+    return e_dir, stiffness
+
+
+def _spring_strength(springs: np.ndarray, ring_index: np.ndarray, heartwood: np.ndarray,
+                     lw: np.ndarray, ring_boundary_strength: float):
+    """Strength factor of each spring (no Weibull scatter) and whether it crosses a ring."""
+    i, j = springs[:, 0], springs[:, 1]
+    hw = 0.5 * (heartwood[i].astype(float) + heartwood[j])
+    strength = (EARLYWOOD_STRENGTH + (LATEWOOD_STRENGTH - EARLYWOOD_STRENGTH) * lw) * \
+               (SAPWOOD_STRENGTH + (HEARTWOOD_STRENGTH - SAPWOOD_STRENGTH) * hw)
+    crosses_ring = ring_index[i] != ring_index[j]
+    strength = np.where(crosses_ring, strength * ring_boundary_strength, strength)
+    return strength, crosses_ring
 
 
 def _check_lattice_args(species, diameter, nodes, seed, ring_boundary_strength) -> None:
