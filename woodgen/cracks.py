@@ -410,10 +410,30 @@ def _split_shakes(labels: np.ndarray, graph, ea: np.ndarray, eb: np.ndarray,
 def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
                 positions: np.ndarray, opening: np.ndarray) -> list[Crack]:
     """Group, order and classify the broken springs (module docstring)."""
-    lat = tr.lattice
     idx = np.flatnonzero(broken)
     if len(idx) == 0:
         return []
+    mids, c2_all, graph, key_age, groups, gidx = _group_broken(tr, idx, break_section, positions)
+    surf, mouths = _mouths(tr, idx, gidx, len(groups), opening)
+    # breadth-first tree of every crack from its mouth, all at once
+    bfs_all, pred_all, dist_all, offs = K.bfs_forest(graph.indptr.astype(np.int64),
+                                                     graph.indices.astype(np.int64), mouths)
+    cracks = []
+    paths = []
+    for gi, grp in enumerate(groups):
+        c, path = _crack_of_group(tr, idx, grp, key_age, bool(surf[gi]), int(mouths[gi]),
+                                  bfs_all[offs[gi]:offs[gi + 1]], pred_all, dist_all,
+                                  mids, c2_all, break_section)
+        paths.append(path)
+        cracks.append(c)
+    for c, w in zip(cracks, flank_widths(tr, idx, gidx, paths, positions, broken)):
+        c.width = w
+    cracks.sort(key=lambda c: (c.opened_section, c.id))
+    return cracks
+
+
+def _adjacent_pairs(tr: CrackTracker, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (local indices into ``idx``) of broken springs whose triangles share a node."""
     # Adjacent: the two springs' triangles share a node. This joins springs of one
     # triangle, springs meeting at a node (a wide crack can run through a node)
     # and a crack bridged by a single intact spring (a ligament one cell long).
@@ -426,6 +446,19 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
     nodes, owner = nodes[o], owner[o]
     same = (nodes[1:] == nodes[:-1]) & (owner[1:] != owner[:-1])
     ea, eb = owner[:-1][same], owner[1:][same]
+    return ea, eb
+
+
+def _group_broken(tr: CrackTracker, idx: np.ndarray, break_section: np.ndarray,
+                  positions: np.ndarray):
+    """The broken springs' networks, with the ring shakes cut out, as groups.
+
+    Returns the broken springs' midpoints, their local crack-direction cos^2, the
+    adjacency graph (sorted indices), the age key of each broken spring, the groups
+    (local indices, in order of their oldest spring) and the group of each spring.
+    """
+    lat = tr.lattice
+    ea, eb = _adjacent_pairs(tr, idx)
     nb = len(idx)
     graph = _adjacency(ea, eb, nb)
     _, labels = csgraph.connected_components(graph, directed=False)
@@ -446,73 +479,92 @@ def find_cracks(tr: CrackTracker, broken: np.ndarray, break_section: np.ndarray,
     rank_of = np.empty(ncomp, dtype=np.int64)
     rank_of[comp_of] = np.arange(ncomp)
     gidx = rank_of[labels]                                  # group of each broken spring
-    surf, mouths = _mouths(tr, idx, gidx, len(groups), opening)
-    # breadth-first tree of every crack from its mouth, all at once
-    bfs_all, pred_all, dist_all, offs = K.bfs_forest(graph.indptr.astype(np.int64),
-                                                     graph.indices.astype(np.int64), mouths)
-    cracks = []
-    paths = []
+    return mids, c2_all, graph, key_age, groups, gidx
+
+
+def _crack_of_group(tr: CrackTracker, idx: np.ndarray, grp: np.ndarray, key_age: np.ndarray,
+                    reaches: bool, start: int, bfs: np.ndarray, pred_all: np.ndarray,
+                    dist_all: np.ndarray, mids: np.ndarray, c2_all: np.ndarray,
+                    break_section: np.ndarray):
+    """One group's Crack (width not yet set) and its main path (local indices)."""
+    lat = tr.lattice
     R = lat.outer_radius
-    for gi, grp in enumerate(groups):
-        grp = np.sort(grp)  # local indices, ascending spring index
-        gs = idx[grp]
-        oldest = grp[np.argmin(key_age[grp])]
-        cid = int(idx[oldest])
-        reaches = bool(surf[gi])
-        start = int(mouths[gi])
-        bfs = bfs_all[offs[gi]:offs[gi + 1]]
-        dist = dist_all[grp]
-        ordered = np.lexsort((gs, dist))      # positions in grp
-        far = int(grp[ordered[-1]])
-        path = [far]
-        while path[-1] != start:
-            path.append(int(pred_all[path[-1]]))
-        path = np.array(path[::-1])           # local indices
-        poly = mids[path]
-        paths.append(path)
-        seg = np.diff(poly, axis=0)
-        length = float(np.hypot(seg[:, 0], seg[:, 1]).sum()) if len(seg) else 0.0
-        # classification over all tree edges
-        child = bfs[1:]
-        parent = pred_all[child]
-        step = mids[child] - mids[parent]
-        dl = np.hypot(step[:, 0], step[:, 1])
-        total_length = float(dl.sum())
-        if len(grp) >= 3:
-            # Local direction at each broken spring: principal axis of the crack's
-            # midpoints within WINDOW spacings (robust to the ~30 degree zig-zag
-            # of a crack across triangles), compared with the local radial.
-            c2 = c2_all[grp]
-            radial_frac = float(np.mean(c2 >= _COS2_30))
-            tang_frac = float(np.mean(c2 <= 1.0 - _COS2_30))
-        else:
-            # one or two broken springs: the crack runs across the springs
-            c2s = float(np.mean(lat.cos2_theta[gs]))
-            radial_frac = 1.0 if c2s <= 1.0 - _COS2_30 else 0.0
-            tang_frac = 1.0 if c2s >= _COS2_30 else 0.0
-        depth = float(R - tr.min_radius[gs].min())
-        inner = float(tr.min_radius[gs].min() / R)
-        if tang_frac > max(radial_frac, SHAKE_FRACTION):
-            kind = "ring_shake"
-        elif reaches and depth <= SHALLOW * R:
-            kind = "surface_check"
-        elif not reaches and inner <= HEART_ZONE:
-            kind = "heart_check"
-        else:
-            kind = "radial_check"
-        assert kind in CRACK_KINDS
-        springs_ordered = gs[ordered].astype(np.int32)
-        c = Crack(id=cid, kind=kind, springs=springs_ordered, polyline=poly, width=None,
-                  length=length, depth=depth, opened_section=int(break_section[idx[oldest]]),
-                  reaches_surface=reaches)
-        rank = np.empty(len(ordered), dtype=np.int64)
-        rank[ordered] = np.arange(len(ordered))
-        c.path = rank[np.searchsorted(grp, path)]          # indices into c.springs of the polyline's springs
-        c.total_length = total_length
-        c.radial_fraction = radial_frac
-        c.tangential_fraction = tang_frac
-        cracks.append(c)
-    for c, w in zip(cracks, flank_widths(tr, idx, gidx, paths, positions, broken)):
-        c.width = w
-    cracks.sort(key=lambda c: (c.opened_section, c.id))
-    return cracks
+    grp = np.sort(grp)  # local indices, ascending spring index
+    gs = idx[grp]
+    oldest = grp[np.argmin(key_age[grp])]
+    cid = int(idx[oldest])
+    dist = dist_all[grp]
+    ordered = np.lexsort((gs, dist))      # positions in grp
+    path, poly, length = _main_path(grp, ordered, start, pred_all, mids)
+    total_length = _tree_length(bfs, pred_all, mids)
+    radial_frac, tang_frac = _direction_fractions(lat, grp, gs, c2_all)
+    depth = float(R - tr.min_radius[gs].min())
+    inner = float(tr.min_radius[gs].min() / R)
+    kind = _crack_kind(radial_frac, tang_frac, reaches, depth, inner, R)
+    springs_ordered = gs[ordered].astype(np.int32)
+    c = Crack(id=cid, kind=kind, springs=springs_ordered, polyline=poly, width=None,
+              length=length, depth=depth, opened_section=int(break_section[idx[oldest]]),
+              reaches_surface=reaches)
+    rank = np.empty(len(ordered), dtype=np.int64)
+    rank[ordered] = np.arange(len(ordered))
+    c.path = rank[np.searchsorted(grp, path)]          # indices into c.springs of the polyline's springs
+    c.total_length = total_length
+    c.radial_fraction = radial_frac
+    c.tangential_fraction = tang_frac
+    return c, path
+
+
+def _main_path(grp: np.ndarray, ordered: np.ndarray, start: int, pred_all: np.ndarray,
+               mids: np.ndarray):
+    """The main branch from the mouth to the farthest spring: local indices, polyline, length."""
+    far = int(grp[ordered[-1]])
+    path = [far]
+    while path[-1] != start:
+        path.append(int(pred_all[path[-1]]))
+    path = np.array(path[::-1])           # local indices
+    poly = mids[path]
+    seg = np.diff(poly, axis=0)
+    length = float(np.hypot(seg[:, 0], seg[:, 1]).sum()) if len(seg) else 0.0
+    return path, poly, length
+
+
+def _tree_length(bfs: np.ndarray, pred_all: np.ndarray, mids: np.ndarray) -> float:
+    """Length of all the breadth-first tree's edges (the side branches included)."""
+    child = bfs[1:]
+    parent = pred_all[child]
+    step = mids[child] - mids[parent]
+    dl = np.hypot(step[:, 0], step[:, 1])
+    return float(dl.sum())
+
+
+def _direction_fractions(lat, grp: np.ndarray, gs: np.ndarray,
+                         c2_all: np.ndarray) -> tuple[float, float]:
+    """Fractions of the crack running radially and along the ring."""
+    if len(grp) >= 3:
+        # Local direction at each broken spring: principal axis of the crack's
+        # midpoints within WINDOW spacings (robust to the ~30 degree zig-zag
+        # of a crack across triangles), compared with the local radial.
+        c2 = c2_all[grp]
+        radial_frac = float(np.mean(c2 >= _COS2_30))
+        tang_frac = float(np.mean(c2 <= 1.0 - _COS2_30))
+    else:
+        # one or two broken springs: the crack runs across the springs
+        c2s = float(np.mean(lat.cos2_theta[gs]))
+        radial_frac = 1.0 if c2s <= 1.0 - _COS2_30 else 0.0
+        tang_frac = 1.0 if c2s >= _COS2_30 else 0.0
+    return radial_frac, tang_frac
+
+
+def _crack_kind(radial_frac: float, tang_frac: float, reaches: bool, depth: float,
+                inner: float, R: float) -> str:
+    """The crack's kind (one of CRACK_KINDS) from its direction, depth and extent."""
+    if tang_frac > max(radial_frac, SHAKE_FRACTION):
+        kind = "ring_shake"
+    elif reaches and depth <= SHALLOW * R:
+        kind = "surface_check"
+    elif not reaches and inner <= HEART_ZONE:
+        kind = "heart_check"
+    else:
+        kind = "radial_check"
+    assert kind in CRACK_KINDS
+    return kind
