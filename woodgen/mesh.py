@@ -782,8 +782,6 @@ class _Built:
 
 
 def _build(result, state, cracks, spec) -> _Built:
-    import manifold3d as m3
-
     lat = result.lattice
     pos = np.asarray(state.positions, float)
     if pos.shape != lat.positions.shape or not np.all(np.isfinite(pos)):
@@ -797,80 +795,25 @@ def _build(result, state, cracks, spec) -> _Built:
     # crack points about 1.5 outline segments apart (crack_detail caps the count)
     ds_target = 1.5 * perim / len(outline)
 
-    props, side_tris, end_tris, mf, mt = _log_prism(outline, pith, L, diameter)
-    base_id = m3.Manifold.reserve_ids(2)
-    log_mesh = m3.Mesh64(
-        vert_properties=np.ascontiguousarray(props),
-        tri_verts=np.ascontiguousarray(np.concatenate([side_tris, end_tris]), dtype=np.uint32),
-        merge_from_vert=mf.astype(np.uint32), merge_to_vert=mt.astype(np.uint32),
-        run_index=np.array([0, 3 * len(side_tris), 3 * (len(side_tris) + len(end_tris))], dtype=np.uint32),
-        run_original_id=np.array([base_id, base_id + 1], dtype=np.uint32))
-    log = m3.Manifold(log_mesh)
-    if log.status() != m3.Error.NoError:
-        raise WoodgenError(f"Section {state.index}: the outline does not extrude to a closed solid ({log.status()})")
+    log, base_id = _log_solid(outline, pith, L, diameter, state)
     uncracked_volume = log.volume()
 
     shapes = []
     for cr in sorted(cracks, key=lambda c: c.id):
         shapes += _crack_shape(cr, pos, lat, spec, pith, radius, ds_target)
     id_to_label = {base_id: SIDE, base_id + 1: END}
-    id_to_crack = {}
-    cutters = []
-    if shapes:
-        cid0 = m3.Manifold.reserve_ids(len(shapes))
-        for q, sh in enumerate(shapes):
-            mesh = m3.Mesh64(vert_properties=np.ascontiguousarray(sh.mesh_props),
-                             tri_verts=np.ascontiguousarray(sh.tris, dtype=np.uint32),
-                             merge_from_vert=sh.merge_from.astype(np.uint32),
-                             merge_to_vert=sh.merge_to.astype(np.uint32),
-                             run_index=np.array([0, 3 * len(sh.tris)], dtype=np.uint32),
-                             run_original_id=np.array([cid0 + q], dtype=np.uint32))
-            man = m3.Manifold(mesh)
-            if man.status() != m3.Error.NoError or man.volume() <= 0:
-                continue  # a degenerate cutter (collapsed to nothing): skip it
-            id_to_label[cid0 + q] = CRACK
-            id_to_crack[cid0 + q] = sh.id
-            cutters.append(man)
+    cutters, id_to_crack = _crack_cutters(shapes)
+    id_to_label.update(dict.fromkeys(id_to_crack, CRACK))
     solid = log - _union_cutters(cutters) if cutters else log
-    out = solid.to_mesh64()
-    vp = np.asarray(out.vert_properties, float)
-    tv = np.asarray(out.tri_verts, np.int64)
-    run_index = np.asarray(out.run_index, np.int64)
-    run_oid = np.asarray(out.run_original_id, np.int64)
-    face_label = np.empty(len(tv), np.uint8)
-    face_crack = np.full(len(tv), -1, np.int32)
-    for r, oid in enumerate(run_oid):
-        sl = slice(run_index[r] // 3, run_index[r + 1] // 3)
-        face_label[sl] = id_to_label[int(oid)]
-        face_crack[sl] = id_to_crack.get(int(oid), -1)
-    mfrom = np.asarray(out.merge_from_vert, np.int64)
-    mto = np.asarray(out.merge_to_vert, np.int64)
+    vp, tv, face_label, face_crack, mfrom, mto = _labelled_mesh(solid, id_to_label, id_to_crack)
     vp, tv, face_label, face_crack, mfrom, mto = retriangulate_end_faces(
         vp, tv, face_label, face_crack, mfrom, mto, L, diameter, pith)
 
     faces, face_label, face_crack, V, ukey = _split_vertices(
         vp, tv, face_label, face_crack, mfrom, mto)
-    weld = np.unique(ukey[:, 0], return_inverse=True)[1].reshape(-1).astype(np.int32)
-    vlabel = ukey[:, 1].astype(np.uint8)
-    vcrack = ukey[:, 2].astype(np.int32)
-    uvs = V[:, 3 + _P_U:3 + _P_V + 1]
-    centre = V[:, 3 + _P_CX:3 + _P_CY + 1].copy()
-    delta = V[:, 3 + _P_DX:3 + _P_DY + 1].copy()
-    noncrack = vlabel != CRACK
-    centre[noncrack] = V[noncrack, 0:2]
-    delta[noncrack] = 0.0
-    uvx = V[:, 0:3]
-
-    # ---- attributes from the deformed lattice -----------------------------
-    tri, w = _locator(lat).locate(uvx[:, 0:2], pos)
-    corners = lat.triangles[tri]
-    rn = (lat.radius_norm[corners] * w).sum(axis=1)
-    ringpos = ((lat.ring_index[corners] + lat.ring_phase[corners]) * w).sum(axis=1)
-    hwood = (lat.heartwood[corners].astype(float) * w).sum(axis=1)
-    ring_phase = np.minimum(ringpos - np.floor(ringpos), np.nextafter(np.float32(1), np.float32(0)))
-    opened = {int(c.id): int(c.opened_section) for c in cracks}
-    crack_section = np.array([opened.get(int(c), -1) for c in vcrack], np.int32)
-    crack_section[vlabel != CRACK] = -1
+    weld, vlabel, vcrack, uvs, centre, delta, uvx = _split_fields(V, ukey)
+    rn, ringpos, hwood, ring_phase, crack_section = _lattice_attributes(
+        lat, pos, uvx, cracks, vlabel, vcrack)
 
     verts3 = to_3d(uvx[:, 0:2], uvx[:, 2])
     normals = _vertex_normals(verts3, faces)
@@ -890,6 +833,99 @@ def _build(result, state, cracks, spec) -> _Built:
               "cracks": [{k: v for k, v in sh.info.items() if k != "centre_line"}
                          for sh in shapes if sh.info is not None]})
     return _Built(mesh, centre, delta, vcrack, shapes)
+
+
+def _log_solid(outline, pith, L: float, diameter: float, state):
+    """The uncracked log (the outline extruded over L) as a Manifold, and the first of
+    the two original ids of its side and end faces."""
+    import manifold3d as m3
+
+    props, side_tris, end_tris, mf, mt = _log_prism(outline, pith, L, diameter)
+    base_id = m3.Manifold.reserve_ids(2)
+    log_mesh = m3.Mesh64(
+        vert_properties=np.ascontiguousarray(props),
+        tri_verts=np.ascontiguousarray(np.concatenate([side_tris, end_tris]), dtype=np.uint32),
+        merge_from_vert=mf.astype(np.uint32), merge_to_vert=mt.astype(np.uint32),
+        run_index=np.array([0, 3 * len(side_tris), 3 * (len(side_tris) + len(end_tris))], dtype=np.uint32),
+        run_original_id=np.array([base_id, base_id + 1], dtype=np.uint32))
+    log = m3.Manifold(log_mesh)
+    if log.status() != m3.Error.NoError:
+        raise WoodgenError(f"Section {state.index}: the outline does not extrude to a closed solid ({log.status()})")
+    return log, base_id
+
+
+def _crack_cutters(shapes: list):
+    """The crack shapes as Manifolds (degenerate ones skipped) and the crack id of
+    each cutter's original id."""
+    import manifold3d as m3
+
+    id_to_crack = {}
+    cutters = []
+    if shapes:
+        cid0 = m3.Manifold.reserve_ids(len(shapes))
+        for q, sh in enumerate(shapes):
+            mesh = m3.Mesh64(vert_properties=np.ascontiguousarray(sh.mesh_props),
+                             tri_verts=np.ascontiguousarray(sh.tris, dtype=np.uint32),
+                             merge_from_vert=sh.merge_from.astype(np.uint32),
+                             merge_to_vert=sh.merge_to.astype(np.uint32),
+                             run_index=np.array([0, 3 * len(sh.tris)], dtype=np.uint32),
+                             run_original_id=np.array([cid0 + q], dtype=np.uint32))
+            man = m3.Manifold(mesh)
+            if man.status() != m3.Error.NoError or man.volume() <= 0:
+                continue  # a degenerate cutter (collapsed to nothing): skip it
+            id_to_crack[cid0 + q] = sh.id
+            cutters.append(man)
+    return cutters, id_to_crack
+
+
+def _labelled_mesh(solid, id_to_label: dict, id_to_crack: dict):
+    """manifold3d's mesh of the solid with each face's label and crack id (-1 off cracks)."""
+    out = solid.to_mesh64()
+    vp = np.asarray(out.vert_properties, float)
+    tv = np.asarray(out.tri_verts, np.int64)
+    run_index = np.asarray(out.run_index, np.int64)
+    run_oid = np.asarray(out.run_original_id, np.int64)
+    face_label = np.empty(len(tv), np.uint8)
+    face_crack = np.full(len(tv), -1, np.int32)
+    for r, oid in enumerate(run_oid):
+        sl = slice(run_index[r] // 3, run_index[r + 1] // 3)
+        face_label[sl] = id_to_label[int(oid)]
+        face_crack[sl] = id_to_crack.get(int(oid), -1)
+    mfrom = np.asarray(out.merge_from_vert, np.int64)
+    mto = np.asarray(out.merge_to_vert, np.int64)
+    return vp, tv, face_label, face_crack, mfrom, mto
+
+
+def _split_fields(V: np.ndarray, ukey: np.ndarray):
+    """Per split vertex: weld index, label, crack, raw uv, crack centre and wall
+    offset (own position and 0 off the cracks), and (u, v, x)."""
+    weld = np.unique(ukey[:, 0], return_inverse=True)[1].reshape(-1).astype(np.int32)
+    vlabel = ukey[:, 1].astype(np.uint8)
+    vcrack = ukey[:, 2].astype(np.int32)
+    uvs = V[:, 3 + _P_U:3 + _P_V + 1]
+    centre = V[:, 3 + _P_CX:3 + _P_CY + 1].copy()
+    delta = V[:, 3 + _P_DX:3 + _P_DY + 1].copy()
+    noncrack = vlabel != CRACK
+    centre[noncrack] = V[noncrack, 0:2]
+    delta[noncrack] = 0.0
+    uvx = V[:, 0:3]
+    return weld, vlabel, vcrack, uvs, centre, delta, uvx
+
+
+def _lattice_attributes(lat, pos: np.ndarray, uvx: np.ndarray, cracks, vlabel: np.ndarray,
+                        vcrack: np.ndarray):
+    """Attributes from the deformed lattice at each vertex: radius_norm, ring
+    position, heartwood, ring phase, and the Section its crack opened (-1 off cracks)."""
+    tri, w = _locator(lat).locate(uvx[:, 0:2], pos)
+    corners = lat.triangles[tri]
+    rn = (lat.radius_norm[corners] * w).sum(axis=1)
+    ringpos = ((lat.ring_index[corners] + lat.ring_phase[corners]) * w).sum(axis=1)
+    hwood = (lat.heartwood[corners].astype(float) * w).sum(axis=1)
+    ring_phase = np.minimum(ringpos - np.floor(ringpos), np.nextafter(np.float32(1), np.float32(0)))
+    opened = {int(c.id): int(c.opened_section) for c in cracks}
+    crack_section = np.array([opened.get(int(c), -1) for c in vcrack], np.int32)
+    crack_section[vlabel != CRACK] = -1
+    return rn, ringpos, hwood, ring_phase, crack_section
 
 
 def _split_vertices(vp, tv, face_label, face_crack, mfrom, mto):
