@@ -615,8 +615,33 @@ def _lobe_cutter(crack, c, hw, s, surface, pith, radius, xs, f, g, pinch_lo, pin
     """The closed cutter of one lobe: rows ``xs`` along the log with width and
     depth factors ``f``, ``g``; the spiral grain rotates each row about the pith by
     ``x tan(beta) / radius`` (no drift at the log's middle)."""
-    xc = 0.0
-    # ---- section profile per row ----------------------------------------
+    cj, nj, hj, uu = _lobe_profiles(c, hw, s, surface, pith, radius, xs, f, g)
+    cj, nj = _spiral_grain(cj, nj, xs, beta, radius, pith)
+    dj = hj[..., None] * nj  # (nr, Kp, 2) wall offset
+    nr = len(xs)
+    Kp = len(c) + (1 if surface else 0)
+    # property vertices: row j, left k -> j*2Kp + k, right k -> j*2Kp + Kp + k
+    props = _lobe_props(crack, cj, dj, uu, xs, L, nr, Kp)
+    # merge: right onto left wherever the half-width is zero (tip, interior mouth,
+    # pinched lens ends)
+    jj, kk = np.nonzero(hj <= 0.0)
+    merge_from = (jj * 2 * Kp + Kp + kk).astype(np.int64)
+    merge_to = (jj * 2 * Kp + kk).astype(np.int64)
+    root = np.arange(len(props))
+    root[merge_from] = merge_to
+    tris = _lobe_tris(nr, Kp, surface, pinch_lo, pinch_hi)
+    rt = root[tris]
+    ok = (rt[:, 0] != rt[:, 1]) & (rt[:, 1] != rt[:, 2]) & (rt[:, 0] != rt[:, 2])
+    tris = tris[ok]
+    # The merged copies must sit exactly on their targets.
+    props[merge_from, 0:3] = props[merge_to, 0:3]
+    return _CrackShape(int(crack.id), props, tris, merge_from, merge_to, None)
+
+
+def _lobe_profiles(c, hw, s, surface, pith, radius, xs, f, g):
+    """Section profile per row, all rows at once: (nr, Kp) points, normals,
+    half-widths and u parameters (a surface crack gets an extra point out through
+    the bark first)."""
     n_hat = _normals2d(c)
     # parameter of the points: scaled about the mouth (surface cracks) or the
     # widest point (interior cracks), so a shallower slice keeps the mouth
@@ -648,15 +673,23 @@ def _lobe_cutter(crack, c, hw, s, surface, pith, radius, xs, f, g, pinch_lo, pin
         nj = np.concatenate([nj[:, :1], nj], axis=1)
         hj = np.concatenate([hj[:, :1], hj], axis=1)
         uu = np.concatenate([np.zeros((nr, 1)), sj], axis=1)
+    return cj, nj, hj, uu
+
+
+def _spiral_grain(cj, nj, xs, beta, radius, pith):
+    """Rotate each row's points and normals about the pith by ``x tan(beta) / radius``."""
+    xc = 0.0
     # spiral grain: rotate about the pith, no drift at the widest point
     ang = (xs - xc) * np.tan(beta) / max(radius, 1e-9)
     ca, sa = np.cos(ang)[:, None], np.sin(ang)[:, None]
     rel = cj - pith
     cj = np.stack([ca * rel[..., 0] - sa * rel[..., 1], sa * rel[..., 0] + ca * rel[..., 1]], axis=-1) + pith
     nj = np.stack([ca * nj[..., 0] - sa * nj[..., 1], sa * nj[..., 0] + ca * nj[..., 1]], axis=-1)
-    dj = hj[..., None] * nj  # (nr, Kp, 2) wall offset
-    Kp = K + (1 if surface else 0)
-    # property vertices: row j, left k -> j*2Kp + k, right k -> j*2Kp + Kp + k
+    return cj, nj
+
+
+def _lobe_props(crack, cj, dj, uu, xs, L, nr, Kp):
+    """(nr * 2 * Kp, _NPROP) property rows of the lobe's left and right wall vertices."""
     props = np.zeros((nr, 2, Kp, _NPROP))
     for side, sgn in ((0, 1.0), (1, -1.0)):
         pv = props[:, side]
@@ -669,15 +702,12 @@ def _lobe_cutter(crack, c, hw, s, surface, pith, radius, xs, f, g, pinch_lo, pin
         pv[..., 3 + _P_CX:3 + _P_CY + 1] = cj
         pv[..., 3 + _P_DX:3 + _P_DY + 1] = sgn * dj
         pv[..., 3 + _P_SIDE] = sgn
-    props = props.reshape(nr * 2 * Kp, _NPROP)
-    # merge: right onto left wherever the half-width is zero (tip, interior mouth,
-    # pinched lens ends)
-    jj, kk = np.nonzero(hj <= 0.0)
-    merge_from = (jj * 2 * Kp + Kp + kk).astype(np.int64)
-    merge_to = (jj * 2 * Kp + kk).astype(np.int64)
-    root = np.arange(len(props))
-    root[merge_from] = merge_to
+    return props.reshape(nr * 2 * Kp, _NPROP)
 
+
+def _lobe_tris(nr, Kp, surface, pinch_lo, pinch_hi):
+    """(T, 3) int64 triangles of the lobe's walls, mouth cap and end caps (before
+    the merged vertices' degenerate triangles are dropped)."""
     def L_(j, k):
         return j * 2 * Kp + k
 
@@ -704,13 +734,7 @@ def _lobe_cutter(crack, c, hw, s, surface, pith, radius, xs, f, g, pinch_lo, pin
         jl = nr - 1
         tris += [np.stack([L_(jl, k1), R_(jl, k1), L_(jl, k1 + 1)], -1),
                  np.stack([L_(jl, k1 + 1), R_(jl, k1), R_(jl, k1 + 1)], -1)]
-    tris = np.concatenate(tris).astype(np.int64)
-    rt = root[tris]
-    ok = (rt[:, 0] != rt[:, 1]) & (rt[:, 1] != rt[:, 2]) & (rt[:, 0] != rt[:, 2])
-    tris = tris[ok]
-    # The merged copies must sit exactly on their targets.
-    props[merge_from, 0:3] = props[merge_to, 0:3]
-    return _CrackShape(int(crack.id), props, tris, merge_from, merge_to, None)
+    return np.concatenate(tris).astype(np.int64)
 
 
 # --------------------------------------------------------------------------
