@@ -433,6 +433,39 @@ def _prep_polyline(crack, positions, lattice, detail: int, ds_target: float):
     """Centre line (K, 2) from the mouth to the tip, half-widths (K,) and
     arc length (K,), resampled to at most ``detail`` points and lightly smoothed.
     Returns None for a crack with nothing to cut."""
+    pw = _polyline_points(crack)
+    if pw is None:
+        return None
+    p, w = pw
+    spacing = float(lattice.meta.get("spacing", 2.0 * lattice.outer_radius / np.sqrt(lattice.n_nodes)))
+    if len(p) == 1:
+        pw = _lone_spring_points(crack, p, w, positions, lattice, spacing)
+        if pw is None:
+            return None
+        p, w = pw
+    seg = np.hypot(*np.diff(p, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    S = cum[-1]
+    if S <= 0 or w.max() < MIN_VISIBLE_WIDTH:
+        return None
+    p, w, cum, S = _close_crack_ends(crack, p, w, seg, cum, S, spacing)
+    c, hw = _resample_centre_line(p, w, cum, S, ds_target, detail)
+    _match_opening_area(crack, c, hw)
+    # open everywhere between its closed ends (a zero width mid-crack would pinch
+    # the cavity into pieces that touch along a line)
+    inner = np.ones(len(hw), bool)
+    inner[-1] = False
+    if not crack.reaches_surface:
+        inner[0] = False
+    hw[inner] = np.maximum(hw[inner], MIN_HALF_WIDTH)
+    seg = np.hypot(*np.diff(c, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    return c, hw, s
+
+
+def _polyline_points(crack):
+    """The crack's polyline points and widths (>= 0) without repeated points, or
+    None when they are missing, mismatched or not finite."""
     p = np.asarray(crack.polyline, float).reshape(-1, 2)
     w = np.maximum(np.asarray(crack.width, float).reshape(-1), 0.0)
     if len(p) != len(w) or len(p) == 0 or not np.all(np.isfinite(p)) or not np.all(np.isfinite(w)):
@@ -440,35 +473,39 @@ def _prep_polyline(crack, positions, lattice, detail: int, ds_target: float):
     if len(p) >= 2:
         keep = np.concatenate([[True], np.hypot(*np.diff(p, axis=0).T) > 1e-12])
         p, w = p[keep], w[keep]
-    spacing = float(lattice.meta.get("spacing", 2.0 * lattice.outer_radius / np.sqrt(lattice.n_nodes)))
-    if len(p) == 1:
-        # A lone broken spring (METHOD.md step 8, case 1): a 4-point region across
-        # the spring, one cell long, its width the spring's opening.
-        if w[0] < MIN_VISIBLE_WIDTH:
-            return None
-        if len(crack.springs):
-            i, j = lattice.springs[int(crack.springs[0])]
-            d = positions[j] - positions[i]
-            ln = float(np.hypot(*d))
-        else:
-            d, ln = np.array([1.0, 0.0]), spacing
-        t = np.array([-d[1], d[0]]) / max(np.hypot(*d), 1e-300)
-        if crack.reaches_surface:  # mouth = the end nearest the outline
-            r = p[0] - positions[_pith_node(lattice)]
-            if np.dot(t, r) < 0:
-                t = -t
-        half = 0.5 * max(ln, spacing * 0.5)
-        if crack.reaches_surface:  # open through the bark, closing one half cell in
-            p = np.array([p[0], p[0] - half * t])
-            w = np.array([w[0], 0.0])
-        else:
-            p = np.array([p[0] + half * t, p[0], p[0] - half * t])
-            w = np.array([0.0, w[0], 0.0])
-    seg = np.hypot(*np.diff(p, axis=0).T)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    S = cum[-1]
-    if S <= 0 or w.max() < MIN_VISIBLE_WIDTH:
+    return p, w
+
+
+def _lone_spring_points(crack, p, w, positions, lattice, spacing: float):
+    """Points and widths of a crack of one broken spring, or None when too narrow."""
+    # A lone broken spring (METHOD.md step 8, case 1): a 4-point region across
+    # the spring, one cell long, its width the spring's opening.
+    if w[0] < MIN_VISIBLE_WIDTH:
         return None
+    if len(crack.springs):
+        i, j = lattice.springs[int(crack.springs[0])]
+        d = positions[j] - positions[i]
+        ln = float(np.hypot(*d))
+    else:
+        d, ln = np.array([1.0, 0.0]), spacing
+    t = np.array([-d[1], d[0]]) / max(np.hypot(*d), 1e-300)
+    if crack.reaches_surface:  # mouth = the end nearest the outline
+        r = p[0] - positions[_pith_node(lattice)]
+        if np.dot(t, r) < 0:
+            t = -t
+    half = 0.5 * max(ln, spacing * 0.5)
+    if crack.reaches_surface:  # open through the bark, closing one half cell in
+        p = np.array([p[0], p[0] - half * t])
+        w = np.array([w[0], 0.0])
+    else:
+        p = np.array([p[0] + half * t, p[0], p[0] - half * t])
+        w = np.array([0.0, w[0], 0.0])
+    return p, w
+
+
+def _close_crack_ends(crack, p, w, seg, cum, S, spacing: float):
+    """Extend an open tip (and an interior crack's open mouth) half a cell to a
+    zero width: points, widths, arc length and total length."""
     # Close the tip: extend half a cell beyond the last cut point when the
     # simulation's last point is still open (the crack closes at the next node).
     if w[-1] > 0:
@@ -484,6 +521,12 @@ def _prep_polyline(crack, positions, lattice, detail: int, ds_target: float):
         w = np.concatenate([[0.0], w])
         cum = np.concatenate([[0.0], cum + 0.5 * spacing])
         S = cum[-1]
+    return p, w, cum, S
+
+
+def _resample_centre_line(p, w, cum, S, ds_target: float, detail: int):
+    """The centre line resampled evenly by arc length and lightly smoothed, and its
+    half-widths."""
     # points along the crack from the outline resolution (not the lattice's)
     n = int(np.clip(np.ceil(S / ds_target) + 1, 3, max(3, detail)))
     # resample so the original vertices' widths are honoured in the integral:
@@ -496,6 +539,12 @@ def _prep_polyline(crack, positions, lattice, detail: int, ds_target: float):
         cs = c.copy()
         cs[1:-1] = 0.25 * c[:-2] + 0.5 * c[1:-1] + 0.25 * c[2:]
         c = cs
+    return c, hw
+
+
+def _match_opening_area(crack, c, hw) -> None:
+    """Scale the half-widths ``hw`` in place so the wall polygon's area matches the
+    crack's simulated opening area."""
     # The cut's area in the section is the simulated one (the area the slice test
     # compares): scale the half-widths so the wall polygon's area (not just the
     # width integral, which a bent centre line overstates) matches it.
@@ -507,16 +556,6 @@ def _prep_polyline(crack, positions, lattice, detail: int, ds_target: float):
             if cur <= 0:
                 break
             hw *= target / cur
-    # open everywhere between its closed ends (a zero width mid-crack would pinch
-    # the cavity into pieces that touch along a line)
-    inner = np.ones(len(hw), bool)
-    inner[-1] = False
-    if not crack.reaches_surface:
-        inner[0] = False
-    hw[inner] = np.maximum(hw[inner], MIN_HALF_WIDTH)
-    seg = np.hypot(*np.diff(c, axis=0).T)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    return c, hw, s
 
 
 def _strip_area(c: np.ndarray, hw: np.ndarray, nrm: np.ndarray) -> float:
