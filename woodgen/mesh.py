@@ -433,6 +433,39 @@ def _prep_polyline(crack, positions, lattice, detail: int, ds_target: float):
     """Centre line (K, 2) from the mouth to the tip, half-widths (K,) and
     arc length (K,), resampled to at most ``detail`` points and lightly smoothed.
     Returns None for a crack with nothing to cut."""
+    pw = _polyline_points(crack)
+    if pw is None:
+        return None
+    p, w = pw
+    spacing = float(lattice.meta.get("spacing", 2.0 * lattice.outer_radius / np.sqrt(lattice.n_nodes)))
+    if len(p) == 1:
+        pw = _lone_spring_points(crack, p, w, positions, lattice, spacing)
+        if pw is None:
+            return None
+        p, w = pw
+    seg = np.hypot(*np.diff(p, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    S = cum[-1]
+    if S <= 0 or w.max() < MIN_VISIBLE_WIDTH:
+        return None
+    p, w, cum, S = _close_crack_ends(crack, p, w, seg, cum, S, spacing)
+    c, hw = _resample_centre_line(p, w, cum, S, ds_target, detail)
+    _match_opening_area(crack, c, hw)
+    # open everywhere between its closed ends (a zero width mid-crack would pinch
+    # the cavity into pieces that touch along a line)
+    inner = np.ones(len(hw), bool)
+    inner[-1] = False
+    if not crack.reaches_surface:
+        inner[0] = False
+    hw[inner] = np.maximum(hw[inner], MIN_HALF_WIDTH)
+    seg = np.hypot(*np.diff(c, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    return c, hw, s
+
+
+def _polyline_points(crack):
+    """The crack's polyline points and widths (>= 0) without repeated points, or
+    None when they are missing, mismatched or not finite."""
     p = np.asarray(crack.polyline, float).reshape(-1, 2)
     w = np.maximum(np.asarray(crack.width, float).reshape(-1), 0.0)
     if len(p) != len(w) or len(p) == 0 or not np.all(np.isfinite(p)) or not np.all(np.isfinite(w)):
@@ -440,35 +473,39 @@ def _prep_polyline(crack, positions, lattice, detail: int, ds_target: float):
     if len(p) >= 2:
         keep = np.concatenate([[True], np.hypot(*np.diff(p, axis=0).T) > 1e-12])
         p, w = p[keep], w[keep]
-    spacing = float(lattice.meta.get("spacing", 2.0 * lattice.outer_radius / np.sqrt(lattice.n_nodes)))
-    if len(p) == 1:
-        # A lone broken spring (METHOD.md step 8, case 1): a 4-point region across
-        # the spring, one cell long, its width the spring's opening.
-        if w[0] < MIN_VISIBLE_WIDTH:
-            return None
-        if len(crack.springs):
-            i, j = lattice.springs[int(crack.springs[0])]
-            d = positions[j] - positions[i]
-            ln = float(np.hypot(*d))
-        else:
-            d, ln = np.array([1.0, 0.0]), spacing
-        t = np.array([-d[1], d[0]]) / max(np.hypot(*d), 1e-300)
-        if crack.reaches_surface:  # mouth = the end nearest the outline
-            r = p[0] - positions[_pith_node(lattice)]
-            if np.dot(t, r) < 0:
-                t = -t
-        half = 0.5 * max(ln, spacing * 0.5)
-        if crack.reaches_surface:  # open through the bark, closing one half cell in
-            p = np.array([p[0], p[0] - half * t])
-            w = np.array([w[0], 0.0])
-        else:
-            p = np.array([p[0] + half * t, p[0], p[0] - half * t])
-            w = np.array([0.0, w[0], 0.0])
-    seg = np.hypot(*np.diff(p, axis=0).T)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    S = cum[-1]
-    if S <= 0 or w.max() < MIN_VISIBLE_WIDTH:
+    return p, w
+
+
+def _lone_spring_points(crack, p, w, positions, lattice, spacing: float):
+    """Points and widths of a crack of one broken spring, or None when too narrow."""
+    # A lone broken spring (METHOD.md step 8, case 1): a 4-point region across
+    # the spring, one cell long, its width the spring's opening.
+    if w[0] < MIN_VISIBLE_WIDTH:
         return None
+    if len(crack.springs):
+        i, j = lattice.springs[int(crack.springs[0])]
+        d = positions[j] - positions[i]
+        ln = float(np.hypot(*d))
+    else:
+        d, ln = np.array([1.0, 0.0]), spacing
+    t = np.array([-d[1], d[0]]) / max(np.hypot(*d), 1e-300)
+    if crack.reaches_surface:  # mouth = the end nearest the outline
+        r = p[0] - positions[_pith_node(lattice)]
+        if np.dot(t, r) < 0:
+            t = -t
+    half = 0.5 * max(ln, spacing * 0.5)
+    if crack.reaches_surface:  # open through the bark, closing one half cell in
+        p = np.array([p[0], p[0] - half * t])
+        w = np.array([w[0], 0.0])
+    else:
+        p = np.array([p[0] + half * t, p[0], p[0] - half * t])
+        w = np.array([0.0, w[0], 0.0])
+    return p, w
+
+
+def _close_crack_ends(crack, p, w, seg, cum, S, spacing: float):
+    """Extend an open tip (and an interior crack's open mouth) half a cell to a
+    zero width: points, widths, arc length and total length."""
     # Close the tip: extend half a cell beyond the last cut point when the
     # simulation's last point is still open (the crack closes at the next node).
     if w[-1] > 0:
@@ -484,6 +521,12 @@ def _prep_polyline(crack, positions, lattice, detail: int, ds_target: float):
         w = np.concatenate([[0.0], w])
         cum = np.concatenate([[0.0], cum + 0.5 * spacing])
         S = cum[-1]
+    return p, w, cum, S
+
+
+def _resample_centre_line(p, w, cum, S, ds_target: float, detail: int):
+    """The centre line resampled evenly by arc length and lightly smoothed, and its
+    half-widths."""
     # points along the crack from the outline resolution (not the lattice's)
     n = int(np.clip(np.ceil(S / ds_target) + 1, 3, max(3, detail)))
     # resample so the original vertices' widths are honoured in the integral:
@@ -496,6 +539,12 @@ def _prep_polyline(crack, positions, lattice, detail: int, ds_target: float):
         cs = c.copy()
         cs[1:-1] = 0.25 * c[:-2] + 0.5 * c[1:-1] + 0.25 * c[2:]
         c = cs
+    return c, hw
+
+
+def _match_opening_area(crack, c, hw) -> None:
+    """Scale the half-widths ``hw`` in place so the wall polygon's area matches the
+    crack's simulated opening area."""
     # The cut's area in the section is the simulated one (the area the slice test
     # compares): scale the half-widths so the wall polygon's area (not just the
     # width integral, which a bent centre line overstates) matches it.
@@ -507,16 +556,6 @@ def _prep_polyline(crack, positions, lattice, detail: int, ds_target: float):
             if cur <= 0:
                 break
             hw *= target / cur
-    # open everywhere between its closed ends (a zero width mid-crack would pinch
-    # the cavity into pieces that touch along a line)
-    inner = np.ones(len(hw), bool)
-    inner[-1] = False
-    if not crack.reaches_surface:
-        inner[0] = False
-    hw[inner] = np.maximum(hw[inner], MIN_HALF_WIDTH)
-    seg = np.hypot(*np.diff(c, axis=0).T)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    return c, hw, s
 
 
 def _strip_area(c: np.ndarray, hw: np.ndarray, nrm: np.ndarray) -> float:
@@ -615,8 +654,33 @@ def _lobe_cutter(crack, c, hw, s, surface, pith, radius, xs, f, g, pinch_lo, pin
     """The closed cutter of one lobe: rows ``xs`` along the log with width and
     depth factors ``f``, ``g``; the spiral grain rotates each row about the pith by
     ``x tan(beta) / radius`` (no drift at the log's middle)."""
-    xc = 0.0
-    # ---- section profile per row ----------------------------------------
+    cj, nj, hj, uu = _lobe_profiles(c, hw, s, surface, pith, radius, xs, f, g)
+    cj, nj = _spiral_grain(cj, nj, xs, beta, radius, pith)
+    dj = hj[..., None] * nj  # (nr, Kp, 2) wall offset
+    nr = len(xs)
+    Kp = len(c) + (1 if surface else 0)
+    # property vertices: row j, left k -> j*2Kp + k, right k -> j*2Kp + Kp + k
+    props = _lobe_props(crack, cj, dj, uu, xs, L, nr, Kp)
+    # merge: right onto left wherever the half-width is zero (tip, interior mouth,
+    # pinched lens ends)
+    jj, kk = np.nonzero(hj <= 0.0)
+    merge_from = (jj * 2 * Kp + Kp + kk).astype(np.int64)
+    merge_to = (jj * 2 * Kp + kk).astype(np.int64)
+    root = np.arange(len(props))
+    root[merge_from] = merge_to
+    tris = _lobe_tris(nr, Kp, surface, pinch_lo, pinch_hi)
+    rt = root[tris]
+    ok = (rt[:, 0] != rt[:, 1]) & (rt[:, 1] != rt[:, 2]) & (rt[:, 0] != rt[:, 2])
+    tris = tris[ok]
+    # The merged copies must sit exactly on their targets.
+    props[merge_from, 0:3] = props[merge_to, 0:3]
+    return _CrackShape(int(crack.id), props, tris, merge_from, merge_to, None)
+
+
+def _lobe_profiles(c, hw, s, surface, pith, radius, xs, f, g):
+    """Section profile per row, all rows at once: (nr, Kp) points, normals,
+    half-widths and u parameters (a surface crack gets an extra point out through
+    the bark first)."""
     n_hat = _normals2d(c)
     # parameter of the points: scaled about the mouth (surface cracks) or the
     # widest point (interior cracks), so a shallower slice keeps the mouth
@@ -648,15 +712,23 @@ def _lobe_cutter(crack, c, hw, s, surface, pith, radius, xs, f, g, pinch_lo, pin
         nj = np.concatenate([nj[:, :1], nj], axis=1)
         hj = np.concatenate([hj[:, :1], hj], axis=1)
         uu = np.concatenate([np.zeros((nr, 1)), sj], axis=1)
+    return cj, nj, hj, uu
+
+
+def _spiral_grain(cj, nj, xs, beta, radius, pith):
+    """Rotate each row's points and normals about the pith by ``x tan(beta) / radius``."""
+    xc = 0.0
     # spiral grain: rotate about the pith, no drift at the widest point
     ang = (xs - xc) * np.tan(beta) / max(radius, 1e-9)
     ca, sa = np.cos(ang)[:, None], np.sin(ang)[:, None]
     rel = cj - pith
     cj = np.stack([ca * rel[..., 0] - sa * rel[..., 1], sa * rel[..., 0] + ca * rel[..., 1]], axis=-1) + pith
     nj = np.stack([ca * nj[..., 0] - sa * nj[..., 1], sa * nj[..., 0] + ca * nj[..., 1]], axis=-1)
-    dj = hj[..., None] * nj  # (nr, Kp, 2) wall offset
-    Kp = K + (1 if surface else 0)
-    # property vertices: row j, left k -> j*2Kp + k, right k -> j*2Kp + Kp + k
+    return cj, nj
+
+
+def _lobe_props(crack, cj, dj, uu, xs, L, nr, Kp):
+    """(nr * 2 * Kp, _NPROP) property rows of the lobe's left and right wall vertices."""
     props = np.zeros((nr, 2, Kp, _NPROP))
     for side, sgn in ((0, 1.0), (1, -1.0)):
         pv = props[:, side]
@@ -669,15 +741,12 @@ def _lobe_cutter(crack, c, hw, s, surface, pith, radius, xs, f, g, pinch_lo, pin
         pv[..., 3 + _P_CX:3 + _P_CY + 1] = cj
         pv[..., 3 + _P_DX:3 + _P_DY + 1] = sgn * dj
         pv[..., 3 + _P_SIDE] = sgn
-    props = props.reshape(nr * 2 * Kp, _NPROP)
-    # merge: right onto left wherever the half-width is zero (tip, interior mouth,
-    # pinched lens ends)
-    jj, kk = np.nonzero(hj <= 0.0)
-    merge_from = (jj * 2 * Kp + Kp + kk).astype(np.int64)
-    merge_to = (jj * 2 * Kp + kk).astype(np.int64)
-    root = np.arange(len(props))
-    root[merge_from] = merge_to
+    return props.reshape(nr * 2 * Kp, _NPROP)
 
+
+def _lobe_tris(nr, Kp, surface, pinch_lo, pinch_hi):
+    """(T, 3) int64 triangles of the lobe's walls, mouth cap and end caps (before
+    the merged vertices' degenerate triangles are dropped)."""
     def L_(j, k):
         return j * 2 * Kp + k
 
@@ -704,13 +773,7 @@ def _lobe_cutter(crack, c, hw, s, surface, pith, radius, xs, f, g, pinch_lo, pin
         jl = nr - 1
         tris += [np.stack([L_(jl, k1), R_(jl, k1), L_(jl, k1 + 1)], -1),
                  np.stack([L_(jl, k1 + 1), R_(jl, k1), R_(jl, k1 + 1)], -1)]
-    tris = np.concatenate(tris).astype(np.int64)
-    rt = root[tris]
-    ok = (rt[:, 0] != rt[:, 1]) & (rt[:, 1] != rt[:, 2]) & (rt[:, 0] != rt[:, 2])
-    tris = tris[ok]
-    # The merged copies must sit exactly on their targets.
-    props[merge_from, 0:3] = props[merge_to, 0:3]
-    return _CrackShape(int(crack.id), props, tris, merge_from, merge_to, None)
+    return np.concatenate(tris).astype(np.int64)
 
 
 # --------------------------------------------------------------------------
@@ -782,8 +845,6 @@ class _Built:
 
 
 def _build(result, state, cracks, spec) -> _Built:
-    import manifold3d as m3
-
     lat = result.lattice
     pos = np.asarray(state.positions, float)
     if pos.shape != lat.positions.shape or not np.all(np.isfinite(pos)):
@@ -797,80 +858,25 @@ def _build(result, state, cracks, spec) -> _Built:
     # crack points about 1.5 outline segments apart (crack_detail caps the count)
     ds_target = 1.5 * perim / len(outline)
 
-    props, side_tris, end_tris, mf, mt = _log_prism(outline, pith, L, diameter)
-    base_id = m3.Manifold.reserve_ids(2)
-    log_mesh = m3.Mesh64(
-        vert_properties=np.ascontiguousarray(props),
-        tri_verts=np.ascontiguousarray(np.concatenate([side_tris, end_tris]), dtype=np.uint32),
-        merge_from_vert=mf.astype(np.uint32), merge_to_vert=mt.astype(np.uint32),
-        run_index=np.array([0, 3 * len(side_tris), 3 * (len(side_tris) + len(end_tris))], dtype=np.uint32),
-        run_original_id=np.array([base_id, base_id + 1], dtype=np.uint32))
-    log = m3.Manifold(log_mesh)
-    if log.status() != m3.Error.NoError:
-        raise WoodgenError(f"Section {state.index}: the outline does not extrude to a closed solid ({log.status()})")
+    log, base_id = _log_solid(outline, pith, L, diameter, state)
     uncracked_volume = log.volume()
 
     shapes = []
     for cr in sorted(cracks, key=lambda c: c.id):
         shapes += _crack_shape(cr, pos, lat, spec, pith, radius, ds_target)
     id_to_label = {base_id: SIDE, base_id + 1: END}
-    id_to_crack = {}
-    cutters = []
-    if shapes:
-        cid0 = m3.Manifold.reserve_ids(len(shapes))
-        for q, sh in enumerate(shapes):
-            mesh = m3.Mesh64(vert_properties=np.ascontiguousarray(sh.mesh_props),
-                             tri_verts=np.ascontiguousarray(sh.tris, dtype=np.uint32),
-                             merge_from_vert=sh.merge_from.astype(np.uint32),
-                             merge_to_vert=sh.merge_to.astype(np.uint32),
-                             run_index=np.array([0, 3 * len(sh.tris)], dtype=np.uint32),
-                             run_original_id=np.array([cid0 + q], dtype=np.uint32))
-            man = m3.Manifold(mesh)
-            if man.status() != m3.Error.NoError or man.volume() <= 0:
-                continue  # a degenerate cutter (collapsed to nothing): skip it
-            id_to_label[cid0 + q] = CRACK
-            id_to_crack[cid0 + q] = sh.id
-            cutters.append(man)
+    cutters, id_to_crack = _crack_cutters(shapes)
+    id_to_label.update(dict.fromkeys(id_to_crack, CRACK))
     solid = log - _union_cutters(cutters) if cutters else log
-    out = solid.to_mesh64()
-    vp = np.asarray(out.vert_properties, float)
-    tv = np.asarray(out.tri_verts, np.int64)
-    run_index = np.asarray(out.run_index, np.int64)
-    run_oid = np.asarray(out.run_original_id, np.int64)
-    face_label = np.empty(len(tv), np.uint8)
-    face_crack = np.full(len(tv), -1, np.int32)
-    for r, oid in enumerate(run_oid):
-        sl = slice(run_index[r] // 3, run_index[r + 1] // 3)
-        face_label[sl] = id_to_label[int(oid)]
-        face_crack[sl] = id_to_crack.get(int(oid), -1)
-    mfrom = np.asarray(out.merge_from_vert, np.int64)
-    mto = np.asarray(out.merge_to_vert, np.int64)
+    vp, tv, face_label, face_crack, mfrom, mto = _labelled_mesh(solid, id_to_label, id_to_crack)
     vp, tv, face_label, face_crack, mfrom, mto = retriangulate_end_faces(
         vp, tv, face_label, face_crack, mfrom, mto, L, diameter, pith)
 
     faces, face_label, face_crack, V, ukey = _split_vertices(
         vp, tv, face_label, face_crack, mfrom, mto)
-    weld = np.unique(ukey[:, 0], return_inverse=True)[1].reshape(-1).astype(np.int32)
-    vlabel = ukey[:, 1].astype(np.uint8)
-    vcrack = ukey[:, 2].astype(np.int32)
-    uvs = V[:, 3 + _P_U:3 + _P_V + 1]
-    centre = V[:, 3 + _P_CX:3 + _P_CY + 1].copy()
-    delta = V[:, 3 + _P_DX:3 + _P_DY + 1].copy()
-    noncrack = vlabel != CRACK
-    centre[noncrack] = V[noncrack, 0:2]
-    delta[noncrack] = 0.0
-    uvx = V[:, 0:3]
-
-    # ---- attributes from the deformed lattice -----------------------------
-    tri, w = _locator(lat).locate(uvx[:, 0:2], pos)
-    corners = lat.triangles[tri]
-    rn = (lat.radius_norm[corners] * w).sum(axis=1)
-    ringpos = ((lat.ring_index[corners] + lat.ring_phase[corners]) * w).sum(axis=1)
-    hwood = (lat.heartwood[corners].astype(float) * w).sum(axis=1)
-    ring_phase = np.minimum(ringpos - np.floor(ringpos), np.nextafter(np.float32(1), np.float32(0)))
-    opened = {int(c.id): int(c.opened_section) for c in cracks}
-    crack_section = np.array([opened.get(int(c), -1) for c in vcrack], np.int32)
-    crack_section[vlabel != CRACK] = -1
+    weld, vlabel, vcrack, uvs, centre, delta, uvx = _split_fields(V, ukey)
+    rn, ringpos, hwood, ring_phase, crack_section = _lattice_attributes(
+        lat, pos, uvx, cracks, vlabel, vcrack)
 
     verts3 = to_3d(uvx[:, 0:2], uvx[:, 2])
     normals = _vertex_normals(verts3, faces)
@@ -890,6 +896,99 @@ def _build(result, state, cracks, spec) -> _Built:
               "cracks": [{k: v for k, v in sh.info.items() if k != "centre_line"}
                          for sh in shapes if sh.info is not None]})
     return _Built(mesh, centre, delta, vcrack, shapes)
+
+
+def _log_solid(outline, pith, L: float, diameter: float, state):
+    """The uncracked log (the outline extruded over L) as a Manifold, and the first of
+    the two original ids of its side and end faces."""
+    import manifold3d as m3
+
+    props, side_tris, end_tris, mf, mt = _log_prism(outline, pith, L, diameter)
+    base_id = m3.Manifold.reserve_ids(2)
+    log_mesh = m3.Mesh64(
+        vert_properties=np.ascontiguousarray(props),
+        tri_verts=np.ascontiguousarray(np.concatenate([side_tris, end_tris]), dtype=np.uint32),
+        merge_from_vert=mf.astype(np.uint32), merge_to_vert=mt.astype(np.uint32),
+        run_index=np.array([0, 3 * len(side_tris), 3 * (len(side_tris) + len(end_tris))], dtype=np.uint32),
+        run_original_id=np.array([base_id, base_id + 1], dtype=np.uint32))
+    log = m3.Manifold(log_mesh)
+    if log.status() != m3.Error.NoError:
+        raise WoodgenError(f"Section {state.index}: the outline does not extrude to a closed solid ({log.status()})")
+    return log, base_id
+
+
+def _crack_cutters(shapes: list):
+    """The crack shapes as Manifolds (degenerate ones skipped) and the crack id of
+    each cutter's original id."""
+    import manifold3d as m3
+
+    id_to_crack = {}
+    cutters = []
+    if shapes:
+        cid0 = m3.Manifold.reserve_ids(len(shapes))
+        for q, sh in enumerate(shapes):
+            mesh = m3.Mesh64(vert_properties=np.ascontiguousarray(sh.mesh_props),
+                             tri_verts=np.ascontiguousarray(sh.tris, dtype=np.uint32),
+                             merge_from_vert=sh.merge_from.astype(np.uint32),
+                             merge_to_vert=sh.merge_to.astype(np.uint32),
+                             run_index=np.array([0, 3 * len(sh.tris)], dtype=np.uint32),
+                             run_original_id=np.array([cid0 + q], dtype=np.uint32))
+            man = m3.Manifold(mesh)
+            if man.status() != m3.Error.NoError or man.volume() <= 0:
+                continue  # a degenerate cutter (collapsed to nothing): skip it
+            id_to_crack[cid0 + q] = sh.id
+            cutters.append(man)
+    return cutters, id_to_crack
+
+
+def _labelled_mesh(solid, id_to_label: dict, id_to_crack: dict):
+    """manifold3d's mesh of the solid with each face's label and crack id (-1 off cracks)."""
+    out = solid.to_mesh64()
+    vp = np.asarray(out.vert_properties, float)
+    tv = np.asarray(out.tri_verts, np.int64)
+    run_index = np.asarray(out.run_index, np.int64)
+    run_oid = np.asarray(out.run_original_id, np.int64)
+    face_label = np.empty(len(tv), np.uint8)
+    face_crack = np.full(len(tv), -1, np.int32)
+    for r, oid in enumerate(run_oid):
+        sl = slice(run_index[r] // 3, run_index[r + 1] // 3)
+        face_label[sl] = id_to_label[int(oid)]
+        face_crack[sl] = id_to_crack.get(int(oid), -1)
+    mfrom = np.asarray(out.merge_from_vert, np.int64)
+    mto = np.asarray(out.merge_to_vert, np.int64)
+    return vp, tv, face_label, face_crack, mfrom, mto
+
+
+def _split_fields(V: np.ndarray, ukey: np.ndarray):
+    """Per split vertex: weld index, label, crack, raw uv, crack centre and wall
+    offset (own position and 0 off the cracks), and (u, v, x)."""
+    weld = np.unique(ukey[:, 0], return_inverse=True)[1].reshape(-1).astype(np.int32)
+    vlabel = ukey[:, 1].astype(np.uint8)
+    vcrack = ukey[:, 2].astype(np.int32)
+    uvs = V[:, 3 + _P_U:3 + _P_V + 1]
+    centre = V[:, 3 + _P_CX:3 + _P_CY + 1].copy()
+    delta = V[:, 3 + _P_DX:3 + _P_DY + 1].copy()
+    noncrack = vlabel != CRACK
+    centre[noncrack] = V[noncrack, 0:2]
+    delta[noncrack] = 0.0
+    uvx = V[:, 0:3]
+    return weld, vlabel, vcrack, uvs, centre, delta, uvx
+
+
+def _lattice_attributes(lat, pos: np.ndarray, uvx: np.ndarray, cracks, vlabel: np.ndarray,
+                        vcrack: np.ndarray):
+    """Attributes from the deformed lattice at each vertex: radius_norm, ring
+    position, heartwood, ring phase, and the Section its crack opened (-1 off cracks)."""
+    tri, w = _locator(lat).locate(uvx[:, 0:2], pos)
+    corners = lat.triangles[tri]
+    rn = (lat.radius_norm[corners] * w).sum(axis=1)
+    ringpos = ((lat.ring_index[corners] + lat.ring_phase[corners]) * w).sum(axis=1)
+    hwood = (lat.heartwood[corners].astype(float) * w).sum(axis=1)
+    ring_phase = np.minimum(ringpos - np.floor(ringpos), np.nextafter(np.float32(1), np.float32(0)))
+    opened = {int(c.id): int(c.opened_section) for c in cracks}
+    crack_section = np.array([opened.get(int(c), -1) for c in vcrack], np.int32)
+    crack_section[vlabel != CRACK] = -1
+    return rn, ringpos, hwood, ring_phase, crack_section
 
 
 def _split_vertices(vp, tv, face_label, face_crack, mfrom, mto):
@@ -1134,14 +1233,30 @@ def synthetic_result(spec, n_cracks: int = 4, shrink: float = 0.03, max_width: f
     This is a geometric fixture, not physics: use :func:`woodgen.simulate` for that.
     """
     from .lattice import lattice_for
-    from .states import Crack, SectionState, SimulationResult
+    from .states import SimulationResult
 
     lat = lattice_for(spec)
     S = int(spec.sections) + 1
     rng = np.random.default_rng([int(spec.seed if seed is None else seed), 0xC4AC])
-    R = lat.outer_radius
     h = float(lat.meta["spacing"])
     pith = lat.positions[_pith_node(lat)]
+    lines, opened, wscale = _synthetic_lines(lat, rng, n_cracks, S, h, pith)
+    springs_of, sfrac = _springs_along(lat, lines, h, pith)
+    break_section = np.full(lat.n_springs, -1, np.int64)
+    for i, sp in enumerate(springs_of):
+        fresh = sp[break_section[sp] < 0]
+        break_section[fresh] = opened[i]
+    states = [_synthetic_state(k, S, lat, spec, shrink, max_width, n_cracks, opened, wscale,
+                               lines, springs_of, sfrac, break_section)
+              for k in range(S)]
+    return SimulationResult(spec=spec, lattice=lat, states=states,
+                            break_section=break_section.astype(np.int32), tolerance=1e-6)
+
+
+def _synthetic_lines(lat, rng, n_cracks: int, S: int, h: float, pith: np.ndarray):
+    """The fixture's crack lines from the bark inward, their opening Sections and
+    width scales (the random draws in their fixed order)."""
+    R = lat.outer_radius
     bnd = lat.positions[lat.boundary]
     ang_b = np.arctan2(bnd[:, 1] - pith[1], bnd[:, 0] - pith[0])
     rad_b = np.hypot(bnd[:, 0] - pith[0], bnd[:, 1] - pith[1])
@@ -1154,16 +1269,22 @@ def synthetic_result(spec, n_cracks: int = 4, shrink: float = 0.03, max_width: f
     depth = rng.uniform(0.1, 0.5, n_cracks) * R
     opened = rng.integers(1, max(2, S), n_cracks) if S > 1 else np.zeros(n_cracks, int)
     wscale = rng.uniform(0.4, 1.0, n_cracks)
-    mids0 = lat.spring_midpoints()
     lines = []
     for a, d in zip(angles, depth):
         r0 = float(np.interp(a, ang_b, rad_b, period=2 * np.pi))
         m = max(3, int(np.ceil(d / h)) + 1)
         rr = np.linspace(r0, r0 - d, m)
         lines.append(pith + rr[:, None] * np.array([np.cos(a), np.sin(a)]))
-    springs_of, sfrac = [], []
+    return lines, opened, wscale
+
+
+def _springs_along(lat, lines: list, h: float, pith: np.ndarray):
+    """Per line: the springs within half a cell of it (mouth first) and their
+    fraction of the way from the mouth to the tip."""
     from scipy.spatial import cKDTree
 
+    mids0 = lat.spring_midpoints()
+    springs_of, sfrac = [], []
     tree = cKDTree(mids0)
     for line in lines:
         seg = np.hypot(*np.diff(line, axis=0).T)
@@ -1178,34 +1299,35 @@ def synthetic_result(spec, n_cracks: int = 4, shrink: float = 0.03, max_width: f
         springs_of.append(cand)
         sfrac.append(np.clip((rmid[np.argsort(-rmid)].max() - rmid[np.argsort(-rmid)]) / max(cum[-1], 1e-12), 0, 1)
                      if len(cand) else np.zeros(0))
-    break_section = np.full(lat.n_springs, -1, np.int64)
-    for i, sp in enumerate(springs_of):
-        fresh = sp[break_section[sp] < 0]
-        break_section[fresh] = opened[i]
-    states = []
-    for k in range(S):
-        fac = 1.0 - shrink * (k / max(S - 1, 1))
-        pos = lat.positions * fac
-        broken = (break_section >= 0) & (break_section <= k)
-        opening = np.zeros(lat.n_springs)
-        cracks = []
-        for i in range(n_cracks):
-            if k < opened[i]:
-                continue
-            grow = (k - opened[i] + 1) / max(S - opened[i], 1)
-            w0 = max_width * wscale[i] * grow
-            line = lines[i] * fac
-            seg = np.hypot(*np.diff(line, axis=0).T)
-            cum = np.concatenate([[0], np.cumsum(seg)])
-            width = w0 * (1.0 - cum / cum[-1]) ** 0.8
-            sp = springs_of[i]
-            opening[sp] = np.maximum(opening[sp], w0 * (1.0 - sfrac[i]) ** 0.8)
-            cracks.append(Crack(id=i, kind="radial_check", springs=sp.astype(np.int32), polyline=line,
-                                width=width, length=float(cum[-1]), depth=float(cum[-1]),
-                                opened_section=int(opened[i]), reaches_surface=True))
-        states.append(SectionState(index=k, time=spec.years * k / max(S - 1, 1), positions=pos,
-                                   broken=broken, opening=opening, moisture=None, mc_mean=0.15,
-                                   mc_surface=0.15, mc_core=0.15, energy=0.0, residual=0.0,
-                                   n_solves=0, n_breaks=int(broken.sum()), cracks=cracks))
-    return SimulationResult(spec=spec, lattice=lat, states=states,
-                            break_section=break_section.astype(np.int32), tolerance=1e-6)
+    return springs_of, sfrac
+
+
+def _synthetic_state(k: int, S: int, lat, spec, shrink: float, max_width: float, n_cracks: int,
+                     opened, wscale, lines, springs_of, sfrac, break_section):
+    """Section k of the fixture: the shrunk positions, the broken springs and the
+    open cracks with their widths."""
+    from .states import Crack, SectionState
+
+    fac = 1.0 - shrink * (k / max(S - 1, 1))
+    pos = lat.positions * fac
+    broken = (break_section >= 0) & (break_section <= k)
+    opening = np.zeros(lat.n_springs)
+    cracks = []
+    for i in range(n_cracks):
+        if k < opened[i]:
+            continue
+        grow = (k - opened[i] + 1) / max(S - opened[i], 1)
+        w0 = max_width * wscale[i] * grow
+        line = lines[i] * fac
+        seg = np.hypot(*np.diff(line, axis=0).T)
+        cum = np.concatenate([[0], np.cumsum(seg)])
+        width = w0 * (1.0 - cum / cum[-1]) ** 0.8
+        sp = springs_of[i]
+        opening[sp] = np.maximum(opening[sp], w0 * (1.0 - sfrac[i]) ** 0.8)
+        cracks.append(Crack(id=i, kind="radial_check", springs=sp.astype(np.int32), polyline=line,
+                            width=width, length=float(cum[-1]), depth=float(cum[-1]),
+                            opened_section=int(opened[i]), reaches_surface=True))
+    return SectionState(index=k, time=spec.years * k / max(S - 1, 1), positions=pos,
+                        broken=broken, opening=opening, moisture=None, mc_mean=0.15,
+                        mc_surface=0.15, mc_core=0.15, energy=0.0, residual=0.0,
+                        n_solves=0, n_breaks=int(broken.sum()), cracks=cracks)
