@@ -328,3 +328,64 @@ def test_disk_full_in_a_texture_names_the_final_path(tmp_path, capsys, monkeypat
     assert line.startswith("woodgen: error: cannot write second_textures/.") and \
         line.endswith(": No space left on device"), line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_dask_worker_killed_mid_asset_loses_nothing(farm, tmp_path):
+    """A Dask LocalCluster worker killed by a real SIGKILL in the middle of an
+    asset (after its partial folder exists): Dask's nanny replaces the worker and
+    the asset is made again, the others are made, the dead worker's partial folder
+    is cleaned up at the end, and no worker process is left."""
+    pytest.importorskip("dask.distributed")
+    farm_data = load_farm(farm)
+    farm_data["tasks"] = farm_data["tasks"][:3]
+    victim = farm_data["tasks"][1]["name"]
+    farm_data["tasks"][1]["spec"]["seed"] = 2**62 + 3
+    fj = tmp_path / "farm.json"
+    fj.write_text(json.dumps(farm_data))
+    # every Python process of the run (the Dask workers too) loads this hook
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(
+        "import os, signal\n"
+        "if os.environ.get('WOODGEN_TEST_MARKER'):\n"
+        "    import woodgen.pipeline as p\n"
+        "    real = p.generate\n"
+        "    def generate(spec, outputs, *a, **k):\n"
+        "        marker = os.environ['WOODGEN_TEST_MARKER']\n"
+        "        if spec.seed == 2**62 + 3 and not os.path.exists(marker):\n"
+        "            open(marker, 'a').close()\n"
+        "            os.kill(os.getpid(), signal.SIGKILL)\n"
+        "        return real(spec, outputs, *a, **k)\n"
+        "    p.generate = generate\n")
+    script = tmp_path / "run.py"
+    script.write_text(
+        "import json, os, sys\n"
+        "import woodgen.batch as b\n"
+        "if __name__ == '__main__':\n"
+        "    farm = json.load(open(sys.argv[1]))\n"
+        "    rs = b.run_batch(farm, sys.argv[2], workers=2, scheduler='local')\n"
+        "    print(json.dumps([[r['name'], r['status'], r['error']] for r in rs]))\n")
+    env = {**os.environ, "WOODGEN_TEST_MARKER": str(tmp_path / "died"),
+           "PYTHONPATH": os.pathsep.join([str(hook), os.environ.get("PYTHONPATH", "")])}
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, str(script), str(fj), str(out)],
+                       capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert (tmp_path / "died").exists()  # the worker really was killed mid-asset
+    rows = {n: (s, e) for n, s, e in json.loads(r.stdout.strip().splitlines()[-1])}
+    assert rows == {t["name"]: ("made", None) for t in farm_data["tasks"]} and victim in rows
+    assert sorted(rows) == _complete(out) and _partials(out) == [] and _hidden(out) == []
+    _wait_gone(_processes_with_env(f"WOODGEN_TEST_MARKER={tmp_path / 'died'}"))
+
+
+def _processes_with_env(entry: str) -> list[int]:
+    """Processes whose environment holds ``entry`` (every process a run started)."""
+    found = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit() and int(d.name) != os.getpid():
+            try:
+                if entry.encode() in (d / "environ").read_bytes().split(b"\0"):
+                    found.append(int(d.name))
+            except OSError:
+                continue
+    return found
