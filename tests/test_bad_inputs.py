@@ -292,20 +292,28 @@ def _toml(d: dict) -> str:
     return "".join(f'"{k}" = {_toml_value(v)}\n' for k, v in d.items() if v is not None)
 
 
+def _loaded(load, path: Path):
+    """load(path), or None when it is refused with one line; either way nothing
+    but the file itself is left in its folder."""
+    try:
+        return load(path)
+    except WoodgenError as exc:
+        assert "\n" not in str(exc)
+        event("refused: malformed TOML" if "malformed" in str(exc) else "refused: a value")
+        return None
+    finally:
+        assert sorted(x.name for x in path.parent.iterdir()) == [path.name]
+
+
 @FUZZ
 @given(SPEC_KWARGS, st.binary(max_size=12))
 def test_fuzz_presets(tmp_path_factory, kwargs, junk):
     folder = tmp_path_factory.mktemp("fz")
     p = folder / "p.toml"
     p.write_bytes(_toml(kwargs).encode() + (junk if junk[:1] == b"#" else b""))
-    try:
-        s = woodgen.load_preset(p)
-    except WoodgenError as exc:
-        assert "\n" not in str(exc)
-        event("refused: malformed TOML" if "malformed" in str(exc) else "refused: a value")
+    s = _loaded(woodgen.load_preset, p)
+    if s is None:
         return
-    finally:
-        assert sorted(x.name for x in folder.iterdir()) == ["p.toml"]
     event("accepted")
     _valid_spec_holds(s)
 
@@ -337,14 +345,9 @@ def test_fuzz_farm_files(tmp_path_factory, farm):
     folder = tmp_path_factory.mktemp("ff")
     p = folder / "farm.toml"
     p.write_text(_farm_toml(farm))
-    try:
-        loaded = load_farm(p, max_assets=500)
-    except WoodgenError as exc:
-        assert "\n" not in str(exc)
-        event("refused: malformed TOML" if "malformed" in str(exc) else "refused: a value")
+    loaded = _loaded(lambda path: load_farm(path, max_assets=500), p)
+    if loaded is None:
         return
-    finally:
-        assert sorted(x.name for x in folder.iterdir()) == ["farm.toml"]
     assert 1 <= len(loaded["tasks"]) <= 500
     event("accepted")
     for t in loaded["tasks"]:
