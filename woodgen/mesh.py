@@ -67,9 +67,8 @@ Topology over time (:func:`build_meshes`):
   final topology does not know about). ``welded()`` merges by the final mesh's
   topological vertices (``meta['weld']``), since closed walls make points coincide.
 
-Speed: one Section with 100 cracks at the default resolution, about 0.4-0.9 s on
-the 2-core machine (benchmarks/bench_mesh.py); the stable mode re-positions the
-final mesh per Section (a weighted sum per vertex), ~0.03 s a Section.
+Speed: ``benchmarks/bench_mesh.py`` times one Section with 100 cracks and whole
+sequences in both topology modes.
 """
 
 from __future__ import annotations
