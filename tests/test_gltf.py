@@ -470,6 +470,7 @@ def test_validator_unavailable_is_reported(files, monkeypatch, tmp_path):
         monkeypatch.setenv("WOODGEN_CACHE", str(tmp_path / "cache"))
         monkeypatch.setenv("WOODGEN_NO_NPM_INSTALL", "1")
         monkeypatch.setattr(gv, "_repo_node_modules", lambda: tmp_path / "none")
+        monkeypatch.setattr(gv, "_cwd_node_modules", lambda: [])
         monkeypatch.setattr(gv, "_npm_global_root", lambda: None)
         available, problems = validate_gltf_file(files["static"])
         assert not available and "npm ci" in problems[0] and str(tmp_path) in problems[0]

@@ -329,7 +329,26 @@ def _no_validator_here(monkeypatch, tmp_path):
     monkeypatch.setenv("WOODGEN_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(gv, "_repo_node_modules", lambda: tmp_path / "no_repo" / "node_modules")
     monkeypatch.setattr(gv, "_npm_global_root", lambda: None)
+    monkeypatch.setattr(gv, "_cwd_node_modules", lambda: [])
     return gv
+
+
+def test_validator_found_in_the_working_folder_or_its_parents(monkeypatch, tmp_path):
+    """`npm ci` in a checkout serves an installed woodgen run in it or below it."""
+    import woodgen.gltf_validator as gv
+
+    real_lookup = gv._cwd_node_modules
+    _no_validator_here(monkeypatch, tmp_path)
+    monkeypatch.setattr(gv, "_cwd_node_modules", real_lookup)
+    below = tmp_path / "checkout" / "assets" / "deep"
+    below.mkdir(parents=True)
+    monkeypatch.chdir(below)
+    assert gv.find_validator()[0] is None
+    pkg = tmp_path / "checkout" / "node_modules" / gv.PACKAGE
+    pkg.mkdir(parents=True)
+    (pkg / "package.json").write_text("{}")
+    found, seen = gv.find_validator()
+    assert found is not None and found.resolve() == pkg.resolve(), (found, seen)
 
 
 def test_validator_absent_is_reported(monkeypatch, tmp_path):
