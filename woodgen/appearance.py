@@ -300,17 +300,16 @@ def section_times(result, meshes=None) -> np.ndarray:
     return np.asarray(meshes.times, dtype=float)
 
 
-def look(result, meshes, spec, request: LookRequest, into: Look | None = None) -> Look:
-    """The appearance stage: bake the requested texture sets and vertex colours
-    (added to ``into`` when given, skipping what it already holds)."""
+def look(result, meshes, spec, request: LookRequest) -> Look:
+    """The appearance stage: bake the requested texture sets (when the meshes
+    carry what the baker needs) and vertex colours."""
     from . import textures as tx
 
-    out = into if into is not None else Look(textured=tx.can_bake(meshes, result))
+    out = Look(textured=tx.can_bake(meshes, result))
     species = spec.resolved_species()
     times = section_times(result, meshes)
-    for i in sorted(request.colours - set(out.colours)):
+    for i in sorted(request.colours):
         out.colours[i] = vertex_colours(meshes.meshes[i], species, times)
-    todo = sorted(request.textures - set(out.textures))
-    if todo and out.textured:
-        out.textures.update(tx.bake_sets(result, meshes, spec, todo))
+    if request.textures and out.textured:
+        out.textures.update(tx.bake_sets(result, meshes, spec, request.textures))
     return out

@@ -285,7 +285,7 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=
     size = int(size if size is not None else getattr(spec, "texture_size", 2048))
     species = spec.resolved_species()
     if section_times is None:
-        section_times = np.array([s.time for s in result.states], float)
+        section_times = ap.section_times(result)
     t = float(mesh.time)
     attr = _mesh_attributes(mesh, section_times)
     f = mesh.faces
@@ -385,7 +385,7 @@ def bake_sets(result, meshes, spec, plan) -> dict:
     (index, size) pairs); several sizes of one Section are baked once each."""
     from concurrent.futures import ThreadPoolExecutor
 
-    times = np.array([s.time for s in result.states], float)
+    times = ap.section_times(result, meshes)
     pairs = plan.items() if isinstance(plan, dict) else plan
     keys = sorted({(int(i), int(size)) for i, size in pairs})
     if not keys:
@@ -399,7 +399,7 @@ def bake_sets(result, meshes, spec, plan) -> dict:
     bake(meshes.meshes[keys[0][0]], result, spec, 16, section_times=times)  # loads the kernels, once
     # the kernels release the GIL: bake Sections side by side, the largest first
     # (each is independent, so the result does not depend on the number of threads)
-    with ThreadPoolExecutor(_workers(len(keys))) as pool:
+    with ThreadPoolExecutor(worker_threads(len(keys))) as pool:
         # the noise depends on the atlas and the size only: once a size when the
         # Sections share one atlas (the mesh builder's default)
         shared = len({id(m.meta["atlas"]) for m in meshes.meshes}) == 1
@@ -410,7 +410,8 @@ def bake_sets(result, meshes, spec, plan) -> dict:
     return {k: sets[k] for k in keys}
 
 
-def _workers(n: int) -> int:
+def worker_threads(n: int) -> int:
+    """Threads for n independent jobs (bakes, PNG encodings): at most the CPUs, and 4."""
     import os
 
     return max(1, min(n, os.cpu_count() or 1, 4))

@@ -673,10 +673,9 @@ def look_request(result, meshes, spec, section=None, age=None, *, mode: str = "n
     "Textures"): with textures, one set (static and morph layouts) or one per
     written Section (nodes layout); without, the vertex colours (COLOR_0)."""
     from ..appearance import LookRequest
-
-    picked = _picked(meshes, section, age, max_sections)
     from ..textures import can_bake
 
+    picked = _picked(meshes, section, age, max_sections)
     if not can_bake(meshes, result):
         return LookRequest(colours=frozenset(picked))
     full = int(spec.texture_size)

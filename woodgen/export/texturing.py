@@ -1,5 +1,6 @@
-"""Textures for the exporters: which Sections get which resolution, baking them,
-and the USD shading network / glTF material that use them.
+"""Textures for the exporters: which Sections get which resolution, the PNG
+files, and the USD shading network / glTF material that use them (the sets
+themselves are baked by the appearance stage, :func:`woodgen.appearance.look`).
 
 Resolution policy (:func:`texture_plan`) and layout
 ----------------------------------------------------
@@ -76,10 +77,6 @@ def texture_names(stem: str, section: int, size: int) -> dict:
     return {name: f"{stem}_textures/s{int(section):03d}_{int(size)}_{name}.png" for name in MAPS}
 
 
-def _workers(n: int) -> int:
-    return max(1, min(n, os.cpu_count() or 1, 4))
-
-
 def write_texture_sets(folder: Path, stem: str, sets: dict, udim=(), static=()) -> list:
     """Write the sets as PNGs under ``folder`` (temporary names, then renamed);
     returns the paths written. ``sets`` maps (mesh index, size) to a TextureSet;
@@ -87,6 +84,8 @@ def write_texture_sets(folder: Path, stem: str, sets: dict, udim=(), static=()) 
     (:func:`udim_files`), those in ``static`` as static sets
     (:func:`texture_names`); a key may be both."""
     from concurrent.futures import ThreadPoolExecutor
+
+    from ..textures import worker_threads
 
     jobs = []
     for key, ts in sorted(sets.items()):
@@ -105,7 +104,7 @@ def write_texture_sets(folder: Path, stem: str, sets: dict, udim=(), static=()) 
         os.replace(tmp, path)
         return path
 
-    with ThreadPoolExecutor(_workers(len(jobs))) as pool:
+    with ThreadPoolExecutor(worker_threads(len(jobs))) as pool:
         return list(pool.map(one, jobs))
 
 

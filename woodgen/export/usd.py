@@ -172,13 +172,13 @@ def look_request(result, meshes, spec, section=None, age=None):
     the vertex colours of every Section it holds, and its texture sets (module
     docstring, "Textures")."""
     from ..appearance import LookRequest
-
-    ages, used, _, _ = _holdings(meshes, spec, _static(meshes, section, age))
     from ..textures import can_bake
 
+    static = _static(meshes, section, age)
+    ages, used, _, _ = _holdings(meshes, spec, static)
     if not can_bake(meshes, result):
         return LookRequest(colours=frozenset(used))
-    anim, still = _texture_keys(meshes, spec, ages, used, _static(meshes, section, age))
+    anim, still = _texture_keys(meshes, spec, ages, used, static)
     return LookRequest(textures=frozenset(anim | still), colours=frozenset(used))
 
 
