@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from test_gltf import fake_result, synthetic_sequence  # noqa: E402
 
 from woodgen.export.gltf import write_glb  # noqa: E402
-from woodgen.gltf_validator import validate_gltf_file  # noqa: E402
+from woodgen.tools.gltf_validator import validate_gltf_file  # noqa: E402
 from woodgen.spec import Spec  # noqa: E402
 
 

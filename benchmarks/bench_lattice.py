@@ -13,7 +13,7 @@ import sys
 CHILD = r"""
 import json, resource, sys, time
 from woodgen import load_species
-from woodgen.lattice import build_lattice
+from woodgen.simulation.lattice import build_lattice
 n = int(sys.argv[1])
 sp = load_species("hinoki")
 base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

@@ -3,7 +3,7 @@
 1. a Section with 100 cracks on a 1 m log at the default resolution meshes in < 1 s;
 2. all Sections of a 200,000-node x 120-Section simulation mesh in < 60 s.
 
-Target 1 uses a synthetic 100-crack state (``woodgen.mesh.synthetic_result``: the
+Target 1 uses a synthetic 100-crack state (``woodgen.mesh.builder.synthetic_result``: the
 real 50,000-node lattice, hand-made radial checks). Target 2 runs on a synthetic
 200,000-node x 120-Section result by default (``--source synthetic``, 100 cracks
 opening over time), or on the real simulation (``--source simulate``; slow: it
@@ -26,7 +26,7 @@ import statistics
 import time
 
 from woodgen import Spec
-from woodgen.mesh import build_meshes, build_section_mesh, synthetic_result
+from woodgen.mesh.builder import build_meshes, build_section_mesh, synthetic_result
 
 
 def _load() -> str:
@@ -61,7 +61,7 @@ def bench_all_sections(args) -> list[dict]:
         spec = res.spec
         source = f"pickle:{os.path.basename(args.result)}"
     elif args.source == "simulate":
-        from woodgen.simulation import simulate
+        from woodgen.simulation.run import simulate
 
         res = simulate(spec)
         source = "simulate"

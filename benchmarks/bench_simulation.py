@@ -28,9 +28,9 @@ import time
 import numpy as np
 
 import woodgen
-from woodgen import _solver_kernels as SK
-from woodgen.lattice import build_lattice
-from woodgen.simulation import EquilibriumSolver, TOLERANCE, directional_shrinkage
+from woodgen.simulation import _solver_kernels as SK
+from woodgen.simulation.lattice import build_lattice
+from woodgen.simulation.run import EquilibriumSolver, TOLERANCE, directional_shrinkage
 from woodgen.spec import Spec
 
 
@@ -152,7 +152,7 @@ def sections(nodes: int = 10_000, seeds=(1, 2, 3, 4, 5), counts=(24, 120)) -> No
     time stepping before the mechanical steps (one step a Section, backward-Euler
     creep), the exponential creep alone and the current one (exponential,
     monthly steps): each a SolverOptions."""
-    from woodgen.simulation import SolverOptions
+    from woodgen.simulation.run import SolverOptions
 
     default = SolverOptions()
     schemes = {"one step a Section, backward Euler": SolverOptions(creep_scheme="implicit", mech_step_days=None),

@@ -20,8 +20,8 @@ from pathlib import Path
 
 from woodgen import Spec, simulate
 from woodgen.export import texturing
-from woodgen.mesh import build_meshes
-from woodgen.textures import MAPS, bake, bake_sets
+from woodgen.mesh.builder import build_meshes
+from woodgen.appearance.textures import MAPS, bake, bake_sets
 
 
 def main() -> None:

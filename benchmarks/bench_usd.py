@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from conftest_usd import synthetic_result, synthetic_sequence  # noqa: E402
 from woodgen import Spec  # noqa: E402
 from woodgen.export.usd import payload_path, write_usd  # noqa: E402
-from woodgen.validate import validate_file  # noqa: E402
+from woodgen.tools.validate import validate_file  # noqa: E402
 
 
 def main() -> None:

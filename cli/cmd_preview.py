@@ -27,8 +27,8 @@ def register(sub):
 
 
 def run(args) -> int:
-    from woodgen.lattice import lattice_for  # here, not at the top: `woodgen --help` stays light
-    from woodgen.preview import check_png_path, contact_sheet, draw_section, save_png
+    from woodgen.simulation.lattice import lattice_for  # here, not at the top: `woodgen --help` stays light
+    from woodgen.tools.preview import check_png_path, contact_sheet, draw_section, save_png
     from woodgen.errors import WoodgenError
 
     spec = spec_from_args(args)
@@ -44,7 +44,7 @@ def run(args) -> int:
         raise WoodgenError(f"--sheet must be in [1, 64], got {args.sheet}")
     if args.crack_scale <= 0:
         raise WoodgenError(f"--crack-scale must be > 0, got {args.crack_scale:g}")
-    from woodgen.simulation import simulate
+    from woodgen.simulation.run import simulate
 
     import numpy as np
 

@@ -2,7 +2,7 @@
 
 Hero, end and side views of each asset at several frames (its ages), rendered on
 the CPU by woodgen's Blender script in a Python that has bpy (``--blender-python``
-or ``$WOODGEN_BPY_PYTHON``): see :mod:`woodgen.render`.
+or ``$WOODGEN_BPY_PYTHON``): see :mod:`woodgen.tools.render`.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import time
 
 
 def register(sub):
-    from woodgen.render import DEFAULT_RES, DEFAULT_SAMPLES
+    from woodgen.tools.render import DEFAULT_RES, DEFAULT_SAMPLES
 
     p = sub.add_parser(
         "render", help="render assets into a contact sheet with Blender Cycles (PNG; needs bpy)",
@@ -37,7 +37,7 @@ def register(sub):
 
 
 def run(args) -> int:
-    from woodgen.render import render_sheet
+    from woodgen.tools.render import render_sheet
 
     t0 = time.time()
     tell = None if args.quiet else (lambda line: print(line, flush=True))

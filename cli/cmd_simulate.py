@@ -29,8 +29,8 @@ def register(sub):
 
 
 def run(args) -> int:
-    from woodgen.simulation import simulate  # here, not at the top: `woodgen --help` stays light
-    from woodgen.states import CRACK_KINDS
+    from woodgen.simulation.run import simulate  # here, not at the top: `woodgen --help` stays light
+    from woodgen.simulation.states import CRACK_KINDS
     spec = spec_from_args(args)
     progress = None
     bar = None

@@ -2,7 +2,7 @@
 
 USD files go through every ``pxr.UsdValidation`` validator and woodgen's own
 per-time-sample mesh checks; glTF files through the Khronos glTF-Validator (see
-:mod:`woodgen.validate`). Exit status: 0 all files clean, 1 problems found (or a
+:mod:`woodgen.tools.validate`). Exit status: 0 all files clean, 1 problems found (or a
 file that could not be validated), 2 a missing or unreadable file.
 """
 
@@ -22,7 +22,7 @@ def register(sub):
 
 
 def run(args) -> int:
-    from woodgen.validate import validate_file  # here, not at the top: `woodgen --help` stays light
+    from woodgen.tools.validate import validate_file  # here, not at the top: `woodgen --help` stays light
     # Every file is checked before reporting; a missing file raises WoodgenError
     # (exit 2) before anything is printed, so the report is never half a list.
     report = {f: validate_file(f) for f in args.files}

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import woodgen
-from woodgen.lattice import build_lattice
-from woodgen.simulation import EquilibriumSolver, directional_shrinkage
+from woodgen.simulation.lattice import build_lattice
+from woodgen.simulation.run import EquilibriumSolver, directional_shrinkage
 
 
 @pytest.fixture(scope="module")

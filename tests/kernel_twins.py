@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from woodgen._event_kernels import drop_candidates, strength_elongation
-from woodgen._sawtooth_kernels import tooth
+from woodgen.simulation._event_kernels import drop_candidates, strength_elongation
+from woodgen.simulation._sawtooth_kernels import tooth
 
 
 def max_norm_np(v):

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from conftest_usd import CRACK_OPENS, synthetic_sequence
-from woodgen import appearance as ap
-from woodgen.mesh import CRACK, END, SIDE
+from woodgen.appearance import colour as ap
+from woodgen.mesh.builder import CRACK, END, SIDE
 from woodgen.species import load_species, species_keys
 
 

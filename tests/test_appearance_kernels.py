@@ -4,8 +4,8 @@ model written out in plain numpy, on random inputs over every surface label."""
 import numpy as np
 import pytest
 
-from woodgen import _appearance_kernels as K
-from woodgen import appearance as ap
+from woodgen.appearance import _colour_kernels as K
+from woodgen.appearance import colour as ap
 from woodgen.species import load_species
 
 

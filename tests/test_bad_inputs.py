@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 import woodgen
 from woodgen import Spec, SpecError, WoodgenError
-from woodgen.batch import load_farm, run_batch
+from woodgen.farm.batch import load_farm, run_batch
 from woodgen.errors import SpecTypeError
 from woodgen_cli.main import main
 
@@ -119,7 +119,7 @@ def test_unreachable_scheduler_leaves_no_folder(tmp_path, monkeypatch):
 
 def test_full_disk_refused_before_the_simulation(tmp_path, capsys, monkeypatch):
     import woodgen.io
-    import woodgen.simulation
+    import woodgen.simulation.run
 
     monkeypatch.setattr(woodgen.io, "free_bytes", lambda folder: 12_288)
     monkeypatch.setattr(woodgen.simulation, "simulate", lambda *a, **k: pytest.fail("simulated"))
@@ -146,7 +146,7 @@ def test_permission_denied_names_path_and_cause(tmp_path, monkeypatch):
 # Python API misuse ------------------------------------------------------------
 
 def _api_cases():
-    from woodgen.lattice import build_lattice
+    from woodgen.simulation.lattice import build_lattice
     from woodgen.pipeline import generate
 
     sp = woodgen.load_species("hinoki")

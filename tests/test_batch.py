@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from woodgen.batch import load_farm, run_batch
+from woodgen.farm.batch import load_farm, run_batch
 from woodgen.pipeline import generate
 from woodgen.spec import Spec
 
@@ -191,7 +191,7 @@ def test_existing_dask_scheduler_byte_identical(local_run, farm_file, tmp_path):
 @pytest.mark.slow
 def test_sample_farm_runs(tmp_path, capsys):
     """samples/farm.toml, as the README runs it."""
-    from woodgen.validate import validate_file
+    from woodgen.tools.validate import validate_file
     from woodgen_cli.main import main
 
     farm = Path(__file__).parent.parent / "samples" / "farm.toml"

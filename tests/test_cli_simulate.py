@@ -8,9 +8,9 @@ import pytest
 from PIL import Image
 
 import woodgen
-from woodgen.preview import BACKGROUND, CRACK_COLOUR
+from woodgen.tools.preview import BACKGROUND, CRACK_COLOUR
 from woodgen.spec import Spec
-from woodgen.states import CRACK_KINDS
+from woodgen.simulation.states import CRACK_KINDS
 from woodgen_cli.main import main
 
 ARGS = ["--species", "hinoki", "--diameter", "0.3", "--years", "2", "--sections", "6",

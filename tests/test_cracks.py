@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from woodgen.cracks import CrackTracker
-from woodgen.lattice import build_lattice
+from woodgen.simulation.cracks import CrackTracker
+from woodgen.simulation.lattice import build_lattice
 from woodgen.species import load_species
 
 
@@ -200,7 +200,7 @@ def test_width_is_the_flank_separation_of_an_imposed_wedge(lat, tracker):
 def test_preview_draws_the_three_thesis_patterns(lat, tracker):
     from types import SimpleNamespace
 
-    from woodgen.preview import CRACK_COLOUR, crack_polygons, draw_state, to_pixels
+    from woodgen.tools.preview import CRACK_COLOUR, crack_polygons, draw_state, to_pixels
 
     R = lat.outer_radius
     broken = _cut(lat, _polar(lat, 0.5 * R, 0.3), _polar(lat, 1.2 * R, 0.3))
@@ -234,7 +234,7 @@ def test_local_axis_matches_eigendecomposition():
     cracks that cross (each spring sees only its own crack's midpoints): the grid
     kernel and its blocked all-pairs numpy twin."""
     import kernel_twins as T
-    from woodgen import _crack_kernels as CK
+    from woodgen.simulation import _crack_kernels as CK
 
     rng = np.random.default_rng(5)
     t = np.linspace(0.0, 0.05, 300)
@@ -269,7 +269,7 @@ def test_bfs_forest_matches_scipy_breadth_first_order():
     from scipy.sparse import csgraph
 
     import kernel_twins as T
-    from woodgen import _crack_kernels as CK
+    from woodgen.simulation import _crack_kernels as CK
 
     rng = np.random.default_rng(3)
     n = 400
@@ -362,7 +362,7 @@ def test_surface_checks_are_widest_at_the_bark(run):
 
 def _flank_separation(lat, pos, broken, c, i, offset=2.0):
     """The flank separation at point i of crack c, computed independently of
-    woodgen.cracks: the crack's normal from the chord of its green polyline over
+    woodgen.simulation.cracks: the crack's normal from the chord of its green polyline over
     +-2 points; each flank's motion an affine least-squares fit x = F (X - q) + x_q
     over the nodes within 1.5 spacings of the material point q, ``offset``
     spacings off the crack line, that intact springs join to the node nearest q
@@ -421,7 +421,7 @@ def test_width_equals_the_flank_separation_from_node_positions(run):
 
 def test_opening_area_matches_the_springs_openings(run):
     """The opening area (trapezoid integral of width along the polyline,
-    :func:`woodgen.mesh.crack_opening_area`) against an independent physical
+    :func:`woodgen.mesh.builder.crack_opening_area`) against an independent physical
     measure: the sum over the broken springs of opening (elongation) x facet (the
     spring's share of crack surface, ``Lattice.facet``). For a crack opening by w
     normal to itself, a spring at angle theta to the normal elongates by
@@ -433,7 +433,7 @@ def test_opening_area_matches_the_springs_openings(run):
     the last Section of the default 10,000-node hinoki and of the 0.32 m Norway
     spruce over 4 years; the former width, the elongations along the polyline,
     gave 1.13 and 1.09 there)."""
-    from woodgen.mesh import crack_opening_area
+    from woodgen.mesh.builder import crack_opening_area
 
     lat = run.lattice
     for st in run.states[2:]:
@@ -467,7 +467,7 @@ def test_cracks_are_a_stage_of_their_own():
     """simulate(classify=False) leaves every state's cracks to the cracks stage;
     cracks.classify fills them, the same cracks simulate's default gives."""
     from woodgen import Spec, simulate
-    from woodgen.cracks import classify
+    from woodgen.simulation.cracks import classify
 
     spec = Spec(nodes=2000, sections=3, years=1.0, seed=4)
     bare = simulate(spec, classify=False)

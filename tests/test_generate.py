@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from woodgen import Spec, load_preset
-from woodgen.validate import validate_file
+from woodgen.tools.validate import validate_file
 from woodgen_cli.main import main
 
 SAMPLES = sorted(p for p in (Path(__file__).parent.parent / "samples").glob("*.toml")
@@ -190,7 +190,7 @@ def test_stages_run_once_in_order_and_share_the_look(tmp_path, monkeypatch):
     that order; a USD and a GLB of one run share the appearance stage, so the
     last Section's full-size texture set is baked once, and every exporter
     returns the files it wrote."""
-    import woodgen.textures as tx
+    import woodgen.appearance.textures as tx
     from woodgen.pipeline import STAGES, generate
 
     baked = []

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import kernel_twins as T
-from woodgen import _crack_kernels as CK
-from woodgen import _event_kernels as EK
-from woodgen import _sawtooth_kernels as SWK
-from woodgen import _solver_kernels as SK
+from woodgen.simulation import _crack_kernels as CK
+from woodgen.simulation import _event_kernels as EK
+from woodgen.simulation import _sawtooth_kernels as SWK
+from woodgen.simulation import _solver_kernels as SK
 
 MODULES = (SK, EK, SWK, CK)
 #: Public Python wrappers of private kernels, twinned like the kernels.
@@ -239,7 +239,7 @@ def case_next_event(small):
 
 def case_step_springs(small):
     """An event's tooth steps and breaks, to the bit."""
-    import woodgen.softening as SW
+    import woodgen.simulation.softening as SW
 
     lat, solver, k, g = small
     rng = np.random.default_rng(6)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from woodgen import load_species, species_keys
-from woodgen.lattice import build_lattice
+from woodgen.simulation.lattice import build_lattice
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from woodgen import _linalg as LA
+from woodgen.simulation import _linalg as LA
 
 
 @pytest.fixture(scope="module")
@@ -61,8 +61,8 @@ def test_nested_dissection_gives_a_sparser_factor_than_amd(monkeypatch):
     monkeypatch.setattr(LA, "METIS_MIN_NODES", 0)
     import woodgen
     from kvxopt import cholmod
-    from woodgen.lattice import build_lattice
-    from woodgen.simulation import EquilibriumSolver
+    from woodgen.simulation.lattice import build_lattice
+    from woodgen.simulation.run import EquilibriumSolver
 
     lat = build_lattice(woodgen.load_species("hinoki"), 0.1, 10_000, 5)
     s = EquilibriumSolver(lat)

@@ -2,7 +2,7 @@
 (and only those) at the simulated opening, labels/attributes, stable topology.
 
 Two inputs: a synthetic SimulationResult (real lattice, uniform shrinkage, hand-made
-radial checks of known geometry, see ``woodgen.mesh.synthetic_result``) and a small
+radial checks of known geometry, see ``woodgen.mesh.builder.synthetic_result``) and a small
 run of the real ``woodgen.simulate``.
 """
 
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from woodgen import Spec, WoodgenError
-from woodgen._mesh_kernels import barycentric_pick
-from woodgen.mesh import (CRACK, END, MIN_VISIBLE_WIDTH, SECTION_TO_3D, SIDE, build_meshes,
+from woodgen.mesh._kernels import barycentric_pick
+from woodgen.mesh.builder import (CRACK, END, MIN_VISIBLE_WIDTH, SECTION_TO_3D, SIDE, build_meshes,
                           build_section_mesh, crack_opening_area, resample_outline, slice_section,
                           synthetic_result, to_3d, to_section)
 
@@ -324,7 +324,7 @@ def test_independent_of_manifold3d_output_order(synth, monkeypatch):
     the bytes it writes, must not change. Permute a real boolean's output (vertex
     order, triangle order, each triangle's starting corner, merge pairs), perturb
     its properties by 1e-17 and compare."""
-    import woodgen.mesh as wm
+    import woodgen.mesh.builder as wm
 
     seen = []
     real_split = wm._split_vertices
@@ -442,7 +442,7 @@ def test_interior_and_lone_spring_cracks():
     """A crack inside the wood (closed at both ends: a lens-shaped cavity) and a
     lone broken spring (METHOD.md step 8, case 1) are cut as closed cavities with
     the simulated opening area at their widest point."""
-    from woodgen.states import Crack
+    from woodgen.simulation.states import Crack
 
     spec = Spec(nodes=3000, sections=1, seed=5)
     res = synthetic_result(spec, n_cracks=0)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from woodgen.lattice import build_lattice
-from woodgen.moisture import (MoistureField, boundary_lengths, cotangent_weights, diffusivity,
+from woodgen.simulation.lattice import build_lattice
+from woodgen.simulation.moisture import (MoistureField, boundary_lengths, cotangent_weights, diffusivity,
                               initial_moisture, zone_means)
 from woodgen.species import load_species
 
@@ -107,7 +107,7 @@ def test_cholesky_and_amg_preconditioners_give_the_same_field(lat, monkeypatch):
     """Up to DIRECT_MAX_NODES the sub-step solves are preconditioned by a sparse
     Cholesky factor, above it by AMG; both reach the same field (to the CG
     tolerance), and the factor needs far fewer iterations."""
-    import woodgen._linalg as linalg
+    import woodgen.simulation._linalg as linalg
 
     sp = load_species("sugi")
     fields, iters = [], []
@@ -132,7 +132,7 @@ def test_drying_process_gives_the_fields_of_the_in_process_drying_to_the_bit(lat
     do the solver's counts."""
     import multiprocessing as mp
 
-    from woodgen.moisture import DryingSchedule
+    from woodgen.simulation.moisture import DryingSchedule
 
     sp = load_species("hinoki")
     runs = {}
@@ -155,7 +155,7 @@ def test_drying_process_failure_is_reported_and_the_process_ends(lat, monkeypatc
     as a RuntimeError with its message; closing early stops the process."""
     import multiprocessing as mp
 
-    from woodgen import moisture as M
+    from woodgen.simulation import moisture as M
 
     sp = load_species("hinoki")
     real = M.MoistureField.advance
@@ -184,7 +184,7 @@ def test_drying_process_policy(monkeypatch):
     batch runner's workers set 0)."""
     import os
 
-    from woodgen import moisture as M
+    from woodgen.simulation import moisture as M
 
     monkeypatch.delenv("WOODGEN_MOISTURE_PROCESS", raising=False)
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})

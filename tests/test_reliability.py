@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from woodgen.batch import FolderLock, clean_partials, load_farm
+from woodgen.farm.batch import FolderLock, clean_partials, load_farm
 
 pytestmark = pytest.mark.slow  # real processes and signals: seconds each
 
@@ -157,7 +157,7 @@ def test_worker_death_costs_only_its_asset(farm, tmp_path):
     script = tmp_path / "run.py"
     script.write_text(
         "import json, os, signal, sys\n"
-        "import woodgen.batch as b\n"
+        "import woodgen.farm.batch as b\n"
         "real = b.run_asset\n"
         "def run_asset(task, root):\n"
         "    seed, marker = task['spec']['seed'], os.environ['WOODGEN_TEST_MARKER']\n"
@@ -360,7 +360,7 @@ def test_dask_worker_killed_mid_asset_loses_nothing(farm, tmp_path):
     script = tmp_path / "run.py"
     script.write_text(
         "import json, os, sys\n"
-        "import woodgen.batch as b\n"
+        "import woodgen.farm.batch as b\n"
         "if __name__ == '__main__':\n"
         "    farm = json.load(open(sys.argv[1]))\n"
         "    rs = b.run_batch(farm, sys.argv[2], workers=2, scheduler='local')\n"

@@ -53,7 +53,7 @@ def sheet(asset, tmp_path_factory):
     assert main(argv) == 0
     from PIL import Image
 
-    from woodgen.render import read_layout
+    from woodgen.tools.render import read_layout
 
     img = np.asarray(Image.open(out).convert("RGB"), dtype=float)
     return {"path": out, "folder": folder, "layout": read_layout(out), "img": img}
@@ -167,7 +167,7 @@ def test_library_call_repeatable(asset, tmp_path):
     same picture."""
     from PIL import Image
 
-    from woodgen.render import read_layout, render_sheet
+    from woodgen.tools.render import read_layout, render_sheet
 
     glb = asset.with_suffix(".glb")
     outs = []
@@ -196,7 +196,7 @@ def one_error_line(capsys):
 
 def test_no_bpy_python(asset, tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("WOODGEN_BPY_PYTHON", raising=False)
-    monkeypatch.setattr("woodgen.render._bpy_importable", lambda: False)
+    monkeypatch.setattr("woodgen.tools.render._bpy_importable", lambda: False)
     assert main(["render", str(asset), "-o", str(tmp_path / "s.png")]) == 2
     line = one_error_line(capsys)
     assert "pip install bpy==5.0.1" in line and "WOODGEN_BPY_PYTHON" in line

@@ -7,11 +7,11 @@ import pytest
 
 import woodgen
 import kernel_twins as T
-from woodgen import _event_kernels as EK
-from woodgen import _solver_kernels as SK
-from woodgen.lattice import build_lattice, lattice_for
-from woodgen.moisture import emc_at
-from woodgen.simulation import TOLERANCE, EquilibriumSolver
+from woodgen.simulation import _event_kernels as EK
+from woodgen.simulation import _solver_kernels as SK
+from woodgen.simulation.lattice import build_lattice, lattice_for
+from woodgen.simulation.moisture import emc_at
+from woodgen.simulation.run import TOLERANCE, EquilibriumSolver
 from woodgen.spec import Spec
 
 
@@ -40,7 +40,7 @@ def test_event_bookkeeping_kernel_matches_its_twin(small):
     statements they replaced do, to the bit: stages, broken springs and their
     Section, stiffness, denominators, the drops and the event queue; and the
     seeds of the local update are the springs' distinct nodes, sorted."""
-    from woodgen import softening as SW
+    from woodgen.simulation import softening as SW
 
     lat, solver, k, g = small
     ms = lat.n_springs
@@ -236,7 +236,7 @@ def test_pruned_event_search_gives_the_full_search_result(monkeypatch):
     limit on the current ramp (EK.ramp_candidates, grown by EK.refresh_candidates
     around each local update) changes nothing: the same states, bit for bit, as searching
     every spring (a candidate margin that admits them all)."""
-    from woodgen.simulation import SolverOptions
+    from woodgen.simulation.run import SolverOptions
 
     spec = Spec(nodes=3000, sections=8, years=5, seed=3)
     lat = lattice_for(spec)
@@ -364,7 +364,7 @@ def test_stale_cholesky_factor_still_converges_and_is_refreshed(small):
     fresh factor; the solver asks for a refactor once the iterations it needed
     beyond a fresh factor's one add up to a factorisation's cost
     (``refactor_iterations``: the option's value at this size)."""
-    from woodgen.simulation import SolverOptions
+    from woodgen.simulation.run import SolverOptions
 
     lat, _, k, g = small
     rng = np.random.default_rng(3)
@@ -622,7 +622,7 @@ def test_projections_keep_the_crack_statistics():
     leave the crack statistics as they were: means over four seeds, every
     Section in equilibrium, against ``recycle_vectors=0`` (every correction an
     exact one, plain CG)."""
-    from woodgen.simulation import SolverOptions
+    from woodgen.simulation.run import SolverOptions
 
     runs = [np.mean([_run_stats(woodgen.simulate(Spec(nodes=4000, sections=12, years=5, seed=sd), options=opt))
                      for sd in (1, 2, 3, 4)], axis=0)
@@ -689,7 +689,7 @@ def test_creep_factors_are_the_limit_of_many_implicit_steps():
     """The exponential factors are what backward Euler converges to when a Section
     is cut into many sub-steps: phi for the elongation the Section starts with,
     psi for an elongation added at a constant rate."""
-    from woodgen.simulation import creep_factors
+    from woodgen.simulation.run import creep_factors
 
     a = np.array([0.0, 1e-9, 0.05, 0.5, 2.0, 6.0])
     psi, phi = creep_factors(a)
@@ -715,7 +715,7 @@ def test_creep_update_converges_at_second_order_in_the_section_length():
     the same limit."""
     import dataclasses
 
-    import woodgen.simulation as sim
+    import woodgen.simulation.run as sim
 
     base = Spec(nodes=2000, years=5, seed=1, emc_amplitude=0.0)
     lat = lattice_for(base)
@@ -738,7 +738,7 @@ def test_creep_update_converges_at_second_order_in_the_section_length():
 
 
 def test_mechanical_steps_split_long_sections():
-    from woodgen.simulation import MECH_STEP_DAYS, mechanical_steps
+    from woodgen.simulation.run import MECH_STEP_DAYS, mechanical_steps
 
     steps = mechanical_steps(5.0, 24, MECH_STEP_DAYS)
     assert len(steps) == 24 and all(len(st) == 3 for st in steps)
@@ -778,7 +778,7 @@ def test_deflated_cg_solves_the_same_systems_in_fewer_iterations(small):
     a crack grows from the bark after the factorisation: the recent exact
     updates span its opening (a radial check grown in 8 stages to 0.45 of the
     radius)."""
-    import woodgen.simulation as sim
+    import woodgen.simulation.run as sim
 
     lat, _, k, g = small
     mid = 0.5 * (lat.positions[lat.springs[:, 0]] + lat.positions[lat.springs[:, 1]])
@@ -816,7 +816,7 @@ def test_deflated_cg_solves_the_same_systems_in_fewer_iterations(small):
 
 def test_solver_options_are_frozen_and_checked():
     from woodgen.errors import WoodgenError
-    from woodgen.simulation import SolverOptions
+    from woodgen.simulation.run import SolverOptions
 
     opt = SolverOptions()
     with pytest.raises(AttributeError):
@@ -835,7 +835,7 @@ def test_each_mechanical_step_ends_in_equilibrium_below_every_strength():
     elongation; and the cracks open on the way."""
     import contextlib
 
-    from woodgen.simulation import SectionTally, Simulation
+    from woodgen.simulation.run import SectionTally, Simulation
 
     sim = Simulation(Spec(nodes=2000, sections=1, years=1, seed=3))
     tally = SectionTally()

@@ -1,4 +1,4 @@
-"""Cohesive softening springs (woodgen.softening): the sawtooth law, facets, and
+"""Cohesive softening springs (woodgen.simulation.softening): the sawtooth law, facets, and
 the mesh objectivity it buys."""
 
 import numpy as np
@@ -7,9 +7,9 @@ from scipy.spatial import Delaunay
 
 import woodgen
 import kernel_twins as T
-from woodgen import _sawtooth_kernels as SWK
-from woodgen import softening as SW
-from woodgen.lattice import lattice_for
+from woodgen.simulation import _sawtooth_kernels as SWK
+from woodgen.simulation import softening as SW
+from woodgen.simulation.lattice import lattice_for
 from woodgen.spec import Spec
 
 
@@ -111,7 +111,7 @@ def test_facets_of_an_equilateral_lattice_are_dual_edges():
     pos = np.array(rows)
     tri = Delaunay(pos).simplices.astype(np.int32)
     e = np.unique(np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1), axis=0)
-    from woodgen.topology import spring_facets
+    from woodgen.simulation.graph import spring_facets
 
     facet = spring_facets(pos, e.astype(np.int32), tri)
     length = np.hypot(*(pos[e[:, 1]] - pos[e[:, 0]]).T)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from woodgen import _texture_kernels as TK
+from woodgen.appearance import _texture_kernels as TK
 
 
 def raster_np(px, attr, H, W):

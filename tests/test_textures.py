@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from woodgen import Spec
-from woodgen import appearance as ap
-from woodgen.mesh import CRACK, END, SIDE, build_section_mesh, synthetic_result
-from woodgen.textures import bake, rasterise, vertex_tangents
+from woodgen.appearance import colour as ap
+from woodgen.mesh.builder import CRACK, END, SIDE, build_section_mesh, synthetic_result
+from woodgen.appearance.textures import bake, rasterise, vertex_tangents
 
 SPEC = Spec(nodes=4000, sections=6, seed=3, years=10.0)
 SIZE = 1024
@@ -44,7 +44,7 @@ def test_atlas_islands_do_not_overlap(meshes):
     assert sum(isl.key[0] == "end" for isl in atlas.islands) == 2
     # every face rasterised with its island's number: no texel is claimed twice
     ids = {isl.key: i for i, isl in enumerate(atlas.islands)}
-    from woodgen.uvatlas import island_keys
+    from woodgen.mesh.uvatlas import island_keys
 
     vk = island_keys(m.vertex_label, m.vertices[:, 0], m.meta["crack_id"], m.meta["wall_side"])
     face_island = np.array([ids[vk[f[0]]] for f in m.faces], float)
@@ -181,7 +181,7 @@ def test_arrises_and_check_edges_round_and_darken_with_age(synth, meshes, baked)
     darkening is a continuous line (no specks of point-sampled slits)."""
     from dataclasses import replace
 
-    from woodgen.textures import edge_radius
+    from woodgen.appearance.textures import edge_radius
 
     old = meshes[-1]
     young = replace(old, time=1.0)
@@ -224,7 +224,7 @@ def test_side_weathering_checks_grow_with_age(meshes, baked):
     (thin texels much darker than their neighbourhood) as the years pass."""
     from scipy import ndimage
 
-    from woodgen.textures import weather_checks
+    from woodgen.appearance.textures import weather_checks
 
     assert weather_checks(0.0) == (0.0, 0.0)
     counts = []

@@ -16,12 +16,12 @@ import woodgen  # noqa: F401  registers the schema plugin
 from conftest_usd import CRACK_OPENS, synthetic_result, synthetic_sequence
 from usd_mesh_checks import check_closed_exact, per_corner
 from woodgen import Spec, WoodgenError
-from woodgen.appearance import mean_lightness_chroma
+from woodgen.appearance.colour import mean_lightness_chroma
 from woodgen.export import exporter_for
 from woodgen.export.usd import (ANIMATED_VARIANT, payload_path, stage_frame, variant_name,
                                 write_usd, write_usdz_archive)
 from woodgen.io import sha256_file
-from woodgen.mesh import CRACK, END, SIDE
+from woodgen.mesh.builder import CRACK, END, SIDE
 
 from pxr import Sdf, Usd, UsdGeom, UsdShade  # noqa: E402
 

@@ -10,11 +10,11 @@ import pytest
 import woodgen  # noqa: F401
 from woodgen.export.texturing import udim_offset
 from woodgen import Spec
-from woodgen.appearance import mean_lightness_chroma
+from woodgen.appearance.colour import mean_lightness_chroma
 from woodgen.export.usd import stage_frame, variant_name, write_usd
-from woodgen.mesh import CRACK, build_meshes
-from woodgen.simulation import simulate
-from woodgen.validate import validate_file
+from woodgen.mesh.builder import CRACK, build_meshes
+from woodgen.simulation.run import simulate
+from woodgen.tools.validate import validate_file
 
 from usd_mesh_checks import check_closed_exact, edge_report, per_corner, sample_times
 

@@ -11,7 +11,7 @@ from PIL import Image
 from woodgen.export.texturing import udim_tile
 from woodgen.pipeline import generate
 from woodgen.spec import Spec
-from woodgen.validate import validate_file
+from woodgen.tools.validate import validate_file
 
 pxr = pytest.importorskip("pxr")
 from pxr import Usd, UsdGeom, UsdShade  # noqa: E402

@@ -12,7 +12,7 @@ import woodgen  # noqa: F401
 from conftest_usd import synthetic_result, synthetic_sequence
 from woodgen import Spec, WoodgenError
 from woodgen.export.usd import ANIMATED_VARIANT, variant_name, write_usd
-from woodgen.validate import validate_file
+from woodgen.tools.validate import validate_file
 from woodgen_cli.main import main
 
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt  # noqa: E402
@@ -286,7 +286,7 @@ def test_cli_lists_problems(files, tmp_path, capsys):
 
 
 def test_gltf_dispatch(monkeypatch, tmp_path):
-    import woodgen.gltf_validator as gv
+    import woodgen.tools.gltf_validator as gv
 
     f = tmp_path / "x.glb"
     f.write_bytes(b"glTF")
@@ -300,7 +300,7 @@ def test_gltf_dispatch(monkeypatch, tmp_path):
 
 def test_gltf_real_file(tmp_path):
     """A glb the glTF exporter writes passes (when Node and the validator exist)."""
-    from woodgen.gltf_validator import ensure_validator
+    from woodgen.tools.gltf_validator import ensure_validator
 
     pkg, _ = ensure_validator()
     if pkg is None:
@@ -316,14 +316,14 @@ def test_gltf_real_file(tmp_path):
 def test_validator_version_matches_package_json():
     import json
 
-    from woodgen.gltf_validator import PACKAGE, VERSION
+    from woodgen.tools.gltf_validator import PACKAGE, VERSION
 
     pj = json.loads((Path(__file__).resolve().parent.parent / "package.json").read_text())
     assert pj["dependencies"][PACKAGE] == VERSION
 
 
 def _no_validator_here(monkeypatch, tmp_path):
-    import woodgen.gltf_validator as gv
+    import woodgen.tools.gltf_validator as gv
 
     monkeypatch.delenv("WOODGEN_NODE_MODULES", raising=False)
     monkeypatch.setenv("WOODGEN_CACHE", str(tmp_path / "cache"))
@@ -335,7 +335,7 @@ def _no_validator_here(monkeypatch, tmp_path):
 
 def test_validator_found_in_the_working_folder_or_its_parents(monkeypatch, tmp_path):
     """`npm ci` in a checkout serves an installed woodgen run in it or below it."""
-    import woodgen.gltf_validator as gv
+    import woodgen.tools.gltf_validator as gv
 
     real_lookup = gv._cwd_node_modules
     _no_validator_here(monkeypatch, tmp_path)

@@ -1,8 +1,15 @@
 """woodgen: procedural aged-wood assets.
 
-Pipeline, one module a stage::
+The pipeline, one subpackage a stage (:mod:`woodgen.pipeline` runs it)::
 
-    spec -> lattice -> simulation -> cracks -> mesh -> appearance -> export
+    spec -> simulation (lattice, the run, cracks) -> mesh -> appearance -> export
+
+``spec`` and ``species`` validate the inputs once; ``simulation`` builds the
+cross-section lattice, runs it over the Sections and finds the cracks; ``mesh`` turns
+each Section into a closed 3D log; ``appearance`` bakes the age colour; ``export``
+writes USD and glTF. ``farm`` runs many assets; ``tools`` holds previews, renders and
+validation. Shared support: ``errors``, ``io`` (atomic writes), ``schema`` (the USD
+schema plugin).
 
 ``import woodgen`` is light: it loads the spec and species modules only; the
 simulation, mesh builder and exporters (numba, scipy, pyamg, pxr) load on first
@@ -19,11 +26,11 @@ from .species import Species, load_species, species_keys
 
 #: Public names loaded on first use: name -> module.
 _LAZY = {
-    "simulate": "woodgen.simulation",
-    "build_lattice": "woodgen.lattice",
-    "build_meshes": "woodgen.mesh",
+    "simulate": "woodgen.simulation.run",
+    "build_lattice": "woodgen.simulation.lattice",
+    "build_meshes": "woodgen.mesh.builder",
     "generate": "woodgen.pipeline",
-    "run_batch": "woodgen.batch",
+    "run_batch": "woodgen.farm.batch",
 }
 
 __all__ = ["Spec", "SpecError", "Species", "WoodgenError", "load_preset", "load_species",

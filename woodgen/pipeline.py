@@ -62,7 +62,7 @@ class _Stages:
 
 def _look_request(writers, topo, result, meshes, spec, section, age):
     """The union of what the outputs of one topology need of the appearance stage."""
-    from .appearance import LookRequest
+    from .appearance.colour import LookRequest
 
     request = LookRequest()
     for _, ex, tp in writers:
@@ -146,12 +146,12 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     check_static(spec, section, age)
     paths = check_outputs(outputs)
 
-    from .appearance import look
-    from .cracks import classify
+    from .appearance.colour import look
+    from .simulation.cracks import classify
     from .export import exporter_for
-    from .lattice import lattice_for
-    from .mesh import build_meshes
-    from .simulation import simulate
+    from .simulation.lattice import lattice_for
+    from .mesh.builder import build_meshes
+    from .simulation.run import simulate
 
     run = _Stages(progress)
     lattice = run("lattice", lambda: lattice_for(spec))

@@ -68,7 +68,7 @@ class Spec:
     ``emc_amplitude`` (override the climate's mean EMC and seasonal half-amplitude),
     ``ring_boundary_strength`` (1.0: sound wood; < 1 weakens springs across ring
     boundaries so ring shakes form), ``fracture`` ('cohesive': springs soften
-    with the species' fracture energy, :mod:`woodgen.softening`; 'brittle': they
+    with the species' fracture energy, :mod:`woodgen.simulation.softening`; 'brittle': they
     snap, as in the thesis; default cohesive for the moisture schedule, brittle
     for the thesis one), ``species_overrides`` (Species attribute ->
     SI value).

@@ -119,7 +119,7 @@ class Species:
     fracture_energy : float
         Mode I fracture energy perpendicular to the grain (a crack along the
         grain), J/m^2: the work to open a unit area of crack
-        (:mod:`woodgen.softening`).
+        (:mod:`woodgen.simulation.softening`).
     ring_width : float
         Typical growth-ring width, m.
     latewood_fraction : float

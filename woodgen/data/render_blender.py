@@ -1,6 +1,6 @@
 """woodgen's Blender side of ``woodgen render``: one contact sheet from a job file.
 
-Run by :func:`woodgen.render.render_sheet` in a Python that has ``bpy`` (Blender as
+Run by :func:`woodgen.tools.render.render_sheet` in a Python that has ``bpy`` (Blender as
 a module, which pins its own numpy, so it lives in a venv of its own)::
 
     python render_blender.py JOB.json

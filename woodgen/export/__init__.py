@@ -6,9 +6,9 @@ Every format module has the same two entries, collected in an :class:`Exporter`:
   -> list[Path]``: write the file, returning every path written (the output
   first, then side files: a USD payload layer, texture PNGs);
 * ``look_request(result, meshes, spec, section=None, age=None)``: what the file
-  needs of the appearance stage (:class:`~woodgen.appearance.LookRequest`), so
+  needs of the appearance stage (:class:`~woodgen.appearance.colour.LookRequest`), so
   the pipeline bakes every texture set once for all outputs and passes the
-  :class:`~woodgen.appearance.Look` to ``write``;
+  :class:`~woodgen.appearance.colour.Look` to ``write``;
 
 plus the mesh topology the format needs (``topology(spec)``: None for the
 spec's). The table imports the format modules (and so pxr) when first asked.

@@ -7,7 +7,7 @@ apply to USD only), one PBR metallic-roughness material ``weathered_wood``
 (metallic 0, roughness 0.8, baseColorFactor white so the vertex colour is the
 colour), and per vertex: POSITION (float32), NORMAL (float32, unit), TEXCOORD_0
 (float32) and COLOR_0 (linear RGBA, normalized unsigned short by default, alpha
-1) from :func:`woodgen.appearance.vertex_colours`, the one shared colour model
+1) from :func:`woodgen.appearance.colour.vertex_colours`, the one shared colour model
 (the USD exporter uses the same). Triangles are indexed (uint16 below 65,535
 vertices, else uint32). ``asset.extras`` holds ``species``, ``seed``, ``ages``
 (years of each written Section), ``sections`` (their indices), ``mode``,
@@ -292,7 +292,7 @@ class _Writer:
             "TEXCOORD_0": b.add(uv.astype(np.float32), "VEC2", _FLOAT, target=_ARRAY_BUFFER),
         }
         if tangents:
-            from ..textures import vertex_tangents
+            from ..appearance.textures import vertex_tangents
 
             out["TANGENT"] = b.add(vertex_tangents(m, flip_v=True), "VEC4", _FLOAT, target=_ARRAY_BUFFER)
         if rgb is not None:
@@ -335,7 +335,7 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
     picked, chosen = _chosen_sections(meshes, section, age, max_sections)
     request = look_request(result, meshes, spec, section, age, mode=mode, max_sections=max_sections)
     if look is None:
-        from ..appearance import look as appearance_look
+        from ..appearance.colour import look as appearance_look
 
         look = appearance_look(result, meshes, spec, request)
     colours = _vertex_colours(look, picked, chosen)
@@ -672,8 +672,8 @@ def look_request(result, meshes, spec, section=None, age=None, *, mode: str = "n
     """What this file needs of the appearance stage (module docstring,
     "Textures"): with textures, one set (static and morph layouts) or one per
     written Section (nodes layout); without, the vertex colours (COLOR_0)."""
-    from ..appearance import LookRequest
-    from ..textures import can_bake
+    from ..appearance.colour import LookRequest
+    from ..appearance.textures import can_bake
 
     picked = _picked(meshes, section, age, max_sections)
     if not can_bake(meshes, result):
@@ -729,7 +729,7 @@ def write_glb(path, result, meshes, spec, section=None, age=None, *, mode: str =
         Also write the per-vertex float attributes of :data:`SHADER_ATTRIBUTES`
         (surface label 0 side / 1 end grain / 2 crack, normalised radius, ring
         phase, heartwood, crack opening Section or -1) for custom shaders.
-    look : :class:`~woodgen.appearance.Look`, optional
+    look : :class:`~woodgen.appearance.colour.Look`, optional
         The appearance stage's output holding at least :func:`look_request`'s
         sets and colours (the pipeline passes it; computed here when None).
 

@@ -1,6 +1,6 @@
 """Textures for the exporters: which Sections get which resolution, the PNG
 files, and the USD shading network / glTF material that use them (the sets
-themselves are baked by the appearance stage, :func:`woodgen.appearance.look`).
+themselves are baked by the appearance stage, :func:`woodgen.appearance.colour.look`).
 
 Resolution policy (:func:`texture_plan`) and layout
 ----------------------------------------------------
@@ -61,7 +61,7 @@ def udim_offset(section: int) -> np.ndarray:
 
 def udim_names(stem: str) -> dict:
     """{map: relative path with the <UDIM> token} of the animated asset's textures."""
-    from ..textures import MAPS
+    from ..appearance.textures import MAPS
 
     return {name: f"{stem}_textures/{name}.<UDIM>.png" for name in MAPS}
 
@@ -72,7 +72,7 @@ def udim_files(stem: str, section: int) -> dict:
 
 def texture_names(stem: str, section: int, size: int) -> dict:
     """{map: relative path} of one texture set (POSIX separators, as USD wants)."""
-    from ..textures import MAPS
+    from ..appearance.textures import MAPS
 
     return {name: f"{stem}_textures/s{int(section):03d}_{int(size)}_{name}.png" for name in MAPS}
 
@@ -85,7 +85,7 @@ def write_texture_sets(folder: Path, stem: str, sets: dict, udim=(), static=()) 
     (:func:`texture_names`); a key may be both."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from ..textures import worker_threads
+    from ..appearance.textures import worker_threads
 
     jobs = []
     for key, ts in sorted(sets.items()):
@@ -165,7 +165,7 @@ def set_usd_files(stage, material_path, names: dict) -> None:
 def gltf_images(ts) -> dict:
     """PNG bytes of a set in glTF's layout: base colour (sRGB), metallic-roughness
     (roughness in G, metallic 0 in B, R unused = 255), normal (OpenGL, as glTF)."""
-    from ..textures import png_bytes
+    from ..appearance.textures import png_bytes
 
     r = ts.roughness
     mr = np.stack([np.full_like(r, 255), r, np.zeros_like(r)], axis=-1)

@@ -115,7 +115,7 @@ import numpy as np
 from .. import schema as _schema
 from ..errors import WoodgenError
 from ..io import atomic_write
-from ..mesh import CRACK, END, SIDE
+from ..mesh.builder import CRACK, END, SIDE
 from . import texturing
 
 #: Time codes (and frames) per second written to the stage (film/game default);
@@ -168,11 +168,11 @@ def write(meshes, spec, path, *, result, look=None, section=None, age=None) -> l
 
 
 def look_request(result, meshes, spec, section=None, age=None):
-    """What this file needs of the appearance stage (:class:`~woodgen.appearance.LookRequest`):
+    """What this file needs of the appearance stage (:class:`~woodgen.appearance.colour.LookRequest`):
     the vertex colours of every Section it holds, and its texture sets (module
     docstring, "Textures")."""
-    from ..appearance import LookRequest
-    from ..textures import can_bake
+    from ..appearance.colour import LookRequest
+    from ..appearance.textures import can_bake
 
     static = _static(meshes, section, age)
     ages, used, _, _ = _holdings(meshes, spec, static)
@@ -222,7 +222,7 @@ def write_usd(path, result, meshes, spec, section: int | None = None,
         Uses ``states[k].time`` (years), ``.mc_mean`` (fraction) and ``.cracks``
         (``width`` in m) for the WoodgenAgingAPI attributes.
     meshes : MeshSequence
-        One :class:`~woodgen.mesh.SectionMesh` per Section (metres, +Y up).
+        One :class:`~woodgen.mesh.builder.SectionMesh` per Section (metres, +Y up).
     spec : Spec
         ``up_axis``, ``meters_per_unit``, ``frames_per_section``, ``age_variants``
         (years), ``layout`` ('single' or 'payload'), species and seed.
@@ -230,7 +230,7 @@ def write_usd(path, result, meshes, spec, section: int | None = None,
         Write a static asset of this Section (its ``SectionMesh.section``) or of
         the Section nearest ``age`` years (the earlier one on a tie) instead of
         the animation (see the module docstring).
-    look : :class:`~woodgen.appearance.Look`, optional
+    look : :class:`~woodgen.appearance.colour.Look`, optional
         The appearance stage's output holding at least :func:`look_request`'s
         sets and colours (the pipeline passes it; computed here when None).
 
@@ -254,7 +254,7 @@ def write_usd(path, result, meshes, spec, section: int | None = None,
         raise WoodgenError("no Section meshes to export")
     static = _static(meshes, section, age)
     if look is None:
-        from ..appearance import look as appearance_look
+        from ..appearance.colour import look as appearance_look
 
         look = appearance_look(result, meshes, spec, look_request(result, meshes, spec, section, age))
     _schema.register()

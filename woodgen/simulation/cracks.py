@@ -76,7 +76,7 @@ Sections, 5 years) / Norway spruce (0.32 m, 4 years): the median relative jump
 ``|w[i+1] - w[i]| / max(w[i], w[i+1])`` between neighbouring points is 0.066 /
 0.051 (0.54 / 0.46 with the elongations; 0.070 / 0.058 over all Sections). The
 opening area (trapezoid integral of width along the polyline,
-:func:`woodgen.mesh.crack_opening_area`) is 596 / 1,540 mm^2 (471 / 1,136 with
+:func:`woodgen.mesh.builder.crack_opening_area`) is 596 / 1,540 mm^2 (471 / 1,136 with
 the elongations, which count each point at the cosine of its spring's angle to
 the normal), 1.43 / 1.48 x the sum over broken springs of opening x facet (the
 integral of the opening along the crack's true length; the polyline, zig-zagging
@@ -90,7 +90,7 @@ elongations showed as well).
 The mechanics never see the widths: node positions, broken springs and the
 polylines are those of the simulation, unchanged.
 
-Classification (:data:`woodgen.states.CRACK_KINDS`)
+Classification (:data:`woodgen.simulation.states.CRACK_KINDS`)
 ---------------------------------------------------
 Per broken spring, the crack's local direction is the principal axis of the
 crack's spring midpoints within :data:`WINDOW` lattice spacings; the fraction of
@@ -115,7 +115,7 @@ from scipy.sparse import csgraph
 
 from . import _crack_kernels as K
 from .lattice import Lattice
-from .topology import triangle_springs
+from .graph import triangle_springs
 from .states import CRACK_KINDS, Crack
 
 #: Depth below which a surface-opening crack is a surface check (fraction of R).
@@ -197,7 +197,7 @@ class CrackTracker:
 
 def classify(result):
     """The cracks stage: fill ``cracks`` of every state of a
-    :class:`~woodgen.states.SimulationResult` that has none yet, from its broken
+    :class:`~woodgen.simulation.states.SimulationResult` that has none yet, from its broken
     springs, node positions and openings (each Section on its own; a crack's id
     and opening Section come from ``result.break_section``). Returns ``result``."""
     todo = [st for st in result.states if st.cracks is None]

@@ -20,7 +20,7 @@ variant selection and for each variant of every variant set:
   extent can follow exactly, so that interval is not checked;
 - no NaN or infinity in points, normals, extent or floating-point primvars.
 
-glTF (``.glb``/``.gltf``): :func:`woodgen.gltf_validator.validate_gltf_file`
+glTF (``.glb``/``.gltf``): :func:`woodgen.tools.gltf_validator.validate_gltf_file`
 (the Khronos glTF-Validator through Node). A file that could not be validated
 (module or Node missing) is reported as a problem: "not validated" is not "valid".
 """
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import WoodgenError
+from ..errors import WoodgenError
 
 USD_EXTS = (".usda", ".usdc", ".usd", ".usdz")
 GLTF_EXTS = (".glb", ".gltf")
@@ -80,8 +80,8 @@ def _validate_gltf(p: Path) -> list[str]:
     try:
         from . import gltf_validator
     except ModuleNotFoundError as exc:
-        if exc.name == "woodgen.gltf_validator":
-            return ["not validated: the glTF validator module (woodgen.gltf_validator) "
+        if exc.name == "woodgen.tools.gltf_validator":
+            return ["not validated: the glTF validator module (woodgen.tools.gltf_validator) "
                     "is not installed in this woodgen"]
         raise
     available, problems = gltf_validator.validate_gltf_file(p)
@@ -97,7 +97,7 @@ def _validate_gltf(p: Path) -> list[str]:
 
 def validate_usd(p: Path) -> list[str]:
     """Problems of a USD file (see the module docstring)."""
-    from . import schema as _schema
+    from .. import schema as _schema
     from pxr import Sdf, Tf, Usd
 
     _schema.register()

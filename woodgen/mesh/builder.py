@@ -78,10 +78,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._endcaps import retriangulate_end_faces
-from ._mesh_kernels import barycentric_pick
+from .endcaps import retriangulate_end_faces
+from ._kernels import barycentric_pick
 from .uvatlas import build_atlas, shared_atlas
-from .errors import WoodgenError
+from ..errors import WoodgenError
 
 #: Surface labels, per face and per vertex.
 SIDE, END, CRACK = 0, 1, 2
@@ -1220,7 +1220,7 @@ def _build_stable(result, spec, secs) -> list:
 
 def synthetic_result(spec, n_cracks: int = 4, shrink: float = 0.03, max_width: float = 3e-3,
                      seed: int | None = None):
-    """A hand-made :class:`~woodgen.states.SimulationResult` with radial checks.
+    """A hand-made :class:`~woodgen.simulation.states.SimulationResult` with radial checks.
 
     The lattice is the real one (``lattice_for(spec)``); Section k's node
     positions are the green ones shrunk uniformly about the origin by
@@ -1231,8 +1231,8 @@ def synthetic_result(spec, n_cracks: int = 4, shrink: float = 0.03, max_width: f
     broken from its opening Section, with the crack's width as their opening.
     This is a geometric fixture, not physics: use :func:`woodgen.simulate` for that.
     """
-    from .lattice import lattice_for
-    from .states import SimulationResult
+    from ..simulation.lattice import lattice_for
+    from ..simulation.states import SimulationResult
 
     lat = lattice_for(spec)
     S = int(spec.sections) + 1
@@ -1305,7 +1305,7 @@ def _synthetic_state(k: int, S: int, lat, spec, shrink: float, max_width: float,
                      opened, wscale, lines, springs_of, sfrac, break_section):
     """Section k of the fixture: the shrunk positions, the broken springs and the
     open cracks with their widths."""
-    from .states import Crack, SectionState
+    from ..simulation.states import Crack, SectionState
 
     fac = 1.0 - shrink * (k / max(S - 1, 1))
     pos = lat.positions * fac

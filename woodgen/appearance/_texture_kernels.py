@@ -1,4 +1,4 @@
-"""Numba kernels of the texture baker (woodgen.textures): triangle
+"""Numba kernels of the texture baker (woodgen.appearance.textures): triangle
 rasterisation, value noise, the per-texel shading pass and the normal map.
 They release the GIL, so Sections bake side by side in threads."""
 
@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._appearance_kernels import fractions, fresh, lab_to_linear, latewood, rough_f, weather_f
+from ._colour_kernels import fractions, fresh, lab_to_linear, latewood, rough_f, weather_f
 from .textures import (CAVITY_DEPTH, CAVITY_MIN, FIBRE_RELIEF, WEATHER_CHECK_CELL, WEATHER_CHECK_DEPTH,
                        WEATHER_CHECK_LENGTH)
 

@@ -28,7 +28,7 @@ Linearised small-displacement spring lattice (strains stay below 10 %). Spring s
 joins nodes i, j with green length ``L0`` and unit rest direction ``n``; its
 elongation is ``ext = n . (u_j - u_i)``, its free elongation ``g = -eps L0 + c``
 (shrinkage, plus creep ``c``), its tension ``k (ext - g)``. Equilibrium is the
-sparse symmetric system ``K u = B^T k g`` (:class:`woodgen.equilibrium.EquilibriumSolver`),
+sparse symmetric system ``K u = B^T k g`` (:class:`woodgen.simulation.equilibrium.EquilibriumSolver`),
 with a weak grounding spring on every node for detached fragments; the load is
 self-equilibrated, so the section shrinks about its centre. The stopping rule is
 the thesis's eq. (4.5) made relative: the largest nodal force imbalance over the
@@ -55,7 +55,7 @@ A broken spring carries nothing (no crack-face contact).
 
 Softening (``spec.fracture = 'cohesive'``, the default with the moisture
 schedule): a spring reaching its strength steps to the next tooth of its
-sawtooth (:mod:`woodgen.softening`), so the work to break it is the species'
+sawtooth (:mod:`woodgen.simulation.softening`), so the work to break it is the species'
 fracture energy times its facet whatever the lattice spacing; it breaks after its
 last tooth. ``'brittle'``: one tooth.
 
@@ -66,9 +66,9 @@ angle to the local radial direction, ``f_wood`` the earlywood/latewood factor
 (latewood :data:`LATEWOOD_SHRINK`, earlywood so that the ring average is 1).
 
 - ``moisture`` schedule: ``eps_R/T = alpha_R/T * max(0, FSP - MC) / FSP``, MC per
-  spring the mean of its nodes (:class:`woodgen.moisture.MoistureField`). Moisture
+  spring the mean of its nodes (:class:`woodgen.simulation.moisture.MoistureField`). Moisture
   is one-way coupled, so every step's field is computed ahead, by default in a
-  second process (:class:`woodgen.moisture.DryingSchedule`; the same fields).
+  second process (:class:`woodgen.simulation.moisture.DryingSchedule`; the same fields).
 - ``thesis`` schedule: ``eps(t) = 1 - (1 - eps_final)^(t / years)`` (eq. 4.3),
   ``eps_final`` what the moisture schedule reaches at the climate's mean EMC;
   uniform over the section, like the thesis.
@@ -105,7 +105,7 @@ from . import _linalg as LA
 from . import _solver_kernels as SK
 from . import softening as SW
 from .equilibrium import TOLERANCE, EquilibriumSolver, SolverOptions, WallClock
-from .errors import WoodgenError
+from ..errors import WoodgenError
 from .lattice import Lattice, lattice_for
 from .moisture import DryingSchedule, MoistureField, use_process, zone_means
 from .states import SectionState, SimulationResult
@@ -192,7 +192,7 @@ def _check_options(batch_q, tolerance, mechanosorptive, latewood_shrink, teeth, 
     :class:`SpecTypeError` or :class:`SpecError` naming the option."""
     import numbers
 
-    from .errors import SpecError, SpecTypeError
+    from ..errors import SpecError, SpecTypeError
 
     def number(name, v, lo, hi, lo_open=True):
         if not isinstance(v, numbers.Real) or isinstance(v, bool):
@@ -244,15 +244,15 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
     latewood_shrink : float
         Latewood shrinkage factor (1.0: earlywood and latewood shrink alike).
     teeth : int, optional
-        Fewest softening teeth per spring (:mod:`woodgen.softening`; 1 = brittle).
-        Default: ``spec.fracture`` ('cohesive': :data:`woodgen.softening.TEETH`).
+        Fewest softening teeth per spring (:mod:`woodgen.simulation.softening`; 1 = brittle).
+        Default: ``spec.fracture`` ('cohesive': :data:`woodgen.simulation.softening.TEETH`).
     moisture_process : bool, optional
         Compute the drying in a second process while this one solves the
-        mechanics (the same results). Default: :func:`woodgen.moisture.use_process`.
+        mechanics (the same results). Default: :func:`woodgen.simulation.moisture.use_process`.
     options : SolverOptions, optional
         The run's numerical choices (default: ``SolverOptions()``).
     classify : bool
-        Also run the cracks stage (:func:`woodgen.cracks.classify`) on the result,
+        Also run the cracks stage (:func:`woodgen.simulation.cracks.classify`) on the result,
         so every state's ``cracks`` is filled; the pipeline runs it as a stage of
         its own (False here), the simulation itself never needs the crack lists.
 
@@ -262,7 +262,7 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
         ``states[0]`` the green log, ``states[k]`` Section k (time
         ``k * years / sections``); the states' ``cracks`` are None when not ``classify``.
     """
-    from .spec import require_spec
+    from ..spec import require_spec
 
     require_spec(spec, "simulate")
     _check_options(batch_q, tolerance, mechanosorptive, latewood_shrink, teeth, progress, lattice)
@@ -417,7 +417,7 @@ class Simulation:
     def start(self, stack: contextlib.ExitStack, moisture_process: bool | None = None) -> None:
         """Record the green state and start the drying of every step, computed
         ahead (in a second process when asked or by default,
-        :class:`woodgen.moisture.DryingSchedule`, entered on ``stack``)."""
+        :class:`woodgen.simulation.moisture.DryingSchedule`, entered on ``stack``)."""
         m0 = None if self.moisture is None else self.moisture.m.copy()
         self._record(0, 0.0, np.zeros(self.lattice.n_springs), 0.0, SectionTally(), m0, self.sp.k, 0)
         if self.moisture is not None:
@@ -526,7 +526,7 @@ class Simulation:
     def _record(self, index, t_years, g, residual, tally, m_node, k_eff, n_steps, seconds=0.0) -> None:
         """Append the state at the end of Section ``index``: positions, openings
         of the broken springs, elastic energy, moisture (the cracks are the cracks
-        stage's: :func:`woodgen.cracks.classify`)."""
+        stage's: :func:`woodgen.simulation.cracks.classify`)."""
         lat, sp, u = self.lattice, self.sp, self.u
         el = SK.spring_extension(u, lat.springs, self.solver.n) - g
         opening = np.where(sp.broken, np.maximum(el, 0.0), 0.0)

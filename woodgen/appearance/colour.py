@@ -21,7 +21,7 @@ Over years the grey does not stay: dirt and surface moulds darken it
 faster underneath where the log stays damp and slower on top, which sun and rain
 keep silver; earlywood erodes faster than latewood (``species.erosion_rate``),
 so the grain stands out in relief and roughness (:func:`relief_depth`,
-:func:`roughness`). The texture baker (:mod:`woodgen.textures`) evaluates the
+:func:`roughness`). The texture baker (:mod:`woodgen.appearance.textures`) evaluates the
 same model per texel; :func:`vertex_colours` per vertex for ``displayColor``.
 
 Fresh colour: sapwood or heartwood base, banded by earlywood/latewood on end
@@ -121,7 +121,7 @@ def species_params(species) -> np.ndarray:
 
 
 def _k():
-    from . import _appearance_kernels as K
+    from . import _colour_kernels as K
 
     return K.fresh_loop, K.weather_loop, K.rough_loop, K.surface_loop
 
@@ -142,7 +142,7 @@ def fresh_lab(species, radius_norm, ring_phase, heartwood, label, contrast=None)
     ----------
     species : Species
     radius_norm, ring_phase, heartwood : (V,) arrays
-        From the mesh (see :class:`woodgen.mesh.SectionMesh`).
+        From the mesh (see :class:`woodgen.mesh.builder.SectionMesh`).
     label : (V,) uint8
         Surface label (0 side, 1 end grain, 2 crack).
     contrast : (V,) ring contrast 0..1 (:func:`ring_contrast`), optional
@@ -270,7 +270,7 @@ def mean_lightness_chroma(linear_rgb: np.ndarray) -> tuple[float, float]:
 
 @dataclass
 class Look:
-    """The appearance stage's output for one :class:`~woodgen.mesh.MeshSequence`:
+    """The appearance stage's output for one :class:`~woodgen.mesh.builder.MeshSequence`:
     baked texture sets and vertex colours, computed once and shared by every
     exporter (a USD and a GLB of one run use the same last-Section set)."""
 

@@ -1,4 +1,4 @@
-"""Kernels of the crack geometry (:mod:`woodgen.cracks`): breadth-first trees of
+"""Kernels of the crack geometry (:mod:`woodgen.simulation.cracks`): breadth-first trees of
 the cracks and their local direction. numpy twins in ``tests/kernel_twins.py``."""
 
 from __future__ import annotations

@@ -108,7 +108,7 @@ class SolverOptions:
     moisture_substep_days: float = 20.0
 
     def __post_init__(self):
-        from .errors import WoodgenError
+        from ..errors import WoodgenError
 
         if self.creep_scheme not in ("exponential", "implicit"):
             raise WoodgenError(f"creep_scheme must be 'exponential' or 'implicit', got {self.creep_scheme!r}")

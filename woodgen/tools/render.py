@@ -29,8 +29,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .errors import WoodgenError
-from .io import atomic_write, check_writable
+from ..errors import WoodgenError
+from ..io import atomic_write, check_writable
 
 VIEWS = ("hero", "end", "side")
 FRAMES = ("first", "mid", "last")

@@ -45,8 +45,8 @@ import pyamg
 from . import _linalg as LA
 from ._solver_kernels import graph_csr_pattern
 from .lattice import Lattice
-from .species import Species
-from .topology import triangle_springs
+from ..species import Species
+from .graph import triangle_springs
 
 #: Surface emission coefficient of sawn/debarked wood to still-to-moving air, m/s
 #: (Siau 1995 "Wood: influence of moisture on physical properties" ch. 8, and

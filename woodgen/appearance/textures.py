@@ -1,5 +1,5 @@
 """Baked textures of one log mesh: base colour (sRGB), roughness and a
-tangent-space normal map (linear), in the mesh's UV atlas (:mod:`woodgen.uvatlas`).
+tangent-space normal map (linear), in the mesh's UV atlas (:mod:`woodgen.mesh.uvatlas`).
 
 Every texel is evaluated from the model, not painted:
 
@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import appearance as ap
+from . import colour as ap
 
 SIDE, END, CRACK = 0, 1, 2
 #: Maps of a texture set, and their file suffixes.
@@ -196,7 +196,7 @@ def _island_window(isl, size: int, pad: int = 2) -> tuple:
 
 def _texel_metres(mesh, size: int, label_img: np.ndarray) -> np.ndarray:
     """Size of a texel on the surface, m (the end faces have twice the density)."""
-    from .uvatlas import END_DENSITY
+    from ..mesh.uvatlas import END_DENSITY
 
     side = 1.0 / (mesh.meta["atlas"].texel_per_metre * size)
     return np.where(np.rint(label_img) == END, side / END_DENSITY, side)
@@ -225,7 +225,7 @@ def _edges(mesh, img, size: int, reach_m: float) -> np.ndarray:
     face (a check's mouth, or the arris where the side meets an end face), up to
     ``reach_m``; inf elsewhere and farther."""
     from ._texture_kernels import segment_distance
-    from .uvatlas import END_DENSITY
+    from ..mesh.uvatlas import END_DENSITY
 
     side_m = 1.0 / (mesh.meta["atlas"].texel_per_metre * size)
     lab = np.rint(img[..., _A_LABEL])
@@ -270,7 +270,7 @@ def noise_fields(mesh, spec, size: int, pool=None) -> np.ndarray:
 
 
 def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=None) -> TextureSet:
-    """Bake the texture set of one :class:`~woodgen.mesh.SectionMesh`.
+    """Bake the texture set of one :class:`~woodgen.mesh.builder.SectionMesh`.
 
     Parameters
     ----------

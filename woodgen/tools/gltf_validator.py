@@ -30,7 +30,7 @@ import sys
 from importlib import resources
 from pathlib import Path
 
-from .errors import WoodgenError
+from ..errors import WoodgenError
 
 PACKAGE = "gltf-validator"
 #: The validator's version (package.json pins the same; tests/test_validate.py checks).
@@ -43,7 +43,7 @@ TIMEOUT = 600
 
 def _repo_node_modules() -> Path:
     # woodgen/ sits at the top of the source tree in an editable install.
-    return Path(__file__).resolve().parent.parent / "node_modules"
+    return Path(__file__).resolve().parents[2] / "node_modules"
 
 
 @functools.lru_cache(maxsize=None)

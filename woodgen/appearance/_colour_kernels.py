@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .appearance import (_D65, _M_XYZ2RGB, DARK_DAMP_LAB, DARK_LAB, DARKENING_RATE, END_MEMORY,
+from .colour import (_D65, _M_XYZ2RGB, DARK_DAMP_LAB, DARK_LAB, DARKENING_RATE, END_MEMORY,
                          FRESH_ROUGHNESS,
                          GREY_LAB, GREY_LATEWOOD_DL, GREY_TOP_DL, SURFACE_RATE, UNDER_DARKENING,
                          UNDER_GREYING, UP_DARKENING, UP_GREYING, WEATHERED_ROUGHNESS, YELLOWING_LAB)

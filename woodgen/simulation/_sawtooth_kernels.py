@@ -1,4 +1,4 @@
-"""Kernels of the cohesive sawtooth (:mod:`woodgen.softening`, and the break
+"""Kernels of the cohesive sawtooth (:mod:`woodgen.simulation.softening`, and the break
 events' tooth steps). numpy twins in ``tests/kernel_twins.py``."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numba as nb
 @nb.njit(cache=True, inline="always")
 def _tooth(mu, teeth, i):
     """Tooth ``i`` (float; 0 = intact) of one spring: ``(d_i, kappa_i)``, see
-    :func:`woodgen.softening.tooth`."""
+    :func:`woodgen.simulation.softening.tooth`."""
     if i <= 0.0:
         return 1.0, 1.0
     d = 1.0 + i * (mu - 1.0) / teeth
@@ -18,7 +18,7 @@ def _tooth(mu, teeth, i):
 
 @nb.njit(cache=True)
 def tooth(mu, teeth, i):
-    """Elementwise :func:`woodgen.softening.tooth`: ``(d, kappa)`` of tooth ``i[s]``
+    """Elementwise :func:`woodgen.simulation.softening.tooth`: ``(d, kappa)`` of tooth ``i[s]``
     (float64) of springs with envelope end ``mu[s]`` and ``teeth[s]`` teeth."""
     m = len(mu)
     d = np.empty(m)

@@ -52,7 +52,7 @@ BISECTION_STEPS = 60
 
 
 def work_target(lattice) -> np.ndarray:
-    """(M,) work each spring of a :class:`~woodgen.lattice.Lattice` must dissipate to
+    """(M,) work each spring of a :class:`~woodgen.simulation.lattice.Lattice` must dissipate to
     break, in units of its brittle ``F_c D_c = k (eps_c L0)^2``: its toughness times
     its facet (a brittle spring dissipates 0.5). The input of :func:`sawtooth`."""
     return lattice.toughness * lattice.facet / (

@@ -45,8 +45,8 @@ import time
 import traceback
 from pathlib import Path
 
-from .errors import SpecError, WoodgenError
-from .spec import Spec, load_preset, read_toml
+from ..errors import SpecError, WoodgenError
+from ..spec import Spec, load_preset, read_toml
 
 FORMATS = ("usda", "usdc", "usdz", "glb")
 VARIABLE = ("species", "diameter", "length", "years", "climate", "sections", "nodes", "schedule",
@@ -254,7 +254,7 @@ def task_hash(task: dict) -> str:
 
 def asset_is_complete(folder: Path, expected_hash: str) -> bool:
     """The asset folder's manifest matches the input hash and every listed file is intact."""
-    from .io import sha256_file
+    from ..io import sha256_file
 
     try:
         manifest = json.loads((folder / "manifest.json").read_text())
@@ -307,7 +307,7 @@ def run_asset(task: dict, out_dir: str) -> dict:
 
 def _make_asset(task, root, tmp, final, expected, base, t0) -> dict:
     import woodgen
-    from .pipeline import generate
+    from ..pipeline import generate
 
     name = task["name"]
     try:
@@ -330,7 +330,7 @@ def _make_asset(task, root, tmp, final, expected, base, t0) -> dict:
             "cracks": summary["cracks"],
             "timings": summary["timings"],
         }
-        from .io import atomic_write
+        from ..io import atomic_write
 
         with atomic_write(tmp / "manifest.json") as mtmp:
             mtmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
@@ -349,7 +349,7 @@ def _make_asset(task, root, tmp, final, expected, base, t0) -> dict:
     except WoodgenError as exc:
         err = str(exc)
     except Exception as exc:  # noqa: BLE001 - one asset's failure must not stop the farm
-        from .io import error_text
+        from ..io import error_text
 
         err = error_text(exc)
         if os.environ.get("WOODGEN_DEBUG"):
@@ -362,7 +362,7 @@ def clean_partials(out_dir, pids=None) -> int:
     """Remove hidden partial/old asset folders and temporary files in ``out_dir``:
     those of the given process ids, or (``pids=None``) those whose process is dead
     (a killed run's). A live process's work in progress is never touched."""
-    from .io import PROBE_PREFIX, STAGE_PREFIX, owner_pid, pid_alive
+    from ..io import PROBE_PREFIX, STAGE_PREFIX, owner_pid, pid_alive
 
     n = 0
     for pattern in (".*.partial-*", ".*.old-*", ".*.tmp*", f"{STAGE_PREFIX}*", f"{PROBE_PREFIX}*"):
@@ -441,7 +441,7 @@ class FolderLock:
 
 
 def _check_batch_args(farm, workers, scheduler) -> None:
-    from .errors import SpecTypeError
+    from ..errors import SpecTypeError
 
     if not isinstance(farm, dict) or not isinstance(farm.get("tasks"), list) or not all(
             isinstance(t, dict) and {"name", "spec", "formats"} <= set(t) for t in farm["tasks"]):
@@ -530,7 +530,7 @@ def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | 
         raise WoodgenError(f"cannot create output folder {root}: {exc.strerror}") from None
     try:
         with FolderLock(root):
-            from .io import check_writable
+            from ..io import check_writable
 
             check_writable(root / "x")  # really takes files, and has space
             clean_partials(root)
@@ -562,7 +562,7 @@ def _run_locked(tasks, root: Path, workers, scheduler, on_result) -> list[dict]:
         else:
             _run_processes(tasks, str(root), workers, done)
     except KeyboardInterrupt as exc:
-        from .errors import Interrupted
+        from ..errors import Interrupted
 
         made = sum(r["status"] == "made" for r in results.values())
         clean_partials(root)
@@ -581,7 +581,7 @@ def _single_thread_env():
     # One BLAS/numba thread per worker process: the cores go to the workers, and
     # results cannot depend on how many threads a reduction was split over. The
     # workers fill the cores, so each dries its log in-process too (no second
-    # moisture process: woodgen.moisture.use_process).
+    # moisture process: woodgen.simulation.moisture.use_process).
     for var in _WORKER_ENV:
         os.environ[var] = "1"
     os.environ["WOODGEN_MOISTURE_PROCESS"] = "0"

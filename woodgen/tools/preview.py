@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw
 
-from .lattice import Lattice
+from ..simulation.lattice import Lattice
 
 #: Spring colours (sRGB): (heartwood?, latewood?) -> colour.
 WOOD_COLOURS = {
@@ -239,8 +239,8 @@ def check_png_path(path) -> None:
     and its folder takes files (call before drawing or simulating)."""
     from pathlib import Path
 
-    from .errors import WoodgenError
-    from .io import check_writable
+    from ..errors import WoodgenError
+    from ..io import check_writable
 
     if Path(path).suffix.lower() != ".png":
         raise WoodgenError(f"preview writes PNG: the output must end in .png, got {path}")
@@ -249,7 +249,7 @@ def check_png_path(path) -> None:
 
 def save_png(img: Image.Image, path) -> None:
     """Write a PNG atomically (temporary name in the same folder, then rename)."""
-    from .io import atomic_write
+    from ..io import atomic_write
 
     check_png_path(path)
     with atomic_write(path) as tmp:

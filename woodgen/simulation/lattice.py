@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import Delaunay
 
-from .topology import spring_facets
-from .species import Species
+from .graph import spring_facets
+from ..species import Species
 
 #: Cell-size contrast between earlywood and latewood rows: spacing is
 #: ``h (1 + CONTRAST)`` in earlywood and ``h (1 - CONTRAST)`` in latewood.
@@ -84,7 +84,7 @@ class Lattice:
         The spring joins two different growth rings.
     facet : (M,) float64
         The spring's share of a crack surface, m per m of log (``2 A / L``,
-        :func:`woodgen.topology.spring_facets`).
+        :func:`woodgen.simulation.graph.spring_facets`).
     toughness : (M,) float64
         Fracture energy of the spring, J/m^2: the species' figure times the square
         of the earlywood/latewood, sapwood/heartwood and ring-boundary factors of its
@@ -312,8 +312,8 @@ def _check_lattice_args(species, diameter, nodes, seed, ring_boundary_strength) 
     import math
     import numbers
 
-    from .errors import SpecError, SpecTypeError
-    from .spec import MAX_NODES, MIN_NODES
+    from ..errors import SpecError, SpecTypeError
+    from ..spec import MAX_NODES, MIN_NODES
 
     def real(v):
         return isinstance(v, numbers.Real) and not isinstance(v, bool)

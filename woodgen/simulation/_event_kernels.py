@@ -97,7 +97,7 @@ def _dedupe_sorted(a):
 
 @nb.njit(cache=True)
 def next_event(cand, cf, tree, rbuf, n_r, lam, batch_q):
-    """One step of the event-driven ramp (:func:`woodgen.simulation.simulate`) over
+    """One step of the event-driven ramp (:func:`woodgen.simulation.run.simulate`) over
     the candidate springs (:func:`ramp_candidates`; the others cannot reach their
     limit before the end of the ramp), from their cached ratios: ``r = cf[0] + (lam
     - cf[2]) cf[1]`` at load level ``lam``, the displacement being ``u(lam) + (lam'
@@ -278,7 +278,7 @@ def strength_elongation(L0, g, bs, relax, d_now):
 def step_springs(sel, section, stage, n_teeth, broken, break_section, slot, cf, tree, k, k0, k_eff, psi,
                  env_mu, d_now, den, L0, g, bs, drops):
     """The springs ``sel`` (sorted, distinct) reached their limit: each steps to its
-    next softening tooth, or breaks after its last (:func:`woodgen.simulation.simulate`'s
+    next softening tooth, or breaks after its last (:func:`woodgen.simulation.run.simulate`'s
     event). In place: ``stage``; for the broken ones ``broken``, ``break_section``
     (= ``section``), ``k = k_eff = 0`` and out of the event search; for the
     softened ones the tooth's stiffness ``k = k0 kappa``, ``k_eff = k psi``, its

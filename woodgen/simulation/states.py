@@ -35,7 +35,7 @@ class Crack:
     width : (P,) float64
         Crack width along the polyline, m: the separation of the crack's two
         flanks at each point, across the crack, with the flanks' own shrinkage and
-        strain taken out, lightly smoothed, >= 0 (:mod:`woodgen.cracks`, "Width").
+        strain taken out, lightly smoothed, >= 0 (:mod:`woodgen.simulation.cracks`, "Width").
         Not the broken springs' elongations (``SectionState.opening``).
     length : float
         Polyline length, m.
@@ -96,9 +96,9 @@ class SectionState:
         yet broken (the cracks' process zones).
     n_steps : int
         Mechanical steps this Section was solved in
-        (:func:`woodgen.simulation.mechanical_steps`).
+        (:func:`woodgen.simulation.run.mechanical_steps`).
     cracks : list[Crack] or None
-        Cracks open at this Section (the cracks stage's, :func:`woodgen.cracks.classify`;
+        Cracks open at this Section (the cracks stage's, :func:`woodgen.simulation.cracks.classify`;
         None before it ran).
     """
 
@@ -150,7 +150,7 @@ class SimulationResult:
     ``solver_stats`` counts the solver's work (solves, CG iterations, applications
     of the factor, corrections, projections, refactorisations, local updates);
     ``timings`` is where the wall time went, in seconds by kind of work
-    (:func:`woodgen.simulation.run_timings`), which varies from run to run and is
+    (:func:`woodgen.simulation.run.run_timings`), which varies from run to run and is
     written to no output.
     """
 
