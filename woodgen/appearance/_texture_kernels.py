@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..mesh.labels import CRACK
 from ._colour_kernels import fractions, fresh, lab_to_linear, latewood, rough_f, weather_f
 from .textures import (CAVITY_DEPTH, CAVITY_MIN, FIBRE_RELIEF, WEATHER_CHECK_CELL, WEATHER_CHECK_DEPTH,
                        WEATHER_CHECK_LENGTH)
@@ -154,7 +155,7 @@ def shade(img, cover, edge, texel, noise, P, t, ring_width, band, radius, erosio
             ring = img[r, c, 2]
             phase = ring - np.floor(ring)
             hw = img[r, c, 4]
-            tau = t - img[r, c, 6] if label == 2 else t
+            tau = t - img[r, c, 6] if label == CRACK else t
             if texel[r, c] != last_texel:  # one texel size an island kind
                 last_texel = texel[r, c]
                 con = np.exp(-(2.5 * last_texel / ring_width) ** 2)  # appearance.ring_contrast
@@ -178,9 +179,9 @@ def shade(img, cover, edge, texel, noise, P, t, ring_width, band, radius, erosio
             if label == 1:  # end grain stains unevenly (water and dirt soak in), more with age
                 lab[0] += (1.0 + 0.8 * min(tau, 10.0)) * noise[r, c, 3]
             e = max(edge[r, c], 0.0)
-            if label != 2:  # edges of checks and arrises: darker (dirt), rounded
+            if label != CRACK:  # edges of checks and arrises: darker (dirt), rounded
                 lab[0] *= 1.0 - 0.35 * np.exp(-e / band)
-            if label == 2:  # cavity: darker with depth into the check
+            if label == CRACK:  # cavity: darker with depth into the check
                 lab[0] *= CAVITY_MIN + (1.0 - CAVITY_MIN) * np.exp(-img[r, c, 5] / CAVITY_DEPTH)
             lab_to_linear(lab, lin)
             for k in range(3):
@@ -193,7 +194,7 @@ def shade(img, cover, edge, texel, noise, P, t, ring_width, band, radius, erosio
                 h += FIBRE_RELIEF * 0.5 * fine
             else:
                 h += (FIBRE_RELIEF + 0.5 * relief) * streak
-            if label != 2 and e < radius:  # a quarter circle down to the edge
+            if label != CRACK and e < radius:  # a quarter circle down to the edge
                 q = radius - e
                 h -= radius - np.sqrt(max(radius * radius - q * q, 0.0))
             h -= WEATHER_CHECK_DEPTH * wc

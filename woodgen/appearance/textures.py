@@ -34,8 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import colour as ap
+from ..mesh.labels import CRACK, END, SIDE
 
-SIDE, END, CRACK = 0, 1, 2
 #: Maps of a texture set, and their file suffixes.
 MAPS = ("base_color", "roughness", "normal")
 #: Depth into a check over which its walls darken (cavity occlusion), m.

@@ -81,11 +81,8 @@ import numpy as np
 from .endcaps import retriangulate_end_faces
 from ._kernels import barycentric_pick
 from .uvatlas import build_atlas, shared_atlas
+from .labels import CRACK, END, SIDE
 from ..errors import WoodgenError
-
-#: Surface labels, per face and per vertex.
-SIDE, END, CRACK = 0, 1, 2
-LABEL_NAMES = ("side", "end_grain", "crack")
 
 #: (X, Y, Z) = SECTION_TO_3D @ (u, v, x): section coordinates (u, v) and axial
 #: position x to the 3D frame (log axis +X, +Y up). det = +1 (right-handed).

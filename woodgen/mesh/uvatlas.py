@@ -28,13 +28,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .labels import END, SIDE
+
 #: Texel density of the end faces relative to the side and crack walls.
 END_DENSITY = 1.8
 #: Gap between islands and to the texture's border, as a fraction of the texture
 #: (8 texels at 2048).
 PADDING = 8.0 / 2048.0
 
-SIDE, END, CRACK = 0, 1, 2
 
 
 @dataclass
