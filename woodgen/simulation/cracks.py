@@ -12,8 +12,7 @@ leaves standing across an open crack). Components are found with
 
 A network can hold runs of different kinds: with a weak ring boundary, radial
 checks run into ring shakes and join them in one connected network, which a
-single kind would misname (a 5.6 m network on a 2,000-node lattice, 23 % of it
-radial, was all called a radial check). So every connected run of at least
+single kind would misname. So every connected run of at least
 :data:`SHAKE_MIN_SPRINGS` broken springs whose local direction (below) follows the
 ring, and that spans at least :data:`SHAKE_MIN_EXTENT` of the radius (a physical
 size, so a finer lattice does not cut out more and shorter shakes), is cut out as a
@@ -33,7 +32,7 @@ reaches the surface (the widest one if several), else the spring nearest the
 bark. Springs are listed by breadth-first distance from the mouth (ties by index);
 the polyline runs from the mouth to the farthest spring along the breadth-first
 tree (the main branch), through the broken springs' midpoints in the deformed
-section (the thesis's drawing rule: the crack converges at the midpoints).
+section (docs/method.md, step 8: the crack converges at the midpoints).
 ``length`` is the polyline's length,
 ``total_length`` adds the side branches. ``depth`` = outer radius - smallest ring
 radius of the crack's nodes.
@@ -43,9 +42,8 @@ Width
 A crack's width at a point of its polyline is the separation of its two flanks
 there, measured across the crack: not the broken spring's elongation, which is
 the flank separation times the cosine between the spring and the crack's normal
-(plus the sliding of the flanks along it) and jumped by a median 54 % between
-neighbouring points of one crack (default hinoki, 10,000 nodes, last Section),
-reflecting the springs' orientations, not the opening.
+(plus the sliding of the flanks along it), which reflects the springs'
+orientations, not the opening.
 
 At each polyline point ``p`` (green position ``P``, the broken spring's midpoint
 in the undeformed section):
@@ -67,25 +65,9 @@ in the undeformed section):
 4. Light smoothing along the crack: a running median of 3 (one point's outlier,
    where ``A`` or ``B`` lands on another crack), then a moving average over
    +-:data:`SMOOTH` spacings of arc length whose window shrinks to nothing at
-   the ends (the mouth and tip values are kept; the area under the width changes
-   by -1.6 % to +3.0 % over the Sections of the two runs below, the median's
-   removal of outliers).
+   the ends (the mouth and tip values are kept).
 
-Measured at the last Section of the default hinoki (0.3 m, 10,000 nodes x 24
-Sections, 5 years) / Norway spruce (0.32 m, 4 years): the median relative jump
-``|w[i+1] - w[i]| / max(w[i], w[i+1])`` between neighbouring points is 0.066 /
-0.051 (0.54 / 0.46 with the elongations; 0.070 / 0.058 over all Sections). The
-opening area (trapezoid integral of width along the polyline,
-:func:`woodgen.mesh.builder.crack_opening_area`) is 596 / 1,540 mm^2 (471 / 1,136 with
-the elongations, which count each point at the cosine of its spring's angle to
-the normal), 1.43 / 1.48 x the sum over broken springs of opening x facet (the
-integral of the opening along the crack's true length; the polyline, zig-zagging
-between spring midpoints, is 1.15-1.25x longer). The main checks run from 3.7 /
-7.1 mm at the bark to 0.28 / 0.20 mm at the tip. Surface checks breathe with
-the seasons: while the shell dries and is in tension they are V-shaped,
-widest at the bark; after the drying stresses reverse, and in wet Sections, the
-shell closes many mouths (width near 0 at the bark, open below, which the
-elongations showed as well).
+Measurements of these widths and areas are in docs/method.md (Cracks).
 
 The mechanics never see the widths: node positions, broken springs and the
 polylines are those of the simulation, unchanged.
