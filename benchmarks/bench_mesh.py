@@ -3,7 +3,7 @@
 1. a Section with 100 cracks on a 1 m log at the default resolution meshes in < 1 s;
 2. all Sections of a 200,000-node x 120-Section simulation mesh in < 60 s.
 
-Target 1 uses a synthetic 100-crack state (``woodgen.mesh.builder.synthetic_result``: the
+Target 1 uses a synthetic 100-crack state (``tests/synthetic_simulation.py``: the
 real 50,000-node lattice, hand-made radial checks). Target 2 runs on a synthetic
 200,000-node x 120-Section result by default (``--source synthetic``, 100 cracks
 opening over time), or on the real simulation (``--source simulate``; slow: it
@@ -23,10 +23,15 @@ import os
 import pickle
 import resource
 import statistics
+import sys
 import time
+from pathlib import Path
 
-from woodgen import Spec
-from woodgen.mesh.builder import build_meshes, build_section_mesh, synthetic_result
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+
+from synthetic_simulation import synthetic_result  # noqa: E402
+from woodgen import Spec  # noqa: E402
+from woodgen.mesh import build_meshes, build_section_mesh  # noqa: E402
 
 
 def _load() -> str:

@@ -2,7 +2,7 @@
 cylinder standing in for the mesh builder's output, and a minimal simulation
 result carrying what the exporters read (times, moisture, cracks, spec).
 
-The meshes follow the :class:`woodgen.mesh.builder.SectionMesh` contract: metres, +Y up,
+The meshes follow the :class:`woodgen.mesh.SectionMesh` contract: metres, +Y up,
 axis along X, outward counter-clockwise faces, vertices split where the label
 changes, every per-vertex field filled.
 """
@@ -14,7 +14,7 @@ from types import SimpleNamespace
 import numpy as np
 import trimesh
 
-from woodgen.mesh.builder import CRACK, END, SIDE, MeshSequence, SectionMesh
+from woodgen.mesh import CRACK, END, SIDE, MeshSequence, SectionMesh
 from woodgen.simulation.states import Crack, SectionState
 
 RADIUS, LENGTH = 0.15, 1.0

@@ -7,7 +7,7 @@ import pytest
 
 from conftest_usd import CRACK_OPENS, synthetic_sequence
 from woodgen.appearance import colour as ap
-from woodgen.mesh.builder import CRACK, END, SIDE
+from woodgen.mesh.labels import CRACK, END, SIDE
 from woodgen.species import load_species, species_keys
 
 

@@ -421,7 +421,7 @@ def test_width_equals_the_flank_separation_from_node_positions(run):
 
 def test_opening_area_matches_the_springs_openings(run):
     """The opening area (trapezoid integral of width along the polyline,
-    :func:`woodgen.mesh.builder.crack_opening_area`) against an independent physical
+    :func:`woodgen.mesh.crack_volumes.crack_opening_area`) against an independent physical
     measure: the sum over the broken springs of opening (elongation) x facet (the
     spring's share of crack surface, ``Lattice.facet``). For a crack opening by w
     normal to itself, a spring at angle theta to the normal elongates by
@@ -433,7 +433,7 @@ def test_opening_area_matches_the_springs_openings(run):
     the last Section of the default 10,000-node hinoki and of the 0.32 m Norway
     spruce over 4 years; the former width, the elongations along the polyline,
     gave 1.13 and 1.09 there)."""
-    from woodgen.mesh.builder import crack_opening_area
+    from woodgen.mesh.crack_volumes import crack_opening_area
 
     lat = run.lattice
     for st in run.states[2:]:

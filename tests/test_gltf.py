@@ -21,7 +21,7 @@ from woodgen.errors import WoodgenError
 from woodgen.export import exporter_for
 from woodgen.export.gltf import build_gltf, subsample, write_glb
 from woodgen.tools.gltf_validator import ensure_validator, find_node, validate_gltf_file
-from woodgen.mesh.builder import CRACK, END, SIDE, MeshSequence, SectionMesh
+from woodgen.mesh import CRACK, END, SIDE, MeshSequence, SectionMesh
 from woodgen.spec import Spec
 
 TIMES = [0.0, 0.25, 0.5, 1.0, 2.0, 5.0]
@@ -529,7 +529,8 @@ def _write_all(d, result, meshes, spec, varying=None):
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
     """The real mesh builder on its own synthetic result (real lattice, radial checks)."""
-    from woodgen.mesh.builder import build_meshes, synthetic_result
+    from synthetic_simulation import synthetic_result
+    from woodgen.mesh import build_meshes
 
     spec = Spec(nodes=3000, sections=4, years=2.0, seed=3, topology="stable", segments=64,
                 texture_size=256)
@@ -543,7 +544,7 @@ def built(tmp_path_factory):
 @pytest.fixture(scope="module")
 def real(tmp_path_factory):
     """A tiny real run: simulate (3,000 nodes, 4 Sections) and mesh."""
-    from woodgen.mesh.builder import build_meshes
+    from woodgen.mesh import build_meshes
     from woodgen.simulation.run import simulate
 
     spec = Spec(nodes=3000, sections=4, years=2.0, seed=3, topology="stable", segments=64,

@@ -2,21 +2,25 @@
 (and only those) at the simulated opening, labels/attributes, stable topology.
 
 Two inputs: a synthetic SimulationResult (real lattice, uniform shrinkage, hand-made
-radial checks of known geometry, see ``woodgen.mesh.builder.synthetic_result``) and a small
+radial checks of known geometry, see ``synthetic_simulation.synthetic_result``) and a small
 run of the real ``woodgen.simulate``.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import manifold3d as m3
 import numpy as np
 import pytest
 
+from synthetic_simulation import synthetic_result
 from woodgen import Spec, WoodgenError
+from woodgen.mesh import CRACK, END, SIDE, build_meshes, build_section_mesh
 from woodgen.mesh._kernels import barycentric_pick
-from woodgen.mesh.builder import (CRACK, END, MIN_VISIBLE_WIDTH, SECTION_TO_3D, SIDE, build_meshes,
-                          build_section_mesh, crack_opening_area, resample_outline, slice_section,
-                          synthetic_result, to_3d, to_section)
+from woodgen.mesh.crack_volumes import MIN_VISIBLE_WIDTH, crack_opening_area
+from woodgen.mesh.geometry import SECTION_TO_3D, resample_outline, to_3d, to_section
+from woodgen.mesh.sequence import slice_section
 
 SPEC = Spec(nodes=4000, sections=6, seed=3)
 
@@ -519,9 +523,11 @@ def test_same_bytes_on_one_or_all_cores(tmp_path):
     if shutil.which("taskset") is None:
         pytest.skip("taskset not available")
     code = (
-        "import hashlib, numpy as np\n"
+        "import hashlib, sys, numpy as np\n"
+        f"sys.path.insert(0, {str(Path(__file__).resolve().parent)!r})\n"
+        "from synthetic_simulation import synthetic_result\n"
         "from woodgen import Spec\n"
-        "from woodgen.mesh import build_meshes, synthetic_result\n"
+        "from woodgen.mesh import build_meshes\n"
         "spec = Spec(nodes=2000, sections=2, seed=8)\n"
         "res = synthetic_result(spec, n_cracks=6)\n"
         "h = hashlib.sha256()\n"

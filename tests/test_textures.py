@@ -9,7 +9,8 @@ import pytest
 
 from woodgen import Spec
 from woodgen.appearance import colour as ap
-from woodgen.mesh.builder import CRACK, END, SIDE, build_section_mesh, synthetic_result
+from synthetic_simulation import synthetic_result
+from woodgen.mesh import CRACK, END, SIDE, build_section_mesh
 from woodgen.appearance.textures import bake, rasterise, vertex_tangents
 
 SPEC = Spec(nodes=4000, sections=6, seed=3, years=10.0)

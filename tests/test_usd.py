@@ -21,7 +21,7 @@ from woodgen.export import exporter_for
 from woodgen.export.usd import (ANIMATED_VARIANT, payload_path, stage_frame, variant_name,
                                 write_usd, write_usdz_archive)
 from woodgen.io import sha256_file
-from woodgen.mesh.builder import CRACK, END, SIDE
+from woodgen.mesh.labels import CRACK, END, SIDE
 
 from pxr import Sdf, Usd, UsdGeom, UsdShade  # noqa: E402
 

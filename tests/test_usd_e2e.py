@@ -12,7 +12,7 @@ from woodgen.export.texturing import udim_offset
 from woodgen import Spec
 from woodgen.appearance.colour import mean_lightness_chroma
 from woodgen.export.usd import stage_frame, variant_name, write_usd
-from woodgen.mesh.builder import CRACK, build_meshes
+from woodgen.mesh import CRACK, build_meshes
 from woodgen.simulation.run import simulate
 from woodgen.tools.validate import validate_file
 

@@ -103,7 +103,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import numbers
 import struct
 from pathlib import Path
 from typing import NamedTuple
@@ -112,6 +111,7 @@ import numpy as np
 
 from ..errors import WoodgenError
 from ..io import atomic_write
+from ..mesh.sequence import pick_section
 from . import texturing
 
 #: Default cap on the Sections an animated file holds (see "Size limits").
@@ -193,28 +193,6 @@ class _Buffer:
     def blob(self) -> bytes:
         out = b"".join(self.parts)
         return out + b"\0" * ((-len(out)) % 4)
-
-
-def pick_section(meshes, section=None, age=None) -> int:
-    """Index into ``meshes.meshes`` for ``section=N`` or the Section nearest ``age`` years.
-
-    Raises :class:`WoodgenError` for an out-of-range section, a non-finite age or both given.
-    """
-    if section is not None and age is not None:
-        raise WoodgenError("give either a section or an age, not both")
-    if section is not None:
-        if isinstance(section, bool) or not isinstance(section, numbers.Integral) and not (
-                isinstance(section, numbers.Real) and float(section).is_integer()):
-            raise WoodgenError(f"section must be a whole number, got {section!r}")
-        ids = [int(m.section) for m in meshes.meshes]
-        if int(section) not in ids:
-            raise WoodgenError(f"section {section} is not in the mesh sequence "
-                               f"(Sections {ids[0]}..{ids[-1]})")
-        return ids.index(int(section))
-    if isinstance(age, bool) or not (isinstance(age, numbers.Real) and math.isfinite(age)):
-        raise WoodgenError(f"age must be a finite number of years, got {age!r}")
-    times = np.array([float(m.time) for m in meshes.meshes])
-    return int(np.argmin(np.abs(times - float(age))))  # argmin: earlier Section on a tie
 
 
 def subsample(n: int, max_sections: int | None) -> list[int]:

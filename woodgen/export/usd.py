@@ -115,7 +115,7 @@ import numpy as np
 from .. import schema as _schema
 from ..errors import WoodgenError
 from ..io import atomic_write
-from ..mesh.builder import CRACK, END, SIDE
+from ..mesh.labels import CRACK, END, SIDE
 from . import texturing
 
 #: Time codes (and frames) per second written to the stage (film/game default);
@@ -186,7 +186,7 @@ def _static(meshes, section, age):
     """(variant name, mesh index) of a static asset, or None for the animation."""
     if section is None and age is None:
         return None
-    from .gltf import pick_section
+    from ..mesh.sequence import pick_section
 
     k = pick_section(meshes, section, age)
     return (variant_name(age) if age is not None else f"section_{int(meshes.meshes[k].section)}", k)

@@ -76,7 +76,7 @@ Sections, 5 years) / Norway spruce (0.32 m, 4 years): the median relative jump
 ``|w[i+1] - w[i]| / max(w[i], w[i+1])`` between neighbouring points is 0.066 /
 0.051 (0.54 / 0.46 with the elongations; 0.070 / 0.058 over all Sections). The
 opening area (trapezoid integral of width along the polyline,
-:func:`woodgen.mesh.builder.crack_opening_area`) is 596 / 1,540 mm^2 (471 / 1,136 with
+:func:`woodgen.mesh.crack_volumes.crack_opening_area`) is 596 / 1,540 mm^2 (471 / 1,136 with
 the elongations, which count each point at the cosine of its spring's angle to
 the normal), 1.43 / 1.48 x the sum over broken springs of opening x facet (the
 integral of the opening along the crack's true length; the polyline, zig-zagging
