@@ -19,8 +19,8 @@ from woodgen import Spec, WoodgenError
 from woodgen.mesh import CRACK, END, SIDE, build_meshes, build_section_mesh
 from woodgen.mesh._kernels import barycentric_pick
 from woodgen.mesh.crack_volumes import MIN_VISIBLE_WIDTH, crack_opening_area
-from woodgen.mesh.geometry import SECTION_TO_3D, resample_outline, to_3d, to_section
-from woodgen.mesh.sequence import slice_section
+from woodgen.mesh.geometry import PLANE_TO_3D, resample_outline, to_3d, to_plane
+from woodgen.mesh.sequence import slice_plane
 
 SPEC = Spec(nodes=4000, sections=6, seed=3)
 
@@ -76,12 +76,12 @@ def _check_closed(m):
 
 
 def test_frame_is_right_handed_and_round_trips():
-    assert np.isclose(np.linalg.det(SECTION_TO_3D), 1.0)
+    assert np.isclose(np.linalg.det(PLANE_TO_3D), 1.0)
     uv = np.random.default_rng(0).normal(size=(20, 2))
     x = np.linspace(-1, 1, 20)
     p3 = to_3d(uv, x)
-    np.testing.assert_allclose(p3, (SECTION_TO_3D @ np.c_[uv, x].T).T)
-    uv2, x2 = to_section(p3)
+    np.testing.assert_allclose(p3, (PLANE_TO_3D @ np.c_[uv, x].T).T)
+    uv2, x2 = to_plane(p3)
     np.testing.assert_allclose(uv2, uv)
     np.testing.assert_allclose(x2, x)
 
@@ -177,7 +177,7 @@ def test_normals_outward_and_labels_consistent(varying):
     np.testing.assert_allclose(np.abs(m.normals[end, 0]), 1.0, atol=1e-6)
     assert np.all(np.sign(m.normals[end, 0]) == np.sign(x[end]))
     side = m.vertex_label == SIDE
-    uv, _ = to_section(m.vertices[side])
+    uv, _ = to_plane(m.vertices[side])
     pith = np.mean(m.meta["outline"], axis=0)
     radial = np.c_[np.zeros(side.sum()), uv[:, 1] - pith[1], -(uv[:, 0] - pith[0])]
     assert np.all(np.einsum("ij,ij->i", radial, m.normals[side]) > 0), "side normals point inward"
@@ -216,7 +216,7 @@ def test_end_faces_show_the_simulated_opening(varying, synth):
     assert len(m.meta["cracks"]) == len(cracks) == 5
     pith = m.meta["pith"]
     for e, xe in ((0, -0.5 * L + 1e-7), (1, 0.5 * L - 1e-7)):
-        gap = full - m3.CrossSection(slice_section(m, xe))
+        gap = full - m3.CrossSection(slice_plane(m, xe))
         total = 0.0
         for info in m.meta["cracks"]:
             cr = cracks[info["id"]]
@@ -233,9 +233,9 @@ def test_checks_taper_into_the_log(varying, synth):
     m = varying.meshes[-1]
     L = SPEC.length
     full = m3.CrossSection([m.meta["outline"]])
-    end = (full - m3.CrossSection(slice_section(m, 0.5 * L - 1e-7))).area()
-    quarter = (full - m3.CrossSection(slice_section(m, 0.25 * L))).area()
-    mid = (full - m3.CrossSection(slice_section(m, 0.0))).area()
+    end = (full - m3.CrossSection(slice_plane(m, 0.5 * L - 1e-7))).area()
+    quarter = (full - m3.CrossSection(slice_plane(m, 0.25 * L))).area()
+    mid = (full - m3.CrossSection(slice_plane(m, 0.0))).area()
     assert mid < end and quarter < end
 
 
@@ -249,7 +249,7 @@ def test_crack_faces_only_where_the_simulation_has_cracks(varying, synth):
         ids = set(np.unique(m.meta["face_crack"][is_crack]).tolist())
         assert ids == {c.id for c in st.cracks}
         assert np.all(m.meta["face_crack"][~is_crack] == -1)
-        cen, _ = to_section(m.vertices[m.faces[is_crack]].mean(axis=1))
+        cen, _ = to_plane(m.vertices[m.faces[is_crack]].mean(axis=1))
         fc = m.meta["face_crack"][is_crack]
         info = {c["id"]: c for c in m.meta["cracks"]}
         for c in st.cracks:
@@ -469,14 +469,14 @@ def test_interior_and_lone_spring_cracks():
     assert set(np.unique(m.meta["face_crack"][m.face_label == CRACK]).tolist()) == {7, 9}
     info = {c["id"]: c for c in m.meta["cracks"]}
     # interior: the cavity is a hole in the slice at its widest point
-    polys = slice_section(m, info[7]["x_widest"])
+    polys = slice_plane(m, info[7]["x_widest"])
     holes = [p for p in polys if _area(p) < 0]
     assert len(holes) >= 1
     hole = [p for p in holes if np.hypot(*(p.mean(axis=0) - line[1])) < 0.02]
     assert len(hole) == 1
     assert abs(-_area(hole[0]) / crack_opening_area(inner) - 1) < 0.03
     # the lone spring is a 4-point lens: a cavity of about width x cell length / 2
-    polys = slice_section(m, info[9]["x_widest"])
+    polys = slice_plane(m, info[9]["x_widest"])
     hole = [p for p in polys if _area(p) < 0 and np.hypot(*(p.mean(axis=0) - mid[sp])) < 0.01]
     assert len(hole) == 1
     cell = max(lat.rest_length[sp], 0.5 * lat.meta["spacing"])
@@ -508,7 +508,7 @@ def test_real_simulation_slice_areas(real):
     for c in big:
         m = build_section_mesh(res, k, spec, stable_cracks=[c])
         info = m.meta["cracks"][0]
-        cut = _area(m.meta["outline"]) - sum(_area(p) for p in slice_section(m, info["x_widest"]))
+        cut = _area(m.meta["outline"]) - sum(_area(p) for p in slice_plane(m, info["x_widest"]))
         assert abs(cut / crack_opening_area(c) - 1) < 0.03, (c.id, cut, crack_opening_area(c))
 
 
@@ -587,11 +587,11 @@ def test_end_grain_triangles_have_quality(which, varying, real):
         v = m.vertices
         for sgn in (-1.0, 1.0):
             f = m.faces[end & (np.sign(v[m.faces[:, 0], 0]) == sgn)]
-            p, _ = to_section(v)
+            p, _ = to_plane(v)
             a, b, c = p[f[:, 0]], p[f[:, 1]], p[f[:, 2]]
             cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
             assert np.all(sgn * cross > 0), "end-grain triangle flipped or degenerate"
-            sl = slice_section(m, sgn * (0.5 * L - 1e-9))
+            sl = slice_plane(m, sgn * (0.5 * L - 1e-9))
             area = sum(_area(q) for q in sl)
             assert np.isclose(0.5 * abs(cross).sum(), area, rtol=1e-6)
         rn = np.where(m.vertex_label == END, m.radius_norm, 9)

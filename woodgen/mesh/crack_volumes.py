@@ -1,7 +1,7 @@
-"""Crack volumes: each crack of a Section, from its polyline in the section, as
+"""Crack volumes: each crack of a Section, from its polyline in the cross-section, as
 closed cutter solids for manifold3d to subtract from the log.
 
-In the section plane a crack's walls pass through the cut points at the broken
+In the cross-section plane a crack's walls pass through the cut points at the broken
 springs' midpoints (the crack polyline), offset by +-width/2, so it is wide at
 the mouth on the bark side and closes to a point at the tip; a lone broken
 spring gives a 4-point lens across the spring. Its half-widths are scaled so the
@@ -43,8 +43,6 @@ from .sampling import _pith_node
 MIN_VISIBLE_WIDTH = 5e-5
 #: Minimum half-width of an open crack's interior, m (keeps the walls apart).
 MIN_HALF_WIDTH = 5e-6
-#: Fraction of the cracks that reach the bark which are end checks.
-END_CHECK_FRACTION = 0.5
 #: Spiral grain: maximum angle of the grain to the log axis, degrees.
 SPIRAL_GRAIN_DEG = 1.5
 

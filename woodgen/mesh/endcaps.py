@@ -26,14 +26,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from .properties import _P_CRACK, _P_CX, _P_CY, _P_LABEL, _P_U, _P_V
+
 #: Smallest angle the refinement aims for, degrees (Ruppert-style refinement
 #: terminates for thresholds up to about 25-30 degrees in practice).
 MIN_ANGLE_DEG = 25.0
 #: Cap on the inserted vertices, as a multiple of the boundary vertices.
 MAX_INSERT_FACTOR = 40
 
-# property columns (mirror woodgen.mesh's layout: x, y, z then these)
-_LABEL, _CRACK, _U, _V, _CX, _CY, _DX, _DY, _SIDE = range(3, 12)
+# columns of a property row (x, y, z, then the channels of .properties)
+_LABEL, _CRACK, _U, _V, _CX, _CY = (3 + c for c in (_P_LABEL, _P_CRACK, _P_U, _P_V, _P_CX, _P_CY))
 
 
 def _roots(n: int, mfrom: np.ndarray, mto: np.ndarray) -> np.ndarray:

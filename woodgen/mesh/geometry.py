@@ -1,10 +1,10 @@
-"""The mesh stage's frame and plane geometry: section to 3D coordinates and back,
+"""The mesh stage's frame and geometry: cross-section plane to 3D coordinates and back,
 outline resampling, polygon area, enclosed volume and vertex normals.
 
 Frame: metres, +Y up, the log's axis along +X, centred on the origin. A point
 ``(u, v)`` of the 2D cross-section at axial position ``x`` maps to
-``(X, Y, Z) = (x, v, -u)`` (:data:`SECTION_TO_3D`, a proper rotation of the
-right-handed frame ``(u, v, x)``), so a counter-clockwise section outline extruded
+``(X, Y, Z) = (x, v, -u)`` (:data:`PLANE_TO_3D`, a proper rotation of the
+right-handed frame ``(u, v, x)``), so a counter-clockwise outline extruded
 along +X gives outward normals. Faces are counter-clockwise seen from outside.
 """
 
@@ -12,22 +12,22 @@ from __future__ import annotations
 
 import numpy as np
 
-#: (X, Y, Z) = SECTION_TO_3D @ (u, v, x): section coordinates (u, v) and axial
+#: (X, Y, Z) = PLANE_TO_3D @ (u, v, x): plane coordinates (u, v) and axial
 #: position x to the 3D frame (log axis +X, +Y up). det = +1 (right-handed).
-SECTION_TO_3D = np.array([[0.0, 0.0, 1.0],
-                          [0.0, 1.0, 0.0],
-                          [-1.0, 0.0, 0.0]])
+PLANE_TO_3D = np.array([[0.0, 0.0, 1.0],
+                        [0.0, 1.0, 0.0],
+                        [-1.0, 0.0, 0.0]])
 
 
 def to_3d(uv: np.ndarray, x: np.ndarray | float) -> np.ndarray:
-    """Section points (n, 2) at axial position(s) x -> 3D points (n, 3)."""
+    """Plane points (n, 2) at axial position(s) x -> 3D points (n, 3)."""
     uv = np.asarray(uv, float)
     x = np.broadcast_to(np.asarray(x, float), (len(uv),))
     return np.stack([x, uv[:, 1], -uv[:, 0]], axis=1)
 
 
-def to_section(p3: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """3D points (n, 3) -> (section points (n, 2), axial positions (n,))."""
+def to_plane(p3: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """3D points (n, 3) -> (plane points (n, 2), axial positions (n,))."""
     p3 = np.asarray(p3, float)
     return np.stack([-p3[:, 2], p3[:, 1]], axis=1), p3[:, 0].copy()
 

@@ -2,7 +2,7 @@
 :class:`MeshSequence` (every Section's, with the topology mode that made them),
 and the questions asked of them: which Section a static asset shows
 (:func:`pick_section`) and a mesh's cross-section at an axial position
-(:func:`slice_section`)."""
+(:func:`slice_plane`)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ class SectionMesh:
 
     Frame: metres, +Y up, the log's axis along X, centred on the origin; the
     cross-section's 2D coordinates (u, v) map to (Z, Y) = (-u, v), see
-    :data:`.geometry.SECTION_TO_3D`. Vertices are split where the surface label (or crack,
+    :data:`.geometry.PLANE_TO_3D`. Vertices are split where the surface label (or crack,
     or UV seam) changes, so every vertex has one label and one normal; the
     welded mesh (:meth:`welded`) is watertight.
 
@@ -151,9 +151,9 @@ def pick_section(meshes, section=None, age=None) -> int:
     return int(np.argmin(np.abs(times - float(age))))  # argmin: earlier Section on a tie
 
 
-def slice_section(mesh: SectionMesh, x: float) -> list:
+def slice_plane(mesh: SectionMesh, x: float) -> list:
     """Cross-section of the mesh at axial position x: a list of (n, 2) polygons in
-    section coordinates (outer counter-clockwise, holes clockwise), via manifold3d's
+    plane coordinates (outer counter-clockwise, holes clockwise), via manifold3d's
     ``slice``."""
     import manifold3d as m3
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import _vertex_normals, to_3d, to_section
+from .geometry import _vertex_normals, to_3d, to_plane
 from .labels import CRACK
 from .sampling import _locator, _pith_node
 from .sequence import SectionMesh
@@ -46,7 +46,7 @@ def _build_stable(result, built, secs) -> list:
     last = result.states[-1]
     fm = built.mesh
     V = len(fm.vertices)
-    uv2, xs = to_section(fm.vertices)
+    uv2, xs = to_plane(fm.vertices)
     # position groups: all split copies of a position move together; a group that
     # holds a crack-wall copy uses that crack's map (the lowest crack id).
     grp = np.asarray(fm.meta["weld"], np.int64)
