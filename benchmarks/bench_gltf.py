@@ -18,7 +18,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from test_gltf import fake_result, synthetic_sequence  # noqa: E402
 
-from woodgen.export.gltf import write_glb  # noqa: E402
+from woodgen.export import gltf  # noqa: E402
 from woodgen.tools.gltf_validator import validate_gltf_file  # noqa: E402
 from woodgen.spec import Spec  # noqa: E402
 
@@ -42,7 +42,7 @@ def main():
                          ("morph", dict(mode="morph", max_sections=None))]:
             p = Path(d) / f"{name}.glb"
             t = time.perf_counter()
-            write_glb(p, res, seq, spec, **kw)
+            gltf.write(seq, spec, p, result=res, **kw)
             tw = time.perf_counter() - t
             t = time.perf_counter()
             avail, problems = validate_gltf_file(p)

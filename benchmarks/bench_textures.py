@@ -55,16 +55,15 @@ def main() -> None:
         print(f"animated plan ({len(sets)} sets): bake {t_plan:.2f} s, write {t_write:.2f} s, "
               f"{len(files)} files, {mb:.1f} MB; target: under 5 s -> "
               f"{'met' if t_plan + t_write < 5 else 'NOT met'} ({t_plan + t_write:.2f} s)")
-        from woodgen.export.gltf import write_glb
-        from woodgen.export.usd import write_usd
+        from woodgen.export import gltf, usd
 
         t = time.perf_counter()
-        out = write_usd(Path(d) / "aged_log.usd", result, meshes, spec)
+        out = usd.write(meshes, spec, Path(d) / "aged_log.usd", result=result)
         t_usd = time.perf_counter() - t
         usd_mb = out[0].stat().st_size / 1e6
         tex_mb = sum(p.stat().st_size for p in out[1:]) / 1e6
         t = time.perf_counter()
-        write_glb(Path(d) / "aged_log.glb", result, meshes, spec)
+        gltf.write(meshes, spec, Path(d) / "aged_log.glb", result=result)
         t_glb = time.perf_counter() - t
         glb_mb = (Path(d) / "aged_log.glb").stat().st_size / 1e6
         print(f"default files: aged_log.usd {usd_mb:.1f} MB + textures {tex_mb:.1f} MB "

@@ -18,7 +18,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 from conftest_usd import synthetic_result, synthetic_sequence  # noqa: E402
 from woodgen import Spec  # noqa: E402
-from woodgen.export.usd import payload_path, write_usd  # noqa: E402
+from woodgen.export import usd  # noqa: E402
+from woodgen.export.usd import payload_path  # noqa: E402
 from woodgen.tools.validate import validate_file  # noqa: E402
 
 
@@ -41,7 +42,7 @@ def main() -> None:
                     s = spec.replace(**kw) if kw else spec
                     p = Path(d) / name
                     t = time.perf_counter()
-                    write_usd(p, res, seq, s)
+                    usd.write(seq, s, p, result=res)
                     tw = time.perf_counter() - t
                     t = time.perf_counter()
                     problems = validate_file(p)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import sys
 
+from woodgen.export import EXTENSIONS
 
 from .common import add_spec_flags, spec_from_args
 from .progress import StageProgress
@@ -20,7 +21,7 @@ def register(sub):
     p = sub.add_parser("generate", help="write one aged log asset (USD, glTF)")
     add_spec_flags(p, preset=True)
     p.add_argument("-o", "--output", action="append", dest="outputs", metavar="FILE",
-                   help="output file (.usda .usdc .usdz .glb); repeat for several "
+                   help=f"output file ({' '.join(EXTENSIONS)}); repeat for several "
                         "(default aged_log.usd)")
     p.add_argument("--section", type=int, default=None,
                    help="write one static asset of this Section (USD and glTF)")
@@ -38,7 +39,7 @@ def run(args) -> int:
     spec = spec_from_args(args)
     check_static(spec, args.section, args.age)
     outputs = args.outputs or ["aged_log.usd"]
-    check_outputs(outputs)  # before the progress display starts
+    check_outputs(outputs, spec)  # before the progress display starts
     with StageProgress(enabled=False if (args.quiet or args.json) else None) as progress:
         summary = generate(spec, outputs, progress=progress, section=args.section, age=args.age)
     if args.json:

@@ -12,6 +12,7 @@ import time
 
 
 def register(sub):
+    from woodgen.export import READABLE
     from woodgen.tools.render import DEFAULT_RES, DEFAULT_SAMPLES
 
     p = sub.add_parser(
@@ -19,7 +20,7 @@ def register(sub):
         description="Render USD/glTF assets into one captioned contact sheet with Blender "
                     "Cycles on the CPU: one row per asset and frame, one column per view. "
                     "bpy runs in its own Python: --blender-python or $WOODGEN_BPY_PYTHON.")
-    p.add_argument("assets", nargs="+", metavar="ASSET", help=".usd/.usda/.usdc/.usdz/.glb/.gltf")
+    p.add_argument("assets", nargs="+", metavar="ASSET", help="/".join(READABLE))
     p.add_argument("-o", "--output", default="sheet.png", help="the sheet to write (.png)")
     p.add_argument("--frames", default="first,mid,last",
                    help="first, mid, last and/or frame numbers (USD time codes; glTF frames at 24 fps)")

@@ -19,7 +19,8 @@ import trimesh
 from woodgen.appearance.colour import mean_lightness_chroma, srgb_to_linear, vertex_colours
 from woodgen.errors import WoodgenError
 from woodgen.export import exporter_for
-from woodgen.export.gltf import build_gltf, subsample, write_glb
+from woodgen.export import gltf
+from woodgen.export.gltf import build_gltf, subsample
 from woodgen.tools.gltf_validator import ensure_validator, find_node, validate_gltf_file
 from woodgen.mesh.builder import CRACK, END, SIDE, MeshSequence, SectionMesh
 from woodgen.spec import Spec
@@ -90,9 +91,9 @@ def files(tmp_path_factory, seq, spec):
                      "shader": dict(shader_attributes=True),
                      "shader_morph": dict(shader_attributes=True, mode="morph")}.items():
         out[name] = d / f"{name}.glb"
-        write_glb(out[name], res, seq, spec, **kw)
+        gltf.write(seq, spec, out[name], result=res, **kw)
     out["varying"] = d / "varying.glb"
-    write_glb(out["varying"], res, synthetic_sequence(stable=False), spec)
+    gltf.write(synthetic_sequence(stable=False), spec, out["varying"], result=res)
     return out
 
 
@@ -185,7 +186,7 @@ def test_exporter_table_routes_glb():
     from woodgen.export import gltf
 
     ex = exporter_for("log.glb")
-    assert ex.write is gltf.write
+    assert ex.key == "gltf" and ex.writer == gltf.__name__
     assert ex.topology(Spec()) is None  # node-per-Section layout: the spec's topology
     assert ex.topology(Spec(gltf_mode="morph")) == "stable"  # morph targets need one topology
 
@@ -380,9 +381,9 @@ def test_colours_grey_over_time(files, seq):
 def test_byte_identical_and_seed_in_output(tmp_path, seq, spec):
     res = fake_result()
     a, b, c = tmp_path / "a.glb", tmp_path / "b.glb", tmp_path / "c.glb"
-    write_glb(a, res, seq, spec)
-    write_glb(b, res, seq, spec)
-    write_glb(c, res, seq, spec.replace(seed=8))
+    gltf.write(seq, spec, a, result=res)
+    gltf.write(seq, spec, b, result=res)
+    gltf.write(seq, spec.replace(seed=8), c, result=res)
     assert a.read_bytes() == b.read_bytes()
     assert a.read_bytes() != c.read_bytes()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.glb", "b.glb", "c.glb"]  # no temporaries
@@ -406,7 +407,7 @@ def test_max_sections_subsamples(seq, spec):
 ])
 def test_bad_parameters_raise(tmp_path, seq, spec, kw, msg):
     with pytest.raises(WoodgenError, match=msg):
-        write_glb(tmp_path / "x.glb", fake_result(), seq, spec, **kw)
+        gltf.write(seq, spec, tmp_path / "x.glb", result=fake_result(), **kw)
     assert not list(tmp_path.iterdir())
 
 
@@ -414,11 +415,11 @@ def test_non_finite_mesh_rejected(tmp_path, spec):
     bad = synthetic_sequence()
     bad.meshes[2].vertices[0, 0] = np.nan
     with pytest.raises(WoodgenError, match="non-finite vertex positions"):
-        write_glb(tmp_path / "x.glb", fake_result(), bad, spec)
+        gltf.write(bad, spec, tmp_path / "x.glb", result=fake_result())
     bad = synthetic_sequence()
     bad.meshes[1].heartwood[3] = np.nan
     with pytest.raises(WoodgenError, match="non-finite vertex colours"):
-        write_glb(tmp_path / "x.glb", fake_result(), bad, spec)
+        gltf.write(bad, spec, tmp_path / "x.glb", result=fake_result())
     assert not list(tmp_path.iterdir())
 
 
@@ -505,7 +506,7 @@ def test_oversized_glb_refused(monkeypatch, tmp_path, seq, spec):
 
     monkeypatch.setattr(g, "GLB_MAX_BYTES", 10_000)
     with pytest.raises(WoodgenError, match="max_sections"):
-        write_glb(tmp_path / "big.glb", fake_result(), seq, spec)
+        gltf.write(seq, spec, tmp_path / "big.glb", result=fake_result())
     assert not list(tmp_path.iterdir())
 
 
@@ -517,7 +518,7 @@ def _write_all(d, result, meshes, spec, varying=None):
     for name, kw in {"nodes": {}, "morph": dict(mode="morph"), "static": dict(age=1.2)}.items():
         out[name] = d / f"{name}.glb"
         if kw:
-            write_glb(out[name], result, meshes, spec, **kw)
+            gltf.write(meshes, spec, out[name], result=result, **kw)
         else:
             assert write(meshes, spec, out[name], result=result) == [out[name]]
     if varying is not None:

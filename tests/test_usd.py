@@ -18,8 +18,9 @@ from usd_mesh_checks import check_closed_exact, per_corner
 from woodgen import Spec, WoodgenError
 from woodgen.appearance.colour import mean_lightness_chroma
 from woodgen.export import exporter_for
+from woodgen.export import usd
 from woodgen.export.usd import (ANIMATED_VARIANT, payload_path, stage_frame, variant_name,
-                                write_usd, write_usdz_archive)
+                                write_usdz_archive)
 from woodgen.io import sha256_file
 from woodgen.mesh.builder import CRACK, END, SIDE
 
@@ -56,7 +57,7 @@ def out(tmp_path_factory):
     for name, (topo, fname, kw) in modes.items():
         seq, result, spec = make(topo, **kw)
         p = d / fname
-        write_usd(p, result, seq, spec)
+        usd.write(seq, spec, p, result=result)
         res[name] = (p, seq, result, spec)
     return res
 
@@ -465,7 +466,7 @@ def test_byte_identical(tmp_path, ext, layout):
     for sub in ("a", "b"):
         d = tmp_path / sub
         d.mkdir()
-        write_usd(d / f"log{ext}", result, seq, spec)
+        usd.write(seq, spec, d / f"log{ext}", result=result)
         files = sorted(d.iterdir())
         hashes.append([(f.name, sha256_file(f)) for f in files])
     assert hashes[0] == hashes[1]
@@ -479,10 +480,10 @@ def test_byte_identical_across_processes(tmp_path, out):
         "import sys; sys.path.insert(0, %r)\n"
         "from conftest_usd import synthetic_result, synthetic_sequence\n"
         "from woodgen import Spec\n"
-        "from woodgen.export.usd import write_usd\n"
+        "from woodgen.export.usd import write\n"
         "seq = synthetic_sequence(%d, %r, topology='varying')\n"
         "spec = Spec(nodes=2000, sections=%d, years=%r, topology='varying', age_variants=%r, texture_size=256)\n"
-        "write_usd(%r, synthetic_result(spec, seq), seq, spec)\n"
+        "write(seq, spec, %r, result=synthetic_result(spec, seq))\n"
     ) % (str(Path(__file__).parent), N_SECTIONS, YEARS, N_SECTIONS - 1, YEARS, AGES, str(target))
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
@@ -494,14 +495,14 @@ def test_exporter_table_and_errors(tmp_path):
 
     for ext in (".usda", ".usdc", ".usd", ".usdz"):
         ex = exporter_for(tmp_path / f"x{ext}")
-        assert ex.write is usd.write and ex.look_request is usd.look_request and ex.topology(None) is None
+        assert ex.key == "usd" and ex.writer == usd.__name__ and ex.topology(None) is None
     seq, result, spec = make()
     with pytest.raises(WoodgenError):
-        write_usd(tmp_path / "x.obj", result, seq, spec)
+        usd.write(seq, spec, tmp_path / "x.obj", result=result)
     with pytest.raises(WoodgenError):
-        write_usd(tmp_path / "missing_dir" / "x.usda", result, seq, spec)
+        usd.write(seq, spec, tmp_path / "missing_dir" / "x.usda", result=result)
     # .usd is crate
-    write_usd(tmp_path / "x.usd", result, seq, spec)
+    usd.write(seq, spec, tmp_path / "x.usd", result=result)
     assert (tmp_path / "x.usd").read_bytes()[:8] == b"PXR-USDC"
     # nothing but the output is left behind (atomic writes clean up)
     assert sorted(f.name for f in tmp_path.iterdir()) == ["x.usd"]
@@ -509,7 +510,7 @@ def test_exporter_table_and_errors(tmp_path):
 
 @pytest.mark.parametrize("topology", ["varying", "stable"])
 def test_static_asset_of_an_age(tmp_path, topology):
-    """write_usd(age=Y) (the CLI's --age): a static stage of the nearest Section,
+    """write(..., age=Y) (the CLI's --age): a static stage of the nearest Section,
     no time range and no time samples anywhere, closed and exact; byte-identical."""
     seq, result, spec = make(topology)
     times = np.array([m.time for m in seq.meshes])
@@ -519,7 +520,7 @@ def test_static_asset_of_an_age(tmp_path, topology):
     for sub in ("a", "b"):
         (tmp_path / sub).mkdir()
         p = tmp_path / sub / "static.usda"
-        write_usd(p, result, seq, spec, age=age)
+        usd.write(seq, spec, p, result=result, age=age)
         paths.append(p)
     assert paths[0].read_bytes() == paths[1].read_bytes()
     stage = open_stage(paths[0])
@@ -539,12 +540,12 @@ def test_static_asset_of_an_age(tmp_path, topology):
     check_closed_exact(mesh, Usd.TimeCode.Default())
     assert root.GetAttribute("woodgen:ageYears").Get() == pytest.approx(times[k])
     # section=N names the variant by the Section
-    write_usd(tmp_path / "sec.usdc", result, seq, spec, section=2)
+    usd.write(seq, spec, tmp_path / "sec.usdc", result=result, section=2)
     s2 = open_stage(tmp_path / "sec.usdc")
     assert s2.GetDefaultPrim().GetVariantSets().GetVariantSet("age").GetVariantSelection() == "section_2"
     np.testing.assert_allclose(np.asarray(mesh_of(s2).GetPointsAttr().Get()),
                                welded_points(seq.meshes[2])[0], atol=1e-6)
     with pytest.raises(WoodgenError, match="not both"):
-        write_usd(tmp_path / "x.usda", result, seq, spec, section=1, age=1.0)
+        usd.write(seq, spec, tmp_path / "x.usda", result=result, section=1, age=1.0)
     with pytest.raises(WoodgenError, match="section 9"):
-        write_usd(tmp_path / "x.usda", result, seq, spec, section=9)
+        usd.write(seq, spec, tmp_path / "x.usda", result=result, section=9)

@@ -11,7 +11,8 @@ import woodgen  # noqa: F401
 from woodgen.export.texturing import udim_offset
 from woodgen import Spec
 from woodgen.appearance.colour import mean_lightness_chroma
-from woodgen.export.usd import stage_frame, variant_name, write_usd
+from woodgen.export import usd
+from woodgen.export.usd import stage_frame, variant_name
 from woodgen.mesh.builder import CRACK, build_meshes
 from woodgen.simulation.run import simulate
 from woodgen.tools.validate import validate_file
@@ -38,7 +39,7 @@ def run(tmp_path_factory):
                          ("pl.usda", {"layout": "payload"}),
                          ("zup.usdc", {"up_axis": "Z", "meters_per_unit": 0.01})):
             p = d / f"{topo}_{name}"
-            write_usd(p, result, meshes, s.replace(**kw) if kw else s)
+            usd.write(meshes, s.replace(**kw) if kw else s, p, result=result)
             files[name] = p
         out[topo] = (result, meshes, s, files)
     return out

@@ -11,7 +11,8 @@ import pytest
 import woodgen  # noqa: F401
 from conftest_usd import synthetic_result, synthetic_sequence
 from woodgen import Spec, WoodgenError
-from woodgen.export.usd import ANIMATED_VARIANT, variant_name, write_usd
+from woodgen.export import usd
+from woodgen.export.usd import ANIMATED_VARIANT, variant_name
 from woodgen.tools.validate import validate_file
 from woodgen_cli.main import main
 
@@ -28,7 +29,7 @@ def write(path, topology="varying", **kw):
     seq = synthetic_sequence(N, 1.5, topology=topology)
     spec = Spec(nodes=2000, sections=N - 1, years=1.5, topology=topology, age_variants=AGES,
                 texture_size=256, **kw)
-    return write_usd(path, synthetic_result(spec, seq), seq, spec)
+    return usd.write(seq, spec, path, result=synthetic_result(spec, seq))
 
 
 MODES = [  # (file name, topology, spec overrides)
@@ -305,11 +306,11 @@ def test_gltf_real_file(tmp_path):
     pkg, _ = ensure_validator()
     if pkg is None:
         pytest.skip("Khronos glTF-Validator not installed")
-    from woodgen.export.gltf import write_glb
+    from woodgen.export import gltf
 
     seq = synthetic_sequence(N, 1.5, topology="stable")
     spec = Spec(nodes=2000, sections=N - 1, years=1.5, topology="stable", texture_size=256)
-    write_glb(tmp_path / "x.glb", synthetic_result(spec, seq), seq, spec)
+    gltf.write(seq, spec, tmp_path / "x.glb", result=synthetic_result(spec, seq))
     assert validate_file(tmp_path / "x.glb") == []
 
 

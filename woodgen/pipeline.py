@@ -17,12 +17,16 @@ from .io import Staging, check_writable, sha256_file
 STAGES = ("lattice", "simulate", "cracks", "mesh", "appearance", "export")
 
 
-def check_outputs(outputs) -> list[Path]:
+def check_outputs(outputs, spec=None) -> list[Path]:
     """Validate output paths up front: known extension, existing folder that takes
-    files and has space, no duplicates. ``outputs`` is a list of paths or one path.
-    Raises :class:`WoodgenError` (:class:`TypeError` for something not a path)."""
+    files and has space, and no output writing a file another one writes (the
+    output itself, a payload layer, a textures folder: what each writes depends
+    on ``spec``, by default :class:`~woodgen.spec.Spec`'s defaults). ``outputs``
+    is a list of paths or one path. Raises :class:`WoodgenError`
+    (:class:`TypeError` for something not a path)."""
     from .errors import SpecTypeError
-    from .export import check_extension
+    from .export import check_collisions, check_extension
+    from .spec import Spec
 
     if isinstance(outputs, (str, os.PathLike)):
         outputs = [outputs]
@@ -32,14 +36,10 @@ def check_outputs(outputs) -> list[Path]:
         raise SpecTypeError(f"outputs must be a path or a list of paths, got {outputs!r:.60}") from None
     if not paths:
         raise WoodgenError("no output given")
-    seen = set()
     for p in paths:
         check_extension(p)
         check_writable(p)
-        key = p.resolve()
-        if key in seen:
-            raise WoodgenError(f"output {p} given twice")
-        seen.add(key)
+    check_collisions(paths, Spec() if spec is None else spec)
     return paths
 
 
@@ -144,7 +144,7 @@ def generate(spec, outputs, progress=None, section: int | None = None,
 
     require_spec(spec, "generate")
     check_static(spec, section, age)
-    paths = check_outputs(outputs)
+    paths = check_outputs(outputs, spec)
 
     from .appearance.colour import look
     from .simulation.cracks import classify

@@ -5,7 +5,8 @@ a module, which pins its own numpy, so it lives in a venv of its own)::
 
     python render_blender.py JOB.json
 
-The job (JSON) names the assets, the frames, the views, the Cycles samples, the
+The job (JSON) names the assets (each with its ``kind``, ``usd`` or ``gltf``:
+woodgen's format registry decides, so no list of extensions is kept here), the frames, the views, the Cycles samples, the
 tile size, the seed and the PNG to write. Each asset is imported with Blender's own
 importers, lit by a sun and a grey world over a ground plane, framed once per view
 and rendered with Cycles on the CPU. The captioned tiles go into ONE png whose
@@ -26,8 +27,8 @@ import time
 import traceback
 from pathlib import Path
 
-USD_EXTS = (".usd", ".usda", ".usdc", ".usdz")
-GLTF_EXTS = (".glb", ".gltf")
+#: The asset kinds the job may name, and so the formats this script imports.
+KINDS = ("usd", "gltf")
 LABEL_ATTRS = ("surfaceLabel", "_LABEL")  # 0 side, 1 end grain, 2 crack
 
 
@@ -79,8 +80,9 @@ class Imported:
     def __init__(self, path, info):
         self.path = path
         self.info = info
-        ext = path.suffix.lower()
-        self.kind = "usd" if ext in USD_EXTS else "gltf"
+        self.kind = info.get("kind")
+        if self.kind not in KINDS:
+            raise JobError(f"{path}: unknown asset kind {self.kind!r} (known: {', '.join(KINDS)})")
         bpy.ops.wm.read_factory_settings(use_empty=True)
         if self.kind == "usd":
             result = bpy.ops.wm.usd_import(filepath=str(path), set_frame_range=True)

@@ -1,6 +1,9 @@
-"""Exporters, one module a format, behind one table keyed by file extension.
+"""Exporters: one registry of the formats woodgen writes, keyed by file extension.
 
-Every format module has the same two entries, collected in an :class:`Exporter`:
+Each format declares itself once, as a :class:`~woodgen.export.format.Format`
+(:mod:`woodgen.export.usd_format`, :mod:`woodgen.export.gltf_format`): its name,
+its extensions, every file an output writes (:meth:`Format.files`), the mesh
+topology it needs, its validator, and its writer module's two entries:
 
 * ``write(meshes, spec, path, *, result, look=None, section=None, age=None)
   -> list[Path]``: write the file, returning every path written (the output
@@ -8,48 +11,41 @@ Every format module has the same two entries, collected in an :class:`Exporter`:
 * ``look_request(result, meshes, spec, section=None, age=None)``: what the file
   needs of the appearance stage (:class:`~woodgen.appearance.colour.LookRequest`), so
   the pipeline bakes every texture set once for all outputs and passes the
-  :class:`~woodgen.appearance.colour.Look` to ``write``;
+  :class:`~woodgen.appearance.colour.Look` to ``write``.
 
-plus the mesh topology the format needs (``topology(spec)``: None for the
-spec's). The table imports the format modules (and so pxr) when first asked.
+The registry is light: the writers (and pxr) load when first called. The
+pipeline, the farm, ``woodgen validate``, ``woodgen render`` and the CLI's help
+read it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import os
 from pathlib import Path
-from typing import Callable
 
 from ..errors import WoodgenError
+from .format import Format, OutputFile
+from .gltf_format import FORMAT as _GLTF
+from .usd_format import FORMAT as _USD
 
-#: The file extensions woodgen writes, and the format module of each.
-EXTENSIONS = {".usda": "usd", ".usdc": "usd", ".usd": "usd", ".usdz": "usd", ".glb": "gltf"}
-
-
-@dataclass(frozen=True)
-class Exporter:
-    """One format's entries (see the module docstring)."""
-
-    name: str
-    write: Callable
-    look_request: Callable
-    topology: Callable  # spec -> 'stable' | 'varying' | None (the spec's)
+#: Every format, in the order the CLI lists them.
+FORMATS = (_USD, _GLTF)
 
 
-def table() -> dict:
-    """{extension: Exporter}."""
-    from . import gltf, usd
+def _by_extension(extensions_of) -> dict:
+    out = {}
+    for fmt in FORMATS:
+        for ext in extensions_of(fmt):
+            if ext in out or ext != ext.lower() or not ext.startswith("."):
+                raise AssertionError(f"extension {ext!r} declared twice or not as '.lower'")
+            out[ext] = fmt
+    return out
 
-    formats = {
-        "usd": Exporter("OpenUSD", usd.write, usd.look_request, lambda spec: None),
-        # glTF morph targets need one topology for every Section; the
-        # node-per-Section layout takes either.
-        "gltf": Exporter("glTF", gltf.write,
-                         lambda result, meshes, spec, section=None, age=None: gltf.look_request(
-                             result, meshes, spec, section, age, mode=spec.gltf_mode),
-                         lambda spec: "stable" if spec.gltf_mode == "morph" else None),
-    }
-    return {ext: formats[mod] for ext, mod in EXTENSIONS.items()}
+
+#: {extension: Format} of the files woodgen writes.
+EXTENSIONS = _by_extension(lambda f: f.extensions)
+#: {extension: Format} of the files the tools read (also ``.gltf``).
+READABLE = _by_extension(lambda f: f.extensions + f.reads)
 
 
 def check_extension(path) -> str:
@@ -62,7 +58,56 @@ def check_extension(path) -> str:
     return ext
 
 
-def exporter_for(path) -> Exporter:
-    """The :class:`Exporter` of an output path. Raises :class:`WoodgenError` for an
+def exporter_for(path) -> Format:
+    """The :class:`Format` of an output path. Raises :class:`WoodgenError` for an
     unknown extension."""
-    return table()[check_extension(path)]
+    return EXTENSIONS[check_extension(path)]
+
+
+def output_files(path, spec) -> list[OutputFile]:
+    """Every file the output at ``path`` writes under ``spec``, the output first."""
+    return exporter_for(path).files(path, spec)
+
+
+def _same_file(path) -> tuple[str, str]:
+    """(key, resolved path) of where ``path`` lands: ``..`` and symlinks
+    resolved, and case folded, since names that differ only in case are one file
+    on case-insensitive file systems (macOS, Windows)."""
+    try:
+        resolved = str(Path(path).resolve())
+    except (OSError, RuntimeError):  # a symlink loop
+        resolved = os.path.abspath(path)
+    return os.path.normcase(resolved).casefold(), resolved
+
+
+def check_collisions(paths, spec) -> None:
+    """Raise :class:`WoodgenError` when one output would overwrite another's files.
+
+    Every file each output writes (:func:`output_files`: the output, a payload
+    layer, a textures folder) is compared with every other output's; the same
+    file after resolving ``..``, symlinks and case is a collision, unless both
+    outputs declare it shared with equal keys (they write the same bytes there).
+    The message names both outputs.
+    """
+    seen = {}  # key -> (output, OutputFile, resolved)
+    for out in paths:
+        for f in output_files(out, spec):
+            key, resolved = _same_file(f.path)
+            if key not in seen:
+                seen[key] = (out, f, resolved)
+                continue
+            first, g, resolved0 = seen[key]
+            if f.shared is not None and f.shared == g.shared:
+                continue
+            raise WoodgenError(_collision_text(first, g, out, f, resolved0 != resolved))
+
+
+def _collision_text(a, fa: OutputFile, b, fb: OutputFile, case_only: bool) -> str:
+    if fa.role == fb.role == "asset":
+        text = f"output {b} given twice" + (f" (as {a} and {b})" if str(a) != str(b) else "")
+    else:
+        roles = " and ".join(f"the {f.role} of {o}" for f, o in ((fa, a), (fb, b)) if f.role != "asset")
+        text = f"outputs {a} and {b} would both write {fb.path} ({roles})"
+    if case_only:  # same key, different resolved names: they differ in case only
+        text += "; names that differ only in case are one file on macOS and Windows"
+    return text

@@ -328,7 +328,7 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
                look=None) -> tuple[dict, bytes]:
     """The glTF JSON document and binary buffer (see the module docstring).
 
-    Parameters are those of :func:`write_glb`. Returns ``(gltf_json, bin_bytes)``.
+    Parameters are those of :func:`write`. Returns ``(gltf_json, bin_bytes)``.
     """
     seconds_per_section = _checked_arguments(meshes, spec, mode, interpolation, seconds_per_section)
     static = section is not None or age is not None
@@ -654,12 +654,6 @@ def glb_bytes(doc: dict, blob: bytes) -> bytes:
     ])
 
 
-def write(meshes, spec, path, *, result, look=None, section=None, age=None) -> list[Path]:
-    """The exporter table's entry (:mod:`woodgen.export`): :func:`write_glb` in the
-    spec's ``gltf_mode``."""
-    return write_glb(path, result, meshes, spec, section, age, mode=spec.gltf_mode, look=look)
-
-
 def _picked(meshes, section, age, max_sections) -> list:
     """Indices into ``meshes.meshes`` of the Sections a file holds."""
     if section is not None or age is not None:
@@ -667,14 +661,16 @@ def _picked(meshes, section, age, max_sections) -> list:
     return subsample(len(meshes.meshes), max_sections)
 
 
-def look_request(result, meshes, spec, section=None, age=None, *, mode: str = "nodes",
+def look_request(result, meshes, spec, section=None, age=None, *, mode: str | None = None,
                  max_sections: int | None = MAX_SECTIONS):
     """What this file needs of the appearance stage (module docstring,
     "Textures"): with textures, one set (static and morph layouts) or one per
-    written Section (nodes layout); without, the vertex colours (COLOR_0)."""
+    written Section (nodes layout); without, the vertex colours (COLOR_0).
+    ``mode``: the animated layout, by default the spec's ``gltf_mode``."""
     from ..appearance.colour import LookRequest
     from ..appearance.textures import can_bake
 
+    mode = spec.gltf_mode if mode is None else mode
     picked = _picked(meshes, section, age, max_sections)
     if not can_bake(meshes, result):
         return LookRequest(colours=frozenset(picked))
@@ -689,29 +685,36 @@ def look_request(result, meshes, spec, section=None, age=None, *, mode: str = "n
     return LookRequest(textures=frozenset(plan.items()))
 
 
-def write_glb(path, result, meshes, spec, section=None, age=None, *, mode: str = "nodes",
-              max_sections: int | None = MAX_SECTIONS, seconds_per_section: float | None = None,
-              interpolation: str = "STEP", colour_bits: int = 16,
-              node_visibility: bool = False, shader_attributes: bool = False,
-              look=None) -> list[Path]:
+def write(meshes, spec, path, *, result, look=None, section=None, age=None,
+          mode: str | None = None, max_sections: int | None = MAX_SECTIONS,
+          seconds_per_section: float | None = None, interpolation: str = "STEP",
+          colour_bits: int = 16, node_visibility: bool = False,
+          shader_attributes: bool = False) -> list[Path]:
     """Write a binary glTF 2.0 file of the log (see the module docstring).
+
+    The arguments up to ``age`` are every format's (:mod:`woodgen.export`); the
+    keyword options after them are glTF's own, with defaults for the pipeline.
 
     Parameters
     ----------
-    path : str or Path
-        Output ``.glb`` path, written atomically.
-    result : SimulationResult
-        Supplies the Sections' times (years) for crack exposure (``states[k].time``).
     meshes : MeshSequence
         The mesh builder's output; ``mode="morph"`` needs the stable topology.
     spec : Spec
         Species (colour), seed and the resolved spec for ``asset.extras``.
+    path : str or Path
+        Output ``.glb`` path, written atomically.
+    result : SimulationResult
+        Supplies the Sections' times (years) for crack exposure (``states[k].time``).
+    look : :class:`~woodgen.appearance.colour.Look`, optional
+        The appearance stage's output holding at least :func:`look_request`'s
+        sets and colours (the pipeline passes it; computed here when None).
     section : int, optional
         Write one static asset of this Section (its ``SectionMesh.section``).
     age : float, optional
         Write one static asset of the Section nearest this age, years.
-    mode : {'nodes', 'morph'}
-        Animated layout when neither ``section`` nor ``age`` is given.
+    mode : {'nodes', 'morph'}, optional
+        Animated layout when neither ``section`` nor ``age`` is given; by
+        default the spec's ``gltf_mode``.
     max_sections : int or None
         Cap on the Sections of an animated file (evenly spaced, first and last
         kept); None writes all.
@@ -729,13 +732,11 @@ def write_glb(path, result, meshes, spec, section=None, age=None, *, mode: str =
         Also write the per-vertex float attributes of :data:`SHADER_ATTRIBUTES`
         (surface label 0 side / 1 end grain / 2 crack, normalised radius, ring
         phase, heartwood, crack opening Section or -1) for custom shaders.
-    look : :class:`~woodgen.appearance.colour.Look`, optional
-        The appearance stage's output holding at least :func:`look_request`'s
-        sets and colours (the pipeline passes it; computed here when None).
 
     Returns ``[path]``. Raises :class:`WoodgenError` for bad parameters or an
     unwritable path.
     """
+    mode = spec.gltf_mode if mode is None else mode
     doc, blob = build_gltf(result, meshes, spec, section, age, mode=mode, max_sections=max_sections,
                            seconds_per_section=seconds_per_section, interpolation=interpolation,
                            colour_bits=colour_bits, node_visibility=node_visibility,

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .usd_format import textures_folder
+
 #: Animated assets: resolution of the Sections before the last, as a fraction
 #: of ``spec.texture_size`` (USD; the GLB, which embeds them, uses
 #: :data:`GLB_ANIMATION_FRACTION` to stay light for engines).
@@ -63,7 +65,7 @@ def udim_names(stem: str) -> dict:
     """{map: relative path with the <UDIM> token} of the animated asset's textures."""
     from ..appearance.textures import MAPS
 
-    return {name: f"{stem}_textures/{name}.<UDIM>.png" for name in MAPS}
+    return {name: f"{textures_folder(stem)}/{name}.<UDIM>.png" for name in MAPS}
 
 
 def udim_files(stem: str, section: int) -> dict:
@@ -74,7 +76,7 @@ def texture_names(stem: str, section: int, size: int) -> dict:
     """{map: relative path} of one texture set (POSIX separators, as USD wants)."""
     from ..appearance.textures import MAPS
 
-    return {name: f"{stem}_textures/s{int(section):03d}_{int(size)}_{name}.png" for name in MAPS}
+    return {name: f"{textures_folder(stem)}/s{int(section):03d}_{int(size)}_{name}.png" for name in MAPS}
 
 
 def write_texture_sets(folder: Path, stem: str, sets: dict, udim=(), static=()) -> list:

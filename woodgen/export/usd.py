@@ -58,7 +58,7 @@ each ``years_<age>`` variant holds the one Section nearest that age as static
 opinions matters: local opinions are stronger than variant opinions (LIVRPS),
 so local time samples would mask every static variant.
 
-A static asset (``write_usd(..., age=Y)`` or ``section=N``, the CLI's
+A static asset (``write(..., age=Y)`` or ``section=N``, the CLI's
 ``--age``/``--section``) has no ``animated`` variant and no time range: its
 ``age`` variant set holds the chosen Section as ``years_<Y>`` (or
 ``section_<N>``, selected) plus the ``age_variants``; nothing is time-sampled.
@@ -117,6 +117,7 @@ from ..errors import WoodgenError
 from ..io import atomic_write
 from ..mesh.builder import CRACK, END, SIDE
 from . import texturing
+from .usd_format import FORMAT, PACKAGE, asset_stem, payload_path
 
 #: Time codes (and frames) per second written to the stage (film/game default);
 #: Section k is at time code ``k * spec.frames_per_section``.
@@ -126,7 +127,6 @@ ANIMATED_VARIANT = "animated"
 VARIANT_SET = "age"
 #: Roughness of the preview material (weathered, unfinished wood is rough).
 ROUGHNESS = 0.8
-FORMATS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc", ".usdz": "usdz"}
 
 
 def variant_name(age_years: float) -> str:
@@ -143,12 +143,6 @@ def asset_prim_name(path) -> str:
     return name
 
 
-def payload_path(path) -> Path:
-    """The payload layer written next to ``path`` in the 'payload' layout."""
-    p = Path(path)
-    return p.with_name(p.stem + ".payload.usdc")
-
-
 def stage_frame(up_axis: str, meters_per_unit: float) -> tuple[np.ndarray, float]:
     """(R (3, 3), s): stage coordinates = s * R @ builder coordinates.
 
@@ -160,11 +154,6 @@ def stage_frame(up_axis: str, meters_per_unit: float) -> tuple[np.ndarray, float
     else:
         rot = np.eye(3)
     return rot, 1.0 / float(meters_per_unit)
-
-
-def write(meshes, spec, path, *, result, look=None, section=None, age=None) -> list[Path]:
-    """The exporter table's entry (:mod:`woodgen.export`): :func:`write_usd`."""
-    return write_usd(path, result, meshes, spec, section, age, look=look)
 
 
 def look_request(result, meshes, spec, section=None, age=None):
@@ -210,22 +199,22 @@ def _texture_keys(meshes, spec, ages, used, static):
     return anim, {(k, int(spec.texture_size)) for _, k in ages}
 
 
-def write_usd(path, result, meshes, spec, section: int | None = None,
-              age: float | None = None, look=None) -> list[Path]:
+def write(meshes, spec, path, *, result, look=None, section: int | None = None,
+          age: float | None = None) -> list[Path]:
     """Write the asset as OpenUSD; the format follows the extension.
 
     Parameters
     ----------
-    path : str or Path
-        ``.usda`` (text), ``.usdc``/``.usd`` (crate) or ``.usdz`` (package).
-    result : SimulationResult
-        Uses ``states[k].time`` (years), ``.mc_mean`` (fraction) and ``.cracks``
-        (``width`` in m) for the WoodgenAgingAPI attributes.
     meshes : MeshSequence
         One :class:`~woodgen.mesh.builder.SectionMesh` per Section (metres, +Y up).
     spec : Spec
         ``up_axis``, ``meters_per_unit``, ``frames_per_section``, ``age_variants``
         (years), ``layout`` ('single' or 'payload'), species and seed.
+    path : str or Path
+        ``.usda`` (text), ``.usdc``/``.usd`` (crate) or ``.usdz`` (package).
+    result : SimulationResult
+        Uses ``states[k].time`` (years), ``.mc_mean`` (fraction) and ``.cracks``
+        (``width`` in m) for the WoodgenAgingAPI attributes.
     section, age : optional
         Write a static asset of this Section (its ``SectionMesh.section``) or of
         the Section nearest ``age`` years (the earlier one on a tie) instead of
@@ -238,7 +227,8 @@ def write_usd(path, result, meshes, spec, section: int | None = None,
     -------
     list[Path]
         The files written: ``path``, then the payload layer in the 'payload'
-        layout (except for ``.usdz``, which packages both).
+        layout, then the textures (``.usdz`` packages them all); the files
+        :func:`woodgen.export.usd_format.files` declares.
 
     Raises
     ------
@@ -248,8 +238,8 @@ def write_usd(path, result, meshes, spec, section: int | None = None,
     """
     path = Path(path)
     ext = path.suffix.lower()
-    if ext not in FORMATS:
-        raise WoodgenError(f"not a USD extension: '{ext}' (use .usda, .usdc, .usd or .usdz)")
+    if ext not in FORMAT.extensions:
+        raise WoodgenError(f"not a USD extension: '{ext}' (use {', '.join(FORMAT.extensions)})")
     if not meshes.meshes:
         raise WoodgenError("no Section meshes to export")
     static = _static(meshes, section, age)
@@ -260,8 +250,7 @@ def write_usd(path, result, meshes, spec, section: int | None = None,
     _schema.register()
     entry, payload, textures = _build(path, result, meshes, spec, static, look)
     built = (entry, payload)
-    fmt = FORMATS[ext]
-    if fmt == "usdz":
+    if ext == PACKAGE:
         _write_usdz(path, built, spec, textures)
         return [path]
     # textures first, so a layer never points at files that are not there yet
@@ -273,11 +262,6 @@ def write_usd(path, result, meshes, spec, section: int | None = None,
         # '.usd' is crate by default in pxr; usda is chosen by extension
         _export(entry, tmp)
     return ([path] if payload is None else [path, payload_path(path)]) + tex_files
-
-
-def asset_stem(path) -> str:
-    """The stem that names the asset's texture folder (``<stem>_textures``)."""
-    return Path(path).stem
 
 
 def _export(layer, tmp) -> None:

@@ -46,9 +46,11 @@ import traceback
 from pathlib import Path
 
 from ..errors import SpecError, WoodgenError
+from ..export import EXTENSIONS
 from ..spec import Spec, load_preset, read_toml
 
-FORMATS = ("usda", "usdc", "usdz", "glb")
+#: A farm's formats: the extensions woodgen writes, without the dot.
+FORMATS = tuple(ext.lstrip(".") for ext in EXTENSIONS)
 VARIABLE = ("species", "diameter", "length", "years", "climate", "sections", "nodes", "schedule",
             "emc", "ring_boundary_strength")
 _NAME_OK = re.compile(r"[^A-Za-z0-9_.-]+")

@@ -30,12 +30,11 @@ import tempfile
 from pathlib import Path
 
 from ..errors import WoodgenError
+from ..export import READABLE
 from ..io import atomic_write, check_writable
 
 VIEWS = ("hero", "end", "side")
 FRAMES = ("first", "mid", "last")
-USD_EXTS = (".usd", ".usda", ".usdc", ".usdz")
-GLTF_EXTS = (".glb", ".gltf")
 DEFAULT_SAMPLES = 16
 DEFAULT_RES = (320, 240)
 ENV_VAR = "WOODGEN_BPY_PYTHON"
@@ -52,7 +51,7 @@ def render_sheet(assets, out, frames=FRAMES, views=VIEWS, samples=DEFAULT_SAMPLE
     Parameters
     ----------
     assets : path or list of paths
-        ``.usd/.usda/.usdc/.usdz/.glb/.gltf`` files.
+        Files of a format woodgen reads (:data:`woodgen.export.READABLE`).
     out : path
         The sheet; must end in ``.png``. Written under a temporary name in the same
         folder and renamed into place.
@@ -171,20 +170,18 @@ def _bpy_importable() -> bool:
 def _asset_info(path: Path) -> dict:
     """Check one asset is there and readable; gather what the captions need (ages)."""
     ext = path.suffix.lower()
-    if ext not in USD_EXTS + GLTF_EXTS:
+    if ext not in READABLE:
         raise WoodgenError(f"{path}: unknown asset type {ext or '(no extension)'!r}; "
-                           f"want one of {' '.join(USD_EXTS + GLTF_EXTS)}")
+                           f"want one of {' '.join(READABLE)}")
     if not path.exists():
         raise WoodgenError(f"{path}: no such file")
     if not path.is_file():
         raise WoodgenError(f"{path}: not a file")
     if not os.access(path, os.R_OK):
         raise WoodgenError(f"{path}: not readable")
-    info = {"path": str(path.resolve())}
-    if ext in USD_EXTS:
-        info.update(_usd_info(path))
-    else:
-        info.update(_gltf_info(path))
+    kind = READABLE[ext].key
+    info = {"path": str(path.resolve()), "kind": kind}
+    info.update(ASSET_INFO[kind](path))
     return info
 
 
@@ -232,6 +229,11 @@ def _gltf_info(path: Path) -> dict:
     return {"gltf_ages": [float(a) for a in ages] if isinstance(ages, list) else [],
             "seconds_per_section": float(extras.get("seconds_per_section") or 1.0)
             if isinstance(extras, dict) else 1.0}
+
+
+#: What the captions need of an asset, by format (:attr:`woodgen.export.format.Format.key`,
+#: also the asset's ``kind`` in the job, which picks the Blender importer).
+ASSET_INFO = {"usd": _usd_info, "gltf": _gltf_info}
 
 
 def _tokens(value):

@@ -34,9 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import WoodgenError
-
-USD_EXTS = (".usda", ".usdc", ".usd", ".usdz")
-GLTF_EXTS = (".glb", ".gltf")
+from ..export import READABLE
 #: UsdValidation error types that count as problems (Info does not).
 _PROBLEM_TYPES = ("Error", "Warn")
 #: Relative slack of the extent check: float32 points are rounded at ~6e-8.
@@ -68,15 +66,14 @@ def validate_file(path) -> list[str]:
     except OSError as exc:
         raise WoodgenError(f"cannot read {p}: {exc.strerror}") from None
     ext = p.suffix.lower()
-    if ext in USD_EXTS:
-        return validate_usd(p)
-    if ext in GLTF_EXTS:
-        return _validate_gltf(p)
-    raise WoodgenError(f"cannot validate '{ext or p.name}' files "
-                       f"(known: {', '.join(USD_EXTS + GLTF_EXTS)})")
+    if ext not in READABLE:
+        raise WoodgenError(f"cannot validate '{ext or p.name}' files "
+                           f"(known: {', '.join(READABLE)})")
+    return READABLE[ext].validate(p)
 
 
-def _validate_gltf(p: Path) -> list[str]:
+def validate_gltf(p: Path) -> list[str]:
+    """Problems of a glTF file (see the module docstring)."""
     try:
         from . import gltf_validator
     except ModuleNotFoundError as exc:
