@@ -80,53 +80,43 @@ def test_blender_script_imports_the_kinds_the_registry_names():
     assert len(kinds) == 1 and set(_strings(kinds[0])) == {f.key for f in FORMATS}
 
 
-def test_render_job_names_the_kind_of_each_asset(tmp_path):
-    from woodgen.tools import render
-
-    glb = tmp_path / "log.glb"
-    assert main(["generate", *QUICK, "-o", str(glb)]) == 0
-    pytest.importorskip("pygltflib")
-    assert render._asset_info(glb)["kind"] == READABLE[".glb"].key
-
-
 # declared files = written files ---------------------------------------------------
 
-def _written(folder: Path) -> set:
-    return {p.name for p in folder.iterdir()}
-
-
-@pytest.mark.parametrize("layout", ["single", "payload"])
-def test_declared_files_are_the_files_written(tmp_path, layout):
-    """One run writes every extension, each into its own folder: what appears
-    there is exactly what the format declares for that output."""
-    outputs = [tmp_path / ext[1:] / f"log{ext}" for ext in EXTENSIONS]
-    for p in outputs:
-        p.parent.mkdir()
-    args = [a for p in outputs for a in ("-o", str(p))]
-    assert main(["generate", *QUICK, "--layout", layout, *args]) == 0
-    spec = Spec(layout=layout)
-    for p in outputs:
-        declared = output_files(p, spec)
-        assert declared[0].path == p and declared[0].role == "asset"
-        assert _written(p.parent) == {f.path.name for f in declared}, p
-        for f in declared:
-            assert f.path.is_dir() == f.folder
-        if p.suffix == ".usdz" or p.suffix == ".glb":
-            assert len(declared) == 1
-        else:
-            assert any(f.role == "payload layer" for f in declared) == (layout == "payload")
-
-
-def test_write_returns_only_declared_files(tmp_path):
+@pytest.fixture(scope="module", params=["single", "payload"])
+def run(request, tmp_path_factory):
+    """One small run per layout writing every extension, each into a folder of
+    its own, and a.usda with a.usdc into one folder ('both')."""
     from woodgen.pipeline import generate
 
-    spec = Spec(nodes=2000, sections=3, texture_size=64, layout="payload")
-    outputs = [tmp_path / "a.usda", tmp_path / "b.glb"]
-    written = [Path(o["path"]) for o in generate(spec, outputs)["outputs"]]
-    declared = [f for p in outputs for f in output_files(p, spec)]
-    for w in written:
+    d = tmp_path_factory.mktemp(request.param)
+    spec = Spec(nodes=2000, sections=3, texture_size=64, layout=request.param)
+    alone = [d / ext[1:] / f"a{ext}" for ext in EXTENSIONS]
+    both = [d / "both" / "a.usda", d / "both" / "a.usdc"]
+    for p in alone + both:
+        p.parent.mkdir(exist_ok=True)
+    written = [Path(o["path"]) for o in generate(spec, alone + both)["outputs"]]
+    return {"spec": spec, "alone": alone, "both": both, "written": written}
+
+
+def test_declared_files_are_the_files_written(run):
+    """What appears in each output's folder is exactly what its format declares."""
+    spec = run["spec"]
+    for p in run["alone"]:
+        declared = output_files(p, spec)
+        assert declared[0].path == p and declared[0].role == "asset"
+        assert {q.name for q in p.parent.iterdir()} == {f.path.name for f in declared}, p
+        assert all(f.path.is_dir() == f.folder for f in declared)
+        if p.suffix in (".usdz", ".glb"):
+            assert len(declared) == 1
+        else:
+            assert any(f.role == "payload layer" for f in declared) == (spec.layout == "payload")
+
+
+def test_write_returns_only_declared_files(run):
+    declared = [f for p in run["alone"] + run["both"] for f in output_files(p, run["spec"])]
+    for w in run["written"]:
         assert any(w == f.path or (f.folder and f.path in w.parents) for f in declared), w
-    assert {f.path for f in declared} <= set(written) | {w.parent for w in written}
+    assert {f.path for f in declared} <= set(run["written"]) | {w.parent for w in run["written"]}
 
 
 def _hashes(folder: Path) -> dict:
@@ -134,18 +124,20 @@ def _hashes(folder: Path) -> dict:
             for p in folder.rglob("*") if p.is_file()}
 
 
-def test_layers_of_one_stem_share_identical_payload_and_textures(tmp_path):
-    """a.usda and a.usdc share a.payload.usdc and a_textures/: both write the same
-    bytes there, the bytes a.usdc alone writes; so this is no collision."""
-    both, alone = tmp_path / "both", tmp_path / "alone"
-    both.mkdir()
-    alone.mkdir()
-    base = ["generate", *QUICK, "--layout", "payload"]
-    assert main([*base, "-o", str(both / "a.usda"), "-o", str(both / "a.usdc")]) == 0
-    assert main([*base, "-o", str(alone / "a.usdc")]) == 0
-    h_both, h_alone = _hashes(both), _hashes(alone)
+def test_layers_of_one_stem_share_identical_payload_and_textures(run):
+    """a.usda and a.usdc share a_textures/ (and a.payload.usdc): both write the
+    same bytes there, those a.usdc alone gets; so this is no collision."""
+    h_both, h_alone = _hashes(run["both"][0].parent), _hashes(run["alone"][1].parent)
     assert set(h_both) == set(h_alone) | {"a.usda"}
     assert all(h_both[k] == v for k, v in h_alone.items())
+
+
+def test_render_job_names_the_kind_of_each_asset(run):
+    from woodgen.tools import render
+
+    pytest.importorskip("pygltflib")
+    for p in run["alone"]:
+        assert render._asset_info(p)["kind"] == EXTENSIONS[p.suffix].key
 
 
 # collisions ----------------------------------------------------------------------
