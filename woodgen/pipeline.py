@@ -126,7 +126,7 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     ----------
     spec : Spec
     outputs : list of paths
-        Format by extension (``.usda``, ``.usdc``, ``.usdz``, ``.glb``).
+        Format by extension (:data:`woodgen.export.EXTENSIONS`).
     progress : callable(stage: str, done: float, total: float), optional
         Called as work advances (stages :data:`STAGES`).
     section, age : optional

@@ -33,11 +33,13 @@ FORMATS = (_USD, _GLTF)
 
 
 def _by_extension(extensions_of) -> dict:
+    """{extension: Format}; each extension may be declared by one format only."""
     out = {}
     for fmt in FORMATS:
         for ext in extensions_of(fmt):
             if ext in out or ext != ext.lower() or not ext.startswith("."):
-                raise AssertionError(f"extension {ext!r} declared twice or not as '.lower'")
+                raise ValueError(f"extension {ext!r}: declared twice, or not lower case "
+                                 f"after a dot")
             out[ext] = fmt
     return out
 
