@@ -5,9 +5,9 @@ a module, which pins its own numpy, so it lives in a venv of its own)::
 
     python render_blender.py JOB.json
 
-The job (JSON) names the assets (each with its ``kind``, ``usd`` or ``gltf``:
-woodgen's format registry decides, so no list of extensions is kept here), the frames, the views, the Cycles samples, the
-tile size, the seed and the PNG to write. Each asset is imported with Blender's own
+The job (JSON) names the assets (each with its ``kind``, ``usd`` or ``gltf``, which
+woodgen's format registry decides: no list of extensions is kept here), the frames,
+the views, the Cycles samples, the tile size, the seed and the PNG to write. Each asset is imported with Blender's own
 importers, lit by a sun and a grey world over a ground plane, framed once per view
 and rendered with Cycles on the CPU. The captioned tiles go into ONE png whose
 ``woodgen:layout`` text chunk records every tile's box, asset, frame, age and view.
