@@ -194,3 +194,26 @@ def test_check_collisions_resolves_paths(tmp_path, monkeypatch):
         check_collisions([Path("s.glb"), tmp_path / "d" / "t.glb"], Spec())
     with pytest.raises(WoodgenError, match="given twice"):
         check_collisions([Path("x.glb"), tmp_path / "x.glb"], Spec())
+
+
+def test_farm_asset_names_that_differ_only_in_case_are_refused(tmp_path):
+    """Asset folders Log/ and log/ are one folder on case-insensitive file systems."""
+    from woodgen.errors import SpecError
+    from woodgen.farm.batch import run_batch
+
+    tasks = [{"name": n, "spec": {}, "formats": ["usdc"]} for n in ("Log", "log")]
+    with pytest.raises(SpecError, match=r"asset name 'log' given twice \(as 'Log' and 'log'\)"):
+        run_batch({"tasks": tasks}, tmp_path / "out")
+    tasks = [{"name": "a", "spec": {}, "formats": ["usdc"]}] * 2
+    with pytest.raises(SpecError, match="asset name 'a' given twice$"):
+        run_batch({"tasks": tasks}, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_farm_formats_of_one_asset_never_collide():
+    """A farm writes <name>.<format> for distinct formats into one folder: what
+    they write is distinct or shared (one stem), for every layout."""
+    from woodgen.farm.batch import FORMATS
+
+    for layout in ("single", "payload"):
+        check_collisions([Path(f"asset.{f}") for f in FORMATS], Spec(layout=layout))

@@ -449,14 +449,16 @@ def _check_batch_args(farm, workers, scheduler) -> None:
             isinstance(t, dict) and {"name", "spec", "formats"} <= set(t) for t in farm["tasks"]):
         raise SpecTypeError("run_batch: farm must be what load_farm returns (a dict whose "
                             "'tasks' list holds name, spec and formats of each asset)")
-    names = set()
+    names = {}
     for t in farm["tasks"]:  # a hand-made farm: every task checked before any work
         name = t["name"]
         if not isinstance(name, str) or not name or _NAME_OK.search(name) or name.startswith("."):
             raise SpecError(f"run_batch: bad asset name {name!r:.60}")
-        if name in names:
-            raise SpecError(f"run_batch: asset name '{name}' given twice")
-        names.add(name)
+        first = names.get(name.casefold())  # one folder where case does not count
+        if first is not None:
+            raise SpecError(f"run_batch: asset name '{name}' given twice"
+                            + (f" (as '{first}' and '{name}')" if first != name else ""))
+        names[name.casefold()] = name
         if not isinstance(t["formats"], list) or not t["formats"] or \
                 not all(isinstance(f, str) and f in FORMATS for f in t["formats"]):
             raise SpecError(f"run_batch: asset '{name}': formats must be a list of "
