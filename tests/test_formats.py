@@ -5,6 +5,7 @@ another's files."""
 import ast
 import hashlib
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -61,9 +62,9 @@ def test_farm_validate_render_and_cli_help_read_the_registry(tmp_path, capsys):
         mod, _, name = fmt.validator.partition(":")
         assert mod == validate.__name__ and callable(getattr(validate, name))
     (tmp_path / "x.obj").write_text("")
-    with pytest.raises(WoodgenError, match=", ".join(READABLE)):
+    with pytest.raises(WoodgenError, match=re.escape(", ".join(READABLE))):
         validate.validate_file(tmp_path / "x.obj")
-    with pytest.raises(WoodgenError, match=" ".join(READABLE)):
+    with pytest.raises(WoodgenError, match=re.escape(" ".join(READABLE))):
         render._asset_info(tmp_path / "x.obj")
     for command, listed in (("generate", " ".join(EXTENSIONS)), ("render", "/".join(READABLE))):
         with pytest.raises(SystemExit):
