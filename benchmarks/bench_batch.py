@@ -10,7 +10,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from woodgen.farm.batch import load_farm, run_batch
+from woodgen.farm import load_farm, run_batch
 
 
 def farm_text(n_assets, nodes, sections):

@@ -23,14 +23,15 @@ def register(sub):
 
 
 def run(args) -> int:
-    from woodgen.farm.batch import asset_is_complete, load_farm, run_batch, task_hash  # here, not at the top: `woodgen --help` stays light
+    from woodgen.farm import load_farm, run_batch  # here, not at the top: `woodgen --help` stays light
+    from woodgen.farm.task import asset_is_complete, task_hash
     from pathlib import Path
 
     from woodgen.errors import WoodgenError
 
     if args.workers is not None and args.workers < 1:
         raise WoodgenError(f"--workers must be >= 1, got {args.workers}")
-    from woodgen.farm.batch import MAX_ASSETS
+    from woodgen.farm.farmfile import MAX_ASSETS
 
     if args.max_assets is not None and args.max_assets < 1:
         raise WoodgenError(f"--max-assets must be >= 1, got {args.max_assets}")

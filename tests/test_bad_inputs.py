@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 import woodgen
 from woodgen import Spec, SpecError, WoodgenError
-from woodgen.farm.batch import load_farm, run_batch
+from woodgen.farm import load_farm, run_batch
 from woodgen.errors import SpecTypeError
 from woodgen_cli.main import main
 

@@ -3,5 +3,5 @@
 from .._lazy import lazy_exports
 
 __getattr__, __dir__ = lazy_exports(__name__, {
-    "run_batch": ".batch", "load_farm": ".batch",
+    "run_batch": ".batch", "load_farm": ".farmfile",
 })

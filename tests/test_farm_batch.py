@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from woodgen.farm.batch import load_farm, run_batch
+from woodgen.farm import load_farm, run_batch
 from woodgen.pipeline import generate
 from woodgen.spec import Spec
 

@@ -1,4 +1,4 @@
-"""Farm-grade reliability (issue 21): real processes and real signals.
+"""The farm's reliability with real processes and real signals.
 
 Workers die with their parent, SIGTERM is handled like SIGINT, a dead worker
 costs only its own asset, a second batch cannot take over a folder in use, and a
@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from woodgen.farm.batch import FolderLock, clean_partials, load_farm
+from woodgen.farm.farmfile import load_farm
+from woodgen.farm.locks import FolderLock, clean_partials
 
 pytestmark = pytest.mark.slow  # real processes and signals: seconds each
 
@@ -158,14 +159,15 @@ def test_worker_death_costs_only_its_asset(farm, tmp_path):
     script.write_text(
         "import json, os, signal, sys\n"
         "import woodgen.farm.batch as b\n"
-        "real = b.run_asset\n"
+        "import woodgen.farm.local as local\n"
+        "real = local.run_asset\n"
         "def run_asset(task, root):\n"
         "    seed, marker = task['spec']['seed'], os.environ['WOODGEN_TEST_MARKER']\n"
         "    if seed == 2**62 + 7 or (seed == 2**62 + 1 and not os.path.exists(marker)):\n"
         "        open(marker, 'a').close()\n"
         "        os.kill(os.getpid(), signal.SIGKILL)\n"
         "    return real(task, root)\n"
-        "b.run_asset = run_asset\n"
+        "local.run_asset = run_asset\n"
         "if __name__ == '__main__':\n"
         "    farm = json.load(open(sys.argv[1]))\n"
         "    rs = b.run_batch(farm, sys.argv[2], workers=2)\n"
@@ -206,128 +208,6 @@ def test_second_batch_into_a_folder_in_use_is_refused(farm, tmp_path):
     assert live.is_dir() and not stale.exists()  # only the dead run's partial goes
 
 
-def _in_process_generate(tmp_path, body: str) -> subprocess.CompletedProcess:
-    """Run ``woodgen generate`` in a real process with a hook from ``body`` applied
-    to the exporters first (for faults at an exact point of the export)."""
-    script = tmp_path / "gen.py"
-    script.write_text("import os, signal, sys\n" + body +
-                      "\nfrom woodgen_cli.main import main\nsys.exit(main(sys.argv[1:]))\n")
-    args = ["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments", "16",
-            "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"]
-    return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
-                          cwd=tmp_path / "w", timeout=300)
-
-
-KILL_IN_USD_EXPORT = """
-import woodgen.export.usd as usd
-real = usd._export
-def _export(layer, tmp):
-    real(layer, tmp)
-    os.kill(os.getpid(), signal.{sig})
-    import time; time.sleep(5)
-usd._export = _export
-"""
-
-
-def test_generate_killed_in_usd_export_leaves_nothing_the_next_run_keeps(tmp_path, monkeypatch):
-    (tmp_path / "w").mkdir()
-    r = _in_process_generate(tmp_path, KILL_IN_USD_EXPORT.format(sig="SIGKILL"))
-    assert r.returncode == -signal.SIGKILL
-    w = tmp_path / "w"
-    assert not (w / "first.glb").exists() and not (w / "second.usda").exists()
-    left = _hidden(w)
-    assert left and all(n.startswith(".woodgen-stage-") for n in left)
-    # a pxr temp file of another killed run, next to the outputs
-    (w / f".second.tmp{int(left[0].rsplit('-', 1)[1])}.EmCKrI").write_bytes(b"x" * 100)
-    from woodgen_cli.main import main
-
-    monkeypatch.chdir(w)
-    assert main(["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments", "16",
-                 "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"]) == 0
-    assert sorted(p.name for p in w.iterdir()) == ["first.glb", "second.usda", "second_textures"]
-
-
-def test_generate_sigterm_one_line_143_nothing_written(tmp_path):
-    (tmp_path / "w").mkdir()
-    r = _in_process_generate(tmp_path, KILL_IN_USD_EXPORT.format(sig="SIGTERM"))
-    assert r.returncode == 143
-    assert r.stderr.strip().splitlines() == ["woodgen: interrupted (SIGTERM)"]
-    assert list((tmp_path / "w").iterdir()) == []
-
-
-def _generate_two(tmp_path, capsys, monkeypatch):
-    from woodgen_cli.main import main
-
-    monkeypatch.chdir(tmp_path)
-    code = main(["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments",
-                 "16", "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"])
-    return code, capsys.readouterr().err
-
-
-def test_disk_full_in_second_output_one_line_and_no_first(tmp_path, capsys, monkeypatch):
-    import errno
-
-    import woodgen.export.usd as usd
-
-    def full(layer, tmp):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp))
-
-    monkeypatch.setattr(usd, "_export", full)
-    code, err = _generate_two(tmp_path, capsys, monkeypatch)
-    assert code == 2
-    assert err.strip().splitlines() == [
-        "woodgen: error: cannot write second.usda: No space left on device"]
-    assert list(tmp_path.iterdir()) == []  # first.glb did not land alone
-
-
-def test_disk_full_behind_a_silent_writer_error_is_named(tmp_path, capsys, monkeypatch):
-    import woodgen.export.usd as usd
-    import woodgen.io as io
-
-    failed = []
-
-    def silent(layer, tmp):
-        failed.append(tmp)
-        raise RuntimeError("")  # pxr's Tf.ErrorException says nothing in its first line
-
-    monkeypatch.setattr(usd, "_export", silent)
-    # plenty of space at the up-front checks, none once the write failed
-    monkeypatch.setattr(io, "free_bytes", lambda folder: 4096 if failed else 10**9)
-    code, err = _generate_two(tmp_path, capsys, monkeypatch)
-    assert code == 2
-    assert err.strip().splitlines() == [
-        "woodgen: error: cannot write second.usda: No space left on device (4096 bytes free)"]
-    assert list(tmp_path.iterdir()) == []
-
-
-@pytest.mark.parametrize("name, pid", [
-    (".log.tmp15064.usda", 15064), (".log.tmp15064.EmCKrI", 15064),  # ours, and pxr's beside it
-    (".s000_64_normal.png.tmp42", 42), (".woodgen-stage-9", 9), (".woodgen-probe55", 55),
-    (".a.tmp5.partial-99", 99), (".a.old-8", 8), ("a.tmp", None), ("hinoki_s1", None)])
-def test_cleanup_reads_the_writer_pid(name, pid):
-    from woodgen.io import owner_pid
-
-    assert owner_pid(name) == pid
-
-
-def test_disk_full_in_a_texture_names_the_final_path(tmp_path, capsys, monkeypatch):
-    import errno
-    from pathlib import Path as P
-
-    real = P.write_bytes
-
-    def full(self, data):
-        if ".png.tmp" in self.name:  # the texture writer's temporary PNGs
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self))
-        return real(self, data)
-
-    monkeypatch.setattr(P, "write_bytes", full)
-    code, err = _generate_two(tmp_path, capsys, monkeypatch)
-    assert code == 2
-    line, = err.strip().splitlines()
-    assert line.startswith("woodgen: error: cannot write second_textures/.") and \
-        line.endswith(": No space left on device"), line
-    assert list(tmp_path.iterdir()) == []
 
 
 def test_dask_worker_killed_mid_asset_loses_nothing(farm, tmp_path):

@@ -1,0 +1,142 @@
+"""``woodgen generate`` under faults, in real processes: killed or stopped in the
+middle of an export, a disk full in any output; and which temporary names the
+cleanup reads a writer's pid from.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.slow  # real processes and signals: seconds each
+
+
+def _hidden(out):
+    return sorted(p.name for p in Path(out).glob(".*"))
+
+
+def _in_process_generate(tmp_path, body: str) -> subprocess.CompletedProcess:
+    """Run ``woodgen generate`` in a real process with a hook from ``body`` applied
+    to the exporters first (for faults at an exact point of the export)."""
+    script = tmp_path / "gen.py"
+    script.write_text("import os, signal, sys\n" + body +
+                      "\nfrom woodgen_cli.main import main\nsys.exit(main(sys.argv[1:]))\n")
+    args = ["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments", "16",
+            "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"]
+    return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
+                          cwd=tmp_path / "w", timeout=300)
+
+
+KILL_IN_USD_EXPORT = """
+import woodgen.export.usd as usd
+real = usd._export
+def _export(layer, tmp):
+    real(layer, tmp)
+    os.kill(os.getpid(), signal.{sig})
+    import time; time.sleep(5)
+usd._export = _export
+"""
+
+
+def test_generate_killed_in_usd_export_leaves_nothing_the_next_run_keeps(tmp_path, monkeypatch):
+    (tmp_path / "w").mkdir()
+    r = _in_process_generate(tmp_path, KILL_IN_USD_EXPORT.format(sig="SIGKILL"))
+    assert r.returncode == -signal.SIGKILL
+    w = tmp_path / "w"
+    assert not (w / "first.glb").exists() and not (w / "second.usda").exists()
+    left = _hidden(w)
+    assert left and all(n.startswith(".woodgen-stage-") for n in left)
+    # a pxr temp file of another killed run, next to the outputs
+    (w / f".second.tmp{int(left[0].rsplit('-', 1)[1])}.EmCKrI").write_bytes(b"x" * 100)
+    from woodgen_cli.main import main
+
+    monkeypatch.chdir(w)
+    assert main(["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments", "16",
+                 "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"]) == 0
+    assert sorted(p.name for p in w.iterdir()) == ["first.glb", "second.usda", "second_textures"]
+
+
+def test_generate_sigterm_one_line_143_nothing_written(tmp_path):
+    (tmp_path / "w").mkdir()
+    r = _in_process_generate(tmp_path, KILL_IN_USD_EXPORT.format(sig="SIGTERM"))
+    assert r.returncode == 143
+    assert r.stderr.strip().splitlines() == ["woodgen: interrupted (SIGTERM)"]
+    assert list((tmp_path / "w").iterdir()) == []
+
+
+def _generate_two(tmp_path, capsys, monkeypatch):
+    from woodgen_cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    code = main(["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments",
+                 "16", "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"])
+    return code, capsys.readouterr().err
+
+
+def test_disk_full_in_second_output_one_line_and_no_first(tmp_path, capsys, monkeypatch):
+    import errno
+
+    import woodgen.export.usd as usd
+
+    def full(layer, tmp):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp))
+
+    monkeypatch.setattr(usd, "_export", full)
+    code, err = _generate_two(tmp_path, capsys, monkeypatch)
+    assert code == 2
+    assert err.strip().splitlines() == [
+        "woodgen: error: cannot write second.usda: No space left on device"]
+    assert list(tmp_path.iterdir()) == []  # first.glb did not land alone
+
+
+def test_disk_full_behind_a_silent_writer_error_is_named(tmp_path, capsys, monkeypatch):
+    import woodgen.export.usd as usd
+    import woodgen.io as io
+
+    failed = []
+
+    def silent(layer, tmp):
+        failed.append(tmp)
+        raise RuntimeError("")  # pxr's Tf.ErrorException says nothing in its first line
+
+    monkeypatch.setattr(usd, "_export", silent)
+    # plenty of space at the up-front checks, none once the write failed
+    monkeypatch.setattr(io, "free_bytes", lambda folder: 4096 if failed else 10**9)
+    code, err = _generate_two(tmp_path, capsys, monkeypatch)
+    assert code == 2
+    assert err.strip().splitlines() == [
+        "woodgen: error: cannot write second.usda: No space left on device (4096 bytes free)"]
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("name, pid", [
+    (".log.tmp15064.usda", 15064), (".log.tmp15064.EmCKrI", 15064),  # ours, and pxr's beside it
+    (".s000_64_normal.png.tmp42", 42), (".woodgen-stage-9", 9), (".woodgen-probe55", 55),
+    (".a.tmp5.partial-99", 99), (".a.old-8", 8), ("a.tmp", None), ("hinoki_s1", None)])
+def test_cleanup_reads_the_writer_pid(name, pid):
+    from woodgen.io import owner_pid
+
+    assert owner_pid(name) == pid
+
+
+def test_disk_full_in_a_texture_names_the_final_path(tmp_path, capsys, monkeypatch):
+    import errno
+    from pathlib import Path as P
+
+    real = P.write_bytes
+
+    def full(self, data):
+        if ".png.tmp" in self.name:  # the texture writer's temporary PNGs
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self))
+        return real(self, data)
+
+    monkeypatch.setattr(P, "write_bytes", full)
+    code, err = _generate_two(tmp_path, capsys, monkeypatch)
+    assert code == 2
+    line, = err.strip().splitlines()
+    assert line.startswith("woodgen: error: cannot write second_textures/.") and \
+        line.endswith(": No space left on device"), line
+    assert list(tmp_path.iterdir()) == []
