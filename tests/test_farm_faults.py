@@ -18,6 +18,7 @@ import pytest
 
 from woodgen.farm.farmfile import load_farm
 from woodgen.farm.locks import FolderLock, clean_partials
+from woodgen.ownership import MARKER, marker_text
 
 pytestmark = pytest.mark.slow  # real processes and signals: seconds each
 
@@ -193,8 +194,9 @@ def test_second_batch_into_a_folder_in_use_is_refused(farm, tmp_path):
     dead = int(holder.stdout)
     live = out / f".hinoki_s1.partial-{os.getpid()}"
     stale = out / f".hinoki_s2.partial-{dead}"
-    for d in (live, stale):
+    for d, pid in ((live, os.getpid()), (stale, dead)):
         d.mkdir()
+        (d / MARKER).write_text(marker_text(pid))  # what woodgen writes into its partial folders
         (d / "x.usdc").write_bytes(b"x")
     with FolderLock(out):
         r = subprocess.run(_batch_args(farm, out), capture_output=True, text=True)
@@ -206,8 +208,6 @@ def test_second_batch_into_a_folder_in_use_is_refused(farm, tmp_path):
     assert not (out / ".woodgen-batch.lock").exists()
     assert clean_partials(out) == 1
     assert live.is_dir() and not stale.exists()  # only the dead run's partial goes
-
-
 
 
 def test_dask_worker_killed_mid_asset_loses_nothing(farm, tmp_path):
@@ -269,3 +269,122 @@ def _processes_with_env(entry: str) -> list[int]:
             except OSError:
                 continue
     return found
+
+
+TINY = """
+name = "{species}_s{seed}"
+formats = ["usda"]
+count = 1
+seed = 5
+[base]
+nodes = 2000
+sections = 2
+years = 0.5
+segments = 16
+texture_size = 64
+length = 0.3
+diameter = 0.15
+[vary]
+species = ["hinoki"]
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A farm of one quick asset."""
+    p = tmp_path_factory.mktemp("tinyfarm") / "farm.toml"
+    p.write_text(TINY)
+    return p
+
+
+def _woodgen(*args, **kw):
+    kw.setdefault("timeout", 300)
+    return subprocess.run([sys.executable, "-m", "woodgen_cli", *map(str, args)],
+                          capture_output=True, text=True, **kw)
+
+
+def _dead_pid() -> int:
+    return int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                              capture_output=True, text=True).stdout)
+
+
+def test_symlinked_lock_is_refused_and_its_target_untouched(tiny, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    (out / ".woodgen-batch.lock").symlink_to("../victim.txt")
+    r = _woodgen("batch", tiny, "-o", out)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        f"woodgen: error: cannot lock output folder {out}: .woodgen-batch.lock is a symbolic "
+        f"link; remove it if no woodgen batch is running"]
+    assert victim.read_text() == "precious\n"
+    assert sorted(p.name for p in out.iterdir()) == [".woodgen-batch.lock"]  # nothing made
+
+
+@pytest.mark.parametrize("kind", ["hardlink", "foreign-content"])
+def test_lock_name_holding_a_users_file_is_never_written(tiny, tmp_path, kind):
+    out = tmp_path / "out"
+    out.mkdir()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    lock = out / ".woodgen-batch.lock"
+    if kind == "hardlink":
+        os.link(victim, lock)
+    else:
+        lock.write_text("precious\n")
+    r = _woodgen("batch", tiny, "-o", out)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert r.stderr.startswith(f"woodgen: error: cannot lock output folder {out}: .woodgen-batch.lock")
+    assert victim.read_text() == lock.read_text() == "precious\n"
+
+
+def test_a_dead_runs_lock_file_is_replaced(tiny, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / ".woodgen-batch.lock").write_text(f"{_dead_pid()}\n")
+    r = _woodgen("batch", tiny, "-o", out, "-q")
+    assert r.returncode == 0, r.stderr
+    assert _hidden(out) == [] and len(_complete(out)) == 1
+
+
+def _tree(root: Path) -> dict:
+    return {str(p.relative_to(root)): (p.read_bytes() if p.is_file() and not p.is_symlink()
+                                       else os.readlink(p) if p.is_symlink() else None)
+            for p in sorted(root.rglob("*"))}
+
+
+def test_cleanup_removes_only_what_woodgen_marked(tiny, tmp_path):
+    """Files and folders named like woodgen's leftovers but not made by it survive a
+    batch byte for byte; a dead run's marked partial folder is removed."""
+    from woodgen.ownership import make_marked_dir
+
+    out = tmp_path / "out"
+    out.mkdir()
+    dead = _dead_pid()
+    (out / ".photos.old-2019").mkdir()
+    (out / ".photos.old-2019" / "beach.jpg").write_bytes(b"\xff\xd8 holiday")
+    (out / ".report.tmp4242.txt").write_text("draft\n")
+    (out / ".x.partial-1").mkdir()
+    (out / ".x.partial-1" / "notes").write_text("mine\n")
+    (out / f".y.partial-{dead}").mkdir()  # a dead pid, but no marker: not ours
+    (out / f".woodgen-probe{dead}").write_text("")
+    # a marker naming woodgen, but in a symlink to a folder elsewhere
+    elsewhere = make_marked_dir(tmp_path / "elsewhere")
+    (elsewhere / MARKER).write_text(marker_text(dead))
+    (out / f".z.old-{dead}").symlink_to(elsewhere)
+    before = _tree(out)
+    stale = out / f".hinoki_s9.partial-{dead}"  # a killed run's, with woodgen's marker
+    stale.mkdir()
+    (stale / MARKER).write_text(marker_text(dead))
+    (stale / "x.usda").write_text("#usda 1.0\n")
+    r = _woodgen("batch", tiny, "-o", out, "-q")
+    assert r.returncode == 0, r.stderr
+    assert not stale.exists()
+    name, = _complete(out)
+    assert MARKER not in os.listdir(out / name)  # the marker is not part of the asset
+    after = _tree(out)
+    assert {k: v for k, v in after.items() if not k.startswith(name)} == before
+    assert (elsewhere / MARKER).exists()

@@ -139,9 +139,11 @@ def check_writable(path, probe: bool = True) -> Path:
     if path.is_dir():
         raise WoodgenError(f"cannot write {path}: it is a folder")
     if probe:
+        from .ownership import make_marked_file
+
         test = folder / f"{PROBE_PREFIX}{os.getpid()}"
         try:
-            os.close(os.open(test, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+            make_marked_file(test)  # marked: a run killed right here leaves a removable probe
             os.unlink(test)
         except FileExistsError:
             pass

@@ -10,15 +10,16 @@ and whose files are intact, and makes the rest.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
-import shutil
 import time
 import traceback
 from pathlib import Path
 
 from ..errors import WoodgenError
+from ..ownership import MARKER, make_marked_dir, mark_dir, remove_own
 from ..spec import Spec
 
 
@@ -77,8 +78,7 @@ def run_asset(task: dict, out_dir: str) -> dict:
         return _make_asset(task, root, tmp, final, expected, base, t0)
     finally:
         # an interrupt (SIGINT, SIGTERM) too: nothing of this asset is left half made
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
+        remove_own(tmp)
 
 
 def _make_asset(task, root, tmp, final, expected, base, t0) -> dict:
@@ -87,9 +87,11 @@ def _make_asset(task, root, tmp, final, expected, base, t0) -> dict:
 
     name = task["name"]
     try:
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.mkdir(parents=True)
+        remove_own(tmp)
+        try:
+            make_marked_dir(tmp)
+        except FileExistsError:
+            raise WoodgenError(f"{tmp} is in the way (not made by this woodgen run)") from None
         spec = Spec.from_mapping(task["spec"])
         outputs = [tmp / f"{name}.{fmt}" for fmt in task["formats"]]
         summary = generate(spec, outputs)
@@ -113,11 +115,15 @@ def _make_asset(task, root, tmp, final, expected, base, t0) -> dict:
         # Swap the finished folder into place: a stale or partial old folder goes
         # aside first, so DIR/<name> is at every moment absent, old, or complete.
         old = root / f".{name}.old-{os.getpid()}"
-        if final.exists():
+        if os.path.lexists(final):
+            if final.is_symlink() or not final.is_dir():
+                raise WoodgenError(f"{final} is in the way (not an asset folder)")
+            mark_dir(final)  # set aside for removal: marked as this run's
             final.rename(old)
         tmp.rename(final)
-        if old.exists():
-            shutil.rmtree(old, ignore_errors=True)
+        with contextlib.suppress(OSError):
+            (final / MARKER).unlink()  # the marker is not part of the asset
+        remove_own(old)
         return {**base, "status": "made", "seconds": round(time.perf_counter() - t0, 3),
                 "outputs": manifest["outputs"], "cracks": summary["cracks"], "error": None}
     except MemoryError:
@@ -130,5 +136,5 @@ def _make_asset(task, root, tmp, final, expected, base, t0) -> dict:
         err = error_text(exc)
         if os.environ.get("WOODGEN_DEBUG"):
             traceback.print_exc()
-    shutil.rmtree(tmp, ignore_errors=True)
+    remove_own(tmp)
     return {**base, "status": "failed", "seconds": round(time.perf_counter() - t0, 3), "error": err}
