@@ -46,10 +46,33 @@ def build_parser() -> Parser:
     return parser
 
 
+#: Signals that stop a run like Ctrl-C: SIGINT, the farms' SIGTERM, and SIGHUP (the
+#: terminal or the ssh session went away).
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+#: The signal that is stopping this run, once one arrived.
+_stopping: list[int] = []
+
+
 def _raise_interrupted(signum, frame):
     from woodgen.errors import Interrupted
 
+    if _stopping:  # a burst of signals: the first one stops the run, the rest change nothing
+        return
+    _stopping.append(signum)
+    # Held back from now on, in the kernel: Python restores the default action of
+    # the signals it handles as it exits, which would let the rest of a burst kill
+    # the process with its exit status lost (blocked, not ignored: ignoring a
+    # signal already on its way to this handler raises an error of its own).
+    import signal
+
+    signal.pthread_sigmask(signal.SIG_BLOCK, _stop_signals())
     raise Interrupted(signum)
+
+
+def _stop_signals() -> set:
+    import signal
+
+    return {getattr(signal, name) for name in STOP_SIGNALS if hasattr(signal, name)}
 
 
 def _signal_name(signum: int) -> str:
@@ -62,20 +85,33 @@ def _signal_name(signum: int) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    entry_point = argv is None  # the process's own command, not a caller's
     argv = sys.argv[1:] if argv is None else argv
     import signal
     import threading
 
-    previous = None
+    previous = {}
+    _stopping.clear()
     if threading.current_thread() is threading.main_thread():
-        # Render farms stop jobs with SIGTERM (then SIGKILL): handled like Ctrl-C,
-        # so partial work is removed and the exit status is 128 + 15.
-        previous = signal.signal(signal.SIGTERM, _raise_interrupted)
+        # Render farms stop jobs with SIGTERM (then SIGKILL), a closed terminal sends
+        # SIGHUP: handled like Ctrl-C, so partial work is removed and the exit status
+        # is 128 + the signal's number. Only the first signal of a burst counts.
+        for name in STOP_SIGNALS:
+            if hasattr(signal, name):
+                previous[name] = signal.signal(getattr(signal, name), _raise_interrupted)
     try:
         return _main(argv)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        if _stopping and not entry_point:
+            # A caller's process goes on: the rest of a burst reaches the handler
+            # (which does nothing now) before the caller's handlers come back.
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, _stop_signals())
+        if not (_stopping and entry_point):
+            # As the process's command, once stopped by a signal, the stop signals
+            # stay blocked until it exits: the rest of a burst cannot kill it on its
+            # way out.
+            for name, handler in previous.items():
+                signal.signal(getattr(signal, name), handler)
 
 
 def _main(argv: list[str]) -> int:
@@ -102,8 +138,11 @@ def _main(argv: list[str]) -> int:
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
         detail = getattr(exc, "detail", "")
-        print(f"woodgen: interrupted ({_signal_name(signum)}){': ' + detail if detail else ''}",
-              file=sys.stderr)
+        try:  # after SIGHUP the terminal may be gone
+            print(f"woodgen: interrupted ({_signal_name(signum)}){': ' + detail if detail else ''}",
+                  file=sys.stderr)
+        except OSError:
+            pass
         return 128 + int(signum)
     except MemoryError:
         print("woodgen: error: out of memory (try fewer --nodes)", file=sys.stderr)

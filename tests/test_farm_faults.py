@@ -20,8 +20,6 @@ from woodgen.farm.farmfile import load_farm
 from woodgen.farm.locks import FolderLock, clean_partials
 from woodgen.ownership import MARKER, marker_text
 
-pytestmark = pytest.mark.slow  # real processes and signals: seconds each
-
 FARM = """
 name = "{species}_s{seed}"
 formats = ["usdc"]
@@ -100,6 +98,7 @@ def _wait_gone(pids):
     _wait_for(lambda: not [p for p in pids if _alive(p)], f"processes {pids} to exit", limit=60)
 
 
+@pytest.mark.slow  # real processes: seconds each
 def test_sigkill_of_main_takes_workers_along_and_rerun_cleans(farm, tmp_path):
     out = tmp_path / "out"
     proc = _batch(farm, out)
@@ -117,7 +116,8 @@ def test_sigkill_of_main_takes_workers_along_and_rerun_cleans(farm, tmp_path):
     assert _hidden(out) == []  # the dead run's partials, and the lock file, are gone
 
 
-@pytest.mark.parametrize("how", ["SIGTERM", "SIGINT-group"])
+@pytest.mark.slow  # real processes: seconds each
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGINT-group", "SIGHUP-group"])
 def test_interrupt_stops_at_once_and_cleans(farm, tmp_path, how):
     out = tmp_path / "out"
     proc = _batch(farm, out, start_new_session=True)
@@ -126,10 +126,12 @@ def test_interrupt_stops_at_once_and_cleans(farm, tmp_path, how):
     before = _complete(out)
     if how == "SIGTERM":
         proc.send_signal(signal.SIGTERM)  # what Deadline, OpenCue, Tractor and Slurm send
-    else:
+    elif how == "SIGINT-group":
         os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in a terminal: the whole group
+    else:
+        os.killpg(proc.pid, signal.SIGHUP)  # the terminal or ssh session went away
     stdout, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == (143 if how == "SIGTERM" else 130)
+    assert proc.returncode == {"SIGTERM": 143, "SIGINT-group": 130, "SIGHUP-group": 129}[how]
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(
         f"woodgen: interrupted ({how.split('-')[0]})"), stderr
@@ -142,6 +144,7 @@ def test_interrupt_stops_at_once_and_cleans(farm, tmp_path, how):
     assert sorted(made) == _complete(out)
 
 
+@pytest.mark.slow  # real processes: seconds each
 def test_worker_death_costs_only_its_asset(farm, tmp_path):
     """Workers killed by a real SIGKILL in the middle of an asset (sent from inside
     the asset, so the moment is exact): the asset whose worker dies once is made on
@@ -162,12 +165,12 @@ def test_worker_death_costs_only_its_asset(farm, tmp_path):
         "import woodgen.farm.batch as b\n"
         "import woodgen.farm.local as local\n"
         "real = local.run_asset\n"
-        "def run_asset(task, root):\n"
+        "def run_asset(task, root, **kw):\n"
         "    seed, marker = task['spec']['seed'], os.environ['WOODGEN_TEST_MARKER']\n"
         "    if seed == 2**62 + 7 or (seed == 2**62 + 1 and not os.path.exists(marker)):\n"
         "        open(marker, 'a').close()\n"
         "        os.kill(os.getpid(), signal.SIGKILL)\n"
-        "    return real(task, root)\n"
+        "    return real(task, root, **kw)\n"
         "local.run_asset = run_asset\n"
         "if __name__ == '__main__':\n"
         "    farm = json.load(open(sys.argv[1]))\n"
@@ -185,6 +188,7 @@ def test_worker_death_costs_only_its_asset(farm, tmp_path):
     assert sorted(rows) == _complete(out) and _hidden(out) == []
 
 
+@pytest.mark.slow  # real processes: seconds each
 def test_second_batch_into_a_folder_in_use_is_refused(farm, tmp_path):
     out = tmp_path / "out"
     out.mkdir()
@@ -210,6 +214,7 @@ def test_second_batch_into_a_folder_in_use_is_refused(farm, tmp_path):
     assert live.is_dir() and not stale.exists()  # only the dead run's partial goes
 
 
+@pytest.mark.slow  # real processes: seconds each
 def test_dask_worker_killed_mid_asset_loses_nothing(farm, tmp_path):
     """A Dask LocalCluster worker killed by a real SIGKILL in the middle of an
     asset (after its partial folder exists): Dask's nanny replaces the worker and
@@ -341,6 +346,7 @@ def test_lock_name_holding_a_users_file_is_never_written(tiny, tmp_path, kind):
     assert victim.read_text() == lock.read_text() == "precious\n"
 
 
+@pytest.mark.slow  # real processes: seconds each
 def test_a_dead_runs_lock_file_is_replaced(tiny, tmp_path):
     out = tmp_path / "out"
     out.mkdir()
@@ -356,6 +362,7 @@ def _tree(root: Path) -> dict:
             for p in sorted(root.rglob("*"))}
 
 
+@pytest.mark.slow  # real processes: seconds each
 def test_cleanup_removes_only_what_woodgen_marked(tiny, tmp_path):
     """Files and folders named like woodgen's leftovers but not made by it survive a
     batch byte for byte; a dead run's marked partial folder is removed."""
@@ -388,3 +395,175 @@ def test_cleanup_removes_only_what_woodgen_marked(tiny, tmp_path):
     after = _tree(out)
     assert {k: v for k, v in after.items() if not k.startswith(name)} == before
     assert (elsewhere / MARKER).exists()
+
+
+@pytest.mark.parametrize("damage", ["null", "[]", '{"input_hash": "%s", "outputs": [{"bytes": 1}]}',
+                                    '{"input_hash": "%s", "outputs": [{"file": "/etc/passwd", '
+                                    '"sha256": "0"}]}', "[" * 100000, "\udcff"])
+def test_damaged_manifest_is_an_asset_to_make_in_dry_run(tiny, tmp_path, damage):
+    from woodgen.farm.task import task_hash
+
+    task, = load_farm(tiny)["tasks"]
+    folder = tmp_path / "out" / task["name"]
+    folder.mkdir(parents=True)
+    text = damage % task_hash(task) if "%s" in damage else damage
+    (folder / "manifest.json").write_bytes(text.encode(errors="surrogateescape"))
+    r = _woodgen("batch", tiny, "-o", tmp_path / "out", "--dry-run", "--json")
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert json.loads(r.stdout)["action"] == "make"
+
+
+@pytest.mark.slow  # makes an asset
+def test_damaged_manifest_asset_is_remade(tiny, tmp_path):
+    task, = load_farm(tiny)["tasks"]
+    out = tmp_path / "out"
+    (out / task["name"]).mkdir(parents=True)
+    (out / task["name"] / "manifest.json").write_text("null\n")
+    r = _woodgen("batch", tiny, "-o", out, "--json", "--workers", "1")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["status"] == "made"
+    assert json.loads((out / task["name"] / "manifest.json").read_text())["outputs"]
+
+
+@pytest.mark.parametrize("dry", [False, True])
+def test_asset_name_too_long_is_one_line_before_any_work(tmp_path, dry):
+    long = "x" * 240
+    farm = tmp_path / "farm.toml"
+    farm.write_text(TINY.replace('name = "{species}_s{seed}"', f'name = "{long}_{{seed}}"'))
+    out = tmp_path / "out"
+    r = _woodgen("batch", farm, "-o", out, *(["--dry-run"] if dry else []))
+    assert r.returncode == 2, r.stderr
+    line, = r.stderr.strip().splitlines()
+    assert line.startswith(f"woodgen: error: asset name '{long}_") and "shorten the farm's name" \
+        in line, line
+    assert not out.exists()
+
+
+def test_scheduler_without_dask_says_what_to_install(tiny, tmp_path):
+    stub = tmp_path / "nodask" / "dask"
+    stub.mkdir(parents=True)
+    (stub / "__init__.py").write_text("raise ImportError('No module named dask (test stub)')\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(stub.parent), os.environ.get("PYTHONPATH", "")])}
+    out = tmp_path / "out"
+    r = _woodgen("batch", tiny, "-o", out, "--scheduler", "local", env=env)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "woodgen: error: --scheduler needs Dask, which is not installed here: "
+        "pip install 'woodgen[farm]'"]
+    assert not out.exists()
+
+
+THREE = TINY.replace("count = 1", "count = 3")
+
+
+@pytest.mark.slow  # makes three assets
+def test_closed_stdout_stops_the_printing_not_the_farm(tmp_path):
+    """``woodgen batch --json | head -n 1``: the farm is finished all the same, and
+    the exit status is the farm's."""
+    farm = tmp_path / "farm.toml"
+    farm.write_text(THREE)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(["sh", "-c", f'"{sys.executable}" -m woodgen_cli batch "{farm}" '
+                             f'-o "{out}" --workers 1 --json | head -n 1'],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert len(stdout.splitlines()) == 1 and json.loads(stdout)["status"] == "made"
+    assert "Traceback" not in stderr and "Error" not in stderr, stderr
+    assert len(_complete(out)) == 3 and _hidden(out) == []
+
+
+@pytest.mark.slow  # makes three assets
+def test_closed_stdout_exit_status_is_the_farms(tmp_path):
+    farm = tmp_path / "farm.toml"
+    farm.write_text(THREE)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "woodgen_cli", "batch", str(farm), "-o", str(out),
+                             "--workers", "1", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = proc.stdout.readline()
+    proc.stdout.close()  # the reader goes away after one line
+    stderr = proc.stderr.read()
+    assert proc.wait(timeout=300) == 0
+    assert json.loads(first)["status"] == "made" and stderr == ""
+    assert len(_complete(out)) == 3 and _hidden(out) == []
+
+
+@pytest.mark.slow  # waits for the workers, then for the cleanup
+@pytest.mark.parametrize("when", ["workers-starting", "assets-in-progress"])
+def test_a_burst_of_signals_is_one_line_and_no_traceback(farm, tmp_path, when):
+    out = tmp_path / "out"
+    proc = _batch(farm, out, start_new_session=True)
+    if when == "workers-starting":
+        _wait_for(lambda: _children(proc.pid), "the first worker to be spawned")
+    else:
+        _wait_for(lambda: len(_partials(out)) >= 2, "two assets in progress")
+    kids = _children(proc.pid)
+    for i in range(30):
+        os.killpg(proc.pid, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)[i % 3])
+        time.sleep(0.005)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+    # the first signal the process handles stops it (of those already pending,
+    # Python takes the lowest number first)
+    codes = {129: "SIGHUP", 130: "SIGINT", 143: "SIGTERM"}
+    assert proc.returncode in codes, stderr
+    line, = stderr.strip().splitlines()
+    assert line.startswith(f"woodgen: interrupted ({codes[proc.returncode]})")
+    _wait_gone(kids)
+    assert _hidden(out) == []
+
+
+HANG = """
+import os, subprocess, sys, time
+import woodgen.farm.local as local
+from woodgen.ownership import make_marked_dir
+
+real = local.run_asset
+
+
+def run_asset(task, root, **kw):
+    if task["name"] == os.environ["WOODGEN_TEST_HANG"]:
+        # hang for good, with a child process of its own
+        child = subprocess.Popen(["sleep", "600"])
+        open(os.environ["WOODGEN_TEST_CHILD"], "w").write(str(child.pid))
+        make_marked_dir(os.path.join(root, "." + task["name"] + ".partial-" + str(os.getpid())))
+        time.sleep(600)
+    return real(task, root, **kw)
+
+
+local.run_asset = run_asset
+if __name__ == "__main__":
+    from woodgen_cli.main import main
+
+    sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.slow  # waits for the watchdog
+def test_a_hung_asset_is_stopped_and_the_others_finish(tmp_path):
+    """The hung asset's worker (and its child) is killed after --asset-timeout
+    without progress; that asset fails with one line, the others are made."""
+    farm = tmp_path / "farm.toml"
+    farm.write_text(THREE)
+    names = [t["name"] for t in load_farm(farm)["tasks"]]
+    script = tmp_path / "hang.py"
+    script.write_text(HANG)
+    child_file = tmp_path / "child.pid"
+    env = {**os.environ, "WOODGEN_TEST_HANG": names[0], "WOODGEN_TEST_CHILD": str(child_file)}
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, str(script), "batch", str(farm), "-o", str(out),
+                        "--workers", "2", "--json", "--asset-timeout", "10"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    took = time.monotonic() - t0
+    assert r.returncode == 1, r.stderr
+    rows = {row["name"]: row for row in map(json.loads, r.stdout.splitlines())}
+    assert rows[names[0]]["status"] == "failed"
+    assert rows[names[0]]["error"] == "no progress for 10 s, stopped (hung? the limit is --asset-timeout)"
+    assert [rows[n]["status"] for n in names[1:]] == ["made", "made"]
+    assert r.stderr.strip().splitlines() == [
+        f"woodgen: asset {names[0]} failed: {rows[names[0]]['error']}"]
+    assert took < 200
+    _wait_gone([int(child_file.read_text())])  # the hung worker's child went with it
+    assert sorted(_complete(out)) == sorted(names[1:]) and _hidden(out) == []

@@ -16,9 +16,9 @@ from ..errors import SpecError, WoodgenError
 from ..spec import Spec
 from .farmfile import _NAME_OK, FORMATS, load_farm  # noqa: F401 - load_farm: the public API
 from .locks import FolderLock, clean_partials
-from .cluster import _run_dask
+from .cluster import _run_dask, require_dask
 from .local import _run_processes
-from .task import run_asset
+from .task import check_names, run_asset
 
 __all__ = ["run_batch", "load_farm"]
 
@@ -64,8 +64,13 @@ def _check_batch_args(farm, workers, scheduler) -> None:
 _SCHEMES = ("tcp://", "tls://", "inproc://", "ws://", "wss://")
 
 
+#: Default of ``asset_timeout`` (seconds): an asset that makes no progress for this
+#: long is taken as hung.
+ASSET_TIMEOUT = 1800.0
+
+
 def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | None = None,
-              on_result=None) -> list[dict]:
+              on_result=None, asset_timeout: float | None = ASSET_TIMEOUT) -> list[dict]:
     """Run every task of a loaded farm; returns one result dict per task (farm order).
 
     Parameters
@@ -83,6 +88,11 @@ def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | 
         an existing Dask scheduler.
     on_result : callable(dict), optional
         Called as each asset finishes (in completion order).
+    asset_timeout : float or None, optional
+        Seconds a local worker's asset may go without progress before the worker
+        is killed (with its children) and that asset fails with one line; the
+        others go on. ``None``: no limit, and with one worker the assets are
+        made in this process. Not applied on a Dask scheduler.
 
     The folder is locked for the run (:class:`FolderLock`): a second batch into
     it raises :class:`WoodgenError`. Start-up removes only dead runs' leftovers
@@ -97,11 +107,17 @@ def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | 
     SpecTypeError
         ``farm``, ``workers`` or ``scheduler`` of the wrong type.
     SpecError, WoodgenError
-        A bad task, ``workers < 1``, a bad scheduler address, an unreachable
-        scheduler, an output folder in use, unwritable or full.
+        A bad task, an asset name too long for the output folder, ``workers <
+        1``, a bad ``asset_timeout``, a bad scheduler address, Dask not installed
+        (with a ``scheduler``), an unreachable scheduler, an output folder in
+        use, unwritable or full.
     """
     _check_batch_args(farm, workers, scheduler)
+    _check_timeout(asset_timeout)
     root = Path(out_dir)
+    check_names(farm["tasks"], root)
+    if scheduler:
+        require_dask()
     created = []
     probe = root
     while not probe.exists() and probe != probe.parent:
@@ -117,7 +133,7 @@ def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | 
 
             check_writable(root / "x")  # really takes files, and has space
             clean_partials(root)
-            return _run_locked(farm["tasks"], root, workers, scheduler, on_result)
+            return _run_locked(farm["tasks"], root, workers, scheduler, on_result, asset_timeout)
     except Exception:
         for folder in created:  # a run that failed to start leaves no empty folder
             try:
@@ -127,7 +143,19 @@ def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | 
         raise
 
 
-def _run_locked(tasks, root: Path, workers, scheduler, on_result) -> list[dict]:
+def _check_timeout(asset_timeout) -> None:
+    from ..errors import SpecTypeError
+
+    if asset_timeout is None:
+        return
+    if isinstance(asset_timeout, bool) or not isinstance(asset_timeout, (int, float)):
+        raise SpecTypeError(f"run_batch: asset_timeout must be a number of seconds, "
+                            f"got {asset_timeout!r:.40}")
+    if not 0 < asset_timeout < float("inf"):
+        raise SpecError(f"--asset-timeout must be a number of seconds > 0, got {asset_timeout!r}")
+
+
+def _run_locked(tasks, root: Path, workers, scheduler, on_result, asset_timeout) -> list[dict]:
     workers = workers or os.cpu_count() or 1
     callback = on_result or (lambda r: None)
     results: dict[str, dict] = {}
@@ -139,11 +167,11 @@ def _run_locked(tasks, root: Path, workers, scheduler, on_result) -> list[dict]:
     try:
         if scheduler:
             _run_dask(tasks, str(root), workers, scheduler, done)
-        elif workers == 1:
+        elif workers == 1 and asset_timeout is None:
             for t in tasks:
                 done(run_asset(t, str(root)))
-        else:
-            _run_processes(tasks, str(root), workers, done)
+        else:  # a worker process even for one worker: a hung asset can be stopped
+            _run_processes(tasks, str(root), workers, done, asset_timeout)
     except KeyboardInterrupt as exc:
         from ..errors import Interrupted
 

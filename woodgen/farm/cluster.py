@@ -8,6 +8,16 @@ from .local import _single_thread_env
 from .task import run_asset
 
 
+def require_dask() -> None:
+    """Raise :class:`~woodgen.errors.WoodgenError` saying how to install Dask unless
+    ``dask.distributed`` imports (a ``--scheduler`` run needs it)."""
+    try:
+        import dask.distributed  # noqa: F401
+    except ImportError:
+        raise WoodgenError("--scheduler needs Dask, which is not installed here: "
+                           "pip install 'woodgen[farm]'") from None
+
+
 def _run_dask(tasks, root, workers, scheduler, done):
     from dask.distributed import Client, LocalCluster, as_completed
 

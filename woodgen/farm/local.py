@@ -1,8 +1,11 @@
 """Local worker processes: spawned, handed one asset at a time (:class:`_Pool`).
 
 They die with the batch process however it ends (``PR_SET_PDEATHSIG``), ignore
-SIGINT and SIGTERM (the parent stops them), and a worker's death costs only the
-asset it was making, which is retried once.
+SIGINT, SIGTERM and SIGHUP from their first instruction on (they start with those
+blocked, so a burst of signals never interrupts one half started; the parent
+stops them), and a worker's death costs only the asset it was making, which is
+retried once. A worker that reports no progress on its asset for the asset
+timeout is killed with every process below it, and that asset alone fails.
 """
 
 from __future__ import annotations
@@ -28,11 +31,11 @@ def _single_thread_env():
     os.environ["WOODGEN_MOISTURE_PROCESS"] = "0"
 
 
-def _run_processes(tasks, root, workers, done):
+def _run_processes(tasks, root, workers, done, asset_timeout=None):
     saved = {v: os.environ.get(v) for v in (*_WORKER_ENV, "WOODGEN_MOISTURE_PROCESS")}
     _single_thread_env()
     try:
-        _Pool(root, min(workers, len(tasks))).run(tasks, done)
+        _Pool(root, min(workers, len(tasks)), asset_timeout).run(tasks, done)
     finally:
         for k, v in saved.items():
             if v is None:
@@ -43,6 +46,11 @@ def _run_processes(tasks, root, workers, done):
 
 #: Times an asset is started again after the worker making it died.
 RETRIES = 1
+#: A worker reports progress at most this often (seconds).
+HEARTBEAT = 1.0
+_PROGRESS = "progress"
+#: Signals the workers ignore: the parent decides what stops them.
+_STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 
 class _Pool:
@@ -50,27 +58,58 @@ class _Pool:
     this process only when a worker is free, so nothing is queued in a worker.
 
     A worker that dies (out of memory, killed) costs only its own asset: that asset
-    is retried once on a fresh worker and the others go on. Workers die with this
+    is retried once on a fresh worker and the others go on. A worker whose asset
+    makes no progress for ``asset_timeout`` seconds is killed with its children
+    (:func:`_kill_tree`) and the asset fails, not retried. Workers die with this
     process however it ends (:func:`_die_with_parent`), and on an exception here
     (an interrupt) every worker is killed at once and its partial folder removed.
     """
 
-    def __init__(self, root: str, size: int):
+    def __init__(self, root: str, size: int, asset_timeout: float | None = None):
         import multiprocessing as mp
 
         self.root = root
         self.size = max(1, size)
+        self.asset_timeout = asset_timeout
         self.ctx = mp.get_context("spawn")
-        self.workers = []  # [process, connection, task or None]
+        self.workers = []  # [process, connection, task or None, time of its last progress]
         self.dead_pids = set()
 
     def _start(self):
         parent_end, child_end = self.ctx.Pipe()
         proc = self.ctx.Process(target=_worker_main, args=(child_end, self.root, os.getpid()),
                                 name="woodgen-batch-worker")
-        proc.start()
-        child_end.close()
-        self.workers.append([proc, parent_end, None])
+        # The worker starts with the stop signals blocked (the mask is inherited)
+        # and unblocks them once it ignores them: a signal in between is dropped
+        # instead of interrupting its start-up with a traceback. Here they arrive
+        # as soon as the mask is restored.
+        from multiprocessing import resource_tracker
+
+        from ..errors import Interrupted
+
+        resource_tracker.ensure_running()  # before: starting it unblocks SIGINT and SIGTERM
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+        try:
+            proc.start()
+            child_end.close()
+            self.workers.append([proc, parent_end, None, time.monotonic()])
+        except Interrupted:
+            raise  # its handler holds the signals back until the process exits
+        except BaseException:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+            raise
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+
+    def _wait_time(self) -> float | None:
+        """Seconds until the first busy worker's asset runs out of time."""
+        if self.asset_timeout is None:
+            return None
+        busy = [w[3] for w in self.workers if w[2] is not None]
+        return max(0.0, min(busy) + self.asset_timeout - time.monotonic()) if busy else None
+
+    def _hung(self, w) -> bool:
+        return self.asset_timeout is not None and w[2] is not None and \
+            time.monotonic() - w[3] > self.asset_timeout
 
     def run(self, tasks, done):
         from multiprocessing.connection import wait
@@ -83,21 +122,33 @@ class _Pool:
                     self._start()
                 for w in self.workers:
                     if w[2] is None and pending:
-                        w[2] = pending.pop()
+                        w[2], w[3] = pending.pop(), time.monotonic()
                         w[1].send(w[2])
                 busy = [w for w in self.workers if w[2] is not None]
-                ready = set(wait([w[1] for w in busy] + [w[0].sentinel for w in busy]))
+                ready = set(wait([w[1] for w in busy] + [w[0].sentinel for w in busy],
+                                 self._wait_time()))
                 for w in busy:
-                    proc, conn, task = w
+                    proc, conn, task, _ = w
                     result = None
                     if conn in ready:
                         try:
                             result = conn.recv()
                         except (EOFError, OSError):
                             result = None
+                    if result == _PROGRESS:
+                        w[3] = time.monotonic()
+                        continue
                     if result is not None:
                         w[2] = None
                         done(result)
+                        continue
+                    if self._hung(w) and proc.sentinel not in ready:
+                        _kill_tree(proc.pid)
+                        self._bury(w)
+                        done({"name": task["name"], "input_hash": task_hash(task),
+                              "status": "failed", "seconds": round(self.asset_timeout, 3),
+                              "error": f"no progress for {self.asset_timeout:g} s, stopped "
+                                       f"(hung? the limit is --asset-timeout)"})
                         continue
                     if proc.sentinel in ready or not proc.is_alive():
                         self._bury(w)
@@ -122,7 +173,7 @@ class _Pool:
         return sum(w[2] is not None for w in self.workers)
 
     def _bury(self, w):
-        proc, conn, _ = w
+        proc, conn = w[0], w[1]
         proc.join()
         conn.close()
         self.workers.remove(w)
@@ -130,16 +181,16 @@ class _Pool:
         clean_partials(self.root, pids={proc.pid})
 
     def _kill_all(self):
-        for proc, _, _ in self.workers:
-            if proc.is_alive():
-                proc.kill()
+        for w in self.workers:
+            if w[0].is_alive():
+                w[0].kill()
         for w in list(self.workers):
             self._bury(w)
 
     def _close(self):
-        for proc, conn, _ in self.workers:
+        for w in self.workers:
             try:
-                conn.send(None)
+                w[1].send(None)
             except OSError:
                 pass
         for w in list(self.workers):
@@ -186,11 +237,24 @@ def _worker_main(conn, root: str, parent_pid: int) -> None:
     """A batch worker: make the assets the parent sends, one at a time, until it
     sends None or goes away."""
     _die_with_parent(parent_pid)
-    # Ctrl-C reaches the whole process group, and Slurm signals every process of a
-    # job step: the parent decides what stops and kills the workers itself, so a
-    # worker never goes on to another asset (and is not retried as if it had died).
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # Ctrl-C reaches the whole process group, Slurm signals every process of a job
+    # step, a closed terminal hangs up its foreground group: the parent decides
+    # what stops and kills the workers itself, so a worker never goes on to
+    # another asset (and is not retried as if it had died). The signals were
+    # blocked from the start (_Pool._start): ignored first, then unblocked.
+    for signum in _STOP_SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+    import woodgen.pipeline  # noqa: F401 - imported before the first asset's clock starts
+
+    last = [0.0]
+
+    def progress(*_):
+        now = time.monotonic()
+        if now - last[0] >= HEARTBEAT:
+            last[0] = now
+            conn.send(_PROGRESS)
+
     while True:
         try:
             task = conn.recv()
@@ -198,4 +262,36 @@ def _worker_main(conn, root: str, parent_pid: int) -> None:
             return
         if task is None:
             return
-        conn.send(run_asset(task, root))
+        last[0] = 0.0
+        progress()  # started: the asset's clock counts from here
+        conn.send(run_asset(task, root, progress=progress))
+
+
+def _children(pid: int) -> list[int]:
+    """Process ids of ``pid``'s children (every thread's), from /proc; [] elsewhere."""
+    out = []
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{task}/children") as fh:
+                out += [int(x) for x in fh.read().split()]
+    except OSError:
+        pass
+    return out
+
+
+def _kill_tree(pid: int) -> None:
+    """SIGKILL ``pid`` and every process below it. Each is stopped (SIGSTOP) as it is
+    found, so none starts another child while the tree is walked."""
+    found, i = [pid], 0
+    while i < len(found):
+        try:
+            os.kill(found[i], signal.SIGSTOP)
+        except OSError:
+            pass
+        found += [c for c in _children(found[i]) if c not in found]
+        i += 1
+    for p in found:
+        try:
+            os.kill(p, signal.SIGKILL)
+        except OSError:
+            pass

@@ -30,20 +30,75 @@ def task_hash(task: dict) -> str:
 
 
 def asset_is_complete(folder: Path, expected_hash: str) -> bool:
-    """The asset folder's manifest matches the input hash and every listed file is intact."""
+    """The asset folder's manifest matches the input hash and every listed file is intact.
+
+    Never raises: a missing, unreadable or damaged manifest (not JSON, not an
+    object, outputs that are not a list of ``{file, sha256}`` inside the folder)
+    means the asset is incomplete and is made again."""
     from ..io import sha256_file
 
     try:
-        manifest = json.loads((folder / "manifest.json").read_text())
-    except (OSError, ValueError):
-        return False
-    if manifest.get("input_hash") != expected_hash:
-        return False
-    for out in manifest.get("outputs", []):
-        f = folder / out["file"]
-        if not f.is_file() or sha256_file(f) != out["sha256"]:
+        path = Path(folder) / "manifest.json"
+        if path.is_symlink() or not path.is_file():
             return False
-    return bool(manifest.get("outputs"))
+        manifest = json.loads(path.read_text())
+        if not isinstance(manifest, dict) or manifest.get("input_hash") != expected_hash:
+            return False
+        outputs = manifest.get("outputs")
+        if not isinstance(outputs, list) or not outputs:
+            return False
+        for out in outputs:
+            if not isinstance(out, dict) or not isinstance(out.get("file"), str) or \
+                    not isinstance(out.get("sha256"), str):
+                return False
+            rel = Path(out["file"])
+            if not out["file"] or rel.is_absolute() or ".." in rel.parts:
+                return False
+            f = Path(folder) / rel
+            if f.is_symlink() or not f.is_file() or sha256_file(f) != out["sha256"]:
+                return False
+    except (OSError, ValueError, RecursionError):
+        return False
+    return True
+
+
+#: Characters woodgen adds to an asset's name in the longest file name it derives
+#: from it: ``.NAME.payload.tmpPID.XXXXXX`` (pxr's temporary file of a payload
+#: layer), with room for a pid of 10 digits.
+NAME_ROOM = len("..payload.tmp.XXXXXX") + 10
+#: Characters below an asset folder in the deepest path woodgen writes there
+#: (a staging folder, the texture folder, a texture's temporary name), generously.
+_DEPTH_ROOM = 160
+
+
+def check_names(tasks, out_dir) -> None:
+    """Raise :class:`~woodgen.errors.SpecError` naming the first asset whose name,
+    with what woodgen adds to it (:data:`NAME_ROOM`), is longer than the output
+    folder's file system takes in one name, or whose deepest path is longer than
+    it takes in a path. Checked before anything is written."""
+    from ..errors import SpecError
+
+    root = Path(out_dir)
+    probe = root
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    try:
+        name_max = os.pathconf(probe, "PC_NAME_MAX")
+        path_max = os.pathconf(probe, "PC_PATH_MAX")
+    except (OSError, ValueError):
+        name_max, path_max = 255, 4096
+    base = len(os.fsencode(os.path.abspath(root)))
+    for t in tasks:
+        n = len(os.fsencode(t["name"]))
+        if n + NAME_ROOM > name_max:
+            raise SpecError(f"asset name '{t['name']}' has {n} characters, more than the "
+                            f"{name_max - NAME_ROOM} that fit in {root} (its file system takes "
+                            f"{name_max} in a name, woodgen adds up to {NAME_ROOM}); shorten the "
+                            f"farm's name template")
+        if base + 2 * (n + NAME_ROOM) + _DEPTH_ROOM > path_max:
+            raise SpecError(f"asset '{t['name']}': the paths of its files in {root} would be longer "
+                            f"than the {path_max} characters the file system takes; use a "
+                            f"shorter output folder or name template")
 
 
 def library_versions() -> dict:
@@ -58,9 +113,10 @@ def library_versions() -> dict:
     return out
 
 
-def run_asset(task: dict, out_dir: str) -> dict:
+def run_asset(task: dict, out_dir: str, progress=None) -> dict:
     """Make one asset (in whatever process runs it). Never raises: failures come
-    back as ``status = "failed"`` with a one-line error."""
+    back as ``status = "failed"`` with a one-line error. ``progress`` is passed to
+    :func:`woodgen.pipeline.generate` (called as the work advances)."""
     import woodgen  # noqa: F401 - registers the USD schema plugin in this worker
 
     t0 = time.perf_counter()
@@ -75,13 +131,13 @@ def run_asset(task: dict, out_dir: str) -> dict:
         return {**base, "status": "skipped", "seconds": 0.0, "error": None}
     tmp = root / f".{name}.partial-{os.getpid()}"
     try:
-        return _make_asset(task, root, tmp, final, expected, base, t0)
+        return _make_asset(task, root, tmp, final, expected, base, t0, progress)
     finally:
         # an interrupt (SIGINT, SIGTERM) too: nothing of this asset is left half made
         remove_own(tmp)
 
 
-def _make_asset(task, root, tmp, final, expected, base, t0) -> dict:
+def _make_asset(task, root, tmp, final, expected, base, t0, progress=None) -> dict:
     import woodgen
     from ..pipeline import generate
 
@@ -94,7 +150,7 @@ def _make_asset(task, root, tmp, final, expected, base, t0) -> dict:
             raise WoodgenError(f"{tmp} is in the way (not made by this woodgen run)") from None
         spec = Spec.from_mapping(task["spec"])
         outputs = [tmp / f"{name}.{fmt}" for fmt in task["formats"]]
-        summary = generate(spec, outputs)
+        summary = generate(spec, outputs, progress=progress)
         manifest = {
             "name": name,
             "input_hash": expected,
