@@ -41,7 +41,7 @@ def register(sub):
                         "anything is expanded")
     p.add_argument("--asset-timeout", type=float, default=None, metavar="SECONDS",
                    help="stop an asset that makes no progress for this long, and fail it "
-                        "(local workers; default 1800)")
+                        "(local workers; default: the farm's asset_timeout, else 1800)")
     p.add_argument("--dry-run", action="store_true", help="list what would be made")
     p.add_argument("--json", action="store_true",
                    help="one JSON line per asset (a closed pipe stops the printing, not the farm)")
@@ -89,9 +89,9 @@ def run(args) -> int:
             msg = r["error"] if r["status"] == "failed" else f"{r['seconds']:.1f} s"
             out_line(f"{r['status']:<8} {r['name']}  {msg}")
 
-    from woodgen.farm.batch import ASSET_TIMEOUT
+    from woodgen.farm.batch import FROM_FARM
 
-    timeout = ASSET_TIMEOUT if args.asset_timeout is None else args.asset_timeout
+    timeout = FROM_FARM if args.asset_timeout is None else args.asset_timeout
     results = run_batch(farm, out, workers=args.workers, scheduler=args.scheduler, on_result=report,
                         asset_timeout=timeout)
     failed = [r for r in results if r["status"] == "failed"]

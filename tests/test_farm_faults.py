@@ -567,3 +567,26 @@ def test_a_hung_asset_is_stopped_and_the_others_finish(tmp_path):
     assert took < 200
     _wait_gone([int(child_file.read_text())])  # the hung worker's child went with it
     assert sorted(_complete(out)) == sorted(names[1:]) and _hidden(out) == []
+
+
+
+@pytest.mark.parametrize("value, shown", [("0", "0"), ("-1", "-1"), ("inf", "inf"),
+                                          ("true", "True"), ('"long"', "'long'")])
+def test_bad_asset_timeout_is_one_line(tmp_path, value, shown):
+    farm = tmp_path / "farm.toml"
+    farm.write_text(f"asset_timeout = {value}\n" + TINY)
+    r = _woodgen("batch", farm, "-o", tmp_path / "out", "--dry-run")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        f"woodgen: error: {farm}: asset_timeout must be a number of seconds > 0, got {shown}"]
+
+
+def test_asset_timeout_from_the_farm_file_and_the_command_line(tiny, tmp_path):
+    farm = tmp_path / "farm.toml"
+    farm.write_text("asset_timeout = 90\n" + TINY)
+    assert load_farm(farm)["asset_timeout"] == 90.0
+    assert "asset_timeout" not in load_farm(tiny)
+    r = _woodgen("batch", tiny, "-o", tmp_path / "out", "--asset-timeout", "0")
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        "woodgen: error: --asset-timeout must be a number of seconds > 0, got 0.0"]
+    assert not (tmp_path / "out").exists()

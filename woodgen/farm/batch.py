@@ -67,10 +67,13 @@ _SCHEMES = ("tcp://", "tls://", "inproc://", "ws://", "wss://")
 #: Default of ``asset_timeout`` (seconds): an asset that makes no progress for this
 #: long is taken as hung.
 ASSET_TIMEOUT = 1800.0
+#: ``asset_timeout`` taken from the farm file's ``asset_timeout`` key, else
+#: :data:`ASSET_TIMEOUT`.
+FROM_FARM = "farm"
 
 
 def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | None = None,
-              on_result=None, asset_timeout: float | None = ASSET_TIMEOUT) -> list[dict]:
+              on_result=None, asset_timeout: float | str | None = FROM_FARM) -> list[dict]:
     """Run every task of a loaded farm; returns one result dict per task (farm order).
 
     Parameters
@@ -91,8 +94,10 @@ def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | 
     asset_timeout : float or None, optional
         Seconds a local worker's asset may go without progress before the worker
         is killed (with its children) and that asset fails with one line; the
-        others go on. ``None``: no limit, and with one worker the assets are
-        made in this process. Not applied on a Dask scheduler.
+        others go on. Default (:data:`FROM_FARM`): the farm file's
+        ``asset_timeout``, else :data:`ASSET_TIMEOUT`. ``None``: no limit, and
+        with one worker the assets are made in this process. Not applied on a
+        Dask scheduler.
 
     The folder is locked for the run (:class:`FolderLock`): a second batch into
     it raises :class:`WoodgenError`. Start-up removes only dead runs' leftovers
@@ -113,6 +118,8 @@ def run_batch(farm: dict, out_dir, workers: int | None = None, scheduler: str | 
         use, unwritable or full.
     """
     _check_batch_args(farm, workers, scheduler)
+    if isinstance(asset_timeout, str) and asset_timeout == FROM_FARM:
+        asset_timeout = farm.get("asset_timeout", ASSET_TIMEOUT)
     _check_timeout(asset_timeout)
     root = Path(out_dir)
     check_names(farm["tasks"], root)

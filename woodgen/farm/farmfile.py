@@ -7,6 +7,7 @@ A farm spec names a base preset and the variations::
     count = 2                      # random seeds per combination
     seed = 7                       # farm seed the per-asset seeds derive from
     preset = "hinoki_5y.toml"      # optional, relative to the farm file
+    asset_timeout = 600            # optional: seconds an asset may go without progress
     [base]                         # values over the preset
     nodes = 5000
     [vary]                         # lists, or ranges {start, stop, step} / {start, stop, num}
@@ -42,7 +43,8 @@ MAX_ASSETS = 10_000
 
 
 def load_farm(path, max_assets: int = MAX_ASSETS) -> dict:
-    """Read and validate a farm spec; returns ``{"tasks": [...], "formats": [...]}``.
+    """Read and validate a farm spec; returns ``{"tasks": [...], "formats": [...]}``,
+    with ``"asset_timeout"`` (seconds) when the file sets one.
 
     Every combination's spec is validated here, before any work starts, so a bad
     value is one error line (with the farm file's name) and nothing is written.
@@ -71,11 +73,22 @@ def load_farm(path, max_assets: int = MAX_ASSETS) -> dict:
             tasks.append(task)
     if not tasks:
         raise SpecError(f"{p}: the farm makes no assets")
-    return {"tasks": tasks, "formats": list(formats)}
+    farm = {"tasks": tasks, "formats": list(formats)}
+    if "asset_timeout" in data:
+        farm["asset_timeout"] = _farm_timeout(data["asset_timeout"], p)
+    return farm
+
+
+def _farm_timeout(value, p: Path) -> float:
+    """The farm's ``asset_timeout``: seconds an asset may go without progress."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+            not 0 < value < float("inf"):
+        raise SpecError(f"{p}: asset_timeout must be a number of seconds > 0, got {value!r:.40}")
+    return float(value)
 
 
 def _check_farm_keys(data: dict, p: Path) -> None:
-    known = {"name", "formats", "count", "seed", "preset", "base", "vary"}
+    known = {"name", "formats", "count", "seed", "preset", "base", "vary", "asset_timeout"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise SpecError(f"{p}: unknown farm key(s): {', '.join(unknown)}")
