@@ -590,3 +590,47 @@ def test_asset_timeout_from_the_farm_file_and_the_command_line(tiny, tmp_path):
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [
         "woodgen: error: --asset-timeout must be a number of seconds > 0, got 0.0"]
     assert not (tmp_path / "out").exists()
+
+
+RAISE = """
+import os, sys
+import woodgen.pipeline as pipeline
+from woodgen.errors import WoodgenError
+
+real = pipeline.generate
+
+
+def generate(spec, outputs, *a, **k):
+    if spec.seed == int(os.environ["WOODGEN_TEST_FAIL_SEED"]):
+        # what the simulation's iteration budget raises (a WoodgenError)
+        raise type("BudgetExceeded", (WoodgenError,), {})("iteration budget exceeded in Section 2")
+    return real(spec, outputs, *a, **k)
+
+
+pipeline.generate = generate
+if __name__ == "__main__":
+    from woodgen_cli.main import main
+
+    sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.slow  # makes two assets
+def test_an_assets_woodgen_error_fails_it_alone_in_one_line(tmp_path):
+    farm = tmp_path / "farm.toml"
+    farm.write_text(TINY.replace("count = 1", "count = 2"))
+    tasks = load_farm(farm)["tasks"]
+    script = tmp_path / "fail.py"
+    script.write_text(RAISE)
+    env = {**os.environ, "WOODGEN_TEST_FAIL_SEED": str(tasks[0]["spec"]["seed"])}
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, str(script), "batch", str(farm), "-o", str(out),
+                        "--workers", "2", "--json"], capture_output=True, text=True, env=env,
+                       timeout=300)
+    assert r.returncode == 1
+    rows = {row["name"]: row for row in map(json.loads, r.stdout.splitlines())}
+    assert rows[tasks[0]["name"]]["error"] == "iteration budget exceeded in Section 2"
+    assert rows[tasks[1]["name"]]["status"] == "made"
+    assert r.stderr.strip().splitlines() == [
+        f"woodgen: asset {tasks[0]['name']} failed: iteration budget exceeded in Section 2"]
+    assert _complete(out) == [tasks[1]["name"]] and _hidden(out) == []

@@ -59,11 +59,12 @@ def test_generate_killed_in_usd_export_leaves_nothing_the_next_run_keeps(tmp_pat
     assert sorted(p.name for p in w.iterdir()) == ["first.glb", "second.usda", "second_textures"]
 
 
-def test_generate_sigterm_one_line_143_nothing_written(tmp_path):
+@pytest.mark.parametrize("sig, code", [("SIGTERM", 143), ("SIGHUP", 129)])
+def test_generate_stop_signal_one_line_nothing_written(tmp_path, sig, code):
     (tmp_path / "w").mkdir()
-    r = _in_process_generate(tmp_path, KILL_IN_USD_EXPORT.format(sig="SIGTERM"))
-    assert r.returncode == 143
-    assert r.stderr.strip().splitlines() == ["woodgen: interrupted (SIGTERM)"]
+    r = _in_process_generate(tmp_path, KILL_IN_USD_EXPORT.format(sig=sig))
+    assert r.returncode == code
+    assert r.stderr.strip().splitlines() == [f"woodgen: interrupted ({sig})"]
     assert list((tmp_path / "w").iterdir()) == []
 
 
