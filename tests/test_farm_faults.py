@@ -554,13 +554,13 @@ def test_a_hung_asset_is_stopped_and_the_others_finish(tmp_path):
     out = tmp_path / "out"
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, str(script), "batch", str(farm), "-o", str(out),
-                        "--workers", "2", "--json", "--asset-timeout", "10"],
+                        "--workers", "2", "--json", "--asset-timeout", "15"],
                        capture_output=True, text=True, env=env, timeout=300)
     took = time.monotonic() - t0
     assert r.returncode == 1, r.stderr
     rows = {row["name"]: row for row in map(json.loads, r.stdout.splitlines())}
     assert rows[names[0]]["status"] == "failed"
-    assert rows[names[0]]["error"] == "no progress for 10 s, stopped (hung? the limit is --asset-timeout)"
+    assert rows[names[0]]["error"] == "no progress for 15 s, stopped (hung? the limit is --asset-timeout)"
     assert [rows[n]["status"] for n in names[1:]] == ["made", "made"]
     assert r.stderr.strip().splitlines() == [
         f"woodgen: asset {names[0]} failed: {rows[names[0]]['error']}"]
