@@ -7,7 +7,7 @@ Usage::
     python benchmarks/bench_simulation.py --only 1m-1y  # 1,000,000 nodes, first year, 12 Sections
     python benchmarks/bench_simulation.py --only speedup
     python benchmarks/bench_simulation.py --only resolution  # 10k/20k/50k x 24, cohesive and brittle
-    python benchmarks/bench_simulation.py --only sections    # crack length vs Section count, 3 schemes
+    python benchmarks/bench_simulation.py --only sections    # crack length vs Section count, 2 time steppings
 
 Figures: wall and CPU seconds, peak resident memory (resource.getrusage), crack
 statistics of each run, and the speed-up of the AMG-CG equilibrium solve over the
@@ -30,7 +30,8 @@ import numpy as np
 import woodgen
 from woodgen.simulation import _solver_kernels as SK
 from woodgen.simulation.lattice import build_lattice
-from woodgen.simulation.run import EquilibriumSolver, TOLERANCE, directional_shrinkage
+from woodgen.simulation.options import Numerics
+from woodgen.simulation.run import EquilibriumSolver, directional_shrinkage
 from woodgen.spec import Spec
 
 
@@ -63,7 +64,7 @@ def speedup(nodes: int = 5000) -> None:
     solver.set_stiffness(k, rebuild=True)
     u_fast, res = solver.solve(k, g, u0)
     t_fast = time.perf_counter() - t
-    f_tol = TOLERANCE * solver.f_typ
+    f_tol = Numerics().tolerance * solver.f_typ
     t = time.perf_counter()
     u_ref, its, fmax = SK.relax_explicit(u0, lat.springs, solver.n, k, g, f_tol, 2_000_000, 0.995, solver.reg)
     t_ref = time.perf_counter() - t
@@ -148,16 +149,13 @@ def run(nodes: int, sections: int, label: str, fracture: str | None = None, year
 
 
 def sections(nodes: int = 10_000, seeds=(1, 2, 3, 4, 5), counts=(24, 120)) -> None:
-    """Mean crack length against the number of Sections (default hinoki), for the
-    time stepping before the mechanical steps (one step a Section, backward-Euler
-    creep), the exponential creep alone and the current one (exponential,
-    monthly steps): each a SolverOptions."""
-    from woodgen.simulation.run import SolverOptions
+    """Mean crack length against the number of Sections (default hinoki), for one
+    mechanical step a Section and for the current monthly steps: each an
+    Options."""
+    from woodgen.simulation.options import Options
 
-    default = SolverOptions()
-    schemes = {"one step a Section, backward Euler": SolverOptions(creep_scheme="implicit", mech_step_days=None),
-               "one step a Section, exponential": SolverOptions(mech_step_days=None),
-               "monthly steps, exponential (current)": default}
+    schemes = {"one step a Section": Options.of(mech_step_days=None),
+               "monthly steps (current)": Options()}
     for name, opt in schemes.items():
         means = []
         for n_sec in counts:

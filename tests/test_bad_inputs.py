@@ -147,6 +147,7 @@ def test_permission_denied_names_path_and_cause(tmp_path, monkeypatch):
 
 def _api_cases():
     from woodgen.simulation.lattice import build_lattice
+    from woodgen.simulation.options import Options
     from woodgen.pipeline import generate
 
     sp = woodgen.load_species("hinoki")
@@ -179,10 +180,10 @@ def _api_cases():
         (lambda: generate("hinoki", ["a.usda"]), SpecTypeError, "generate: spec must be a woodgen.Spec"),
         (lambda: generate(spec, 5), SpecTypeError, "outputs must be a path or a list of paths"),
         (lambda: generate(spec, "log.obj"), WoodgenError, "unknown output extension '.obj'"),
-        (lambda: woodgen.simulate(spec, tolerance=0.0), SpecError, "simulate: tolerance must be in (0, 0.5]"),
-        (lambda: woodgen.simulate(spec, teeth=0), SpecError, "simulate: teeth must be a whole number"),
+        (lambda: Options.of(tolerance=0.0), SpecError, "numerics: tolerance must be in (0, 0.5]"),
+        (lambda: Options.of(teeth=0), SpecError, "numerics: teeth must be a whole number"),
         (lambda: woodgen.simulate(spec, lattice="x"), SpecTypeError, "simulate: lattice must be"),
-        (lambda: woodgen.simulate(spec, batch_q=True), SpecTypeError, "simulate: batch_q must be a number"),
+        (lambda: Options.of(batch_q=True), SpecTypeError, "numerics: batch_q must be a number"),
         (lambda: run_batch({"tasks": [{"name": "a", "spec": {"nodes": 5}, "formats": ["usda"]}]}, "o"),
          SpecError, "run_batch: asset 'a': nodes must be in [2000, 1000000], got 5"),
         (lambda: run_batch({"tasks": [{"name": "../a", "spec": {}, "formats": ["usda"]}]}, "o"),

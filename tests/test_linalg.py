@@ -54,11 +54,11 @@ def test_nested_dissection_keeps_nodes_whole_and_repeats(matrices):
         LA.nested_dissection(a1[:-1, :-1], block=2)
 
 
-def test_nested_dissection_gives_a_sparser_factor_than_amd(monkeypatch):
+def test_nested_dissection_gives_a_sparser_factor_than_amd():
     """On a 10,000-node lattice METIS's ordering beats CHOLMOD's own AMD (fewer
     nonzeros in L), and the factor still solves exactly.
-    (Below METIS_MIN_NODES the preconditioner uses AMD alone; lowered here.)"""
-    monkeypatch.setattr(LA, "METIS_MIN_NODES", 0)
+    (Below ``Numerics.metis_min_nodes`` the preconditioner uses AMD alone;
+    lowered to 0 here.)"""
     import woodgen
     from kvxopt import cholmod
     from woodgen.simulation.lattice import build_lattice
@@ -67,7 +67,7 @@ def test_nested_dissection_gives_a_sparser_factor_than_amd(monkeypatch):
     lat = build_lattice(woodgen.load_species("hinoki"), 0.1, 10_000, 5)
     s = EquilibriumSolver(lat)
     a = s.pattern.assemble_csr(lat.stiffness, s.reg)
-    p = LA.CholeskyPreconditioner(a, block=2)
+    p = LA.CholeskyPreconditioner(a, block=2, metis_min_nodes=0)
     assert p.permutation is not None
     b = np.random.default_rng(2).standard_normal(a.shape[0])
     assert np.linalg.norm(a @ (p @ b) - b) < 1e-8 * np.linalg.norm(b)
@@ -80,5 +80,9 @@ def test_nested_dissection_gives_a_sparser_factor_than_amd(monkeypatch):
 
 def test_small_matrices_keep_amd(matrices):
     a1, _ = matrices  # 2,000 nodes
-    assert a1.shape[0] // 2 < LA.METIS_MIN_NODES
+    from woodgen.simulation.options import Numerics
+
+    assert a1.shape[0] // 2 < Numerics().metis_min_nodes
     assert LA.CholeskyPreconditioner(a1, block=2).permutation is None
+    # the threshold is the one given, not a module constant
+    assert LA.CholeskyPreconditioner(a1, block=2, metis_min_nodes=1000).permutation is not None

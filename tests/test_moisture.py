@@ -103,21 +103,24 @@ def test_drying_is_monotone_without_seasons(lat):
     assert f.m.min() >= 0.15 - 1e-9               # no undershoot below the EMC (maximum principle)
 
 
-def test_cholesky_and_amg_preconditioners_give_the_same_field(lat, monkeypatch):
-    """Up to DIRECT_MAX_NODES the sub-step solves are preconditioned by a sparse
-    Cholesky factor, above it by AMG; both reach the same field (to the CG
-    tolerance), and the factor needs far fewer iterations."""
+def test_cholesky_and_amg_preconditioners_give_the_same_field(lat):
+    """Up to the numerics' ``direct_max_nodes`` the sub-step solves are
+    preconditioned by a sparse Cholesky factor, above it by AMG; both reach the
+    same field (to the CG tolerance), and the factor needs far fewer iterations.
+    The field takes the limit from the numerics it is given (no global)."""
     import woodgen.simulation._linalg as linalg
+    from woodgen.simulation.options import Numerics
 
     sp = load_species("sugi")
-    fields, iters = [], []
+    fields, iters, kinds = [], [], []
     for limit in (10**9, 0):
-        monkeypatch.setattr(linalg, "DIRECT_MAX_NODES", limit)
-        f = MoistureField(lat, sp, (0.15, 0.04))
+        f = MoistureField(lat, sp, (0.15, 0.04), numerics=Numerics(direct_max_nodes=limit))
         for t in (0.1, 0.4, 1.0):
             f.advance(t, 4)
         fields.append(f.m.copy())
         iters.append(f.cg_iterations)
+        kinds.append(isinstance(f._prec, linalg.CholeskyPreconditioner))
+    assert kinds == [True, False]
     assert np.abs(fields[0] - fields[1]).max() < 1e-5 * np.abs(fields[0]).max()
     assert iters[0] < iters[1]
 
@@ -179,20 +182,27 @@ def test_drying_process_failure_is_reported_and_the_process_ends(lat, monkeypatc
 
 
 def test_drying_process_policy(monkeypatch):
-    """By default a run dries in a second process from PROCESS_MIN_NODES nodes when
-    two CPUs are available; WOODGEN_MOISTURE_PROCESS=0/1 decides otherwise (the
-    batch runner's workers set 0)."""
+    """By default (``Numerics.moisture_process`` None) a run dries in a second
+    process from PROCESS_MIN_NODES nodes when two CPUs are available; the option
+    True/False decides otherwise. ``WOODGEN_MOISTURE_PROCESS=0/1`` sets the option
+    at the edge (:func:`options_from_environment`; the batch runner's workers set
+    0) and nowhere else."""
     import os
 
     from woodgen.simulation import moisture as M
+    from woodgen.simulation.options import options_from_environment
 
-    monkeypatch.delenv("WOODGEN_MOISTURE_PROCESS", raising=False)
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})
     assert M.use_process(M.PROCESS_MIN_NODES) and not M.use_process(M.PROCESS_MIN_NODES - 1)
+    assert not M.use_process(10 * M.PROCESS_MIN_NODES, False) and M.use_process(10, True)
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0})
     assert not M.use_process(10 * M.PROCESS_MIN_NODES)
-    monkeypatch.setenv("WOODGEN_MOISTURE_PROCESS", "1")
-    assert M.use_process(10)
-    monkeypatch.setenv("WOODGEN_MOISTURE_PROCESS", "0")
-    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})
-    assert not M.use_process(10 * M.PROCESS_MIN_NODES)
+    assert M.use_process(10, True)
+    env = "WOODGEN_MOISTURE_PROCESS"
+    assert options_from_environment({env: "1"}).numerics.moisture_process is True
+    assert options_from_environment({env: " 0 "}).numerics.moisture_process is False
+    assert options_from_environment({}).numerics.moisture_process is None
+    assert options_from_environment({env: "yes"}).numerics.moisture_process is None
+    # the run reads its options, not the environment
+    monkeypatch.setenv(env, "1")
+    assert M.use_process(10, None) is False

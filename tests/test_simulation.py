@@ -1,4 +1,4 @@
-"""The drying and cracking simulation: kernels, equilibrium, breaking, the physics
+"""The drying and cracking simulation: kernels, breaking, the physics
 the issue asks for (homothetic shrink, radial checks, sapwood vs heartwood,
 surface-first drying cracks, localisation, ring shakes), determinism."""
 
@@ -11,21 +11,10 @@ from woodgen.simulation import _event_kernels as EK
 from woodgen.simulation import _solver_kernels as SK
 from woodgen.simulation.lattice import build_lattice, lattice_for
 from woodgen.simulation.moisture import emc_at
-from woodgen.simulation.run import TOLERANCE, EquilibriumSolver
+from woodgen.simulation.options import Numerics, Options
 from woodgen.spec import Spec
 
-
-def _rigid_fit_residual(lat, du):
-    """Max |du - (t + w x r)| after removing the best-fit rigid motion, m."""
-    p = lat.positions - lat.positions.mean(axis=0)
-    n = len(p)
-    a = np.zeros((2 * n, 3))
-    a[0::2, 0] = 1
-    a[1::2, 1] = 1
-    a[0::2, 2] = -p[:, 1]
-    a[1::2, 2] = p[:, 0]
-    coef, *_ = np.linalg.lstsq(a, du.ravel(), rcond=None)
-    return np.abs(du.ravel() - a @ coef).max()
+TOLERANCE = Numerics().tolerance
 
 
 # ---------------------------------------------------------------- kernels ----
@@ -236,8 +225,6 @@ def test_pruned_event_search_gives_the_full_search_result(monkeypatch):
     limit on the current ramp (EK.ramp_candidates, grown by EK.refresh_candidates
     around each local update) changes nothing: the same states, bit for bit, as searching
     every spring (a candidate margin that admits them all)."""
-    from woodgen.simulation.run import SolverOptions
-
     spec = Spec(nodes=3000, sections=8, years=5, seed=3)
     lat = lattice_for(spec)
     sizes = []
@@ -251,145 +238,11 @@ def test_pruned_event_search_gives_the_full_search_result(monkeypatch):
     monkeypatch.setattr(EK, "ramp_candidates", counted)
     pruned = woodgen.simulate(spec, lattice=lat)
     monkeypatch.setattr(EK, "ramp_candidates", real)
-    full = woodgen.simulate(spec, lattice=lat, options=SolverOptions(candidate_margin=1e300))
+    full = woodgen.simulate(spec, lattice=lat, options=Options.of(candidate_margin=1e300))
     assert pruned.states[-1].broken.sum() > 50
     assert sizes and max(sizes) < 0.5  # the search was pruned
     for a, b in zip(pruned.states, full.states):
         assert np.array_equal(a.broken, b.broken) and np.array_equal(a.positions, b.positions)
-
-
-def test_matrix_free_correction_is_one_preconditioned_step(small):
-    """EquilibriumSolver.correct forms the residual from nodal forces, without the
-    matrix: the same as u0 + P (b - K u0) with K assembled, and it brings a start
-    far from equilibrium most of the way there (the factor is of K itself)."""
-    lat, _, k, g = small
-    solver = EquilibriumSolver(lat)
-    solver.set_stiffness(k, rebuild=True)
-    u0 = np.random.default_rng(2).normal(0, 1e-5, (lat.n_nodes, 2))
-    b = SK.load_vector(lat.springs, solver.n, k, g, lat.n_nodes)
-    want = u0.ravel() + solver._prec @ (b - solver.matrix @ u0.ravel())
-    got = solver.correct(k, g, u0)
-    np.testing.assert_allclose(got.ravel(), want, rtol=0, atol=1e-12 * np.abs(want).max())
-    assert solver.residual(got, k, g) < 1e-6 * solver.residual(u0, k, g)
-
-
-def test_projection_recovers_an_exact_correction_in_its_span(small):
-    """EquilibriumSolver.project is the Galerkin projection of the correction on the
-    recycled directions: when the exact correction lies in their span (here it is
-    one of them, with an unrelated second one) it is recovered without a factor
-    solve; and it never raises the energy error of the start."""
-    lat, _, k, g = small
-    solver = EquilibriumSolver(lat)
-    solver.set_stiffness(k, rebuild=True)  # a factor of K itself: correct() is exact
-    rng = np.random.default_rng(3)
-    u0 = rng.normal(0, 1e-5, (lat.n_nodes, 2))
-    exact = solver.correct(k, g, u0)  # pushes its update
-    solver.recycled.push(rng.normal(0, 1.0, 2 * lat.n_nodes), k)
-    assert solver.can_project() and solver.recycled.count == 2
-    got = solver.project(k, g, u0)
-    np.testing.assert_allclose(got, exact, rtol=0, atol=1e-8 * np.abs(exact - u0).max())
-    assert solver.projections == 1 and solver.corrections == 1
-    # from another start, the projection is not exact but lowers the energy error
-    u1 = rng.normal(0, 1e-5, (lat.n_nodes, 2))
-    p1 = solver.project(k, g, u1)
-    a = solver.matrix
-
-    def err(u):
-        e = (u - exact).ravel()
-        return float(e @ (a @ e))
-    assert err(p1) <= err(u1)
-
-
-def test_recycled_images_follow_the_stiffness(small):
-    """The recycled images K W and their Gram matrix G = W K W^T, kept current by
-    rank-one updates for the springs whose stiffness changed (a softening step, a
-    break) or recomputed when many changed (a new step's creep factors), equal a
-    recomputation from scratch."""
-    lat, _, k, g = small
-    solver = EquilibriumSolver(lat)
-    solver.set_stiffness(k, rebuild=True)
-    rng = np.random.default_rng(4)
-    for _ in range(5):
-        solver.recycled.push(rng.normal(0, 1.0, 2 * lat.n_nodes), k)
-    k2 = k.copy()
-    few = rng.choice(lat.n_springs, 12, replace=False)
-    k2[few[:8]] *= 0.3  # softening teeth
-    k2[few[8:]] = 0.0   # breaks
-    for kk in (k2, 0.9 * k2):  # a few springs (rank-one updates), then all of them
-        solver.recycled.sync(kk)
-        m = solver.recycled.count
-        w = solver.recycled.W[:m]
-        aw = np.array([solver._kmul(kk, x) for x in w])
-        scale = np.abs(aw).max()
-        np.testing.assert_allclose(solver.recycled.AW[:m], aw, rtol=0, atol=1e-10 * scale)
-        np.testing.assert_allclose(solver.recycled.G[:m, :m], w @ aw.T, rtol=0, atol=1e-10 * np.abs(w @ aw.T).max())
-        np.testing.assert_array_equal(solver.recycled.k_ref, kk)
-    # and K W is the assembled matrix times W
-    solver.set_stiffness(0.9 * k2, rebuild=False)
-    np.testing.assert_allclose(solver.recycled.AW[:m], (solver.matrix @ solver.recycled.W[:m].T).T, rtol=0,
-                               atol=1e-10 * np.abs(solver.recycled.AW[:m]).max())
-
-
-@pytest.mark.parametrize("direct", [True, False], ids=["cholesky", "amg"])
-def test_fast_solvers_match_explicit_relaxation(small, direct):
-    """Both preconditioners (sparse Cholesky factor below DIRECT_MAX_NODES, AMG
-    above) give the explicit relaxation's displacements."""
-    lat, _, k, g = small
-    solver = EquilibriumSolver(lat, direct=direct)
-    solver.set_stiffness(k, rebuild=True)
-    u_fast, res = solver.solve(k, g, np.zeros((lat.n_nodes, 2)))
-    assert res < TOLERANCE
-    # tighten the fast solver as well, then compare with the plain reference
-    tight = EquilibriumSolver(lat, tolerance=1e-7, direct=direct)
-    tight.set_stiffness(k, rebuild=True)
-    u_t, _ = tight.solve(k, g, u_fast)
-    f_tol = 1e-7 * solver.f_typ
-    # the reference relaxes the same equations (incl. the solver's weak grounding)
-    u_ref, its, fmax = SK.relax_explicit(np.zeros((lat.n_nodes, 2)), lat.springs, solver.n, k, g,
-                                        f_tol, 400_000, 0.995, solver.reg)
-    assert fmax < f_tol, (its, fmax)
-    scale = np.abs(u_ref).max()
-    # same displacements (up to a rigid motion the explicit scheme leaves free)
-    assert _rigid_fit_residual(lat, u_t - u_ref) < 1e-4 * scale
-    # and the tolerance-level solution is close too
-    assert _rigid_fit_residual(lat, u_fast - u_ref) < 2e-2 * scale
-    ext_t = SK.spring_extension(u_t, lat.springs, solver.n)
-    ext_r = SK.spring_extension(u_ref, lat.springs, solver.n)
-    assert np.abs(ext_t - ext_r).max() < 1e-4 * np.abs(ext_r).max()
-
-
-def test_stale_cholesky_factor_still_converges_and_is_refreshed(small):
-    """The factor of an earlier matrix preconditions CG on a drifted one (creep
-    softened every spring by up to 10 %): it converges to the same solution as a
-    fresh factor; the solver asks for a refactor once the iterations it needed
-    beyond a fresh factor's one add up to a factorisation's cost
-    (``refactor_iterations``: the option's value at this size)."""
-    from woodgen.simulation.run import SolverOptions
-
-    lat, _, k, g = small
-    rng = np.random.default_rng(3)
-    k_new = k * rng.uniform(0.9, 1.0, lat.n_springs)
-    fresh = EquilibriumSolver(lat, tolerance=1e-7, direct=True)
-    assert fresh.refactor_iterations == SolverOptions().refactor_iterations
-    fresh.set_stiffness(k_new, rebuild=True)
-    u_ref, _ = fresh.solve(k_new, g, np.zeros((lat.n_nodes, 2)))
-    assert fresh.iterations <= 2 and not fresh.stale()
-    old = EquilibriumSolver(lat, tolerance=1e-7, direct=True)
-    old.set_stiffness(k, rebuild=True)
-    old.set_stiffness(k_new, rebuild=False)
-    u, res = old.solve(k_new, g, np.zeros((lat.n_nodes, 2)))
-    assert res < 1e-7
-    assert np.abs(u - u_ref).max() < 1e-5 * np.abs(u_ref).max()
-    assert old.iterations > fresh.iterations
-    assert 1 < old.iterations <= old.refactor_iterations and not old.stale()
-    # 5 % of the springs broken since the factor: clearly stale
-    k_far = k_new.copy()
-    k_far[rng.random(lat.n_springs) < 0.05] = 0.0
-    old.set_stiffness(k_far, rebuild=False)
-    old.solve(k_far, g, u)
-    assert old.iterations > old.refactor_iterations and old.stale()
-    old.set_stiffness(k_far, rebuild=old.stale())
-    assert old.n_builds == 2 and not old.stale()
 
 
 # ------------------------------------------------------------- physics ----
@@ -397,7 +250,7 @@ def test_stale_cholesky_factor_still_converges_and_is_refreshed(small):
 def test_uniform_isotropic_shrink_is_stress_free():
     spec = Spec(nodes=2000, sections=3, years=1, schedule="thesis", seed=4,
                 species_overrides={"shrinkage_radial": 0.05, "shrinkage_tangential": 0.05})
-    res = woodgen.simulate(spec, latewood_shrink=1.0)
+    res = woodgen.simulate(spec, options=Options.of(latewood_shrink=1.0))
     lat = res.lattice
     sp = spec.resolved_species()
     eps = 0.05 * (sp.fsp - spec.climate_emc[0]) / sp.fsp
@@ -538,7 +391,7 @@ def test_checks_localise_into_a_few_main_cracks(moist_run):
 def test_isotropic_shrinkage_with_moisture_gradient_still_checks_the_surface():
     spec = Spec(nodes=2000, sections=4, years=1, seed=3,
                 species_overrides={"shrinkage_radial": 0.05, "shrinkage_tangential": 0.05})
-    res = woodgen.simulate(spec, latewood_shrink=1.0)
+    res = woodgen.simulate(spec, options=Options.of(latewood_shrink=1.0))
     lat = res.lattice
     last = res.states[-1]
     assert last.broken.sum() > 0
@@ -552,8 +405,8 @@ def test_same_seed_same_states_other_seed_other_pattern():
     """Same seed, same states to the bit, whether the drying runs in this process
     or in a second one (DryingSchedule); another seed, another pattern."""
     spec = Spec(nodes=2000, sections=3, years=2, seed=11)
-    a = woodgen.simulate(spec, moisture_process=False)
-    b = woodgen.simulate(spec, moisture_process=True)
+    a = woodgen.simulate(spec, options=Options.of(moisture_process=False))
+    b = woodgen.simulate(spec, options=Options.of(moisture_process=True))
     assert not a.solver_stats["moisture_process"] and b.solver_stats["moisture_process"]
     c = woodgen.simulate(spec.replace(seed=12))
     for sa, sb in zip(a.states, b.states):
@@ -569,7 +422,7 @@ def test_same_seed_same_states_other_seed_other_pattern():
 
 
 def test_batch_rule_matches_one_at_a_time():
-    """The batch rule (break every spring within BATCH_Q of the most overstressed at
+    """The batch rule (break every spring within batch_q of the most overstressed at
     a fixed load) gives the crack statistics of breaking one at a time: means over
     three seeds (a single small brittle run varies by +-15 % between equivalent
     rules)."""
@@ -587,8 +440,7 @@ def test_batch_rule_matches_one_at_a_time():
         spec = Spec(nodes=2000, sections=3, years=5, schedule="thesis", seed=seed)
         lat = build_lattice(spec.resolved_species(), spec.diameter, spec.nodes, spec.seed)
         for out, w, q in ((one, 0, 1.0), (batch, 1, None)):
-            res = woodgen.simulate(spec, lattice=lat) if q is None else woodgen.simulate(spec, lattice=lat,
-                                                                                        batch_q=q)
+            res = woodgen.simulate(spec, lattice=lat, options=None if q is None else Options.of(batch_q=q))
             out.append(stats(res))
             work[w] += sum(s.n_solves for s in res.states) + res.solver_stats["local_updates"]
     (n1, big1, rad1, w1), (n2, big2, rad2, w2) = np.mean(one, axis=0), np.mean(batch, axis=0)
@@ -622,11 +474,9 @@ def test_projections_keep_the_crack_statistics():
     leave the crack statistics as they were: means over four seeds, every
     Section in equilibrium, against ``recycle_vectors=0`` (every correction an
     exact one, plain CG)."""
-    from woodgen.simulation.run import SolverOptions
-
     runs = [np.mean([_run_stats(woodgen.simulate(Spec(nodes=4000, sections=12, years=5, seed=sd), options=opt))
                      for sd in (1, 2, 3, 4)], axis=0)
-            for opt in (SolverOptions(recycle_vectors=0), SolverOptions())]
+            for opt in (Options.of(recycle_vectors=0), Options())]
     exact, proj = runs
     assert exact[0] > 100 and exact[5] > 20
     assert proj[0] == pytest.approx(exact[0], rel=0.1)  # broken springs
@@ -685,7 +535,7 @@ def test_local_patch_kernels_match_twins_and_reduce_the_residual(small):
     assert np.linalg.norm(f1) < 0.5 * np.linalg.norm(f0)
 
 
-def test_creep_factors_are_the_limit_of_many_implicit_steps():
+def test_creep_factors_are_the_limit_of_many_backward_euler_steps():
     """The exponential factors are what backward Euler converges to when a Section
     is cut into many sub-steps: phi for the elongation the Section starts with,
     psi for an elongation added at a constant rate."""
@@ -701,18 +551,16 @@ def test_creep_factors_are_the_limit_of_many_implicit_steps():
         e1 = f * (e1 + 1.0 / n)
     # backward Euler's own error is about a^2 / 2n relative (9e-4 at a = 6)
     assert np.allclose(phi, e0, rtol=2e-3) and np.allclose(psi, e1, rtol=2e-3)
-    psi_i, phi_i = creep_factors(a, "implicit")
-    assert np.array_equal(psi_i, 1.0 / (1.0 + a)) and np.array_equal(phi_i, psi_i)
-    # it relaxes an increment less than backward Euler does, the start more
-    assert np.all(psi[2:] > psi_i[2:]) and np.all(phi[2:] < phi_i[2:])
+    # one backward-Euler step (1 / (1 + a)) relaxes an increment more, the start less
+    one = 1.0 / (1.0 + a)
+    assert np.all(psi[2:] > one[2:]) and np.all(phi[2:] < one[2:])
 
 
 def test_creep_update_converges_at_second_order_in_the_section_length():
     """Without breaks (strength x 1000, tight tolerance) and without a seasonal
     cycle, the elastic energy at 12 common times converges with the number of
-    Sections (one mechanical step each, the same moisture steps): the
-    exponential update at second order, backward Euler at first order, both to
-    the same limit."""
+    Sections (one mechanical step each, the same moisture steps) at second
+    order."""
     import dataclasses
 
     import woodgen.simulation.run as sim
@@ -721,24 +569,21 @@ def test_creep_update_converges_at_second_order_in_the_section_length():
     lat = lattice_for(base)
     lat = dataclasses.replace(lat, break_strain=lat.break_strain * 1e3)
 
-    def energies(scheme, n):
-        opt = sim.SolverOptions(creep_scheme=scheme, mech_step_days=None,
-                                moisture_substep_days=5 * 365.25 / 96 + 1e-6)
-        res = sim.simulate(base.replace(sections=n), lattice=lat, tolerance=5e-6, options=opt)
+    def energies(n):
+        opt = sim.Options.of(mech_step_days=None, moisture_substep_days=5 * 365.25 / 96 + 1e-6, tolerance=5e-6)
+        res = sim.simulate(base.replace(sections=n), lattice=lat, options=opt)
         assert not res.states[-1].broken.any()
         return np.array([res.states[i * n // 12].energy for i in range(1, 13)])
 
-    ref = energies("exponential", 96)
-    err = {(s, n): np.abs(energies(s, n) - ref).max() / ref.max()
-           for s in ("exponential", "implicit") for n in (12, 24, 96) if (s, n) != ("exponential", 96)}
-    assert err["exponential", 12] / err["exponential", 24] > 3.0
-    assert err["implicit", 12] / err["implicit", 24] < 2.0
-    assert err["exponential", 12] < 0.5 * err["implicit", 12]
-    assert err["implicit", 96] < 0.5 * err["implicit", 12]
+    ref = energies(96)
+    err = {n: np.abs(energies(n) - ref).max() / ref.max() for n in (12, 24)}
+    assert err[12] / err[24] > 3.0
 
 
 def test_mechanical_steps_split_long_sections():
-    from woodgen.simulation.run import MECH_STEP_DAYS, mechanical_steps
+    from woodgen.simulation.run import mechanical_steps
+
+    MECH_STEP_DAYS = Numerics().mech_step_days
 
     steps = mechanical_steps(5.0, 24, MECH_STEP_DAYS)
     assert len(steps) == 24 and all(len(st) == 3 for st in steps)
@@ -772,61 +617,6 @@ def test_section_count_samples_the_output_without_changing_the_physics():
     assert sum(s.n_breaks for s in coarse.states) == sum(s.n_breaks for s in fine.states)
 
 
-def test_deflated_cg_solves_the_same_systems_in_fewer_iterations(small):
-    """CG deflated by the recycled directions reaches the same equilibria as
-    plain preconditioned CG (no recycled directions), in fewer iterations, while
-    a crack grows from the bark after the factorisation: the recent exact
-    updates span its opening (a radial check grown in 8 stages to 0.45 of the
-    radius)."""
-    import woodgen.simulation.run as sim
-
-    lat, _, k, g = small
-    mid = 0.5 * (lat.positions[lat.springs[:, 0]] + lat.positions[lat.springs[:, 1]])
-    rn = 0.5 * (lat.radius_norm[lat.springs[:, 0]] + lat.radius_norm[lat.springs[:, 1]])
-    ray = (np.abs(mid[:, 1]) < 0.6 * lat.rest_length.mean()) & (mid[:, 0] > 0)
-    depths = np.linspace(0.9, 0.45, 8)  # the check's tip, as a fraction of the radius
-
-    def run(deflate):
-        s = sim.EquilibriumSolver(lat, options=sim.SolverOptions(recycle_vectors=8 if deflate else 0))
-        s.set_stiffness(k, rebuild=True)
-        u, _ = s.solve(k, g, np.zeros((lat.n_nodes, 2)))
-        it0 = s.iterations
-        states = []
-        for d in depths:
-            kd = k.copy()
-            kd[ray & (rn > d)] = 0.0
-            u, res = s.solve(kd, g, u)
-            assert res <= sim.TOLERANCE
-            states.append(u)
-        return states, s.iterations - it0, s.f_typ
-
-    plain, it_plain, f_typ = run(False)
-    defl, it_defl, _ = run(True)
-    assert (ray & (rn > depths[-1])).sum() > 20
-    # the same equilibria: the springs' elongations (free of the rigid motion the
-    # weak grounding leaves loose) agree to a small part of a break elongation
-    n = (lat.positions[lat.springs[:, 1]] - lat.positions[lat.springs[:, 0]]) / lat.rest_length[:, None]
-    e_break = float(np.median(lat.break_strain * lat.rest_length))
-    intact = (k > 0) & ~(ray & (rn > depths[-1]))
-    diff = max(np.abs(SK.spring_extension(a, lat.springs, n) - SK.spring_extension(b, lat.springs, n))[intact].max()
-               for a, b in zip(plain, defl)) / e_break
-    assert diff < 0.02
-    assert it_defl < 0.9 * it_plain, (it_defl, it_plain)
-
-
-def test_solver_options_are_frozen_and_checked():
-    from woodgen.errors import WoodgenError
-    from woodgen.simulation.run import SolverOptions
-
-    opt = SolverOptions()
-    with pytest.raises(AttributeError):
-        opt.recycle_vectors = 0
-    for bad in ({"creep_scheme": "euler"}, {"recycle_vectors": -1}, {"mech_step_days": 0.0}):
-        with pytest.raises(WoodgenError):
-            SolverOptions(**bad)
-    assert opt.depth(1000) == opt.patch_depth and opt.depth(10 ** 6) == opt.patch_depth_fine
-
-
 def test_each_mechanical_step_ends_in_equilibrium_below_every_strength():
     """The run's steps one by one (Simulation.dry_and_creep, .equilibrium,
     .take_up_creep): after each step's equilibrium the nodal imbalance is within
@@ -837,17 +627,17 @@ def test_each_mechanical_step_ends_in_equilibrium_below_every_strength():
 
     from woodgen.simulation.run import SectionTally, Simulation
 
-    sim = Simulation(Spec(nodes=2000, sections=1, years=1, seed=3))
+    sim = Simulation(Spec(nodes=2000, sections=1, years=1, seed=3), options=Options.of(moisture_process=False))
     tally = SectionTally()
     with contextlib.ExitStack() as stack:
-        sim.start(stack, moisture_process=False)
+        sim.start(stack)
         assert len(sim.states) == 1 and len(sim.steps[0]) == 12  # monthly steps
         for _, frac, _ in sim.steps[0]:
             load = sim.dry_and_creep(frac)
             sim.equilibrium(1, load, tally)
             sp = sim.sp
             assert sim.solver.residual(sim.u, load.k_eff, load.g) <= sim.tolerance
-            ext = SK.spring_extension(sim.u, sim.lattice.springs, sim.solver.n)
+            ext = sim.solver.extension(sim.u)
             intact = ~sp.broken
             assert ((ext - load.g) / load.den)[intact].max() < 1.0 + 1e-3
             sim.take_up_creep(load)

@@ -20,6 +20,18 @@ class SpecTypeError(SpecError, TypeError):
     SpecError`` catch it; the CLI reports it as one line like any input error."""
 
 
+class BudgetExceeded(WoodgenError):
+    """A simulation Section needed more solver iterations than its budget
+    (``woodgen.simulation.options.Numerics.section_budget``): the input drives
+    the solver somewhere it cannot settle. ``section`` and ``budget`` say which;
+    the batch runner can tell it from other input errors by its class."""
+
+    def __init__(self, message: str, section: int = 0, budget: int = 0):
+        super().__init__(message)
+        self.section = section
+        self.budget = budget
+
+
 class Interrupted(KeyboardInterrupt):
     """The run was stopped by a signal (SIGINT, SIGTERM): work already finished is
     kept, unfinished work removed. ``signum`` is the signal; ``detail`` says what

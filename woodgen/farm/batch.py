@@ -581,7 +581,7 @@ def _single_thread_env():
     # One BLAS/numba thread per worker process: the cores go to the workers, and
     # results cannot depend on how many threads a reduction was split over. The
     # workers fill the cores, so each dries its log in-process too (no second
-    # moisture process: woodgen.simulation.moisture.use_process).
+    # moisture process: woodgen.simulation.options.options_from_environment).
     for var in _WORKER_ENV:
         os.environ[var] = "1"
     os.environ["WOODGEN_MOISTURE_PROCESS"] = "0"

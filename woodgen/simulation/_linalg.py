@@ -1,23 +1,14 @@
-"""Sparse linear algebra shared by the equilibrium and moisture solvers: which
-preconditioner a lattice gets, the sparse Cholesky preconditioner, and seeding
-pyamg's random start vectors."""
+"""Sparse linear algebra shared by the equilibrium and moisture solvers: the
+sparse Cholesky preconditioner, its fill-reducing ordering, and seeding pyamg's
+random start vectors. Which preconditioner a lattice gets, and from what size
+its factor is ordered by METIS, are the run's numerics
+(:class:`woodgen.simulation.options.Numerics`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-#: Lattices up to this many nodes precondition CG with a sparse Cholesky factor
-#: of a recent stiffness matrix (:class:`CholeskyPreconditioner`); larger ones, whose
-#: factor would not fit comfortably in memory, with AMG (figures:
-#: ``benchmarks/bench_simulation.py --million``).
-DIRECT_MAX_NODES = 1_200_000
-
-
-def use_direct(n_nodes: int) -> bool:
-    """True when a lattice of ``n_nodes`` nodes is preconditioned by a Cholesky
-    factor (read at call time, so tests can move the limit)."""
-    return n_nodes <= DIRECT_MAX_NODES
-
+from .options import Numerics
 
 _KVX_THREADS_SET = False
 
@@ -103,7 +94,7 @@ class CholeskyPreconditioner:
     identity plus a low-rank term and CG needs a handful of iterations.
 
     The fill-reducing ordering is METIS's nested dissection (:func:`nested_dissection`)
-    from :data:`METIS_MIN_NODES` nodes, CHOLMOD's AMD below (kvxopt's CHOLMOD is
+    from ``metis_min_nodes`` nodes, CHOLMOD's AMD below (kvxopt's CHOLMOD is
     built without METIS). Given an ordering, CHOLMOD keeps it or its AMD, whichever
     gives the sparser factor. On the lattice's stiffness matrix nested dissection
     gives a sparser factor with larger supernodes (faster to factor and to apply;
@@ -116,11 +107,14 @@ class CholeskyPreconditioner:
         Unknowns per node, numbered node by node (2 for the lattice's
         displacements, 1 for the moisture field): the ordering is computed on the
         node graph and keeps a node's unknowns together.
+    metis_min_nodes : int
+        Order by nested dissection from this many nodes (default:
+        :attr:`Numerics.metis_min_nodes`).
     """
 
     dtype = np.dtype(np.float64)
 
-    def __init__(self, a, block: int = 1):
+    def __init__(self, a, block: int = 1, metis_min_nodes: int = Numerics.metis_min_nodes):
         from kvxopt import cholmod, matrix, spmatrix
 
         _kvxopt_single_thread()
@@ -140,7 +134,7 @@ class CholeskyPreconditioner:
             raise RuntimeError("CHOLMOD matrix lost entries")  # pragma: no cover
         cholmod.options["supernodal"] = 2
         cholmod.options["postorder"] = True
-        if n // block >= METIS_MIN_NODES:
+        if n // block >= metis_min_nodes:
             self.permutation = nested_dissection(a, block)
             self._f = cholmod.symbolic(self._a, p=matrix(self.permutation.tolist(), tc="i"))
         else:  # CHOLMOD's AMD
@@ -169,10 +163,6 @@ class CholeskyPreconditioner:
 
     __matmul__ = matvec
 
-
-#: Matrices of fewer nodes than this are ordered by CHOLMOD's AMD alone: there
-#: METIS's ordering costs more than its sparser factor saves.
-METIS_MIN_NODES = 20_000
 
 #: METIS's random seed: the ordering, and so every bit of the factor, is the same
 #: from run to run and machine to machine (pymetis builds the METIS it bundles).

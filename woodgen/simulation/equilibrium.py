@@ -1,10 +1,11 @@
-"""The lattice's equilibrium solver and the simulation's solver options.
+"""The lattice's equilibrium solver.
 
-:class:`EquilibriumSolver` solves ``K u = B^T k g`` (:mod:`woodgen.simulation`,
+:class:`EquilibriumSolver` solves ``K u = B^T k g`` (:mod:`woodgen.simulation.run`,
 "Mechanics") by conjugate gradients, warm-started from the previous solution,
 deflated by recycled directions and preconditioned by a sparse Cholesky factor
-of a recent stiffness matrix (up to :data:`woodgen._linalg.DIRECT_MAX_NODES`
-nodes) or smoothed-aggregation multigrid (above). Its parts:
+of a recent stiffness matrix (up to ``Numerics.direct_max_nodes`` nodes) or
+smoothed-aggregation multigrid (above). It also gives the springs' elongations
+of a displacement (:meth:`EquilibriumSolver.extension`). Its parts:
 
 - :class:`RecycledDirections`: the last few exact global updates, their images
   under K kept current by rank-one updates; they deflate CG and give the cheap
@@ -12,8 +13,8 @@ nodes) or smoothed-aggregation multigrid (above). Its parts:
 - :class:`RebuildPolicy`: when the factor or hierarchy is stale. Counted in CG
   iterations and stiffness drops, never in seconds, so results do not depend on
   the machine's load.
-- :class:`SolverOptions`: every numerical choice of a run, passed in (no module
-  globals).
+- its numerical choices: a :class:`woodgen.simulation.options.Numerics`, passed
+  in (no module globals).
 
 Wall times go to a :class:`WallClock` (:meth:`EquilibriumSolver.timings`); they
 are not results.
@@ -22,7 +23,6 @@ are not results.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import pyamg
@@ -30,98 +30,12 @@ import pyamg
 from . import _linalg as LA
 from . import _solver_kernels as SK
 from .lattice import Lattice
-
-#: Equilibrium tolerance: max nodal force imbalance / typical spring force.
-TOLERANCE = 5e-3
+from .options import Numerics
 
 #: Strength of connection theta = 0.02: broken springs leave explicit zeros in the
 #: matrix, which theta = 0 would count as strong and aggregate across cracks.
 #: Smoother: degree-2 Chebyshev (cheaper per V-cycle than block Gauss-Seidel).
 _SMOOTHER = ("chebyshev", {"degree": 2})
-
-
-@dataclass(frozen=True)
-class SolverOptions:
-    """The numerical choices of a simulation run (defaults: the tested ones).
-
-    Attributes
-    ----------
-    regularisation : float
-        Weak grounding spring on every node, relative to the mean diagonal
-        stiffness: holds detached fragments, leaves a self-equilibrated load's
-        solution almost unchanged.
-    recycle_vectors : int
-        Recycled directions (last exact global updates) that deflate CG and give
-        the approximate corrections; 0: plain CG, every correction an exact one.
-    refactor_iterations : float
-        A Cholesky refactorisation costs about this many CG iterations (up to
-        200,000 nodes; scaled by ``(nodes / 200k)^0.4`` above): refactor once the
-        iterations beyond one a solve since the factor add up to it.
-    refactor_breaks : float
-        ...or once stiffness drops worth this many intact springs have
-        accumulated since it (scaled likewise).
-    stale_factor : float
-        Rebuild the AMG hierarchy when CG needs this many times the iterations per
-        decade of residual it needed after the build.
-    direct : bool or None
-        Force the Cholesky (True) or AMG (False) preconditioner; None: by size.
-    patch_sweeps : int
-        Block Gauss-Seidel sweeps (forward and back) of the local update after a
-        break event.
-    patch_depth, patch_depth_fine, patch_fine_above : int
-        Lattice hops of that update: ``patch_depth`` up to ``patch_fine_above``
-        nodes, ``patch_depth_fine`` above (a finer lattice resolves the crack
-        tip's process zone with more springs).
-    candidate_margin : float
-        A spring whose stress/strength ratio stays below ``1 - margin`` over the
-        rest of a load ramp is left out of the event search until a local update
-        changes its neighbourhood.
-    max_rounds : int
-        Safety cap on event rounds per mechanical step beyond the natural bound
-        (3 per tooth left on the intact springs, plus 2).
-    creep_scheme : str
-        Creep integrator over a mechanical step: 'exponential' (exact for a
-        constant rate, second order in the step) or 'implicit' (backward Euler,
-        first order; kept for the time-stepping benchmark).
-    mech_step_days : float or None
-        Longest mechanical step of the moisture schedule, days: a longer Section
-        is solved and cracked at equal steps and recorded at its end; None: one
-        step a Section (the thesis schedule always takes one).
-    moisture_substep_days : float
-        Longest backward-Euler moisture sub-step, days.
-    """
-
-    regularisation: float = 3e-7
-    recycle_vectors: int = 8
-    refactor_iterations: float = 10
-    refactor_breaks: float = 10
-    stale_factor: float = 1.5
-    direct: bool | None = None
-    patch_sweeps: int = 6
-    patch_depth: int = 7
-    patch_depth_fine: int = 10
-    patch_fine_above: int = 100_000
-    candidate_margin: float = 1e-6
-    max_rounds: int = 5000
-    creep_scheme: str = "exponential"
-    mech_step_days: float | None = 365.25 / 12
-    moisture_substep_days: float = 20.0
-
-    def __post_init__(self):
-        from ..errors import WoodgenError
-
-        if self.creep_scheme not in ("exponential", "implicit"):
-            raise WoodgenError(f"creep_scheme must be 'exponential' or 'implicit', got {self.creep_scheme!r}")
-        if self.recycle_vectors < 0 or self.patch_sweeps < 0 or self.patch_depth < 0 or self.patch_depth_fine < 0:
-            raise WoodgenError("recycle_vectors, patch_sweeps and the patch depths must be >= 0")
-        if self.mech_step_days is not None and not self.mech_step_days > 0.0:
-            raise WoodgenError(f"mech_step_days must be > 0 or None, got {self.mech_step_days}")
-        if not self.moisture_substep_days > 0.0:
-            raise WoodgenError(f"moisture_substep_days must be > 0, got {self.moisture_substep_days}")
-
-    def depth(self, n_nodes: int) -> int:
-        """Lattice hops of the local update after a break event."""
-        return self.patch_depth if n_nodes <= self.patch_fine_above else self.patch_depth_fine
 
 
 class WallClock:
@@ -275,23 +189,19 @@ class EquilibriumSolver:
     Parameters
     ----------
     lattice : Lattice
-    tolerance : float
-        Relative residual to reach (max nodal force / ``f_typ``, ``f_typ`` the
-        median force at which a spring breaks).
-    direct : bool, optional
-        Force the Cholesky (True) or AMG (False) preconditioner; default
-        ``options.direct``, else by size.
-    options : SolverOptions, optional
+    numerics : Numerics, optional
+        Its ``tolerance`` is the relative residual to reach (max nodal force /
+        ``f_typ``, ``f_typ`` the median force at which a spring breaks);
+        ``direct`` forces the Cholesky (True) or AMG (False) preconditioner, else
+        by size (``direct_max_nodes``). Default ``Numerics()``.
     """
 
-    def __init__(self, lattice: Lattice, tolerance: float = TOLERANCE, direct: bool | None = None,
-                 options: SolverOptions | None = None):
-        opt = SolverOptions() if options is None else options
-        if direct is None:
-            direct = opt.direct
+    def __init__(self, lattice: Lattice, numerics: Numerics | None = None):
+        opt = Numerics() if numerics is None else numerics
+        self.numerics = opt
         self.lattice = lattice
-        self.tolerance = tolerance
-        self.direct = LA.use_direct(lattice.n_nodes) if direct is None else bool(direct)
+        self.tolerance = opt.tolerance
+        self.direct = opt.use_direct(lattice.n_nodes) if opt.direct is None else bool(opt.direct)
         # a break costs about the same extra iterations at any size; a
         # refactorisation costs more solves on a bigger lattice
         scale = max(1.0, (lattice.n_nodes / 200_000) ** 0.4)
@@ -336,7 +246,8 @@ class EquilibriumSolver:
         self.policy.built()
         if self.direct:
             if self._prec is None:
-                self._prec = LA.CholeskyPreconditioner(self.matrix, block=2)
+                self._prec = LA.CholeskyPreconditioner(self.matrix, block=2,
+                                                       metis_min_nodes=self.numerics.metis_min_nodes)
             else:  # same pattern: numeric refactorisation only
                 self._prec.refactor(self.matrix)
             return
@@ -374,6 +285,11 @@ class EquilibriumSolver:
         return self.policy.events
 
     # --- forces ---------------------------------------------------------------
+
+    def extension(self, u: np.ndarray) -> np.ndarray:
+        """The springs' elongations ``n . (u_j - u_i)`` of the displacement ``u``
+        (N, 2), (M,)."""
+        return SK.spring_extension(u, self.springs, self.n)
 
     def imbalance(self, u: np.ndarray, k: np.ndarray, g: np.ndarray) -> np.ndarray:
         """Net force on every node, (N, 2), N/m: springs ``k`` at free elongations

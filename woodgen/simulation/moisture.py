@@ -28,8 +28,8 @@ Time stepping: backward Euler, unconditionally stable; each Section is split int
 ``substeps`` sub-steps. The matrix ``A + dt (L(D) + S_B)`` is strongly diagonally
 not well conditioned (D dt / h^2 ~ 10-1000 at 5k-1M nodes), so it is solved by
 conjugate gradients, warm-started from the previous field, preconditioned by a
-sparse Cholesky factor of an earlier sub-step's operator (up to
-``woodgen._linalg.DIRECT_MAX_NODES`` nodes; smoothed-aggregation AMG above). D
+sparse Cholesky factor of an earlier sub-step's operator (up to the run's
+``Numerics.direct_max_nodes`` nodes; smoothed-aggregation AMG above). D
 depends on m, so the operator drifts; the old factor stays spectrally equivalent
 within FREE_WATER_FACTOR and is rebuilt when a sub-step needs more than
 REBUILD_ITERATIONS (AMG: REBUILD_ITERATIONS_AMG) iterations.
@@ -45,6 +45,7 @@ import pyamg
 from . import _linalg as LA
 from ._solver_kernels import graph_csr_pattern
 from .lattice import Lattice
+from .options import Numerics
 from ..species import Species
 from .graph import triangle_springs
 
@@ -136,10 +137,14 @@ class MoistureField:
         Mean EMC and seasonal half-amplitude, fractions.
     surface_emission : float
         S, m/s.
+    numerics : Numerics, optional
+        The run's numerics: which preconditioner (``direct_max_nodes``) and its
+        ordering (``metis_min_nodes``). Default ``Numerics()``.
     """
 
     def __init__(self, lattice: Lattice, species: Species, emc: tuple[float, float],
-                 surface_emission: float = SURFACE_EMISSION):
+                 surface_emission: float = SURFACE_EMISSION, numerics: Numerics | None = None):
+        self.numerics = Numerics() if numerics is None else numerics
         self.species = species
         self.springs = lattice.springs
         self.n_nodes = lattice.n_nodes
@@ -175,7 +180,7 @@ class MoistureField:
         t0 = self.t_years
         if t1_years <= t0:
             return self.m
-        direct = LA.use_direct(self.n_nodes)
+        direct = self.numerics.use_direct(self.n_nodes)
         dt_y = (t1_years - t0) / substeps
         dt = dt_y * YEAR
         for k in range(1, substeps + 1):
@@ -186,11 +191,11 @@ class MoistureField:
                 # A preconditioner of this operator, reused while D(m) drifts (it
                 # stays spectrally equivalent within FREE_WATER_FACTOR) and rebuilt
                 # when CG slows down: the sparse Cholesky factor up to
-                # DIRECT_MAX_NODES nodes (a few iterations per sub-step), AMG above.
+                # direct_max_nodes nodes (a few iterations per sub-step), AMG above.
                 if direct and self._prec is not None:
                     self._prec.refactor(a)  # same pattern: numeric refactorisation
                 elif direct:
-                    self._prec = LA.CholeskyPreconditioner(a)
+                    self._prec = LA.CholeskyPreconditioner(a, metis_min_nodes=self.numerics.metis_min_nodes)
                 else:
                     self._prec = LA.seeded(pyamg.smoothed_aggregation_solver,
                                          a, symmetry="symmetric", max_coarse=500,
@@ -343,16 +348,15 @@ class DryingSchedule:
         return False
 
 
-def use_process(n_nodes: int) -> bool:
-    """Whether a run of ``n_nodes`` nodes dries in a second process by default: from
-    :data:`PROCESS_MIN_NODES` nodes, when this process may run on two or more
-    CPUs, unless the environment variable ``WOODGEN_MOISTURE_PROCESS`` is ``0``
-    (the batch runner sets it when its workers already fill the cores)."""
+def use_process(n_nodes: int, choice: bool | None = None) -> bool:
+    """Whether a run of ``n_nodes`` nodes dries in a second process: ``choice``
+    (:attr:`woodgen.simulation.options.Numerics.moisture_process`) when given,
+    else from :data:`PROCESS_MIN_NODES` nodes when this process may run on two or
+    more CPUs."""
     import os
 
-    env = os.environ.get("WOODGEN_MOISTURE_PROCESS", "").strip()
-    if env in ("0", "1"):
-        return env == "1"
+    if choice is not None:
+        return bool(choice)
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux

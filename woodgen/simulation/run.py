@@ -47,7 +47,8 @@ a segment tree over the load levels at which they reach their limit). There the
 springs break (ties together), the state is updated locally (block Gauss-Seidel
 sweeps over the nodes a few hops around them, the redistribution being local),
 and springs then over their limit at that fixed load (an avalanche) break by the
-batch rule, every spring with ``ratio >= max(1, batch_q * max ratio)``. At the
+batch rule, every spring with ``ratio >= max(1, batch_q * max ratio)``
+(:attr:`woodgen.simulation.options.Numerics.batch_q`). At the
 end load the state is corrected globally, first approximately (a projection on
 recent exact updates), then by one application of the preconditioner, and when
 a correction finds nothing over its limit it is verified by one exact solve.
@@ -63,12 +64,13 @@ Free strain
 -----------
 Per spring, ``eps = (eps_R cos^2 theta + eps_T sin^2 theta) * f_wood``, theta the
 angle to the local radial direction, ``f_wood`` the earlywood/latewood factor
-(latewood :data:`LATEWOOD_SHRINK`, earlywood so that the ring average is 1).
+(latewood :attr:`Calibration.latewood_shrink`, earlywood so that the ring average
+is 1).
 
 - ``moisture`` schedule: ``eps_R/T = alpha_R/T * max(0, FSP - MC) / FSP``, MC per
   spring the mean of its nodes (:class:`woodgen.simulation.moisture.MoistureField`). Moisture
-  is one-way coupled, so every step's field is computed ahead, by default in a
-  second process (:class:`woodgen.simulation.moisture.DryingSchedule`; the same fields).
+  is one-way coupled, so every step's field is computed ahead, in a second
+  process from 10,000 nodes (``Numerics.moisture_process``) (:class:`woodgen.simulation.moisture.DryingSchedule`; the same fields).
 - ``thesis`` schedule: ``eps(t) = 1 - (1 - eps_final)^(t / years)`` (eq. 4.3),
   ``eps_final`` what the moisture schedule reaches at the climate's mean EMC;
   uniform over the section, like the thesis.
@@ -78,7 +80,8 @@ Mechano-sorptive creep
 Creep strain grows in proportion to stress and to the magnitude of moisture
 change below the FSP (Ranta-Maunus 1975; Hanhijarvi 1995; Svensson & Toratti
 2002): over a step each intact spring's elastic elongation relaxes as ``de/dt =
-de_free/dt - (a / T) e``, ``a = MECHANOSORPTIVE * |dMC|``. Integrated exactly for a
+de_free/dt - (a / T) e``, ``a = mechanosorptive * |dMC|``
+(:attr:`Calibration.mechanosorptive`). Integrated exactly for a
 constant rate (:func:`creep_factors`), the step's load increment acts on the
 stiffness ``psi k`` and the elongation the step starts with relaxes by ``phi``;
 second order in the step length (tested). A softening spring does not creep. The
@@ -86,14 +89,26 @@ coefficient is calibrated, not measured (``m E_T`` would be 80-200): the linear
 law has no limit and no recovery on re-wetting, so it over-relaxes. The thesis
 schedule has no creep.
 
-Memory: positions, openings and moisture are stored as float32 above
-:data:`FLOAT32_ABOVE` nodes. Figures: ``benchmarks/bench_simulation.py``.
+Options
+-------
+A run takes one :class:`woodgen.simulation.options.Options`: the physics
+:class:`Calibration` apart from the :class:`Numerics` (tolerance, batch rule,
+teeth, time steps, preconditioners, storage, the iteration budget). Memory:
+positions, openings and moisture are stored as float32 above
+``Numerics.float32_above`` nodes. Figures: ``benchmarks/bench_simulation.py``.
+
+Iteration budget
+----------------
+Every Section may spend ``Numerics.section_budget`` iterations (equilibrium CG
+iterations plus event rounds of its load ramps); a Section that needs more stops
+the run with :class:`woodgen.errors.BudgetExceeded`, naming the Section and the
+budget. Counted in iterations, not seconds: whether a run finishes does not
+depend on the machine.
 """
 
 from __future__ import annotations
 
 import contextlib
-import math
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -102,49 +117,32 @@ import numpy as np
 
 from . import _event_kernels as EK
 from . import _linalg as LA
-from . import _solver_kernels as SK
 from . import softening as SW
-from .equilibrium import TOLERANCE, EquilibriumSolver, SolverOptions, WallClock
-from ..errors import WoodgenError
+from .equilibrium import EquilibriumSolver, WallClock
+from ..errors import BudgetExceeded
 from .lattice import Lattice, lattice_for
 from .moisture import DryingSchedule, MoistureField, use_process, zone_means
+from .options import Calibration, Numerics, Options, options_from_environment
 from .states import SectionState, SimulationResult
 
-__all__ = ["simulate", "Simulation", "SolverOptions", "EquilibriumSolver", "TOLERANCE", "BATCH_Q",
+__all__ = ["simulate", "Simulation", "Options", "Calibration", "Numerics", "EquilibriumSolver",
            "creep_factors", "mechanical_steps", "directional_shrinkage", "shrink_factor", "run_timings"]
 
-#: Batch-breaking fraction (1 = one at a time).
-BATCH_Q = 0.9
-#: Latewood shrinkage factor (earlywood factor follows from the ring average = 1).
-LATEWOOD_SHRINK = 0.9
-#: Mechano-sorptive relaxation coefficient, per unit moisture-content change
-#: (calibrated: module docstring, "Mechano-sorptive creep").
-MECHANOSORPTIVE = 20.0
-#: Default longest mechanical step and moisture sub-step, days (SolverOptions).
-MECH_STEP_DAYS = SolverOptions.mech_step_days
-MOISTURE_SUBSTEP_DAYS = SolverOptions.moisture_substep_days
-#: Above this node count, per-Section arrays are stored as float32.
-FLOAT32_ABOVE = 300_000
 
-
-def creep_factors(a: np.ndarray, scheme: str = "exponential") -> tuple[np.ndarray, np.ndarray]:
-    """Mechano-sorptive relaxation over one mechanical step of ``a = MECHANOSORPTIVE
+def creep_factors(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mechano-sorptive relaxation over one mechanical step of ``a = mechanosorptive
     * |dMC|``: ``(psi, phi)``, the factors by which the step relaxes the elastic
     elongation it adds (``psi``) and the one it starts with (``phi``).
-    Exponential: ``de/dt = de_free/dt - (a / T) e`` with ``de_free/dt`` constant
-    gives ``phi = exp(-a)``, ``psi = (1 - exp(-a)) / a``; implicit (backward
-    Euler): ``phi = psi = 1 / (1 + a)``."""
+    ``de/dt = de_free/dt - (a / T) e`` with ``de_free/dt`` constant gives, exactly,
+    ``phi = exp(-a)``, ``psi = (1 - exp(-a)) / a``."""
     a = np.asarray(a, dtype=np.float64)
-    if scheme == "implicit":
-        f = 1.0 / (1.0 + a)
-        return f, f.copy()
     small = a < 1e-8
     psi = np.where(small, 1.0 - 0.5 * a, -np.expm1(-a) / np.where(small, 1.0, a))
     return psi, np.exp(-a)
 
 
-def mechanical_steps(years: float, sections: int, max_days: float | None = MECH_STEP_DAYS,
-                     substep_days: float = MOISTURE_SUBSTEP_DAYS) -> list[list[tuple[float, float, int]]]:
+def mechanical_steps(years: float, sections: int, max_days: float | None = Numerics.mech_step_days,
+                     substep_days: float = Numerics.moisture_substep_days) -> list[list[tuple[float, float, int]]]:
     """Per Section, its mechanical steps ``(t_years, fraction of the run, moisture
     sub-steps)``: ``ceil(Section length / max_days)`` equal steps (one if
     ``max_days`` is None), the last one at the Section's end; each moisture step is
@@ -159,7 +157,7 @@ def mechanical_steps(years: float, sections: int, max_days: float | None = MECH_
             for s in range(1, sections + 1)]
 
 
-def shrink_factor(lattice: Lattice, latewood_shrink: float = LATEWOOD_SHRINK) -> np.ndarray:
+def shrink_factor(lattice: Lattice, latewood_shrink: float = Calibration.latewood_shrink) -> np.ndarray:
     """Earlywood/latewood shrinkage factor per spring (mean of its nodes), (M,);
     the node-count average is 1."""
     lwf = float(np.clip(lattice.latewood.mean(), 0.0, 0.95))
@@ -169,7 +167,7 @@ def shrink_factor(lattice: Lattice, latewood_shrink: float = LATEWOOD_SHRINK) ->
 
 
 def directional_shrinkage(lattice: Lattice, alpha_r: float, alpha_t: float,
-                          latewood_shrink: float = LATEWOOD_SHRINK) -> np.ndarray:
+                          latewood_shrink: float = Calibration.latewood_shrink) -> np.ndarray:
     """Full (green to oven-dry) free shrinkage per spring,
     ``(alpha_R cos^2 + alpha_T sin^2) * f_wood``, (M,) fraction."""
     c2 = lattice.cos2_theta
@@ -186,41 +184,21 @@ def run_timings(total: float, parts: dict) -> dict:
     return out
 
 
-def _check_options(batch_q, tolerance, mechanosorptive, latewood_shrink, teeth, progress,
-                   lattice) -> None:
-    """The keyword options of :func:`simulate`, checked where they enter: a
-    :class:`SpecTypeError` or :class:`SpecError` naming the option."""
-    import numbers
+def _check_arguments(progress, lattice, options) -> None:
+    """:func:`simulate`'s arguments besides the spec, checked where they enter: a
+    :class:`SpecTypeError` naming the argument."""
+    from ..errors import SpecTypeError
 
-    from ..errors import SpecError, SpecTypeError
-
-    def number(name, v, lo, hi, lo_open=True):
-        if not isinstance(v, numbers.Real) or isinstance(v, bool):
-            raise SpecTypeError(f"simulate: {name} must be a number, got {v!r:.40}")
-        ok = math.isfinite(v) and (lo < v if lo_open else lo <= v) and v <= hi
-        if not ok:
-            raise SpecError(f"simulate: {name} must be in {'(' if lo_open else '['}{lo:g}, {hi:g}], "
-                            f"got {v:g}")
-
-    number("batch_q", batch_q, 0.0, 1.0)
-    number("tolerance", tolerance, 0.0, 0.5)
-    if mechanosorptive is not None:
-        number("mechanosorptive", mechanosorptive, 0.0, 1e3, lo_open=False)
-    number("latewood_shrink", latewood_shrink, 0.0, 10.0)
-    if teeth is not None and (not isinstance(teeth, numbers.Integral) or isinstance(teeth, bool)
-                              or not 1 <= teeth <= 1000):
-        raise SpecError(f"simulate: teeth must be a whole number in [1, 1000], got {teeth!r:.40}")
     if progress is not None and not callable(progress):
         raise SpecTypeError(f"simulate: progress must be callable, got {type(progress).__name__}")
     if lattice is not None and not isinstance(lattice, Lattice):
         raise SpecTypeError(f"simulate: lattice must be a woodgen Lattice, got {type(lattice).__name__}")
+    if options is not None and not isinstance(options, Options):
+        raise SpecTypeError(f"simulate: options must be woodgen Options, got {type(options).__name__}")
 
 
 def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
-             lattice: Lattice | None = None, batch_q: float = BATCH_Q,
-             tolerance: float = TOLERANCE, mechanosorptive: float | None = None,
-             latewood_shrink: float = LATEWOOD_SHRINK, teeth: int | None = None,
-             moisture_process: bool | None = None, options: SolverOptions | None = None,
+             lattice: Lattice | None = None, options: Options | None = None,
              classify: bool = True) -> SimulationResult:
     """Dry and crack a log's cross-section over ``spec.years`` in ``spec.sections``
     Sections.
@@ -234,23 +212,11 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
         Called after each Section (1..n_sections).
     lattice : Lattice, optional
         Use this lattice instead of building one from the spec (tests).
-    batch_q : float
-        Batch-breaking fraction in (0, 1]; 1 breaks one spring (the most
-        overstressed) per update.
-    tolerance : float
-        Equilibrium tolerance (relative residual).
-    mechanosorptive : float, optional
-        Override :data:`MECHANOSORPTIVE` (0 disables creep).
-    latewood_shrink : float
-        Latewood shrinkage factor (1.0: earlywood and latewood shrink alike).
-    teeth : int, optional
-        Fewest softening teeth per spring (:mod:`woodgen.simulation.softening`; 1 = brittle).
-        Default: ``spec.fracture`` ('cohesive': :data:`woodgen.simulation.softening.TEETH`).
-    moisture_process : bool, optional
-        Compute the drying in a second process while this one solves the
-        mechanics (the same results). Default: :func:`woodgen.simulation.moisture.use_process`.
-    options : SolverOptions, optional
-        The run's numerical choices (default: ``SolverOptions()``).
+    options : Options, optional
+        The run's physics calibration and numerics
+        (:class:`woodgen.simulation.options.Options`; ``Options.of(tolerance=...,
+        mechanosorptive=...)``). Default: :func:`options_from_environment`, the
+        defaults with the moisture process chosen by ``WOODGEN_MOISTURE_PROCESS``.
     classify : bool
         Also run the cracks stage (:func:`woodgen.simulation.cracks.classify`) on the result,
         so every state's ``cracks`` is filled; the pipeline runs it as a stage of
@@ -261,17 +227,22 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
     SimulationResult
         ``states[0]`` the green log, ``states[k]`` Section k (time
         ``k * years / sections``); the states' ``cracks`` are None when not ``classify``.
+
+    Raises
+    ------
+    woodgen.errors.BudgetExceeded
+        A Section needed more than ``options.numerics.section_budget`` iterations.
     """
     from ..spec import require_spec
 
     require_spec(spec, "simulate")
-    _check_options(batch_q, tolerance, mechanosorptive, latewood_shrink, teeth, progress, lattice)
+    _check_arguments(progress, lattice, options)
+    if options is None:
+        options = options_from_environment()
     # the stack closes the moisture process however the run ends
     with LA.SingleThreadBLAS(), contextlib.ExitStack() as stack:
-        sim = Simulation(spec, lattice=lattice, batch_q=batch_q, tolerance=tolerance,
-                         mechanosorptive=mechanosorptive, latewood_shrink=latewood_shrink, teeth=teeth,
-                         options=options)
-        result = sim.run(progress, stack, moisture_process)
+        sim = Simulation(spec, lattice=lattice, options=options)
+        result = sim.run(progress, stack)
     if classify:
         from .cracks import classify as classify_cracks
 
@@ -340,47 +311,73 @@ class StepLoad:
 
 @dataclass
 class SectionTally:
-    """A Section's counts: exact solves, breaks, softening tooth steps."""
+    """A Section's counts: exact solves, breaks, softening tooth steps, and the
+    iterations it spent of its budget (CG iterations and event rounds)."""
 
     n_solves: int = 0
     n_breaks: int = 0
     n_tooth_steps: int = 0
+    spent: int = 0
+
+
+class SectionBudget:
+    """The iteration budget of the Section being run (module docstring,
+    "Iteration budget"): :meth:`spend` counts iterations and raises
+    :class:`BudgetExceeded` once they pass ``limit``."""
+
+    def __init__(self, limit: int):
+        self.limit = int(limit)
+        self.section = 0
+        self.tally = SectionTally()
+
+    def open(self, section: int, tally: SectionTally) -> None:
+        """Start counting for Section ``section`` into ``tally``."""
+        self.section, self.tally = section, tally
+
+    def spend(self, n: int) -> None:
+        """Count ``n`` iterations; raise once the Section has spent its budget."""
+        self.tally.spent += int(n)
+        if self.tally.spent > self.limit:
+            raise BudgetExceeded(
+                f"Section {self.section}: the simulation used up its iteration budget "
+                f"(numerics.section_budget = {self.limit:,} CG iterations and event rounds a Section) "
+                f"without settling; the input is outside what the solver can handle",
+                section=self.section, budget=self.limit)
 
 
 class Simulation:
     """One run of the drying and cracking simulation (module docstring); the
-    arguments are :func:`simulate`'s. :meth:`run` steps through the Sections."""
+    arguments are :func:`simulate`'s, ``options`` default ``Options()``.
+    :meth:`run` steps through the Sections."""
 
-    def __init__(self, spec, *, lattice: Lattice | None = None, batch_q: float = BATCH_Q,
-                 tolerance: float = TOLERANCE, mechanosorptive: float | None = None,
-                 latewood_shrink: float = LATEWOOD_SHRINK, teeth: int | None = None,
-                 options: SolverOptions | None = None):
+    def __init__(self, spec, *, lattice: Lattice | None = None, options: Options | None = None):
         self.t_start = time.perf_counter()
         self.spec = spec
-        self.opt = SolverOptions() if options is None else options
-        self.batch_q, self.tolerance = batch_q, tolerance
+        self.options = Options() if options is None else options
+        self.opt = opt = self.options.numerics
+        cal = self.options.calibration
+        self.tolerance = opt.tolerance
         self.species = spec.resolved_species()
         self.lattice = lattice = lattice_for(spec) if lattice is None else lattice
-        self.fdt = np.float32 if lattice.n_nodes > FLOAT32_ABOVE else np.float64
-        self.ms_coef = MECHANOSORPTIVE if mechanosorptive is None else float(mechanosorptive)
-        self.solver = EquilibriumSolver(lattice, tolerance, options=self.opt)
+        self.fdt = np.float32 if lattice.n_nodes > opt.float32_above else np.float64
+        self.ms_coef = float(cal.mechanosorptive)
+        self.solver = EquilibriumSolver(lattice, opt)
+        teeth = opt.teeth
         if teeth is None:
             teeth = SW.TEETH if spec.resolved_fracture() == "cohesive" else 1
-        if int(teeth) < 1:
-            raise WoodgenError(f"teeth must be >= 1, got {teeth}")
         self.sp = SpringState(lattice, teeth)
         self.u = np.zeros((lattice.n_nodes, 2))  # equilibrium displacement
         self.du = np.zeros((lattice.n_nodes, 2))  # the last step's response: the next predictor
         self.g_prev = np.zeros(lattice.n_springs)  # the last step's free elongations
         self.full = directional_shrinkage(lattice, self.species.shrinkage_radial,
-                                          self.species.shrinkage_tangential, latewood_shrink)
+                                          self.species.shrinkage_tangential, cal.latewood_shrink)
         self._init_drying()
-        self.ramp = LoadRamp(self)
-        self.states: list[SectionState] = []
-        self.n_soft = 0  # softening tooth steps of the run
-        self.drying = None
         # wall seconds by kind of work outside the solver (solver.timings() has the rest)
         self.clock = WallClock("set-up", "drying and creep", "local updates", "candidate searches", "records")
+        self.budget = SectionBudget(opt.section_budget)
+        self.ramp = LoadRamp(self.solver, self.sp, opt, self.clock, self.budget)
+        self.states: list[SectionState] = []
+        self.drying = None
 
     def _init_drying(self) -> None:
         spec, lat = self.spec, self.lattice
@@ -388,7 +385,7 @@ class Simulation:
         emc_mean, emc_amp = spec.climate_emc
         self.moisture = None
         if spec.schedule == "moisture":
-            self.moisture = MoistureField(lat, self.species, (emc_mean, emc_amp))
+            self.moisture = MoistureField(lat, self.species, (emc_mean, emc_amp), numerics=self.opt)
             self.mc_prev = self._spring_mc(self.moisture.m)
         else:
             self.final = self.full * max(0.0, self.fsp - emc_mean) / self.fsp
@@ -401,12 +398,11 @@ class Simulation:
 
     # --- the run ----------------------------------------------------------------
 
-    def run(self, progress=None, stack: contextlib.ExitStack | None = None,
-            moisture_process: bool | None = None) -> SimulationResult:
+    def run(self, progress=None, stack: contextlib.ExitStack | None = None) -> SimulationResult:
         """:meth:`start`, every :meth:`section`, the result. The moisture process
         (if any) is entered on ``stack`` (default: closed when the run returns)."""
         with contextlib.ExitStack() as own:
-            self.start(own if stack is None else stack, moisture_process)
+            self.start(own if stack is None else stack)
             n_sec = self.spec.sections
             for s in range(1, n_sec + 1):
                 self.section(s)
@@ -414,23 +410,23 @@ class Simulation:
                     progress(s, n_sec)
             return self.result()
 
-    def start(self, stack: contextlib.ExitStack, moisture_process: bool | None = None) -> None:
+    def start(self, stack: contextlib.ExitStack) -> None:
         """Record the green state and start the drying of every step, computed
-        ahead (in a second process when asked or by default,
+        ahead (in a second process as ``Numerics.moisture_process`` says,
         :class:`woodgen.simulation.moisture.DryingSchedule`, entered on ``stack``)."""
         m0 = None if self.moisture is None else self.moisture.m.copy()
         self._record(0, 0.0, np.zeros(self.lattice.n_springs), 0.0, SectionTally(), m0, self.sp.k, 0)
         if self.moisture is not None:
-            if moisture_process is None:
-                moisture_process = use_process(self.lattice.n_nodes)
+            parallel = use_process(self.lattice.n_nodes, self.opt.moisture_process)
             times = [(t, n) for section in self.steps for t, _, n in section]
-            self.drying = stack.enter_context(DryingSchedule(self.moisture, times, bool(moisture_process)))
+            self.drying = stack.enter_context(DryingSchedule(self.moisture, times, parallel))
         self.clock.seconds["set-up"] = time.perf_counter() - self.t_start
 
     def section(self, s: int) -> None:
         """Section s: its mechanical steps, then its record."""
         t0 = time.perf_counter()
         tally = SectionTally()
+        self.budget.open(s, tally)
         for t_years, frac, _ in self.steps[s - 1]:
             with self.clock("drying and creep"):
                 load = self.dry_and_creep(frac)
@@ -460,7 +456,7 @@ class Simulation:
             a_ms[sp.stage > 0] = 0.0  # a softening (cracking) spring does not creep
         else:
             a_ms = np.zeros(self.lattice.n_springs)
-        psi, phi = creep_factors(a_ms, self.opt.creep_scheme)
+        psi, phi = creep_factors(a_ms)
         g_free = -eps * sp.L0 + sp.creep
         g = g_free + np.where(sp.broken, 0.0, (1.0 - phi / psi) * sp.e_start)
         return StepLoad(m_node=m_node, mc=mc, psi=psi, k_eff=sp.k * psi, g_free=g_free, g=g)
@@ -475,16 +471,23 @@ class Simulation:
         load.dg = load.g - self.g_prev
         # stress / strength = k_eff (ext - g) / (k bs (L0 + g))
         load.den = EK.strength_elongation(sp.L0, load.g, sp.bs, load.psi, sp.d_now)
-        u1, _ = sv.solve(load.k_eff, load.g, self.u + self.du)
-        tally.n_solves += 1
-        ext1 = SK.spring_extension(u1, self.lattice.springs, sv.n)
-        r1 = np.where(sp.broken, -np.inf, (ext1 - load.g) / load.den)
+        u1, _ = self._solve(load, self.u + self.du, tally)
+        r1 = np.where(sp.broken, -np.inf, (sv.extension(u1) - load.g) / load.den)
         if float(r1.max()) < 1.0:
             self.du = u1 - self.u
             self.u = u1
         else:
-            self.u, self.du = self.ramp.run(s, load, tally, self.u, u1)
+            self.u, self.du = self.ramp.run(s, load, tally, self.u, u1, self.g_prev)
         self._settle(s, load, tally)
+
+    def _solve(self, load: StepLoad, u0: np.ndarray, tally: SectionTally):
+        """An exact solve of the step's end load from ``u0``, counted (a solve and
+        its CG iterations, against the Section's budget)."""
+        it0 = self.solver.iterations
+        out = self.solver.solve(load.k_eff, load.g, u0)
+        tally.n_solves += 1
+        self.budget.spend(self.solver.iterations - it0)
+        return out
 
     def _settle(self, s: int, load: StepLoad, tally: SectionTally) -> None:
         """Make sure the step's end state meets the tolerance: the CG stops on its
@@ -497,8 +500,7 @@ class Simulation:
                 break
             if attempt >= 1:
                 sv.set_stiffness(load.k_eff, rebuild=True)
-            self.u, residual = sv.solve(load.k_eff, load.g, self.u)
-            tally.n_solves += 1
+            self.u, residual = self._solve(load, self.u, tally)
         if residual > tol:
             self.u, residual = sv.solve_direct(load.k_eff, load.g)
             tally.n_solves += 1
@@ -508,13 +510,13 @@ class Simulation:
 
     def take_up_creep(self, load: StepLoad) -> None:
         """The creep strain taken up this step: what leaves exactly the stress
-        ``k psi (ext - g)`` as elastic elongation (implicit scheme: ``c += a / (1 +
-        a) (ext - g)``); the next step starts from these free elongations."""
+        ``k psi (ext - g)`` as elastic elongation; the next step starts from these
+        free elongations."""
         self.g_prev = load.g
         if self.moisture is None:
             return
         sp = self.sp
-        ext = SK.spring_extension(self.u, self.lattice.springs, self.solver.n)
+        ext = self.solver.extension(self.u)
         c_add = np.where(sp.broken, 0.0, (ext - load.g_free) - load.psi * (ext - load.g))
         sp.creep += c_add
         self.g_prev = load.g_free + c_add
@@ -528,7 +530,7 @@ class Simulation:
         of the broken springs, elastic energy, moisture (the cracks are the cracks
         stage's: :func:`woodgen.simulation.cracks.classify`)."""
         lat, sp, u = self.lattice, self.sp, self.u
-        el = SK.spring_extension(u, lat.springs, self.solver.n) - g
+        el = self.solver.extension(u) - g
         opening = np.where(sp.broken, np.maximum(el, 0.0), 0.0)
         # elastic energy: stress k_eff el, elastic strain (k_eff / k) el
         k = sp.k
@@ -559,7 +561,7 @@ class Simulation:
                             "preconditioner_builds": sv.n_builds, "cg_iterations": sv.iterations,
                             "local_updates": self.ramp.n_local, "corrections": sv.corrections,
                             "projections": sv.projections, "applications": sv.applications,
-                            "softening_steps": self.n_soft, "softening_springs": sp.softening(),
+                            "softening_steps": self.ramp.n_soft, "softening_springs": sp.softening(),
                             "moisture_cg_iterations": 0 if drying is None else drying.cg_iterations,
                             "moisture_preconditioner_builds": 0 if drying is None else drying.n_builds,
                             "moisture_process": drying is not None and drying.parallel}
@@ -573,46 +575,64 @@ class LoadRamp:
     "Breaking"): ``u_a`` the state at load level ``lam`` (node a at ``lam_n[a]``,
     advanced lazily), ``du`` its response to the whole increment, ``f0`` the
     start's imbalance ramped out with the load. Between events ``u(lam') = u_a +
-    (lam' - lam) du``."""
+    (lam' - lam) du``.
 
-    def __init__(self, sim: Simulation):
-        self.sim = sim
-        lat, opt = sim.lattice, sim.opt
-        self.queue = EK.EventQueue(lat.springs, sim.solver.n, opt.candidate_margin)
-        self.patch = EK.LocalUpdate(lat.springs, sim.solver.n, lat.n_nodes, opt.depth(lat.n_nodes),
-                                    opt.patch_sweeps, sim.solver.reg)
+    Parameters
+    ----------
+    solver : EquilibriumSolver
+        The run's solver (its lattice, stiffness, global updates).
+    springs : SpringState
+        The run's springs, stepped and broken by the events.
+    numerics : Numerics
+        The event search's margin, batch rule, round cap and patch sizes.
+    clock : WallClock
+        Takes the wall time of the local updates and candidate searches.
+    budget : SectionBudget
+        Each event round and exact solve is spent from it.
+    """
+
+    def __init__(self, solver: EquilibriumSolver, springs: SpringState, numerics: Numerics,
+                 clock: WallClock, budget: SectionBudget):
+        self.solver, self.sp, self.opt, self.clock, self.budget = solver, springs, numerics, clock, budget
+        lat, opt = solver.lattice, numerics
+        self.queue = EK.EventQueue(lat.springs, solver.n, opt.candidate_margin)
+        self.patch = EK.LocalUpdate(lat.springs, solver.n, lat.n_nodes, opt.depth(lat.n_nodes),
+                                    opt.patch_sweeps, solver.reg)
         self.lam_n = np.zeros(lat.n_nodes)
         self.f0 = np.zeros((lat.n_nodes, 2))
         self.drop_buf = np.empty(lat.n_springs)  # each event's stiffness drops
         self.n_local = 0  # local updates of the run
+        self.n_soft = 0  # softening tooth steps of the run
 
-    def run(self, s: int, load: StepLoad, tally: SectionTally, u: np.ndarray, u1: np.ndarray):
-        """Ramp from the equilibrium ``u`` of the previous load to the end load,
-        whose solve from the predictor is ``u1``; returns the verified end state
-        and its response to the increment ``(u, du)``."""
-        sim = self.sim
-        self.load, self.tally, self.s = load, tally, s
+    def run(self, s: int, load: StepLoad, tally: SectionTally, u: np.ndarray, u1: np.ndarray,
+            g_prev: np.ndarray):
+        """Ramp from the equilibrium ``u`` of the previous free elongations
+        ``g_prev`` to the end load, whose solve from the predictor is ``u1``;
+        returns the verified end state and its response to the increment ``(u,
+        du)``."""
+        self.load, self.tally, self.s, self.g_prev = load, tally, s, g_prev
         # the nodal imbalance f0 that the step's creep leaves at u (its stiffness
         # k psi acts on the elastic elongations the step starts with) is a load
         # ramped out with the drying, (1 - lam) f0: u is the equilibrium at lam = 0
         self.u_a = u.copy()
-        np.negative(sim.solver.imbalance(u, load.k_eff, sim.g_prev), out=self.f0)
+        np.negative(self.solver.imbalance(u, load.k_eff, g_prev), out=self.f0)
         self.du = u1 - self.u_a
         self.lam = 0.0
         self.lam_n[:] = 0.0
         self.exact = False  # u_a is an exact solve at the end load
         self.quick = 0  # u_a is a correction at the end load: 1 approximate, 2 exact
         self._search(0.0)  # only springs that can reach their limit on this ramp
-        rounds = sim.opt.max_rounds + 3 * sim.sp.teeth_left() + 2
+        rounds = self.opt.max_rounds + 3 * self.sp.teeth_left() + 2
         for _round in range(rounds):
-            rmax, smin, sel = self.queue.next(self.lam, sim.batch_q)
+            self.budget.spend(1)
+            rmax, smin, sel = self.queue.next(self.lam, self.opt.batch_q)
             if rmax < 1.0:
                 if self.lam + smin >= 1.0:  # no event before the end load
                     if self._at_end_load():
                         return EK.at_level(self.u_a, self.lam_n, self.du, 1.0), self.du
                     continue
                 self.lam += smin  # to the next event
-            with sim.clock("local updates"):
+            with self.clock("local updates"):
                 self._event(sel)
         raise RuntimeError(f"Section {s}: breaking did not settle in {rounds} rounds")
 
@@ -620,8 +640,8 @@ class LoadRamp:
         """The ramp's candidate springs and their event queue, after a global
         update of u_a at the load level ``level``."""
         ld = self.load
-        with self.sim.clock("candidate searches"):
-            self.queue.fill(self.u_a, self.du, self.sim.g_prev, ld.dg, level, ld.den, self.sim.sp.broken)
+        with self.clock("candidate searches"):
+            self.queue.fill(self.u_a, self.du, self.g_prev, ld.dg, level, ld.den, self.sp.broken)
 
     def _at_end_load(self) -> bool:
         """At the end load after local updates: first a cheap global correction
@@ -631,7 +651,7 @@ class LoadRamp:
         limit."""
         if self.exact:
             return True
-        sv, ld = self.sim.solver, self.load
+        sv, ld = self.solver, self.load
         u_end = EK.at_level(self.u_a, self.lam_n, self.du, 1.0)
         if self.quick < 2:
             if self.quick == 0 and sv.can_project():
@@ -643,8 +663,10 @@ class LoadRamp:
         else:
             if sv.stale():
                 sv.set_stiffness(ld.k_eff, rebuild=True)
+            it0 = sv.iterations
             self.u_a, _ = sv.solve(ld.k_eff, ld.g, u_end)
             self.tally.n_solves += 1
+            self.budget.spend(sv.iterations - it0)
             self.exact = True
         self.lam = 1.0
         self.lam_n[:] = 1.0
@@ -656,17 +678,17 @@ class LoadRamp:
         to its next tooth or breaks after its last; then the local update (block
         Gauss-Seidel sweeps of the state and of the increment's response over the
         nodes around them) and the candidates' refresh there."""
-        sim, sp, ld = self.sim, self.sim.sp, self.load
+        sp, ld = self.sp, self.load
         drops = self.drop_buf[:len(sel)]
         n_done, n_stepped = sp.step(sel, self.s, ld, self.queue, drops)
-        sim.n_soft += n_stepped
+        self.n_soft += n_stepped
         self.tally.n_tooth_steps += n_stepped
         self.tally.n_breaks += n_done
-        sim.solver.changed(float(drops.sum()))
+        self.solver.changed(float(drops.sum()))
         patch = self.patch.nodes(sel)
         self.patch.advance(patch, self.u_a, self.lam_n, self.du, self.lam)
-        self.patch.relax(patch, self.u_a, self.du, ld.k_eff, sim.g_prev, ld.dg, self.lam, self.f0)
-        self.queue.refresh(patch, self.patch.ptr, self.patch.spr, self.u_a, self.du, sim.g_prev, ld.dg,
+        self.patch.relax(patch, self.u_a, self.du, ld.k_eff, self.g_prev, ld.dg, self.lam, self.f0)
+        self.queue.refresh(patch, self.patch.ptr, self.patch.spr, self.u_a, self.du, self.g_prev, ld.dg,
                            self.lam, ld.den, sp.broken)
         self.n_local += 1
         self.exact = False
