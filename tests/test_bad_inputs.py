@@ -170,7 +170,7 @@ def _api_cases():
         (lambda: run_batch({}, "unused_out"), SpecTypeError, "run_batch: farm must be what load_farm returns"),
         (lambda: run_batch({"tasks": []}, "unused_out", workers=-3), SpecError, "--workers must be >= 1, got -3"),
         (lambda: run_batch({"tasks": []}, "unused_out", workers=2.0), SpecTypeError, "workers must be a whole number"),
-        (lambda: build_lattice(sp, -1, 2000, 1), SpecError, "build_lattice: diameter must be in (0, 3] m, got -1"),
+        (lambda: build_lattice(sp, -1, 2000, 1), SpecError, "build_lattice: diameter must be in [0.02, 3] m, got -1"),
         (lambda: build_lattice(sp, 0.3, 10, 1), SpecError, "build_lattice: nodes must be in"),
         (lambda: build_lattice(sp, 0.3, 2000.5, 1), SpecTypeError, "build_lattice: nodes must be a whole number"),
         (lambda: build_lattice("hinoki", 0.3, 2000, 1), SpecTypeError, "build_lattice: species must be"),

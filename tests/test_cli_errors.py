@@ -24,8 +24,8 @@ def bad_toml(tmp_path):
 
 CASES = [
     (["generate", "--species", "teak"], "unknown species 'teak'"),
-    (["generate", "--diameter", "-0.3"], "diameter must be in (0, 3] m"),
-    (["generate", "--diameter", "4"], "diameter must be in (0, 3] m"),
+    (["generate", "--diameter", "-0.3"], "diameter must be in [0.02, 3] m"),
+    (["generate", "--diameter", "4"], "diameter must be in [0.02, 3] m"),
     (["generate", "--years", "-1"], "years must be in"),
     (["generate", "--nodes", "50000000"], "nodes must be in"),
     (["generate", "--nodes", "many"], "invalid int value"),
@@ -99,7 +99,7 @@ def test_real_process_no_traceback(tmp_path):
     r = subprocess.run([sys.executable, "-m", "woodgen_cli", "generate", "--diameter", "-1"],
                        capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 2
-    assert r.stderr.strip() == "woodgen: error: diameter must be in (0, 3] m, got -1"
+    assert r.stderr.strip() == "woodgen: error: diameter must be in [0.02, 3] m, got -1"
     assert r.stdout == "" and list(tmp_path.iterdir()) == []
 
 

@@ -85,7 +85,7 @@ def test_simulate_table(capsys, api_run):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["simulate", "--diameter", "-1"], "diameter must be in (0, 3] m"),
+    (["simulate", "--diameter", "-1"], "diameter must be in [0.02, 3] m"),
     (["simulate", "--species", "teak"], "unknown species 'teak'"),
     (["preview", "--sheet", "0", "-o", "x.png"], "--sheet must be in [1, 64]"),
     (["preview", "--size", "10", "-o", "x.png"], "--size must be in [64, 8192]"),

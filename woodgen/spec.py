@@ -55,6 +55,39 @@ BYTES_PER_NODE = 3_000
 #: 0.0254, foot 0.3048, m 1); outside it positions over- or underflow float32.
 METERS_PER_UNIT_RANGE = (1e-4, 1e3)
 SPECIES_OVERRIDABLE = {attr for attr, _, _ in PROPERTIES.values()}
+#: Diameters accepted, m. Below 2 cm a stem is a twig with a handful of growth
+#: rings at most, which a ring-resolved lattice cannot represent (its smallest
+#: node budget would space nodes far closer than the wood's cells, and the
+#: rings themselves vanish); above 3 m, no log.
+DIAMETER_RANGE = (0.02, 3.0)
+#: Smallest ring-boundary strength factor. Below 1 % of the clear wood's
+#: strength a ring boundary carries nothing: it breaks under the first drying
+#: stresses, so every boundary opens at once and the section falls apart into
+#: loose rings (and the breaking cascade never settles), which is no log.
+MIN_RING_BOUNDARY_STRENGTH = 0.01
+
+
+def diameter_problem(d: float) -> str | None:
+    """What is wrong with the diameter ``d`` (m), in one line, or None."""
+    lo, hi = DIAMETER_RANGE
+    if not math.isfinite(d) or d > hi or d <= 0:
+        return f"diameter must be in [{lo:g}, {hi:g}] m, got {d:g}"
+    if d < lo:
+        return (f"diameter must be in [{lo:g}, {hi:g}] m, got {d:g}: below {lo * 100:g} cm a stem has too "
+                f"few growth rings for a ring-resolved lattice")
+    return None
+
+
+def ring_boundary_problem(v: float) -> str | None:
+    """What is wrong with the ring-boundary strength factor ``v``, in one line, or
+    None."""
+    lo = MIN_RING_BOUNDARY_STRENGTH
+    if not math.isfinite(v) or v > 1.0 or v <= 0:
+        return f"ring_boundary_strength must be in [{lo:g}, 1], got {v:g}"
+    if v < lo:
+        return (f"ring_boundary_strength must be in [{lo:g}, 1], got {v:g}: below {lo:g} the ring "
+                f"boundaries carry nothing and the section falls apart into loose rings")
+    return None
 
 
 @dataclass(frozen=True)
@@ -332,7 +365,8 @@ def _validate(s: Spec) -> None:
         _finite(name, getattr(s, name))
     if s.species not in species_keys():
         raise WoodgenError(f"unknown species '{s.species}' (known: {', '.join(species_keys())})")
-    _check(0 < s.diameter <= 3.0, f"diameter must be in (0, 3] m, got {s.diameter:g}")
+    problem = diameter_problem(s.diameter)
+    _check(problem is None, problem)
     _check(0 < s.length <= 20.0, f"length must be in (0, 20] m, got {s.length:g}")
     _check(0 <= s.years <= 500, f"years must be in [0, 500], got {s.years:g}")
     _check(1 <= s.sections <= 5000, f"sections must be in [1, 5000], got {s.sections}")
@@ -355,8 +389,8 @@ def _validate(s: Spec) -> None:
     mean, amp = s.climate_emc
     _check(mean - amp >= 0.01 and mean + amp <= 0.3,
            f"climate EMC {mean:g} +- {amp:g} leaves the range 0.01 to 0.30")
-    _check(0 < s.ring_boundary_strength <= 1.0,
-           f"ring_boundary_strength must be in (0, 1], got {s.ring_boundary_strength:g}")
+    problem = ring_boundary_problem(s.ring_boundary_strength)
+    _check(problem is None, problem)
     _check(s.fracture is None or s.fracture in FRACTURES,
            f"fracture must be one of {', '.join(FRACTURES)}, got '{s.fracture}'")
     bad = sorted(set(s.species_overrides) - SPECIES_OVERRIDABLE)

@@ -160,8 +160,9 @@ def build_lattice(species: Species, diameter: float, nodes: int, seed: int,
     seed : int
         Random seed; the same inputs and seed give identical arrays.
     ring_boundary_strength : float
-        Strength factor (0, 1] of springs that cross a ring boundary; below 1 the
-        boundaries are weak and ring shakes can form.
+        Strength factor [0.01, 1] of springs that cross a ring boundary; below 1
+        the boundaries are weak and ring shakes can form
+        (:data:`woodgen.spec.MIN_RING_BOUNDARY_STRENGTH`).
 
     Returns
     -------
@@ -309,11 +310,10 @@ def _spring_strength(springs: np.ndarray, ring_index: np.ndarray, heartwood: np.
 def _check_lattice_args(species, diameter, nodes, seed, ring_boundary_strength) -> None:
     """The same ranges as :class:`~woodgen.spec.Spec` (callers may skip the spec):
     :class:`SpecTypeError` for a wrong type, :class:`SpecError` out of range."""
-    import math
     import numbers
 
     from ..errors import SpecError, SpecTypeError
-    from ..spec import MAX_NODES, MIN_NODES
+    from ..spec import MAX_NODES, MIN_NODES, diameter_problem, ring_boundary_problem
 
     def real(v):
         return isinstance(v, numbers.Real) and not isinstance(v, bool)
@@ -329,15 +329,14 @@ def _check_lattice_args(species, diameter, nodes, seed, ring_boundary_strength) 
         if not ok(v):
             raise SpecTypeError(f"build_lattice: {name} must be a "
                                 f"{'number' if ok is real else 'whole number'}, got {v!r}")
-    if not (math.isfinite(diameter) and 0 < diameter <= 3.0):
-        raise SpecError(f"build_lattice: diameter must be in (0, 3] m, got {diameter:g}")
+    if diameter_problem(diameter):
+        raise SpecError(f"build_lattice: {diameter_problem(diameter)}")
     if not MIN_NODES <= nodes <= MAX_NODES:
         raise SpecError(f"build_lattice: nodes must be in [{MIN_NODES}, {MAX_NODES}], got {nodes}")
     if not 0 <= seed < 2**63:
         raise SpecError(f"build_lattice: seed must be in [0, 2^63), got {seed}")
-    if not (math.isfinite(ring_boundary_strength) and 0 < ring_boundary_strength <= 1.0):
-        raise SpecError(f"build_lattice: ring_boundary_strength must be in (0, 1], "
-                        f"got {ring_boundary_strength:g}")
+    if ring_boundary_problem(ring_boundary_strength):
+        raise SpecError(f"build_lattice: {ring_boundary_problem(ring_boundary_strength)}")
 
 
 def lattice_for(spec) -> Lattice:
