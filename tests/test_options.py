@@ -27,7 +27,7 @@ def test_defaults_are_the_tuned_values():
     assert (num.regularisation, num.recycle_vectors, num.refactor_iterations, num.refactor_breaks,
             num.stale_factor) == (3e-7, 8, 10, 10, 1.5)
     assert (num.patch_sweeps, num.patch_depth, num.patch_depth_fine, num.patch_fine_above) == (6, 7, 10, 100_000)
-    assert num.candidate_margin == 1e-6 and num.max_rounds == 5000
+    assert num.candidate_margin == 1e-6 and num.max_rounds == 5000 and num.step_budget == 5000
     assert Options() == Options(Calibration(), Numerics())
 
 
@@ -36,7 +36,7 @@ def test_physics_and_numerics_are_apart():
     num = {f.name for f in dataclasses.fields(Numerics)}
     assert cal == {"mechanosorptive", "latewood_shrink"}
     assert not cal & num
-    assert {"tolerance", "batch_q", "section_budget", "moisture_process", "direct_max_nodes"} <= num
+    assert {"tolerance", "batch_q", "step_budget", "moisture_process", "direct_max_nodes"} <= num
 
 
 def test_options_are_frozen_checked_and_built_from_flat_names():
@@ -45,13 +45,14 @@ def test_options_are_frozen_checked_and_built_from_flat_names():
         opt.numerics.recycle_vectors = 0
     with pytest.raises(dataclasses.FrozenInstanceError):
         opt.numerics = Numerics()
-    o = Options.of(mechanosorptive=0.0, tolerance=1e-4, section_budget=10)
+    o = Options.of(mechanosorptive=0.0, tolerance=1e-4, step_budget=10)
     assert o.calibration.mechanosorptive == 0.0 and o.numerics.tolerance == 1e-4
-    assert o.numerics.section_budget == 10 and o.calibration.latewood_shrink == 0.9
+    assert o.numerics.step_budget == 10 and o.calibration.latewood_shrink == 0.9
+    assert o.numerics.section_budget(3, 2000) == 60 and o.numerics.section_budget(3, 500) == 30
     assert o.replace(tolerance=2e-4).numerics.tolerance == 2e-4 and o.numerics.tolerance == 1e-4
     bad = [({"recycle_vectors": -1}, SpecError), ({"mech_step_days": 0.0}, SpecError),
            ({"tolerance": 0.0}, SpecError), ({"batch_q": 1.5}, SpecError), ({"teeth": 0}, SpecError),
-           ({"section_budget": 0}, SpecError), ({"mechanosorptive": -1.0}, SpecError),
+           ({"step_budget": 0}, SpecError), ({"mechanosorptive": -1.0}, SpecError),
            ({"latewood_shrink": float("nan")}, SpecError), ({"batch_q": True}, SpecTypeError),
            ({"moisture_process": "no"}, SpecTypeError), ({"creep_scheme": "implicit"}, SpecError),
            ({"no_such_option": 1}, SpecError)]
@@ -106,9 +107,13 @@ def test_the_budget_stops_a_run_naming_section_and_budget():
     import woodgen
 
     spec = Spec(nodes=2000, sections=3, years=1, seed=2)
+    opt = Options.of(step_budget=1, moisture_process=False)
     with pytest.raises(BudgetExceeded) as e:
-        woodgen.simulate(spec, options=Options.of(section_budget=5, moisture_process=False))
+        woodgen.simulate(spec, options=opt)
     msg = str(e.value)
+    n_nodes = woodgen.simulation.lattice_for(spec).n_nodes
+    budget = opt.numerics.section_budget(4, n_nodes)  # four monthly steps a Section
+    assert budget == int(4 * n_nodes / 1000)
     assert isinstance(e.value, WoodgenError) and "\n" not in msg
-    assert msg.startswith("Section 1:") and "section_budget = 5 " in msg
-    assert e.value.section == 1 and e.value.budget == 5
+    assert msg.startswith("Section 1:") and f"budget of {budget:,} " in msg and "step_budget = 1 " in msg
+    assert e.value.section == 1 and e.value.budget == budget

@@ -151,12 +151,15 @@ class Numerics:
     max_rounds : int
         Safety cap on event rounds per mechanical step beyond the natural bound
         (3 per tooth left on the intact springs, plus 2).
-    section_budget : int
-        Iteration budget of one Section: equilibrium CG iterations plus event
-        rounds of its load ramps. A Section that needs more stops the run with
-        :class:`woodgen.errors.BudgetExceeded` (counted in iterations, not
-        seconds, so whether a run finishes does not depend on the machine). Real
-        presets use well under 1 % of it.
+    step_budget : int
+        Iteration budget of a mechanical step per 1,000 lattice nodes
+        (equilibrium CG iterations plus event rounds of the load ramps): a
+        Section may spend ``step_budget * its steps * max(1, nodes / 1000)``, and
+        one that needs more stops the run with
+        :class:`woodgen.errors.BudgetExceeded`. Counted in iterations, not
+        seconds, so whether a run finishes does not depend on the machine. Real
+        presets stay below 2 % of it (the default preset's busiest Section spends
+        about 65 a step per 1,000 nodes).
     mech_step_days : float or None
         Longest mechanical step of the moisture schedule, days: a longer Section
         is solved and cracked at equal steps and recorded at its end; None: one
@@ -190,7 +193,7 @@ class Numerics:
     patch_fine_above: int = 100_000
     candidate_margin: float = 1e-6
     max_rounds: int = 5000
-    section_budget: int = 20_000_000
+    step_budget: int = 5_000
     mech_step_days: float | None = 365.25 / 12
     moisture_substep_days: float = 20.0
     moisture_process: bool | None = None
@@ -211,7 +214,7 @@ class Numerics:
         for name in ("direct_max_nodes", "metis_min_nodes", "patch_fine_above", "float32_above"):
             _whole(o, name, getattr(self, name), 0, 2**62)
         _whole(o, "max_rounds", self.max_rounds, 0, 2**62)
-        _whole(o, "section_budget", self.section_budget, 1, 2**62)
+        _whole(o, "step_budget", self.step_budget, 1, 2**62)
         _number(o, "mech_step_days", self.mech_step_days, 0.0, 1e6, none=True)
         _number(o, "moisture_substep_days", self.moisture_substep_days, 0.0, 1e6)
         _flag(o, "direct", self.direct)
@@ -220,6 +223,11 @@ class Numerics:
     def depth(self, n_nodes: int) -> int:
         """Lattice hops of the local update after a break event."""
         return self.patch_depth if n_nodes <= self.patch_fine_above else self.patch_depth_fine
+
+    def section_budget(self, n_steps: int, n_nodes: int) -> int:
+        """The iterations a Section of ``n_steps`` mechanical steps may spend on a
+        lattice of ``n_nodes`` nodes (:attr:`step_budget`)."""
+        return int(self.step_budget * max(1, n_steps) * max(1.0, n_nodes / 1000.0))
 
     def use_direct(self, n_nodes: int) -> bool:
         """True when a lattice of ``n_nodes`` nodes is preconditioned by a

@@ -99,10 +99,10 @@ positions, openings and moisture are stored as float32 above
 
 Iteration budget
 ----------------
-Every Section may spend ``Numerics.section_budget`` iterations (equilibrium CG
-iterations plus event rounds of its load ramps); a Section that needs more stops
-the run with :class:`woodgen.errors.BudgetExceeded`, naming the Section and the
-budget. Counted in iterations, not seconds: whether a run finishes does not
+Every Section may spend ``Numerics.step_budget`` iterations (equilibrium CG
+iterations plus event rounds of its load ramps) a mechanical step per 1,000
+nodes (:meth:`Numerics.section_budget`); a Section that needs more stops the run
+with :class:`woodgen.errors.BudgetExceeded`, naming the Section and the budget. Counted in iterations, not seconds: whether a run finishes does not
 depend on the machine.
 """
 
@@ -231,7 +231,7 @@ def simulate(spec, progress: Callable[[int, int], None] | None = None, *,
     Raises
     ------
     woodgen.errors.BudgetExceeded
-        A Section needed more than ``options.numerics.section_budget`` iterations.
+        A Section needed more iterations than its budget (``Numerics.step_budget``).
     """
     from ..spec import require_spec
 
@@ -323,25 +323,27 @@ class SectionTally:
 class SectionBudget:
     """The iteration budget of the Section being run (module docstring,
     "Iteration budget"): :meth:`spend` counts iterations and raises
-    :class:`BudgetExceeded` once they pass ``limit``."""
+    :class:`BudgetExceeded` once they pass the Section's limit."""
 
-    def __init__(self, limit: int):
-        self.limit = int(limit)
-        self.section = 0
+    def __init__(self, numerics: Numerics, n_nodes: int):
+        self.numerics, self.n_nodes = numerics, n_nodes
+        self.section = self.limit = 0
         self.tally = SectionTally()
 
-    def open(self, section: int, tally: SectionTally) -> None:
-        """Start counting for Section ``section`` into ``tally``."""
+    def open(self, section: int, n_steps: int, tally: SectionTally) -> None:
+        """Start counting for Section ``section`` of ``n_steps`` mechanical steps
+        into ``tally``."""
         self.section, self.tally = section, tally
+        self.limit = self.numerics.section_budget(n_steps, self.n_nodes)
 
     def spend(self, n: int) -> None:
         """Count ``n`` iterations; raise once the Section has spent its budget."""
         self.tally.spent += int(n)
         if self.tally.spent > self.limit:
             raise BudgetExceeded(
-                f"Section {self.section}: the simulation used up its iteration budget "
-                f"(numerics.section_budget = {self.limit:,} CG iterations and event rounds a Section) "
-                f"without settling; the input is outside what the solver can handle",
+                f"Section {self.section}: the simulation used up its iteration budget of {self.limit:,} "
+                f"CG iterations and event rounds (numerics.step_budget = {self.numerics.step_budget:,} "
+                f"a mechanical step per 1,000 nodes) without settling",
                 section=self.section, budget=self.limit)
 
 
@@ -374,7 +376,7 @@ class Simulation:
         self._init_drying()
         # wall seconds by kind of work outside the solver (solver.timings() has the rest)
         self.clock = WallClock("set-up", "drying and creep", "local updates", "candidate searches", "records")
-        self.budget = SectionBudget(opt.section_budget)
+        self.budget = SectionBudget(opt, lattice.n_nodes)
         self.ramp = LoadRamp(self.solver, self.sp, opt, self.clock, self.budget)
         self.states: list[SectionState] = []
         self.drying = None
@@ -426,7 +428,7 @@ class Simulation:
         """Section s: its mechanical steps, then its record."""
         t0 = time.perf_counter()
         tally = SectionTally()
-        self.budget.open(s, tally)
+        self.budget.open(s, len(self.steps[s - 1]), tally)
         for t_years, frac, _ in self.steps[s - 1]:
             with self.clock("drying and creep"):
                 load = self.dry_and_creep(frac)
