@@ -22,9 +22,10 @@ class SpecTypeError(SpecError, TypeError):
 
 class BudgetExceeded(WoodgenError):
     """A simulation Section needed more solver iterations than its budget
-    (``woodgen.simulation.options.Numerics.section_budget``): the input drives
-    the solver somewhere it cannot settle. ``section`` and ``budget`` say which;
-    the batch runner can tell it from other input errors by its class."""
+    (``woodgen.simulation.options.Numerics.step_budget``): the input drives the
+    solver somewhere it cannot settle. ``section`` and ``budget`` (iterations)
+    say which; the batch runner can tell it from other input errors by its
+    class."""
 
     def __init__(self, message: str, section: int = 0, budget: int = 0):
         super().__init__(message)

@@ -70,7 +70,8 @@ is 1).
 - ``moisture`` schedule: ``eps_R/T = alpha_R/T * max(0, FSP - MC) / FSP``, MC per
   spring the mean of its nodes (:class:`woodgen.simulation.moisture.MoistureField`). Moisture
   is one-way coupled, so every step's field is computed ahead, in a second
-  process from 10,000 nodes (``Numerics.moisture_process``) (:class:`woodgen.simulation.moisture.DryingSchedule`; the same fields).
+  process from 10,000 nodes (``Numerics.moisture_process``;
+  :class:`woodgen.simulation.moisture.DryingSchedule`; the same fields).
 - ``thesis`` schedule: ``eps(t) = 1 - (1 - eps_final)^(t / years)`` (eq. 4.3),
   ``eps_final`` what the moisture schedule reaches at the climate's mean EMC;
   uniform over the section, like the thesis.
@@ -102,7 +103,8 @@ Iteration budget
 Every Section may spend ``Numerics.step_budget`` iterations (equilibrium CG
 iterations plus event rounds of its load ramps) a mechanical step per 1,000
 nodes (:meth:`Numerics.section_budget`); a Section that needs more stops the run
-with :class:`woodgen.errors.BudgetExceeded`, naming the Section and the budget. Counted in iterations, not seconds: whether a run finishes does not
+with :class:`woodgen.errors.BudgetExceeded`, naming the Section and the
+budget. Counted in iterations, not seconds: whether a run finishes does not
 depend on the machine.
 """
 
@@ -142,7 +144,8 @@ def creep_factors(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def mechanical_steps(years: float, sections: int, max_days: float | None = Numerics.mech_step_days,
-                     substep_days: float = Numerics.moisture_substep_days) -> list[list[tuple[float, float, int]]]:
+                     substep_days: float = Numerics.moisture_substep_days
+                     ) -> list[list[tuple[float, float, int]]]:
     """Per Section, its mechanical steps ``(t_years, fraction of the run, moisture
     sub-steps)``: ``ceil(Section length / max_days)`` equal steps (one if
     ``max_days`` is None), the last one at the Section's end; each moisture step is
