@@ -331,7 +331,7 @@ class SectionBudget:
     def __init__(self, numerics: Numerics, n_nodes: int):
         self.numerics, self.n_nodes = numerics, n_nodes
         self.section = self.limit = 0
-        self.tally = SectionTally()
+        self.tally = None
 
     def open(self, section: int, n_steps: int, tally: SectionTally) -> None:
         """Start counting for Section ``section`` of ``n_steps`` mechanical steps
@@ -431,7 +431,6 @@ class Simulation:
         """Section s: its mechanical steps, then its record."""
         t0 = time.perf_counter()
         tally = SectionTally()
-        self.budget.open(s, len(self.steps[s - 1]), tally)
         for t_years, frac, _ in self.steps[s - 1]:
             with self.clock("drying and creep"):
                 load = self.dry_and_creep(frac)
@@ -472,6 +471,8 @@ class Simulation:
         at its start); if a spring would reach its limit, the load ramp
         (:class:`LoadRamp`); then the residual checked."""
         sv, sp = self.solver, self.sp
+        if self.budget.tally is not tally:  # the Section's first step: its budget
+            self.budget.open(s, len(self.steps[s - 1]), tally)
         sv.set_stiffness(load.k_eff, rebuild=sv.stale())
         load.dg = load.g - self.g_prev
         # stress / strength = k_eff (ext - g) / (k bs (L0 + g))
