@@ -7,6 +7,7 @@ import pytest
 
 from conftest_usd import CRACK_OPENS, synthetic_sequence
 from woodgen.appearance import colour as ap
+from woodgen.appearance.params import MODEL
 from woodgen.mesh.builder import CRACK, END, SIDE
 from woodgen.species import load_species, species_keys
 
@@ -71,9 +72,11 @@ def test_orientation_top_silver_underside_dark():
 def test_relief_and_roughness_grow_with_age():
     sp = load_species("hinoki")
     tau = np.array([0.0, 1.0, 3.0, 10.0])
-    d = ap.relief_depth(tau, sp)
+    from woodgen.appearance._texture_kernels import relief_depth
+
+    d = np.array([relief_depth(ap.species_figures(sp), MODEL.relief, x) for x in tau])
     assert d[0] == 0 and np.all(np.diff(d) > 0)
-    assert d[-1] == pytest.approx(sp.erosion_rate * 10 * (1 - ap.LATEWOOD_EROSION))
+    assert d[-1] == pytest.approx(sp.erosion_rate * 10 * (1 - MODEL.relief.latewood_erosion))
     r = ap.roughness(np.zeros(4, int), tau, np.full(4, 0.3), sp)
     assert np.all(np.diff(r) >= 0) and r[-1] > r[0] + 0.2
 
@@ -84,7 +87,7 @@ def test_greying_rate_follows_species():
         sp = load_species(key)
         fresh = _weather(sp, [0.0], SIDE)[0]
         now = _weather(sp, [years], SIDE)[0]
-        return float(np.linalg.norm(now - fresh) / np.linalg.norm(ap.GREY_LAB - fresh))
+        return float(np.linalg.norm(now - fresh) / np.linalg.norm(np.array(MODEL.weathering.grey) - fresh))
 
     two_months = 2 / 12
     spruce = grey_fraction("norway_spruce", two_months)
@@ -97,7 +100,7 @@ def test_greying_rate_follows_species():
 def test_end_grain_weathers_faster_than_side_cracks_slower():
     sp = load_species("hinoki")
     tau = np.array([sp.greying_time * 0.5])
-    g = ap.GREY_LAB
+    g = np.array(MODEL.weathering.grey)
     d_side = np.linalg.norm(_weather(sp, tau, SIDE)[0] - g)
     d_end = np.linalg.norm(_weather(sp, tau, END)[0] - g)
     d_crack = np.linalg.norm(_weather(sp, tau, CRACK)[0] - g)

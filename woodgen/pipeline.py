@@ -62,7 +62,7 @@ class _Stages:
 
 def _look_request(writers, topo, result, meshes, spec, section, age):
     """The union of what the outputs of one topology need of the appearance stage."""
-    from .appearance.colour import LookRequest
+    from .appearance.stage import LookRequest
 
     request = LookRequest()
     for _, ex, tp in writers:
@@ -146,7 +146,7 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     check_static(spec, section, age)
     paths = check_outputs(outputs)
 
-    from .appearance.colour import look
+    from .appearance.stage import look
     from .simulation.cracks import classify
     from .export import exporter_for
     from .simulation.lattice import lattice_for

@@ -1,16 +1,27 @@
-"""Numba kernels of the texture baker (woodgen.appearance.textures): triangle
+"""Numba kernels of the texture baker (:mod:`.textures`): triangle
 rasterisation, value noise, the per-texel shading pass and the normal map.
-They release the GIL, so Sections bake side by side in threads."""
+They release the GIL, so Sections bake side by side in threads.
+
+The shading pass (:func:`shade`) evaluates the colour model
+(:mod:`._colour_kernels`) at every texel and composes it with the baker's
+effects, each a small function of its parameter block (:mod:`.params`):
+:func:`ring_contrast`, :func:`relief_depth`, :func:`fibres`, :func:`blotches`,
+:func:`checks` (with :func:`weather_check`), :func:`stains`, :func:`edges` and
+:func:`cavity`. An effect returns what it adds to (or the factor it applies to)
+the texel's lightness, roughness and height, neutral (0 or 1) where it does not
+apply, so a new effect is one function, one block of :class:`~.params.Model`,
+one twin in tests/appearance_twins.py and one line in :func:`shade`.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-from ..mesh.labels import CRACK
-from ._colour_kernels import fractions, fresh, lab_to_linear, latewood, rough_f, weather_f
-from .textures import (CAVITY_DEPTH, CAVITY_MIN, FIBRE_RELIEF, WEATHER_CHECK_CELL, WEATHER_CHECK_DEPTH,
-                       WEATHER_CHECK_LENGTH)
+from ..mesh.labels import CRACK, END, SIDE
+from ._colour_kernels import fractions, fresh, lab_to_linear, latewood, rough, weather
+from .params import A_DEPTH, A_HW, A_LABEL, A_OPEN, A_RING, A_UP, N_BLOTCH, N_FINE, N_STAIN, N_STREAK
+
 
 @njit(cache=True, nogil=True)
 def raster(px, attr, out, cover):
@@ -72,46 +83,35 @@ def fbm1(x, y, seed, octaves):
         amp *= 0.5
     return acc / tot
 
-#: 8-bit sRGB of linear values 0..1 in SRGB_STEPS steps: the transfer curve's
-#: steepest slope (12.92 x 255) moves less than 0.05 of a level a step, so the
-#: table rounds as the formula does but in rare ties; the power law is the
-#: costliest part of a texel otherwise.
-SRGB_STEPS = 65536
-_lin = np.linspace(0.0, 1.0, SRGB_STEPS + 1)
-SRGB8 = np.rint(255.0 * np.where(_lin <= 0.0031308, 12.92 * _lin,
-                                 1.055 * _lin ** (1.0 / 2.4) - 0.055)).clip(0, 255).astype(np.uint8)
-del _lin
-
-#: channels of the noise fields (:func:`noise_fields`)
-N_STREAK, N_FINE, N_BLOTCH, N_STAIN = range(4)
-
-
 @njit(cache=True, nogil=True)
-def noise_fields(m_per_unit, seed, r0, r1, out):
+def noise_fields(m, m_per_unit, seed, r0, r1, out):
     """The bake's seeded noise at the texels of rows r0..r1 of an (H, W) atlas,
-    into out (H, W, 4): fibre streaks (fine around the log, long along it), fine
-    end-grain speckle, broad weathering blotches on the side, end-grain stains.
+    into out (H, W, 4) (channels ``params.N_*``): fibre streaks (fine around the
+    log, long along it), fine end-grain speckle, broad weathering blotches on the
+    side, end-grain stains, at the scales of their blocks of the Model ``m``.
     They depend only on the texel's place in the atlas (metres), so one
     computation serves every Section of a shared atlas."""
     H, W = out.shape[0], out.shape[1]
+    fb, bl, st = m.fibres, m.blotches, m.stains
     for r in range(r0, r1):
         ny = (H - r - 0.5) / H * m_per_unit
         for c in range(W):
             nx = (c + 0.5) / W * m_per_unit
-            out[r, c, 0] = fbm1(nx / 1.2e-3, ny / 40e-3, seed, 4)
-            out[r, c, 1] = fbm1(nx / 0.35e-3, ny / 0.35e-3, seed + 1, 2)
-            out[r, c, 2] = fbm1(nx / 60e-3, ny / 150e-3, seed + 2, 3)
-            out[r, c, 3] = fbm1(nx / 25e-3, ny / 25e-3, seed + 3, 3)
+            out[r, c, N_STREAK] = fbm1(nx / fb.streak_scale[0], ny / fb.streak_scale[1], seed, fb.streak_octaves)
+            out[r, c, N_FINE] = fbm1(nx / fb.speckle_scale[0], ny / fb.speckle_scale[1], seed + 1,
+                                     fb.speckle_octaves)
+            out[r, c, N_BLOTCH] = fbm1(nx / bl.scale[0], ny / bl.scale[1], seed + 2, bl.octaves)
+            out[r, c, N_STAIN] = fbm1(nx / st.scale[0], ny / st.scale[1], seed + 3, st.octaves)
 
 
 @njit(cache=True, inline="always")
-def weather_check(x, y, texel, seed, share, width):
+def weather_check(p, x, y, texel, seed, share, width):
     """Cover (0..1) of the texel at (x around, y along the log; m) by the small
-    weathering checks of the side: one candidate a cell of WEATHER_CHECK_CELL,
-    present with probability ``share``, a lens along the grain of half-length
-    WEATHER_CHECK_LENGTH (drawn) and up to ``width`` wide in its middle,
-    anti-aliased over the texel (m)."""
-    cw, ch = WEATHER_CHECK_CELL
+    weathering checks of the side (:class:`~.params.Checks` ``p``): one candidate
+    a cell, present with probability ``share``, a lens along the grain of a drawn
+    half-length and up to ``width`` wide in its middle, anti-aliased over the
+    texel (m)."""
+    cw, ch = p.cell
     ix = np.int64(np.floor(x / cw))
     best = 0.0
     for dy in range(-1, 2):
@@ -120,7 +120,7 @@ def weather_check(x, y, texel, seed, share, width):
             continue
         u0 = (ix + 0.5 + 0.35 * _hash(ix, iy, seed + 1)) * cw
         v0 = (iy + 0.5 + 0.5 * _hash(ix, iy, seed + 2)) * ch
-        half = WEATHER_CHECK_LENGTH[0] + (WEATHER_CHECK_LENGTH[1] - WEATHER_CHECK_LENGTH[0]) * 0.5 * (
+        half = p.length[0] + (p.length[1] - p.length[0]) * 0.5 * (
             _hash(ix, iy, seed + 3) + 1.0)
         s = (y - v0) / half
         if abs(s) >= 1.0:
@@ -133,15 +133,109 @@ def weather_check(x, y, texel, seed, share, width):
     return best
 
 
+@njit(cache=True, inline="always")
+def ring_contrast(p, texel, ring_width):
+    """Band limit of the ring pattern for a footprint of ``texel`` m
+    (:class:`~.params.Rings` ``p``): 1 when a ring spans many texels, falling as
+    exp(-(falloff texel / ring)^2), so the rings fade out before they alias."""
+    return np.exp(-(p.falloff * texel / ring_width) ** 2)
+
+
+@njit(cache=True, inline="always")
+def relief_depth(sp, p, tau):
+    """Depth, m, by which ``tau`` years of weathering have lowered earlywood below
+    latewood (:class:`~.params.Relief` ``p``)."""
+    return sp.erosion_rate * max(tau, 0.0) * (1.0 - p.latewood_erosion)
+
+
+@njit(cache=True, inline="always")
+def fibres(p, label, t, depth, streak, fine):
+    """(dL*, droughness, dheight m) of the fibres (:class:`~.params.Fibres` ``p``):
+    streaks along the grain on the side and crack walls, opening up with age
+    ``t`` and deepened by the erosion ``depth``; a fine speckle on end grain.
+    ``streak``, ``fine``: the texel's noise (``params.N_STREAK``, ``N_FINE``)."""
+    if label == END:
+        return p.speckle_dl * fine, p.roughness * streak, p.relief * p.end_relief * fine
+    return ((p.streak_dl + p.streak_dl_per_year * min(t, p.years)) * streak, p.roughness * streak,
+            (p.relief + p.eroded_relief * depth) * streak)
+
+
+@njit(cache=True, inline="always")
+def blotches(p, label, t, noise):
+    """dL* of the side's uneven weathering (:class:`~.params.Blotches` ``p``): broad
+    blotches, more with age ``t``; ``noise``: the texel's ``params.N_BLOTCH``."""
+    if label != SIDE:
+        return 0.0
+    return (p.dl + p.dl_per_year * min(t, p.years)) * noise
+
+
+@njit(cache=True, inline="always")
+def checks(p, label, x, y, texel, seed, share, width):
+    """(lightness factor, droughness, depth m) of the side's weathering checks
+    (:class:`~.params.Checks` ``p``; :func:`weather_check`) at (x around, y along
+    the log; m), at this Section's ``share`` of cells and ``width``."""
+    wc = 0.0
+    if label == SIDE and share > 0.0:
+        wc = weather_check(p, x, y, texel, seed + p.seed, share, width)
+    return 1.0 - p.darkening * wc, p.roughness * wc, p.depth * wc
+
+
+@njit(cache=True, inline="always")
+def stains(p, label, tau, noise):
+    """dL* of end grain's uneven staining (:class:`~.params.Stains` ``p``), more
+    after ``tau`` years of exposure; ``noise``: the texel's ``params.N_STAIN``."""
+    if label != END:
+        return 0.0
+    return (p.dl + p.dl_per_year * min(tau, p.years)) * noise
+
+
+@njit(cache=True, inline="always")
+def edges(p, label, e, band, radius):
+    """(lightness factor, depth m) at distance ``e`` m from the edge of a check or
+    an arris (:class:`~.params.Edges` ``p``): darker (dirt) over ``band``, rounded
+    as a quarter circle of ``radius`` down to the edge (this Section's band and
+    radius, ``textures.edge_band`` and ``edge_radius``). Crack walls: neither."""
+    if label == CRACK:
+        return 1.0, 0.0
+    e = max(e, 0.0)
+    dh = 0.0
+    if e < radius:
+        q = radius - e
+        dh = radius - np.sqrt(max(radius * radius - q * q, 0.0))
+    return 1.0 - p.darkening * np.exp(-e / band), dh
+
+
+@njit(cache=True, inline="always")
+def cavity(p, label, depth):
+    """Lightness factor of a crack wall at ``depth`` m into the check
+    (:class:`~.params.Cavity` ``p``): darker with depth. Other surfaces: 1."""
+    if label != CRACK:
+        return 1.0
+    return p.darkest + (1.0 - p.darkest) * np.exp(-depth / p.depth)
+
+
 @njit(cache=True, nogil=True)
-def shade(img, cover, edge, texel, noise, P, t, ring_width, band, radius, erosion, late_eros,
-          check_share, check_width, m_per_unit, seed, rgb8, rough8, height):
-    """Colour (sRGB), roughness and relief height (m) of every covered texel from
-    the raster's attributes (textures._A_*), the distance to an edge (m; checks'
-    mouths and arrises, darkened over ``band`` and rounded to ``radius``), the
-    texel size (m) and the noise fields; the side's weathering checks
-    (:func:`weather_check`) at their share of cells and width."""
+def shade(img, cover, edge, texel, noise, sp, m, srgb8, t, band, radius, check_share, check_width,
+          m_per_unit, seed, rgb8, rough8, height):
+    """Colour (sRGB), roughness and relief height (m) of every covered texel.
+
+    Parameters
+    ----------
+    img : (H, W, 9) the raster of mesh attributes (channels ``params.A_*``)
+    cover : (H, W) uint8, nonzero where a face covers the texel
+    edge : (H, W) distance to a check's mouth or an arris, m (inf: far)
+    texel : (H, W) texel size, m
+    noise : (H, W, 4) :func:`noise_fields`
+    sp, m : the species' :class:`~.params.SpeciesFigures` and the :class:`~.params.Model`
+    srgb8 : (N + 1,) uint8 sRGB of linear values 0..1 in N steps
+    t : the Section's time, years
+    band, radius : the edges' darkened band and rounding radius at t, m
+    check_share, check_width : the weathering checks' share of cells and width at t
+    m_per_unit : metres per atlas unit; seed : the bake's seed
+    rgb8, rough8, height : (H, W, 3), (H, W), (H, W) outputs
+    """
     H, W = cover.shape
+    steps = srgb8.shape[0] - 1
     tmp = np.empty(3)
     lab = np.empty(3)
     lin = np.empty(3)
@@ -150,56 +244,33 @@ def shade(img, cover, edge, texel, noise, P, t, ring_width, band, radius, erosio
         for c in range(W):
             if cover[r, c] == 0:
                 continue
-            label = np.int64(np.rint(img[r, c, 0]))
-            up = img[r, c, 1]
-            ring = img[r, c, 2]
+            label = np.int64(np.rint(img[r, c, A_LABEL]))
+            up = img[r, c, A_UP]
+            ring = img[r, c, A_RING]
             phase = ring - np.floor(ring)
-            hw = img[r, c, 4]
-            tau = t - img[r, c, 6] if label == CRACK else t
+            tau = t - img[r, c, A_OPEN] if label == CRACK else t
             if texel[r, c] != last_texel:  # one texel size an island kind
                 last_texel = texel[r, c]
-                con = np.exp(-(2.5 * last_texel / ring_width) ** 2)  # appearance.ring_contrast
-            fresh(P, label, hw, phase, con, tmp)
-            fy, fg, fd = fractions(P, tau, label, up)
-            weather_f(P, tmp, fy, fg, fd, label, phase, up, con, lab)
-            streak = noise[r, c, 0]
-            if label == 1:
-                fine = noise[r, c, 1]
-                lab[0] += 1.5 * fine
-            else:
-                fine = 0.0
-                lab[0] += (3.0 + 0.4 * min(t, 10.0)) * streak  # fibres open up with age
-            wc = 0.0
-            if label == 0:  # uneven weathering: broad blotches, more with age
-                lab[0] += (2.0 + 0.6 * min(t, 10.0)) * noise[r, c, 2]
-                if check_share > 0.0:
-                    wc = weather_check((c + 0.5) / W * m_per_unit, (H - r - 0.5) / H * m_per_unit,
-                                       texel[r, c], seed + 17, check_share, check_width)
-                    lab[0] *= 1.0 - 0.55 * wc
-            if label == 1:  # end grain stains unevenly (water and dirt soak in), more with age
-                lab[0] += (1.0 + 0.8 * min(tau, 10.0)) * noise[r, c, 3]
-            e = max(edge[r, c], 0.0)
-            if label != CRACK:  # edges of checks and arrises: darker (dirt), rounded
-                lab[0] *= 1.0 - 0.35 * np.exp(-e / band)
-            if label == CRACK:  # cavity: darker with depth into the check
-                lab[0] *= CAVITY_MIN + (1.0 - CAVITY_MIN) * np.exp(-img[r, c, 5] / CAVITY_DEPTH)
-            lab_to_linear(lab, lin)
+                con = ring_contrast(m.rings, last_texel, sp.ring_width)
+            fresh(sp, m.rings, label, img[r, c, A_HW], phase, con, tmp)
+            fy, fg, fd = fractions(sp, m.weathering, tau, label, up)
+            weather(sp, m.weathering, m.rings, tmp, fy, fg, fd, label, phase, up, con, lab)
+            depth = relief_depth(sp, m.relief, tau)
+            streak = noise[r, c, N_STREAK]
+            fib_l, fib_r, fib_h = fibres(m.fibres, label, t, depth, streak, noise[r, c, N_FINE])
+            chk_f, chk_r, chk_h = checks(m.checks, label, (c + 0.5) / W * m_per_unit,
+                                         (H - r - 0.5) / H * m_per_unit, texel[r, c], seed, check_share,
+                                         check_width)
+            edg_f, edg_h = edges(m.edges, label, edge[r, c], band, radius)
+            L = lab[0] + fib_l + blotches(m.blotches, label, t, noise[r, c, N_BLOTCH])
+            L = L * chk_f + stains(m.stains, label, tau, noise[r, c, N_STAIN])
+            lab[0] = L * edg_f * cavity(m.cavity, label, img[r, c, A_DEPTH])
+            lab_to_linear(m.colour_space, lab, lin)
             for k in range(3):
-                rgb8[r, c, k] = SRGB8[np.int64(lin[k] * SRGB_STEPS + 0.5)]
-            ro = min(max(rough_f(P, label, fg, phase, con) + 0.04 * streak + 0.1 * wc, 0.0), 1.0)
+                rgb8[r, c, k] = srgb8[np.int64(lin[k] * steps + 0.5)]
+            ro = min(max(rough(sp, m.roughness, label, fg, phase, con) + fib_r + chk_r, 0.0), 1.0)
             rough8[r, c] = np.uint8(np.rint(ro * 255.0))
-            relief = erosion * max(tau, 0.0) * (1.0 - late_eros)
-            h = relief * (latewood(P, phase, con) - 1.0)
-            if label == 1:
-                h += FIBRE_RELIEF * 0.5 * fine
-            else:
-                h += (FIBRE_RELIEF + 0.5 * relief) * streak
-            if label != CRACK and e < radius:  # a quarter circle down to the edge
-                q = radius - e
-                h -= radius - np.sqrt(max(radius * radius - q * q, 0.0))
-            h -= WEATHER_CHECK_DEPTH * wc
-            height[r, c] = h
-
+            height[r, c] = depth * (latewood(sp, phase, con) - 1.0) + fib_h - edg_h - chk_h
 
 @njit(cache=True, nogil=True)
 def segment_distance(seg, reach, dist):

@@ -20,9 +20,11 @@ Over years the grey does not stay: dirt and surface moulds darken it
 (``f_dark = 1 - exp(-tau / tau_d)``, ``tau_d`` the species' darkening time),
 faster underneath where the log stays damp and slower on top, which sun and rain
 keep silver; earlywood erodes faster than latewood (``species.erosion_rate``),
-so the grain stands out in relief and roughness (:func:`relief_depth`,
-:func:`roughness`). The texture baker (:mod:`woodgen.appearance.textures`) evaluates the
-same model per texel; :func:`vertex_colours` per vertex for ``displayColor``.
+so the grain stands out in relief and roughness (:func:`roughness`). The
+model's numba kernels (:mod:`._colour_kernels`) are its one implementation: the
+functions here call them per point (:func:`vertex_colours` per vertex for
+``displayColor``), the texture baker (:mod:`woodgen.appearance.textures`) per
+texel. Its parameters are :data:`woodgen.appearance.params.MODEL`.
 
 Fresh colour: sapwood or heartwood base, banded by earlywood/latewood on end
 grain and crack walls (the side shows the outermost ring's tone).
@@ -30,46 +32,9 @@ grain and crack walls (the side shows the outermost ring's tone).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-#: Weathered grey, CIELAB (L* 55-65, a* about 1, b* 5-8: measured on weathered
-#: softwoods, e.g. Sandberg 1999, Holzforschung 53).
-GREY_LAB = np.array([60.0, 1.0, 6.5])
-#: Latewood stays a little darker than earlywood when grey.
-GREY_LATEWOOD_DL = -7.0
-#: Early photo-yellowing shift of fresh wood (dL, da, db).
-YELLOWING_LAB = np.array([-6.0, 2.0, 7.0])
-#: Weathering-time factor by surface label: side, end grain, crack interior.
-SURFACE_RATE = (1.0, 0.5, 1.5)
-#: Later darkening, CIELAB: weathered grey darkened by dirt and surface moulds
-#: (dark grey-brown, L* about 40), and the damp underside (darker, a greenish cast).
-DARK_LAB = np.array([40.0, 1.0, 5.0])
-DARK_DAMP_LAB = np.array([31.0, -1.5, 7.0])
-#: Silver-grey of faces that look up (bleached by sun and washed by rain): dL*.
-GREY_TOP_DL = 6.0
-#: Darkening-time factor by surface label: end grain (open cell lumens take up
-#: water and dirt) and crack interiors darken first.
-DARKENING_RATE = (1.0, 0.55, 0.6)
-#: Fraction of the fresh end grain's difference from sapwood (heartwood tone,
-#: latewood bands) that weathered end grain keeps.
-END_MEMORY = 0.35
-#: Orientation: greying up to 1/(1 + 0.6) times faster on top, (1 + 1.5) times
-#: slower underneath; darkening (1 + 0.5) times slower on top, (1 + 1.0) faster below.
-UP_GREYING, UNDER_GREYING, UP_DARKENING, UNDER_DARKENING = 0.6, 1.5, 0.5, 1.0
-#: Erosion of latewood relative to earlywood (Williams 2005: latewood erodes
-#: several times more slowly).
-LATEWOOD_EROSION = 0.35
-#: Roughness of fresh wood by label (side, end grain, crack) and of weathered wood.
-FRESH_ROUGHNESS = (0.55, 0.7, 0.8)
-WEATHERED_ROUGHNESS = 0.92
-
-_D65 = np.array([0.95047, 1.0, 1.08883])
-_M_RGB2XYZ = np.array([[0.4124564, 0.3575761, 0.1804375],
-                       [0.2126729, 0.7151522, 0.0721750],
-                       [0.0193339, 0.1191920, 0.9503041]])
-_M_XYZ2RGB = np.linalg.inv(_M_RGB2XYZ)
+from .params import MODEL, SpeciesFigures
 
 
 def hex_to_srgb(h: str) -> np.ndarray:
@@ -78,11 +43,13 @@ def hex_to_srgb(h: str) -> np.ndarray:
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    """sRGB 0..1 -> linear sRGB (the sRGB transfer curve, inverted)."""
     c = np.asarray(c, dtype=float)
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
 def linear_to_srgb(c: np.ndarray) -> np.ndarray:
+    """Linear sRGB -> sRGB 0..1 (clipped; the sRGB transfer curve)."""
     c = np.clip(np.asarray(c, dtype=float), 0.0, 1.0)
     return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
 
@@ -91,39 +58,34 @@ def _f(t):
     return np.where(t > (6 / 29) ** 3, np.cbrt(t), t / (3 * (6 / 29) ** 2) + 4 / 29)
 
 
-def _finv(t):
-    return np.where(t > 6 / 29, t ** 3, 3 * (6 / 29) ** 2 * (t - 4 / 29))
-
-
 def srgb_to_lab(c: np.ndarray) -> np.ndarray:
     """sRGB (..., 3) in 0..1 -> CIELAB (D65)."""
-    xyz = srgb_to_linear(c) @ _M_RGB2XYZ.T / _D65
+    cs = MODEL.colour_space
+    xyz = srgb_to_linear(c) @ np.array(cs.rgb_to_xyz).T / np.array(cs.white)
     fx, fy, fz = (_f(xyz[..., k]) for k in range(3))
     return np.stack([116 * fy - 16, 500 * (fx - fy), 200 * (fy - fz)], axis=-1)
 
 
 def lab_to_linear(lab: np.ndarray) -> np.ndarray:
     """CIELAB (..., 3) -> linear sRGB (..., 3), clipped to 0..1."""
-    fy = (lab[..., 0] + 16) / 116
-    fx = fy + lab[..., 1] / 500
-    fz = fy - lab[..., 2] / 200
-    xyz = np.stack([_finv(fx), _finv(fy), _finv(fz)], axis=-1) * _D65
-    return np.clip(xyz @ _M_XYZ2RGB.T, 0.0, 1.0)
+    from ._colour_kernels import lab_to_linear_loop
+
+    lab = np.asarray(lab, np.float64)
+    flat = np.ascontiguousarray(lab.reshape(-1, 3))
+    out = np.empty_like(flat)
+    lab_to_linear_loop(MODEL.colour_space, flat, out)
+    return out.reshape(lab.shape)
 
 
-def species_params(species) -> np.ndarray:
-    """The species' figures the colour kernels read, one float64 vector:
-    sapwood, heartwood, earlywood, latewood CIELAB (12), latewood fraction,
-    greying time, darkening time (years)."""
-    lab = [srgb_to_lab(hex_to_srgb(species.colours[k])) for k in ("sapwood", "heartwood", "earlywood", "latewood")]
-    return np.concatenate(lab + [np.array([species.latewood_fraction, species.greying_time,
-                                           species.darkening_time])]).astype(np.float64)
-
-
-def _k():
-    from . import _colour_kernels as K
-
-    return K.fresh_loop, K.weather_loop, K.rough_loop, K.surface_loop
+def species_figures(species) -> SpeciesFigures:
+    """The species' figures the colour and texture kernels read: its fresh
+    colours in CIELAB, latewood fraction, greying and darkening times, ring
+    width and erosion rate."""
+    lab = {k: tuple(float(v) for v in srgb_to_lab(hex_to_srgb(species.colours[k])))
+           for k in ("sapwood", "heartwood", "earlywood", "latewood")}
+    return SpeciesFigures(**lab, latewood_fraction=float(species.latewood_fraction),
+                          greying_time=float(species.greying_time), darkening_time=float(species.darkening_time),
+                          ring_width=float(species.ring_width), erosion_rate=float(species.erosion_rate))
 
 
 def _vec(x, n, default):
@@ -132,11 +94,15 @@ def _vec(x, n, default):
     return np.ascontiguousarray(np.broadcast_to(np.asarray(x, np.float64), (n,)))
 
 
+def _labels(label) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(label, np.int64).reshape(-1))
+
+
 def fresh_lab(species, radius_norm, ring_phase, heartwood, label, contrast=None) -> np.ndarray:
     """Fresh-wood CIELAB (V, 3) of each vertex.
 
     Sapwood or heartwood base, banded by earlywood/latewood (the side, grain
-    along its surface, shows the bands at 0.35 of the contrast).
+    along its surface, shows the bands at ``MODEL.rings.side_contrast``).
 
     Parameters
     ----------
@@ -144,54 +110,18 @@ def fresh_lab(species, radius_norm, ring_phase, heartwood, label, contrast=None)
     radius_norm, ring_phase, heartwood : (V,) arrays
         From the mesh (see :class:`woodgen.mesh.builder.SectionMesh`).
     label : (V,) uint8
-        Surface label (0 side, 1 end grain, 2 crack).
-    contrast : (V,) ring contrast 0..1 (:func:`ring_contrast`), optional
+        Surface label (:mod:`woodgen.mesh.labels`).
+    contrast : (V,) ring contrast 0..1, optional
+        Blends the bands towards their mean (``_colour_kernels.latewood``).
     """
-    lab_ = np.ascontiguousarray(np.asarray(label, np.int64).reshape(-1))
+    from ._colour_kernels import fresh_loop
+
+    lab_ = _labels(label)
     n = len(lab_)
     out = np.empty((n, 3))
-    _k()[0](species_params(species), lab_, _vec(heartwood, n, 0.0), _vec(ring_phase, n, 0.0),
-            _vec(contrast, n, -1.0), out)
+    fresh_loop(species_figures(species), MODEL, lab_, _vec(heartwood, n, 0.0), _vec(ring_phase, n, 0.0),
+               _vec(contrast, n, -1.0), out)
     return out
-
-
-def latewood_weight(ring_phase, species, contrast=None) -> np.ndarray:
-    """0 in earlywood .. 1 in latewood: a smooth band at the end of each ring.
-
-    ``contrast`` (0..1 per point, optional) blends towards the ring's mean
-    weight: a texel wider than a fraction of a ring must show the rings' average,
-    not an aliased sample of them (see :func:`ring_contrast`)."""
-    lwf = species.latewood_fraction
-    w = np.clip((np.asarray(ring_phase, float) - (1 - 1.3 * lwf)) / (0.5 * lwf), 0, 1)
-    if contrast is None:
-        return w
-    mean = 0.55 * lwf  # the band's mean over a ring: 1.3 lwf of ramp-and-plateau
-    return mean + np.asarray(contrast, float) * (w - mean)
-
-
-def ring_contrast(texel_m, ring_width) -> np.ndarray:
-    """Band-limiting factor of the ring pattern for a footprint of ``texel_m`` (m):
-    1 when a ring spans many texels, falling as exp(-(2.5 texel / ring)^2) so the
-    rings fade out before they alias (the texture baker's kernel uses the same)."""
-    d = np.asarray(texel_m, float) / max(float(ring_width), 1e-9)
-    return np.exp(-(2.5 * d) ** 2)
-
-
-def weathering_fractions(exposure_years, label, species, up=None):
-    """(f_yellow, f_grey, f_dark) of each point, 0..1 (the kernels' formula, in numpy).
-
-    Greying (months) is faster on faces looking up, which take the most light and
-    rain, and slower underneath; the later darkening by dirt and surface moulds
-    (years, ``species.darkening_time``) is faster underneath, where the wood stays
-    damp, and slower on top, which rain washes.
-    """
-    tau = np.maximum(np.asarray(exposure_years, float), 0.0)
-    lab_ = np.asarray(label, int)
-    up = np.zeros(len(tau)) if up is None else np.clip(np.asarray(up, float), -1.0, 1.0)
-    top, under = np.maximum(up, 0.0), np.maximum(-up, 0.0)
-    tg = species.greying_time * np.asarray(SURFACE_RATE)[lab_] / (1.0 + UP_GREYING * top) * (1.0 + UNDER_GREYING * under)
-    td = species.darkening_time * np.asarray(DARKENING_RATE)[lab_] * (1.0 + UP_DARKENING * top) / (1.0 + UNDER_DARKENING * under)
-    return (1 - np.exp(-tau / (0.1 * tg)), 1 - np.exp(-tau / tg), 1 - np.exp(-tau / td))
 
 
 def weathered_lab(fresh: np.ndarray, exposure_years: np.ndarray, label: np.ndarray,
@@ -201,42 +131,27 @@ def weathered_lab(fresh: np.ndarray, exposure_years: np.ndarray, label: np.ndarr
     ``up`` (V,) is the surface normal's vertical component (+1 facing the sky);
     None treats every point as a vertical face.
     """
-    lab_ = np.ascontiguousarray(np.asarray(label, np.int64).reshape(-1))
+    from ._colour_kernels import weather_loop
+
+    lab_ = _labels(label)
     n = len(lab_)
     out = np.empty((n, 3))
-    _k()[1](species_params(species), np.ascontiguousarray(fresh, np.float64), _vec(exposure_years, n, 0.0),
-            lab_, _vec(ring_phase, n, 0.0), _vec(up, n, 0.0), _vec(contrast, n, -1.0), out)
+    weather_loop(species_figures(species), MODEL, np.ascontiguousarray(fresh, np.float64),
+                 _vec(exposure_years, n, 0.0), lab_, _vec(ring_phase, n, 0.0), _vec(up, n, 0.0),
+                 _vec(contrast, n, -1.0), out)
     return out
-
-
-def surface(species, label, heartwood, ring_phase, exposure_years, up=None, contrast=None):
-    """(CIELAB (V, 3), roughness (V,)) of points in one pass: fresh colour,
-    weathered by ``exposure_years``, and roughness (the texture baker's call)."""
-    lab_ = np.ascontiguousarray(np.asarray(label, np.int64).reshape(-1))
-    n = len(lab_)
-    lab = np.empty((n, 3))
-    r = np.empty(n)
-    _k()[3](species_params(species), lab_, _vec(heartwood, n, 0.0), _vec(ring_phase, n, 0.0),
-            _vec(exposure_years, n, 0.0), _vec(up, n, 0.0), _vec(contrast, n, -1.0), lab, r)
-    return lab, r
-
-
-def relief_depth(exposure_years, species) -> np.ndarray:
-    """Depth, m, by which weathering has lowered earlywood below latewood: the
-    surface erodes at ``species.erosion_rate`` and latewood, denser, at
-    :data:`LATEWOOD_EROSION` of that rate, so the grain stands out more every year."""
-    tau = np.maximum(np.asarray(exposure_years, float), 0.0)
-    return species.erosion_rate * tau * (1.0 - LATEWOOD_EROSION)
 
 
 def roughness(label, exposure_years, ring_phase, species, up=None, contrast=None) -> np.ndarray:
     """Roughness 0..1 (UsdPreviewSurface / glTF): fresh sawn wood is semi-matte,
     weathered wood fibrous and matte; raised latewood stays a little smoother."""
-    lab_ = np.ascontiguousarray(np.asarray(label, np.int64).reshape(-1))
+    from ._colour_kernels import rough_loop
+
+    lab_ = _labels(label)
     n = len(lab_)
     out = np.empty(n)
-    _k()[2](species_params(species), lab_, _vec(exposure_years, n, 0.0), _vec(ring_phase, n, 0.0),
-            _vec(up, n, 0.0), _vec(contrast, n, -1.0), out)
+    rough_loop(species_figures(species), MODEL, lab_, _vec(exposure_years, n, 0.0), _vec(ring_phase, n, 0.0),
+               _vec(up, n, 0.0), _vec(contrast, n, -1.0), out)
     return out
 
 
@@ -264,33 +179,6 @@ def mean_lightness_chroma(linear_rgb: np.ndarray) -> tuple[float, float]:
     return float(lab[:, 0].mean()), float(np.hypot(lab[:, 1], lab[:, 2]).mean())
 
 
-# --------------------------------------------------------------------------
-# the stage: the look of a mesh sequence, as the exporters need it
-
-
-@dataclass
-class Look:
-    """The appearance stage's output for one :class:`~woodgen.mesh.builder.MeshSequence`:
-    baked texture sets and vertex colours, computed once and shared by every
-    exporter (a USD and a GLB of one run use the same last-Section set)."""
-
-    textured: bool
-    textures: dict = field(default_factory=dict)  # (mesh index, size) -> textures.TextureSet
-    colours: dict = field(default_factory=dict)  # mesh index -> (V, 3) float32 linear sRGB
-
-
-@dataclass(frozen=True)
-class LookRequest:
-    """What one exporter needs of the look: the texture sets ((mesh index, size)
-    pairs) and the meshes whose vertex colours it writes."""
-
-    textures: frozenset = frozenset()
-    colours: frozenset = frozenset()
-
-    def __or__(self, other: "LookRequest") -> "LookRequest":
-        return LookRequest(self.textures | other.textures, self.colours | other.colours)
-
-
 def section_times(result, meshes=None) -> np.ndarray:
     """Every simulated Section's time, years (the index of ``crack_section``); a
     hand-made result without states: the meshes' times."""
@@ -298,18 +186,3 @@ def section_times(result, meshes=None) -> np.ndarray:
     if states:
         return np.array([float(s.time) for s in states], dtype=float)
     return np.asarray(meshes.times, dtype=float)
-
-
-def look(result, meshes, spec, request: LookRequest) -> Look:
-    """The appearance stage: bake the requested texture sets (when the meshes
-    carry what the baker needs) and vertex colours."""
-    from . import textures as tx
-
-    out = Look(textured=tx.can_bake(meshes, result))
-    species = spec.resolved_species()
-    times = section_times(result, meshes)
-    for i in sorted(request.colours):
-        out.colours[i] = vertex_colours(meshes.meshes[i], species, times)
-    if request.textures and out.textured:
-        out.textures.update(tx.bake_sets(result, meshes, spec, request.textures))
-    return out

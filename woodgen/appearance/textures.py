@@ -10,15 +10,18 @@ Every texel is evaluated from the model, not painted:
   are rasterised too, so the growth rings are as fine as the lattice resolves
   them (a ring position per node, interpolated linearly: the earlywood/latewood
   bands come from its fractional part per texel);
-* **its colour and roughness with age**: :mod:`woodgen.appearance` (the same
-  model as ``displayColor``), plus a cavity term in cracks (darker with depth),
-  darkened edges along checks and the arrises, and seeded fibre streaks along
-  the grain;
-* **relief**: a height field (earlywood eroded below latewood by
-  ``appearance.relief_depth``, fibre grooves along the side, fibres in crack
-  walls, check edges and arrises rounded to :func:`edge_radius`, the side's
-  weathering checks, :func:`weather_checks`), turned into a normal map by finite differences in metres, with the
-  OpenGL convention (+Y = +v, what glTF and UsdPreviewSurface expect).
+* **its colour and roughness with age**: the colour model
+  (:mod:`woodgen.appearance.colour`, the same kernels as ``displayColor``), plus
+  the baker's effects (:mod:`._texture_kernels`, parameters in
+  :data:`woodgen.appearance.params.MODEL`): seeded fibre streaks along the
+  grain, blotches on the side, stains on end grain, a cavity term in cracks
+  (darker with depth), darkened edges along checks and the arrises, and the
+  side's weathering checks (:func:`weather_checks`);
+* **relief**: a height field (earlywood eroded below latewood, fibre grooves
+  along the side, fibres in crack walls, check edges and arrises rounded to
+  :func:`edge_radius`, the weathering checks' grooves), turned into a normal map
+  by finite differences in metres, with the OpenGL convention (+Y = +v, what
+  glTF and UsdPreviewSurface expect).
 
 Texels outside every island are filled from the nearest texel inside (so
 filtering and mipmaps do not bleed background into the surface). The image's
@@ -29,45 +32,22 @@ seeded by ``spec.seed``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import colour as ap
 from ..mesh.labels import CRACK, END, SIDE
+from .params import A_DEPTH, A_HW, A_LABEL, A_OPEN, A_RING, A_RN, A_S, A_UP, A_X, MODEL
 
 #: Maps of a texture set, and their file suffixes.
 MAPS = ("base_color", "roughness", "normal")
-#: Depth into a check over which its walls darken (cavity occlusion), m.
-CAVITY_DEPTH = 0.008
-#: Darkest cavity factor on lightness (deep inside a check).
-CAVITY_MIN = 0.25
-#: Width of the darkened band along a check's edges and the arrises: fresh, and
-#: its growth per year of exposure, m.
-EDGE_BAND, EDGE_BAND_PER_YEAR = 0.8e-3, 0.5e-3
-#: Radius to which the edges of checks and the arrises of the end faces round
-#: as fibres loosen and wash out: sharp when sawn or split, then growing by
-#: EDGE_ROUND_PER_YEAR up to EDGE_ROUND_MAX, m. Estimates: weathered edges lose
-#: millimetres in a decade (Williams 2005, FPL-GTR-190 ch. 16: surface erosion
-#: of about 6 mm a century, faster at edges, which weather from two sides).
-EDGE_ROUND, EDGE_ROUND_PER_YEAR, EDGE_ROUND_MAX = 0.3e-3, 0.35e-3, 4.0e-3
-#: Weathering checks: the small checks along the grain that sun and rain open in
-#: the side within a few years, besides the drying checks the simulation makes
-#: (Williams 2005, FPL-GTR-190 ch. 16; Feist & Hon 1984). One candidate a cell
-#: (around x along, m); the share of cells with a check grows as
-#: 1 - exp(-t / WEATHER_CHECK_ONSET) up to WEATHER_CHECK_SHARE; half-length
-#: range, m; width at the middle grows by WEATHER_CHECK_WIDTH_PER_YEAR up to
-#: WEATHER_CHECK_WIDTH_MAX, m; depth of the groove in the relief, m. Estimates.
-WEATHER_CHECK_CELL = (7e-3, 0.1)
-WEATHER_CHECK_LENGTH = (0.015, 0.05)
-WEATHER_CHECK_SHARE, WEATHER_CHECK_ONSET = 0.7, 2.0
-WEATHER_CHECK_WIDTH_PER_YEAR, WEATHER_CHECK_WIDTH_MAX = 0.12e-3, 1.0e-3
-WEATHER_CHECK_DEPTH = 0.6e-3
 #: zlib level of the PNG files (with the Up filter on every row: as small as
 #: Pillow's adaptive filters at level 2, in a third of the time).
 PNG_LEVEL = 1
-#: Relief of fresh sawn/split wood (fibres), m.
-FIBRE_RELIEF = 0.04e-3
+#: Steps of the table of 8-bit sRGB of linear values 0..1 (:func:`srgb8_table`).
+SRGB_STEPS = 65536
 
 
 @dataclass
@@ -134,10 +114,7 @@ def rasterise(uv_tri: np.ndarray, attr: np.ndarray, size: int, out=None, cover=N
 
 
 # --------------------------------------------------------------------------
-# the bake (kernels in woodgen._texture_kernels)
-
-# attribute channels of the mesh raster
-_A_LABEL, _A_UP, _A_RING, _A_RN, _A_HW, _A_DEPTH, _A_OPEN, _A_S, _A_X = range(9)
+# the bake (kernels in woodgen.appearance._texture_kernels)
 
 
 def _mesh_attributes(mesh, section_times) -> np.ndarray:
@@ -148,15 +125,15 @@ def _mesh_attributes(mesh, section_times) -> np.ndarray:
     opened = np.where(mesh.crack_section >= 0,
                       np.asarray(section_times)[np.maximum(mesh.crack_section, 0)], 0.0)
     a = np.zeros((V, 9))
-    a[:, _A_LABEL] = label
-    a[:, _A_UP] = np.asarray(mesh.normals, float)[:, 1]
-    a[:, _A_RING] = np.asarray(mesh.meta["ring_pos"], float)
-    a[:, _A_RN] = mesh.radius_norm
-    a[:, _A_HW] = mesh.heartwood
-    a[:, _A_DEPTH] = np.where(mesh.vertex_label == CRACK, raw[:, 0], 0.0)
-    a[:, _A_OPEN] = opened
-    a[:, _A_S] = raw[:, 0]  # side: arc fraction; crack: m from the mouth
-    a[:, _A_X] = mesh.vertices[:, 0]
+    a[:, A_LABEL] = label
+    a[:, A_UP] = np.asarray(mesh.normals, float)[:, 1]
+    a[:, A_RING] = np.asarray(mesh.meta["ring_pos"], float)
+    a[:, A_RN] = mesh.radius_norm
+    a[:, A_HW] = mesh.heartwood
+    a[:, A_DEPTH] = np.where(mesh.vertex_label == CRACK, raw[:, 0], 0.0)
+    a[:, A_OPEN] = opened
+    a[:, A_S] = raw[:, 0]  # side: arc fraction; crack: m from the mouth
+    a[:, A_X] = mesh.vertices[:, 0]
     return a
 
 
@@ -179,10 +156,10 @@ def _end_rings(mesh, lattice, positions, size, img):
         out, cov = rasterise(uv, attr, size, window=win)
         # only texels of this island that the mesh's end face covers
         sub = img[win[0]:win[0] + win[2], win[1]:win[1] + win[3]]
-        sel = (cov > 0) & (sub[..., _A_LABEL] > 0.5) & (sub[..., _A_LABEL] < 1.5)
-        sub[sel, _A_RING] = out[sel, 0]
-        sub[sel, _A_RN] = out[sel, 1]
-        sub[sel, _A_HW] = out[sel, 2]
+        sel = (cov > 0) & (sub[..., A_LABEL] > 0.5) & (sub[..., A_LABEL] < 1.5)
+        sub[sel, A_RING] = out[sel, 0]
+        sub[sel, A_RN] = out[sel, 1]
+        sub[sel, A_HW] = out[sel, 2]
 
 
 def _island_window(isl, size: int, pad: int = 2) -> tuple:
@@ -228,7 +205,7 @@ def _edges(mesh, img, size: int, reach_m: float) -> np.ndarray:
     from ..mesh.uvatlas import END_DENSITY
 
     side_m = 1.0 / (mesh.meta["atlas"].texel_per_metre * size)
-    lab = np.rint(img[..., _A_LABEL])
+    lab = np.rint(img[..., A_LABEL])
     d = np.full(img.shape[:2], np.inf)
     for labels, texel_m in (((SIDE,), side_m), ((END,), side_m / END_DENSITY)):
         uv = _edge_segments(mesh, labels)
@@ -243,19 +220,42 @@ def _edges(mesh, img, size: int, reach_m: float) -> np.ndarray:
 
 
 def weather_checks(t: float) -> tuple:
-    """(share of cells with a check, width at the middle m) after t years."""
+    """(share of cells with a check, width at the middle m) of the side's
+    weathering checks after t years (``MODEL.checks``)."""
+    p = MODEL.checks
     t = max(float(t), 0.0)
-    share = WEATHER_CHECK_SHARE * (1.0 - np.exp(-t / WEATHER_CHECK_ONSET))
-    return float(share), float(min(WEATHER_CHECK_WIDTH_PER_YEAR * t, WEATHER_CHECK_WIDTH_MAX))
+    share = p.share * (1.0 - np.exp(-t / p.onset))
+    return float(share), float(min(p.width_per_year * t, p.width_max))
+
+
+def edge_band(t: float) -> float:
+    """Width of the darkened band along check edges and arrises after t years
+    outdoors, m (``MODEL.edges``)."""
+    p = MODEL.edges
+    return p.band + p.band_per_year * t
 
 
 def edge_radius(t: float) -> float:
-    """Rounding radius of check edges and arrises after t years outdoors, m."""
-    return float(min(EDGE_ROUND + EDGE_ROUND_PER_YEAR * max(t, 0.0), EDGE_ROUND_MAX))
+    """Rounding radius of check edges and arrises after t years outdoors, m
+    (``MODEL.edges``)."""
+    p = MODEL.edges
+    return float(min(p.radius + p.radius_per_year * max(t, 0.0), p.radius_max))
+
+
+@functools.lru_cache(maxsize=1)
+def srgb8_table() -> np.ndarray:
+    """8-bit sRGB of linear values 0..1 in :data:`SRGB_STEPS` steps, for the
+    shading kernel: the transfer curve's steepest slope (12.92 x 255) moves less
+    than 0.05 of a level a step, so the table rounds as the formula does but in
+    rare ties; the power law is the costliest part of a texel otherwise."""
+    srgb = ap.linear_to_srgb(np.linspace(0.0, 1.0, SRGB_STEPS + 1))
+    table = np.rint(255.0 * srgb).clip(0, 255).astype(np.uint8)
+    table.flags.writeable = False
+    return table
 
 
 def noise_fields(mesh, spec, size: int, pool=None) -> np.ndarray:
-    """The bake's noise at every texel, (size, size, 4) (``_texture_kernels.N_*``):
+    """The bake's noise at every texel, (size, size, 4) (``params.N_*``):
     a function of the atlas and the seed only, so Sections sharing an atlas share
     it. ``pool`` (a thread pool) computes bands of rows side by side."""
     from ._texture_kernels import noise_fields as kernel
@@ -264,7 +264,7 @@ def noise_fields(mesh, spec, size: int, pool=None) -> np.ndarray:
     m_per_unit = 1.0 / mesh.meta["atlas"].texel_per_metre
     bands = np.linspace(0, size, 9 if pool is not None else 2).astype(int)
     jobs = [(int(a), int(b)) for a, b in zip(bands[:-1], bands[1:])]
-    run = (lambda job: kernel(m_per_unit, np.int64(spec.seed), job[0], job[1], out))
+    run = (lambda job: kernel(MODEL, m_per_unit, np.int64(spec.seed), job[0], job[1], out))
     list(pool.map(run, jobs) if pool is not None else map(run, jobs))
     return out
 
@@ -297,15 +297,14 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=
     from ._texture_kernels import fill_outside, shade
     if noise is None:
         noise = noise_fields(mesh, spec, size)
-    tex_m = _texel_metres(mesh, size, img[..., _A_LABEL])
-    band, radius = EDGE_BAND + EDGE_BAND_PER_YEAR * t, edge_radius(t)
+    tex_m = _texel_metres(mesh, size, img[..., A_LABEL])
+    band, radius = edge_band(t), edge_radius(t)
     edge = _edges(mesh, img, size, max(5.0 * band, radius))
     rgb8 = np.zeros((size, size, 3), np.uint8)
     rough8 = np.full((size, size), 255, np.uint8)
     height = np.zeros((size, size))
-    shade(img, cover, edge, tex_m, noise, ap.species_params(species), t, float(species.ring_width),
-          band, radius, float(species.erosion_rate), float(ap.LATEWOOD_EROSION),
-          *weather_checks(t), 1.0 / mesh.meta["atlas"].texel_per_metre, np.int64(spec.seed),
+    shade(img, cover, edge, tex_m, noise, ap.species_figures(species), MODEL, srgb8_table(), t,
+          band, radius, *weather_checks(t), 1.0 / mesh.meta["atlas"].texel_per_metre, np.int64(spec.seed),
           rgb8, rough8, height)
     fill_outside(cover, rgb8, rough8, height, tex_m)  # no background bleeds into mipmaps
     return TextureSet(size=size, base_color=rgb8, roughness=rough8, normal=_normal_map(height, tex_m))

@@ -335,7 +335,7 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
     picked, chosen = _chosen_sections(meshes, section, age, max_sections)
     request = look_request(result, meshes, spec, section, age, mode=mode, max_sections=max_sections)
     if look is None:
-        from ..appearance.colour import look as appearance_look
+        from ..appearance.stage import look as appearance_look
 
         look = appearance_look(result, meshes, spec, request)
     colours = _vertex_colours(look, picked, chosen)
@@ -672,7 +672,7 @@ def look_request(result, meshes, spec, section=None, age=None, *, mode: str = "n
     """What this file needs of the appearance stage (module docstring,
     "Textures"): with textures, one set (static and morph layouts) or one per
     written Section (nodes layout); without, the vertex colours (COLOR_0)."""
-    from ..appearance.colour import LookRequest
+    from ..appearance.stage import LookRequest
     from ..appearance.textures import can_bake
 
     picked = _picked(meshes, section, age, max_sections)

@@ -171,7 +171,7 @@ def look_request(result, meshes, spec, section=None, age=None):
     """What this file needs of the appearance stage (:class:`~woodgen.appearance.colour.LookRequest`):
     the vertex colours of every Section it holds, and its texture sets (module
     docstring, "Textures")."""
-    from ..appearance.colour import LookRequest
+    from ..appearance.stage import LookRequest
     from ..appearance.textures import can_bake
 
     static = _static(meshes, section, age)
@@ -254,7 +254,7 @@ def write_usd(path, result, meshes, spec, section: int | None = None,
         raise WoodgenError("no Section meshes to export")
     static = _static(meshes, section, age)
     if look is None:
-        from ..appearance.colour import look as appearance_look
+        from ..appearance.stage import look as appearance_look
 
         look = appearance_look(result, meshes, spec, look_request(result, meshes, spec, section, age))
     _schema.register()
