@@ -5,9 +5,9 @@ They release the GIL, so Sections bake side by side in threads.
 The shading pass (:func:`shade`) evaluates the colour model
 (:mod:`._colour_kernels`) at every texel and composes it with the baker's
 effects, each a small function of its parameter block (:mod:`.params`):
-:func:`ring_contrast`, :func:`relief_depth`, :func:`fibres`, :func:`blotches`,
-:func:`checks` (with :func:`weather_check`), :func:`stains`, :func:`edges` and
-:func:`cavity`. An effect returns what it adds to (or the factor it applies to)
+:func:`ring_contrast`, :func:`relief_depth`, :func:`fibres`, :func:`blotches`
+and :func:`stains` (each a :func:`mottle`), :func:`checks` (with
+:func:`weather_check`), :func:`edges` and :func:`cavity`. An effect returns what it adds to (or the factor it applies to)
 the texel's lightness, roughness and height, neutral (0 or 1) where it does not
 apply, so a new effect is one function, one block of :class:`~.params.Model`,
 one twin in tests/appearance_twins.py and one line in :func:`shade`.
@@ -161,12 +161,16 @@ def fibres(p, label, t, depth, streak, fine):
 
 
 @njit(cache=True, inline="always")
+def mottle(p, years, noise):
+    """dL* of a :class:`~.params.Mottle` ``p`` after ``years``; ``noise``: the texel's channel of it."""
+    return (p.dl + p.dl_per_year * min(years, p.years)) * noise
+
+
+@njit(cache=True, inline="always")
 def blotches(p, label, t, noise):
-    """dL* of the side's uneven weathering (:class:`~.params.Blotches` ``p``): broad
-    blotches, more with age ``t``; ``noise``: the texel's ``params.N_BLOTCH``."""
-    if label != SIDE:
-        return 0.0
-    return (p.dl + p.dl_per_year * min(t, p.years)) * noise
+    """dL* of the side's uneven weathering (``Model.blotches``, a :func:`mottle`),
+    more with age ``t``; ``noise``: the texel's ``params.N_BLOTCH``."""
+    return mottle(p, t, noise) if label == SIDE else 0.0
 
 
 @njit(cache=True, inline="always")
@@ -182,11 +186,9 @@ def checks(p, label, x, y, texel, seed, share, width):
 
 @njit(cache=True, inline="always")
 def stains(p, label, tau, noise):
-    """dL* of end grain's uneven staining (:class:`~.params.Stains` ``p``), more
+    """dL* of end grain's uneven staining (``Model.stains``, a :func:`mottle`), more
     after ``tau`` years of exposure; ``noise``: the texel's ``params.N_STAIN``."""
-    if label != END:
-        return 0.0
-    return (p.dl + p.dl_per_year * min(tau, p.years)) * noise
+    return mottle(p, tau, noise) if label == END else 0.0
 
 
 @njit(cache=True, inline="always")

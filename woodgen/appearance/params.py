@@ -6,6 +6,10 @@ model (:mod:`.colour`), the texture baker (:mod:`.textures`) and their numba
 kernels all read their constants from here, and the kernels receive the blocks
 as arguments, reading each figure by name. Every block is a ``NamedTuple`` of
 floats, ints and tuples of floats, which numba passes to a kernel as it is.
+A figure's value is read when a kernel runs, never compiled in, so changing one
+needs no recompilation; renaming or removing a block's class leaves numba's
+on-disk cache of the kernels (``__pycache__/*.nbi``) naming a class that is
+gone: delete those files then.
 
 Sources of the figures: weathered grey CIELAB measured on weathered softwoods
 (Sandberg 1999, Holzforschung 53); weathering, erosion and checking of wood
@@ -126,28 +130,22 @@ class Fibres(NamedTuple):
     roughness: float = 0.04
 
 
-class Blotches(NamedTuple):
-    """Uneven weathering of the side: broad blotches, more with age."""
+class Mottle(NamedTuple):
+    """Noise in lightness that grows with age: the side's broad weathering
+    blotches (:data:`BLOTCHES`) and end grain's stains, where water and dirt soak
+    in (:data:`STAINS`)."""
 
-    #: Noise scale (around, along; m) and octaves; dL* amplitude, growing by
-    #: dl_per_year for up to ``years``.
-    scale: tuple = (60e-3, 150e-3)
-    octaves: int = 3
-    dl: float = 2.0
-    dl_per_year: float = 0.6
-    years: float = 10.0
+    #: Noise scale (around, along the log; m) and octaves.
+    scale: tuple
+    octaves: int
+    #: dL* amplitude, growing by dl_per_year for up to ``years``.
+    dl: float
+    dl_per_year: float
+    years: float
 
 
-class Stains(NamedTuple):
-    """End grain stains unevenly (water and dirt soak in), more with exposure."""
-
-    #: Noise scale (m) and octaves; dL* amplitude, growing by dl_per_year for up
-    #: to ``years``.
-    scale: tuple = (25e-3, 25e-3)
-    octaves: int = 3
-    dl: float = 1.0
-    dl_per_year: float = 0.8
-    years: float = 10.0
+BLOTCHES = Mottle(scale=(60e-3, 150e-3), octaves=3, dl=2.0, dl_per_year=0.6, years=10.0)
+STAINS = Mottle(scale=(25e-3, 25e-3), octaves=3, dl=1.0, dl_per_year=0.8, years=10.0)
 
 
 class Checks(NamedTuple):
@@ -208,8 +206,8 @@ class Model(NamedTuple):
     roughness: Roughness = Roughness()
     relief: Relief = Relief()
     fibres: Fibres = Fibres()
-    blotches: Blotches = Blotches()
-    stains: Stains = Stains()
+    blotches: Mottle = BLOTCHES
+    stains: Mottle = STAINS
     checks: Checks = Checks()
     edges: Edges = Edges()
     cavity: Cavity = Cavity()
