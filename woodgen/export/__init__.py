@@ -9,9 +9,9 @@ topology it needs, its validator, and its writer module's two entries:
   -> list[Path]``: write the file, returning every path written (the output
   first, then side files: a USD payload layer, texture PNGs);
 * ``look_request(result, meshes, spec, section=None, age=None)``: what the file
-  needs of the appearance stage (:class:`~woodgen.appearance.colour.LookRequest`), so
+  needs of the appearance stage (:class:`~woodgen.appearance.LookRequest`), so
   the pipeline bakes every texture set once for all outputs and passes the
-  :class:`~woodgen.appearance.colour.Look` to ``write``.
+  :class:`~woodgen.appearance.Look` to ``write``.
 
 The registry is light: the writers (and pxr) load when first called. The
 pipeline, the farm, ``woodgen validate``, ``woodgen render`` and the CLI's help

@@ -93,7 +93,7 @@ class Format:
 
     def look_request(self, result, meshes, spec, section=None, age=None):
         """What the output needs of the appearance stage
-        (:class:`~woodgen.appearance.colour.LookRequest`)."""
+        (:class:`~woodgen.appearance.LookRequest`)."""
         return _attribute(f"{self.writer}:look_request")(result, meshes, spec, section, age)
 
     def validate(self, path) -> list[str]:

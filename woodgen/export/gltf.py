@@ -313,7 +313,7 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
     picked, chosen = _chosen_sections(meshes, section, age, max_sections)
     request = look_request(result, meshes, spec, section, age, mode=mode, max_sections=max_sections)
     if look is None:
-        from ..appearance.colour import look as appearance_look
+        from ..appearance.stage import look as appearance_look
 
         look = appearance_look(result, meshes, spec, request)
     colours = _vertex_colours(look, picked, chosen)
@@ -645,7 +645,7 @@ def look_request(result, meshes, spec, section=None, age=None, *, mode: str | No
     "Textures"): with textures, one set (static and morph layouts) or one per
     written Section (nodes layout); without, the vertex colours (COLOR_0).
     ``mode``: the animated layout, by default the spec's ``gltf_mode``."""
-    from ..appearance.colour import LookRequest
+    from ..appearance.stage import LookRequest
     from ..appearance.textures import can_bake
 
     mode = spec.gltf_mode if mode is None else mode
@@ -683,7 +683,7 @@ def write(meshes, spec, path, *, result, look=None, section=None, age=None,
         Output ``.glb`` path, written atomically.
     result : SimulationResult
         Supplies the Sections' times (years) for crack exposure (``states[k].time``).
-    look : :class:`~woodgen.appearance.colour.Look`, optional
+    look : :class:`~woodgen.appearance.Look`, optional
         The appearance stage's output holding at least :func:`look_request`'s
         sets and colours (the pipeline passes it; computed here when None).
     section : int, optional

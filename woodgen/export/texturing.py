@@ -1,6 +1,6 @@
 """Textures for the exporters: which Sections get which resolution, the PNG
 files, and the USD shading network / glTF material that use them (the sets
-themselves are baked by the appearance stage, :func:`woodgen.appearance.colour.look`).
+themselves are baked by the appearance stage, :func:`woodgen.appearance.look`).
 
 Resolution policy (:func:`texture_plan`) and layout
 ----------------------------------------------------

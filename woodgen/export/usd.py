@@ -157,10 +157,10 @@ def stage_frame(up_axis: str, meters_per_unit: float) -> tuple[np.ndarray, float
 
 
 def look_request(result, meshes, spec, section=None, age=None):
-    """What this file needs of the appearance stage (:class:`~woodgen.appearance.colour.LookRequest`):
+    """What this file needs of the appearance stage (:class:`~woodgen.appearance.LookRequest`):
     the vertex colours of every Section it holds, and its texture sets (module
     docstring, "Textures")."""
-    from ..appearance.colour import LookRequest
+    from ..appearance.stage import LookRequest
     from ..appearance.textures import can_bake
 
     static = _static(meshes, section, age)
@@ -206,7 +206,7 @@ def write(meshes, spec, path, *, result, look=None, section: int | None = None,
     Parameters
     ----------
     meshes : MeshSequence
-        One :class:`~woodgen.mesh.builder.SectionMesh` per Section (metres, +Y up).
+        One :class:`~woodgen.mesh.SectionMesh` per Section (metres, +Y up).
     spec : Spec
         ``up_axis``, ``meters_per_unit``, ``frames_per_section``, ``age_variants``
         (years), ``layout`` ('single' or 'payload'), species and seed.
@@ -219,7 +219,7 @@ def write(meshes, spec, path, *, result, look=None, section: int | None = None,
         Write a static asset of this Section (its ``SectionMesh.section``) or of
         the Section nearest ``age`` years (the earlier one on a tie) instead of
         the animation (see the module docstring).
-    look : :class:`~woodgen.appearance.colour.Look`, optional
+    look : :class:`~woodgen.appearance.Look`, optional
         The appearance stage's output holding at least :func:`look_request`'s
         sets and colours (the pipeline passes it; computed here when None).
 
@@ -244,7 +244,7 @@ def write(meshes, spec, path, *, result, look=None, section: int | None = None,
         raise WoodgenError("no Section meshes to export")
     static = _static(meshes, section, age)
     if look is None:
-        from ..appearance.colour import look as appearance_look
+        from ..appearance.stage import look as appearance_look
 
         look = appearance_look(result, meshes, spec, look_request(result, meshes, spec, section, age))
     _schema.register()
