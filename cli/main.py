@@ -105,8 +105,9 @@ def _main(argv: list[str]) -> int:
         print(f"woodgen: interrupted ({_signal_name(signum)}){': ' + detail if detail else ''}",
               file=sys.stderr)
         return 128 + int(signum)
-    except MemoryError:
-        print("woodgen: error: out of memory (try fewer --nodes)", file=sys.stderr)
+    except MemoryError as exc:
+        advice = str(exc) if str(exc).startswith("try ") else "try fewer --nodes or a smaller --texture-size"
+        print(f"woodgen: error: out of memory ({advice})", file=sys.stderr)
         return 1
     except OSError as exc:  # an I/O failure no stage turned into a WoodgenError
         import os

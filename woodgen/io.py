@@ -2,11 +2,12 @@
 same extension in the destination folder and is renamed into place, so a run
 killed at any moment leaves no half-written file.
 
-Several outputs of one run land together or not at all (:class:`Staging`): they
-are written into a hidden staging folder next to their destination and moved
-into place only when every one of them is complete. Temporary files and staging
-folders carry the writing process's id, so a later run removes those of killed
-runs (:func:`clean_stale`) and never those of a run still going.
+Several outputs of one run land together or not at all
+(:class:`woodgen.publish.Publication`): they are written into a hidden staging
+folder next to their destination and switched into place as a whole. Temporary
+files and staging folders carry the writing process's id, so a later run removes
+those of killed runs (:func:`clean_stale`) and never those of a run still going,
+nor a staging folder holding the journal of an unfinished switch.
 
 Write failures (disk full, permission denied, a folder that takes no files) are
 raised as :class:`~woodgen.errors.WoodgenError` naming the path and the cause.
@@ -187,6 +188,8 @@ def clean_stale(folder, patterns=(".*.tmp*", f"{STAGE_PREFIX}*", f"{PROBE_PREFIX
             pid = owner_pid(p.name)
             if pid is None or pid == os.getpid() or pid_alive(pid):
                 continue
+            if (p / "journal.json").exists():
+                continue  # an interrupted publish: the next run of its asset restores it
             if p.is_dir() and not p.is_symlink():
                 shutil.rmtree(p, ignore_errors=True)
             else:
@@ -194,64 +197,6 @@ def clean_stale(folder, patterns=(".*.tmp*", f"{STAGE_PREFIX}*", f"{PROBE_PREFIX
                     p.unlink()
             n += 1
     return n
-
-
-class Staging:
-    """Write several outputs so that they land together or not at all.
-
-    ``stage(path)`` gives the path to write ``path`` at: the same name inside a
-    hidden folder ``.woodgen-stage-PID`` next to it, so relative references between
-    the files (textures, payload layers) are the same bytes. ``commit()`` moves
-    every file written under the staging folders into place (renames on one file
-    system); leaving the ``with`` block without a commit removes them all.
-    """
-
-    def __init__(self):
-        self._stages: dict[Path, Path] = {}
-
-    def __enter__(self):
-        return self
-
-    def stage(self, path) -> Path:
-        path = Path(path)
-        folder = path.parent if str(path.parent) else Path(".")
-        key = folder.resolve()
-        if key not in self._stages:
-            clean_stale(folder)
-            st = folder / f"{STAGE_PREFIX}{os.getpid()}"
-            if st.exists():
-                shutil.rmtree(st)
-            try:
-                st.mkdir()
-            except OSError as exc:
-                raise WoodgenError(f"cannot write {path}: {os_error_text(exc)}") from None
-            self._stages[key] = st
-            _STAGED[st] = folder
-        return self._stages[key] / path.name
-
-    def final(self, staged) -> Path:
-        """Where a file written at ``staged`` (or under its staging folder) lands."""
-        staged = Path(staged)
-        for st in self._stages.values():
-            with contextlib.suppress(ValueError):
-                return st.parent / staged.relative_to(st)
-        return staged
-
-    def commit(self) -> None:
-        for st in self._stages.values():
-            for f in sorted(p for p in st.rglob("*") if p.is_file()):
-                dest = st.parent / f.relative_to(st)
-                try:
-                    dest.parent.mkdir(parents=True, exist_ok=True)
-                    os.replace(f, dest)
-                except OSError as exc:
-                    raise WoodgenError(f"cannot write {dest}: {os_error_text(exc)}") from None
-
-    def __exit__(self, *exc):
-        for st in self._stages.values():
-            _STAGED.pop(st, None)
-            shutil.rmtree(st, ignore_errors=True)
-        return False
 
 
 def sha256_file(path) -> str:

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from .errors import SpecError, WoodgenError
-from .io import Staging, check_writable, sha256_file
+from .io import check_writable, sha256_file
 
 STAGES = ("lattice", "simulate", "cracks", "mesh", "appearance", "export")
 
@@ -43,6 +43,108 @@ def check_outputs(outputs) -> list[Path]:
     return paths
 
 
+#: The heavy libraries a run loads, loaded before any work so that a missing
+#: one, or one the address-space limit (``ulimit -v``) leaves no room for, fails
+#: the run in a second rather than after the simulation: (module, name, needed
+#: only for USD outputs).
+HEAVY_LIBRARIES = (("manifold3d", "manifold3d", False), ("pxr.Usd", "OpenUSD (usd-core)", True))
+#: Memory of the baked textures, bytes per texel: the maps kept until export
+#: (8-bit RGB, grey, RGB) and, for the sets baked side by side, the baker's
+#: floating-point working arrays (an estimate with margin).
+TEXEL_BYTES_HELD = 7
+TEXEL_BYTES_BAKING = 160
+
+
+def check_libraries(paths=()) -> None:
+    """Load the heavy libraries the outputs ``paths`` need (:data:`HEAVY_LIBRARIES`);
+    :class:`WoodgenError` naming the library and the cause when one cannot be loaded."""
+    import importlib
+
+    from .io import error_text
+
+    usd = any(Path(p).suffix.lower() in (".usda", ".usdc", ".usd", ".usdz") for p in paths)
+    for module, name, for_usd in HEAVY_LIBRARIES:
+        if for_usd and not usd:
+            continue
+        try:
+            importlib.import_module(module)
+        except (ImportError, OSError, MemoryError) as exc:
+            limit = _address_space_limit()
+            hint = (f"; the address-space limit (ulimit -v, {limit / 1e9:.1f} GB) leaves too little "
+                    f"room to load it" if limit is not None else "")
+            raise WoodgenError(f"cannot load {name} ({module}): "
+                               f"{error_text(exc).split(': ', 1)[-1]}{hint}") from None
+
+
+def _address_space_limit() -> int | None:
+    import resource
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    return None if soft == resource.RLIM_INFINITY else soft
+
+
+def _address_space_used() -> int:
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+def memory_needs(spec, paths, static: bool = False) -> tuple[int, int]:
+    """(bytes for the lattice and simulation, bytes for the baked textures) of a
+    run writing ``paths``: estimates for the pre-check and its advice."""
+    from .appearance.textures import worker_threads
+    from .export import texturing
+    from .spec import BYTES_PER_NODE
+
+    exts = {Path(p).suffix.lower() for p in paths}
+    n = int(spec.sections) + 1
+    full = int(spec.texture_size)
+    sets: set = set()
+    if static:
+        sets |= {(0, full)}
+    else:
+        if exts & {".usda", ".usdc", ".usd", ".usdz"}:
+            sets |= {(("usd", k), v) for k, v in texturing.texture_plan(n, range(n), spec, False).items()}
+        if ".glb" in exts:
+            sets |= {(("glb", k), v) for k, v in texturing.texture_plan(
+                n, range(n), spec, False, texturing.GLB_ANIMATION_FRACTION).items()}
+    sets |= {(("age", a), full) for a in spec.age_variants}
+    texels = [size * size for _, size in sets]
+    baking = sum(sorted(texels, reverse=True)[:worker_threads(len(texels))]) if texels else 0
+    return int(spec.nodes) * BYTES_PER_NODE, sum(texels) * TEXEL_BYTES_HELD + baking * TEXEL_BYTES_BAKING
+
+
+def memory_advice(spec, paths, static: bool = False) -> str:
+    """What to reduce when a run does not fit: the larger of the two costs."""
+    nodes, textures = memory_needs(spec, paths, static)
+    return "try a smaller --texture-size" if textures > nodes else "try fewer --nodes"
+
+
+def check_memory(spec, paths, static: bool = False) -> None:
+    """Refuse a run whose estimated memory (simulation and textures) is more than
+    the free memory or the room left under the address-space limit (``ulimit -v``)."""
+    from .spec import _available_memory
+
+    nodes, textures = memory_needs(spec, paths, static)
+    room = []
+    avail = _available_memory()
+    if avail is not None:
+        room.append((avail, "available"))
+    limit = _address_space_limit()
+    if limit is not None:
+        room.append((max(0, limit - _address_space_used()), "left under the address-space limit (ulimit -v)"))
+    if not room:
+        return
+    free, where = min(room)
+    if nodes + textures > free:
+        raise WoodgenError(f"this run needs about {(nodes + textures) / 1e9:.1f} GB "
+                           f"({nodes / 1e9:.1f} GB for {spec.nodes} nodes, {textures / 1e9:.1f} GB "
+                           f"for the textures at --texture-size {spec.texture_size}), more than the "
+                           f"{free / 1e9:.1f} GB {where}: {memory_advice(spec, paths, static)}")
+
+
 class _Stages:
     """Runs the pipeline's stages one after the other, reporting progress and
     timing each (``seconds``)."""
@@ -71,28 +173,45 @@ def _look_request(writers, topo, result, meshes, spec, section, age):
     return request
 
 
-def _export(writers, meshes, looks, spec, result, section, age, report) -> list:
-    """Write every output; [{path, bytes, sha256}] of every file written. Each
-    output (and its side files) goes to a staging folder next to it and moves
-    into place only when all are written: together or not at all."""
-    written = []
-    with Staging() as staging:
-        staged_files = []
-        for n, (p, ex, topo) in enumerate(writers):
-            report("export", n, len(writers))
-            staged = staging.stage(p)
-            try:
-                files = ex.write(meshes[topo], spec, staged, result=result, look=looks[topo],
-                                 section=section, age=age)
-            except OSError as exc:  # a side file (a texture) the exporter wrote itself
-                from .io import write_error
+def published_targets(paths, spec) -> list[tuple[Path, bool]]:
+    """Every (path, is_folder) the outputs replace when they are published: each
+    output, and for a USD layer (not a ``.usdz``, which packages everything) its
+    textures folder and, in the 'payload' layout, its payload layer."""
+    from .export import EXTENSIONS
 
-                raise write_error(exc.filename or staged, exc) from None
-            # An exporter returns every file it wrote: the output, then side files.
-            staged_files += [Path(x) for x in files]
-        staging.commit()
-        for f in (staging.final(x) for x in staged_files):
-            written.append({"path": str(f), "bytes": f.stat().st_size, "sha256": sha256_file(f)})
+    out = []
+    for p in paths:
+        out.append((p, False))
+        if EXTENSIONS[p.suffix.lower()] == "usd" and p.suffix.lower() != ".usdz":
+            from .export.usd import asset_stem, payload_path
+
+            out.append((p.parent / f"{asset_stem(p)}_textures", True))
+            if spec.layout == "payload":
+                out.append((payload_path(p), False))
+    return out
+
+
+def _export(publication, writers, meshes, looks, spec, result, section, age, report) -> list:
+    """Write every output; [{path, bytes, sha256}] of every file written. Each
+    output (and its side files) goes to a staging folder next to it and is
+    published with the others as a whole (:class:`~woodgen.publish.Publication`)."""
+    written = []
+    staged_files = []
+    for n, (p, ex, topo) in enumerate(writers):
+        report("export", n, len(writers))
+        staged = publication.stage(p)
+        try:
+            files = ex.write(meshes[topo], spec, staged, result=result, look=looks[topo],
+                             section=section, age=age)
+        except OSError as exc:  # a side file (a texture) the exporter wrote itself
+            from .io import write_error
+
+            raise write_error(exc.filename or staged, exc) from None
+        # An exporter returns every file it wrote: the output, then side files.
+        staged_files += [Path(x) for x in files]
+    publication.commit()
+    for f in (publication.final(x) for x in staged_files):
+        written.append({"path": str(f), "bytes": f.stat().st_size, "sha256": sha256_file(f)})
     return written
 
 
@@ -145,7 +264,22 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     require_spec(spec, "generate")
     check_static(spec, section, age)
     paths = check_outputs(outputs)
+    static = section is not None or age is not None
+    check_libraries(paths)
+    check_memory(spec, paths, static)
 
+    from .publish import Publication
+
+    # the assets are locked and their targets checked before the work, and held
+    # until they are published
+    with Publication(paths, published_targets(paths, spec)) as publication:
+        try:
+            return _generate(spec, paths, publication, progress, section, age)
+        except MemoryError:
+            raise MemoryError(memory_advice(spec, paths, static)) from None
+
+
+def _generate(spec, paths, publication, progress, section, age) -> dict:
     from .appearance.colour import look
     from .simulation.cracks import classify
     from .export import exporter_for
@@ -167,7 +301,7 @@ def generate(spec, outputs, progress=None, section: int | None = None,
         topo: look(result, meshes[topo], spec, _look_request(writers, topo, result, meshes[topo], spec,
                                                              section, age))
         for topo in topologies})
-    written = run("export", lambda: _export(writers, meshes, looks, spec, result, section, age, run.report))
+    written = run("export", lambda: _export(publication, writers, meshes, looks, spec, result, section, age, run.report))
     timings = run.seconds
 
     last = result.states[-1].summary()

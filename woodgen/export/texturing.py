@@ -77,12 +77,11 @@ def texture_names(stem: str, section: int, size: int) -> dict:
     return {name: f"{stem}_textures/s{int(section):03d}_{int(size)}_{name}.png" for name in MAPS}
 
 
-def write_texture_sets(folder: Path, stem: str, sets: dict, udim=(), static=()) -> list:
-    """Write the sets as PNGs under ``folder`` (temporary names, then renamed);
-    returns the paths written. ``sets`` maps (mesh index, size) to a TextureSet;
-    the keys in ``udim`` are written as the animated asset's tiles
-    (:func:`udim_files`), those in ``static`` as static sets
-    (:func:`texture_names`); a key may be both."""
+def texture_files(stem: str, sets: dict, udim=(), static=()) -> dict:
+    """{relative path: PNG bytes} of the sets (encoded side by side). ``sets``
+    maps (mesh index, size) to a TextureSet; the keys in ``udim`` are named as
+    the animated asset's tiles (:func:`udim_files`), those in ``static`` as
+    static sets (:func:`texture_names`); a key may be both."""
     from concurrent.futures import ThreadPoolExecutor
 
     from ..appearance.textures import worker_threads
@@ -94,18 +93,40 @@ def write_texture_sets(folder: Path, stem: str, sets: dict, udim=(), static=()) 
             rels.update({("u", k): v for k, v in udim_files(stem, ts.section).items()})
         if key in static:
             rels.update({("s", k): v for k, v in texture_names(stem, ts.section, key[1]).items()})
-        jobs += [(ts, name[1], Path(folder) / rel) for name, rel in rels.items()]
+        jobs += [(ts, name[1], rel) for name, rel in rels.items()]
+    with ThreadPoolExecutor(worker_threads(len(jobs))) as pool:  # zlib releases the GIL
+        data = list(pool.map(lambda job: job[0].png_bytes(job[1]), jobs))
+    return {rel: d for (_, _, rel), d in zip(jobs, data)}
 
-    def one(job):  # PNG encoding (zlib) releases the GIL
-        ts, name, path = job
+
+def texture_digest(files: dict) -> str:
+    """Hex SHA-256 of a texture set's files ({relative path: bytes}): over the
+    sorted paths, each followed by a NUL and the SHA-256 of its bytes. The USD
+    layer records it (assetInfo ``woodgen:textures``) so that ``woodgen
+    validate`` can tell textures of another run from the layer's own."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for rel in sorted(files):
+        h.update(rel.encode() + b"\0" + hashlib.sha256(files[rel]).digest())
+    return h.hexdigest()
+
+
+def write_texture_sets(folder: Path, stem: str, sets: dict, udim=(), static=(), files=None) -> list:
+    """Write the sets as PNGs under ``folder`` (temporary names, then renamed);
+    returns the paths written. ``files``: the sets already encoded
+    (:func:`texture_files`, which takes the other arguments), else encoded here."""
+    if files is None:
+        files = texture_files(stem, sets, udim, static)
+    out = []
+    for rel, data in files.items():
+        path = Path(folder) / rel
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-        tmp.write_bytes(ts.png_bytes(name))
+        tmp.write_bytes(data)
         os.replace(tmp, path)
-        return path
-
-    with ThreadPoolExecutor(worker_threads(len(jobs))) as pool:
-        return list(pool.map(one, jobs))
+        out.append(path)
+    return out
 
 
 # --------------------------------------------------------------------------

@@ -105,7 +105,6 @@ from __future__ import annotations
 
 import re
 import struct
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import NamedTuple
@@ -292,21 +291,35 @@ def _write_usdz(path: Path, built, spec, textures) -> None:
     64-byte boundaries. Python's zipfile writes it here rather than
     ``Sdf.ZipFileWriter`` because the latter stamps the current time into every
     member header, which would break byte-identical output.
+
+    Every temporary file is next to ``path`` (not in TMPDIR, which may be small
+    or full), and a failed write names ``path``.
     """
+    import os
+    import shutil
+
+    from ..io import shown, write_error
+
     entry, payload = built
     stem = path.stem
-    with tempfile.TemporaryDirectory(prefix="woodgen_usdz_") as d:
-        files = [(Path(d) / f"{stem}.usdc", entry)]
+    work = path.parent / f".{stem}.tmp{os.getpid()}.d"
+    try:
+        work.mkdir(exist_ok=True)
+        files = [(work / f"{stem}.usdc", entry)]
         if payload is not None:
-            files.append((Path(d) / payload_path(f"{stem}.usdc").name, payload))
+            files.append((work / payload_path(f"{stem}.usdc").name, payload))
         members = []
         for f, layer in files:
-            _export(layer, f)
+            if not layer.Export(str(f)):
+                raise WoodgenError(f"cannot write {shown(path)}: pxr could not write its layer "
+                                   f"{f.name}")
             members.append((f.name, f.read_bytes()))
         if textures[0]:
-            tex = Path(d) / "tex"
-            for f in texturing.write_texture_sets(tex, asset_stem(path), *textures):
-                members.append((f.relative_to(tex).as_posix(), f.read_bytes()))
+            members += list(textures[3].items())
+    except OSError as exc:
+        raise write_error(path, exc) from None
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
     with atomic_write(path) as tmp:
         write_usdz_archive(tmp, members)
 
@@ -349,7 +362,8 @@ class _Geometry(NamedTuple):
 
 
 def _build(path: Path, result, meshes, spec, static, look):
-    """(entry layer, payload layer or None, (texture sets, UDIM keys, static keys)).
+    """(entry layer, payload layer or None, (texture sets, UDIM keys, static keys,
+    their files {relative path: PNG bytes})).
 
     ``static``: None for the animated asset, else (variant name, index into
     ``meshes.meshes``) of the one Section a static asset holds; ``look``: the
@@ -369,10 +383,13 @@ def _build(path: Path, result, meshes, spec, static, look):
     # (mesh index, size) of the UDIM tiles and of the static sets
     anim, still = _texture_keys(meshes, spec, ages, used, static) if look.textured else (set(), set())
     textures = {k: look.textures[k] for k in sorted(anim | still)}
+    # encoded here, once, so that the layer records the bytes it is written with
+    files = texturing.texture_files(asset_stem(path), textures, anim, still)
+    _author_texture_digest(root, path, files)
     _author_extents_hint(root, prepared)
     _author_variants(geo, root, path, result, meshes, spec, static, (ages, used, variants, selection),
                      look.textured)
-    return entry_layer, payload_layer, (textures, anim, still)
+    return entry_layer, payload_layer, (textures, anim, still, files)
 
 
 def _new_stage(tag, spec, meshes, static):
@@ -527,6 +544,20 @@ def _author_asset_info(root, path: Path, spec) -> None:
     # Version: the generator version plus the spec's hash, so two assets with the
     # same name but different inputs are distinguishable.
     model.SetAssetVersion(f"{__version__}+{spec.input_hash()[:12]}")
+
+
+#: assetInfo key of the textures' digest: {folder, files, sha256}.
+TEXTURES_INFO = "woodgen:textures"
+
+
+def _author_texture_digest(root, path: Path, files: dict) -> None:
+    """Record the textures the layer is written with (:func:`texturing.texture_digest`
+    of their relative paths and bytes) in assetInfo, for ``woodgen validate``."""
+    if not files:
+        return
+    root.SetAssetInfoByKey(TEXTURES_INFO, {
+        "folder": f"{asset_stem(path)}_textures", "files": len(files),
+        "sha256": texturing.texture_digest(files)})
 
 
 def _author_uniform_schema_attrs(root, spec) -> None:
