@@ -9,8 +9,13 @@ cells coloured by wood, cracks in the thesis's three patterns, and with
 
 from __future__ import annotations
 
+import math
 
 from .common import add_spec_flags, spec_from_args
+
+
+#: Widest crack exaggeration ``--crack-scale`` takes (beyond it a crack covers the section).
+MAX_CRACK_SCALE = 1000.0
 
 
 def register(sub):
@@ -34,6 +39,8 @@ def run(args) -> int:
     spec = spec_from_args(args)
     if args.size < 64 or args.size > 8192:
         raise WoodgenError(f"--size must be in [64, 8192], got {args.size}")
+    if not (math.isfinite(args.crack_scale) and 0 < args.crack_scale <= MAX_CRACK_SCALE):
+        raise WoodgenError(f"--crack-scale must be in (0, {MAX_CRACK_SCALE:g}], got {args.crack_scale:g}")
     check_png_path(args.output)
     if args.sheet is None:
         lat = lattice_for(spec)
@@ -42,8 +49,6 @@ def run(args) -> int:
         return 0
     if not 1 <= args.sheet <= 64:
         raise WoodgenError(f"--sheet must be in [1, 64], got {args.sheet}")
-    if args.crack_scale <= 0:
-        raise WoodgenError(f"--crack-scale must be > 0, got {args.crack_scale:g}")
     from woodgen.simulation.run import simulate
 
     import numpy as np

@@ -46,6 +46,15 @@ def build_parser() -> Parser:
     return parser
 
 
+def one_line(text) -> str:
+    """``text`` safe to print as one line: control characters (a newline in a
+    file name, an escape sequence) are shown escaped (``\\n``, ``\\x1b``)."""
+    text = str(text)
+    if all(c.isprintable() for c in text):
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def _raise_interrupted(signum, frame):
     from woodgen.errors import Interrupted
 
@@ -91,7 +100,7 @@ def _main(argv: list[str]) -> int:
             return EXIT_INPUT
         return int(args.func(args) or 0)
     except (UsageError, WoodgenError) as exc:
-        print(f"woodgen: error: {exc}", file=sys.stderr)
+        print(f"woodgen: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_INPUT
     except BrokenPipeError:
         # Output piped into `head` and closed early: not an error worth a traceback.
@@ -102,7 +111,7 @@ def _main(argv: list[str]) -> int:
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
         detail = getattr(exc, "detail", "")
-        print(f"woodgen: interrupted ({_signal_name(signum)}){': ' + detail if detail else ''}",
+        print(f"woodgen: interrupted ({_signal_name(signum)}){': ' + one_line(detail) if detail else ''}",
               file=sys.stderr)
         return 128 + int(signum)
     except MemoryError as exc:
@@ -116,7 +125,7 @@ def _main(argv: list[str]) -> int:
             raise
         where = f"{exc.filename}: " if exc.filename else ""
         why = exc.strerror or (os.strerror(exc.errno) if exc.errno else str(exc))
-        print(f"woodgen: error: {where}{why}", file=sys.stderr)
+        print(f"woodgen: error: {one_line(where + why)}", file=sys.stderr)
         return 1
     except Exception as exc:  # noqa: BLE001 - a bug or numerical failure: one line, not a traceback
         import os
@@ -126,7 +135,7 @@ def _main(argv: list[str]) -> int:
         if os.environ.get("WOODGEN_DEBUG"):
             raise
         msg = error_text(exc)
-        print(f"woodgen: error: internal error ({msg}); "
+        print(f"woodgen: error: internal error ({one_line(msg)}); "
               f"rerun with WOODGEN_DEBUG=1 for the traceback", file=sys.stderr)
         return 1
 

@@ -18,11 +18,15 @@ woodgen makes the woodgen USD schema plugin known to pxr (:mod:`woodgen.schema`)
 so ``WoodgenAgingAPI`` is registered whenever a stage is opened.
 """
 
-from ._version import __version__
-from .errors import SpecError, WoodgenError
-from . import schema as _schema  # noqa: F401  makes the USD schema plugin known to pxr
-from .spec import Spec, load_preset
-from .species import Species, load_species, species_keys
+from ._numba_cache import ensure_numba_cache as _ensure_numba_cache
+
+_ensure_numba_cache()  # before anything imports numba
+
+from ._version import __version__  # noqa: E402
+from .errors import SpecError, WoodgenError  # noqa: E402
+from . import schema as _schema  # noqa: F401,E402  makes the USD schema plugin known to pxr
+from .spec import Spec, load_preset  # noqa: E402
+from .species import Species, load_species, species_keys  # noqa: E402
 
 #: Public names loaded on first use: name -> module.
 _LAZY = {

@@ -47,7 +47,13 @@ def check_outputs(outputs) -> list[Path]:
 #: one, or one the address-space limit (``ulimit -v``) leaves no room for, fails
 #: the run in a second rather than after the simulation: (module, name, needed
 #: only for USD outputs).
-HEAVY_LIBRARIES = (("manifold3d", "manifold3d", False), ("pxr.Usd", "OpenUSD (usd-core)", True))
+HEAVY_LIBRARIES = (("numpy", "NumPy", False), ("numba", "numba", False),
+                   ("manifold3d", "manifold3d", False), ("pxr.Usd", "OpenUSD (usd-core)", True))
+#: Address space the libraries take once loaded (bytes; measured on Linux x86-64
+#: with margin), without and with OpenUSD. Below it a library does not load, and
+#: some (OpenBLAS in NumPy) crash instead of raising, so a lower ``ulimit -v`` is
+#: refused before they are imported.
+LIBRARIES_ADDRESS_SPACE = (0.6e9, 1.1e9)
 #: Memory of the baked textures, bytes per texel: the maps kept until export
 #: (8-bit RGB, grey, RGB) and, for the sets baked side by side, the baker's
 #: floating-point working arrays (an estimate with margin).
@@ -57,19 +63,25 @@ TEXEL_BYTES_BAKING = 160
 
 def check_libraries(paths=()) -> None:
     """Load the heavy libraries the outputs ``paths`` need (:data:`HEAVY_LIBRARIES`);
-    :class:`WoodgenError` naming the library and the cause when one cannot be loaded."""
+    :class:`WoodgenError` naming the library and the cause when one cannot be
+    loaded, or when the address-space limit leaves too little room to load them."""
     import importlib
 
     from .io import error_text
 
     usd = any(Path(p).suffix.lower() in (".usda", ".usdc", ".usd", ".usdz") for p in paths)
+    limit = _address_space_limit()
+    need = LIBRARIES_ADDRESS_SPACE[usd]
+    if limit is not None and limit < need:
+        raise WoodgenError(f"the address-space limit (ulimit -v) of {limit / 1e9:.2f} GB is below "
+                           f"the {need / 1e9:.1f} GB woodgen's libraries take to load"
+                           f"{' (with OpenUSD)' if usd else ''}; raise it")
     for module, name, for_usd in HEAVY_LIBRARIES:
         if for_usd and not usd:
             continue
         try:
             importlib.import_module(module)
         except (ImportError, OSError, MemoryError) as exc:
-            limit = _address_space_limit()
             hint = (f"; the address-space limit (ulimit -v, {limit / 1e9:.1f} GB) leaves too little "
                     f"room to load it" if limit is not None else "")
             raise WoodgenError(f"cannot load {name} ({module}): "

@@ -229,16 +229,19 @@ _TYPES = {f.name: f.type for f in fields(Spec)}
 
 
 def _coerce(name: str, value: Any, origin: str) -> Any:
+    """``value`` of parameter ``name`` as its declared type. Numbers stay numbers:
+    a string (``"0.3"``) or a bool where a number goes raises
+    :class:`SpecTypeError` naming the parameter, as the Python API does; the one
+    string a number field takes is ``age_variants``' comma-separated list (the
+    CLI's form)."""
     kind = _TYPES[name]
     try:
         if kind == "float":
-            if isinstance(value, bool):
-                raise TypeError
-            return float(value)
+            return float(_number(value))
         if kind == "float | None":
-            return None if value is None else float(value)
+            return None if value is None else float(_number(value))
         if kind == "int":
-            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+            if isinstance(_number(value), float) and not value.is_integer():
                 raise TypeError
             return int(value)
         if kind == "str | None":
@@ -251,14 +254,30 @@ def _coerce(name: str, value: Any, origin: str) -> Any:
             return value
         if kind == "tuple":
             if isinstance(value, str):
-                value = [v for v in value.split(",") if v.strip()]
-            return tuple(float(v) for v in value)
+                return tuple(float(v) for v in value.split(",") if v.strip())
+            return tuple(float(_number(v)) for v in value)
         if kind == "dict":
             if not isinstance(value, dict):
                 raise TypeError
-            return {str(k): float(v) for k, v in value.items()}
+            out = {}
+            for k, v in value.items():
+                if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                    raise SpecTypeError(f"{origin}: '{name}.{k}' must be a number, got {_short(v)} "
+                                        f"({type(v).__name__})")
+                out[str(k)] = float(v)
+            return out
+    except SpecError:
+        raise
     except (TypeError, ValueError, OverflowError):
-        raise SpecError(f"{origin}: '{name}' has a bad value {_short(value)} (expected {kind})") from None
+        raise SpecTypeError(f"{origin}: '{name}' has a bad value {_short(value)} "
+                            f"(expected {kind})") from None
+    return value
+
+
+def _number(value):
+    """``value`` if it is a number (not a bool, not a string), else TypeError."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError
     return value
 
 

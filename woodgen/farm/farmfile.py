@@ -138,7 +138,7 @@ def _farm_axes(vary: dict, count: int, max_assets: int, p: Path) -> list:
             try:
                 Spec().replace(**{key: v})
             except SpecError as exc:
-                raise SpecError(f"{p}: vary.{key} = {v!r}: {exc}") from None
+                raise type(exc)(f"{p}: vary.{key} = {v!r}: {exc}") from None
         axes.append((key, expanded))
     return axes
 

@@ -116,7 +116,7 @@ def validate_usd(p: Path) -> list[str]:
     except Tf.ErrorException as exc:
         raise WoodgenError(f"cannot open {p} as USD: {_first_line(exc)}") from None
     base = _usd_validation(stage) + _mesh_checks(stage)
-    problems = list(base)
+    problems = _publish_checks(p) + _texture_digest_checks(p, stage) + list(base)
     seen = set(base)
     # Each variant of every variant set, one at a time (selections in the session
     # layer, so the file is untouched); only problems the default selection does
@@ -139,6 +139,46 @@ def validate_usd(p: Path) -> list[str]:
             with Usd.EditContext(stage, stage.GetSessionLayer()):
                 vset.ClearVariantSelection()
     return problems
+
+
+def _publish_checks(p: Path) -> list[str]:
+    """An unfinished switch of the file's asset (a generate killed while
+    publishing): the folder may hold old and new files side by side until the
+    next run writing the asset restores it."""
+    from ..publish import pending
+
+    left = pending(p.parent, [p.stem])
+    return [f"{p}: an interrupted woodgen generate left this asset half replaced "
+            f"(journal {left[0].name}); the next generate writing it restores it"] if left else []
+
+
+def _texture_digest_checks(p: Path, stage) -> list[str]:
+    """The textures next to the layer (inside the package for ``.usdz``) are the
+    ones it was written with: the digest of their paths and bytes
+    (:func:`woodgen.export.texturing.texture_digest`) is the one in the root
+    prim's assetInfo ``woodgen:textures``. A layer without it is not checked."""
+    from ..export.texturing import texture_digest
+    from ..export.usd import TEXTURES_INFO
+
+    root = stage.GetDefaultPrim()
+    info = root.GetAssetInfoByKey(TEXTURES_INFO) if root else None
+    if not info or "folder" not in info or "sha256" not in info:
+        return []
+    folder = str(info["folder"])
+    if p.suffix.lower() == ".usdz":
+        import zipfile
+
+        with zipfile.ZipFile(p) as zf:
+            files = {n: zf.read(n) for n in zf.namelist() if n.startswith(folder + "/")}
+    else:
+        base = p.parent / folder
+        files = {f.relative_to(p.parent).as_posix(): f.read_bytes()
+                 for f in sorted(base.rglob("*")) if f.is_file()} if base.is_dir() else {}
+    if texture_digest(files) == str(info["sha256"]):
+        return []
+    return [f"{p}: the textures in {folder}/ ({len(files)} files) are not the ones this file was "
+            f"written with ({int(info.get('files', 0))} files, sha256 {str(info['sha256'])[:12]}...): "
+            f"they were changed or belong to another run"]
 
 
 def _first_line(exc) -> str:
