@@ -47,7 +47,7 @@ PRESETS = {
                     "species_overrides.diffusivity = 0 is outside the plausible range 1e-12 to 1e-08"),
     "e_longitudinal": ("species_overrides = { e_longitudinal = 1e30 }",
                        "species_overrides.e_longitudinal = 1e+30 is outside"),
-    "string_value": ("species_overrides = { fsp = \"high\" }", "'species_overrides' has a bad value"),
+    "string_value": ("species_overrides = { fsp = \"high\" }", "'species_overrides.fsp' must be a number"),
     "not_a_table": ("species_overrides = 3", "'species_overrides' has a bad value"),
 }
 
