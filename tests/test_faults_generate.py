@@ -48,9 +48,12 @@ def test_generate_killed_in_usd_export_leaves_nothing_the_next_run_keeps(tmp_pat
     w = tmp_path / "w"
     assert not (w / "first.glb").exists() and not (w / "second.usda").exists()
     left = _hidden(w)
-    assert left and all(n.startswith(".woodgen-stage-") for n in left)
+    # the staging folder, and the assets' lock files (whose flock died with the run)
+    locks = [".first.woodgen-lock", ".second.woodgen-lock"]
+    stages = [n for n in left if n not in locks]
+    assert stages and all(n.startswith(".woodgen-stage-") for n in stages)
     # a pxr temp file of another killed run, next to the outputs
-    (w / f".second.tmp{int(left[0].rsplit('-', 1)[1])}.EmCKrI").write_bytes(b"x" * 100)
+    (w / f".second.tmp{int(stages[0].rsplit('-', 1)[1])}.EmCKrI").write_bytes(b"x" * 100)
     from woodgen_cli.main import main
 
     monkeypatch.chdir(w)
