@@ -4,6 +4,7 @@ cleanup reads a writer's pid from.
 """
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -143,3 +144,82 @@ def test_disk_full_in_a_texture_names_the_final_path(tmp_path, capsys, monkeypat
     assert line.startswith("woodgen: error: cannot write second_textures/.") and \
         line.endswith(": No space left on device"), line
     assert list(tmp_path.iterdir()) == []
+
+
+# publishing (woodgen.publish) and texture digests, end to end ----------------
+
+TINY = ["--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments", "16",
+        "--texture-size", "64", "-q"]
+
+FAIL_NTH_RENAME = """
+import woodgen.publish as pub
+real, calls = pub._move, [0]
+def move(src, dst):
+    calls[0] += 1
+    if calls[0] == {n}:
+        raise OSError(30, "Read-only file system", str(dst))
+    real(src, dst)
+pub._move = move
+"""
+
+
+def _cli(args, cwd, script=None, **kw):
+    argv = [sys.executable, str(script)] if script else [sys.executable, "-m", "woodgen_cli"]
+    return subprocess.run(argv + list(args), capture_output=True, text=True, cwd=cwd, timeout=300, **kw)
+
+
+def _hashes(folder):
+    import hashlib
+
+    return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(Path(folder).rglob("*")) if p.is_file()}
+
+
+def test_failed_switch_keeps_the_old_asset_and_validate_catches_foreign_textures(tmp_path):
+    w, other = tmp_path / "w", tmp_path / "other"
+    w.mkdir()
+    other.mkdir()
+    outs = ["-o", "a.usda", "-o", "a.glb"]
+    assert _cli(["generate", *TINY, "--seed", "1", *outs], w).returncode == 0
+    before = _hashes(w)
+    # seed 2 over it, the 4th rename of the switch failing: the old asset stays whole
+    script = tmp_path / "gen.py"
+    script.write_text("import sys\n" + FAIL_NTH_RENAME.format(n=4) +
+                      "from woodgen_cli.main import main\nsys.exit(main(sys.argv[1:]))\n")
+    r = _cli(["generate", *TINY, "--seed", "2", *outs], w, script)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Read-only file system" in lines[0] and "nothing was replaced" in lines[0]
+    assert _hashes(w) == before
+    assert _cli(["validate", "a.usda"], w).returncode == 0
+    # the textures of the seed-2 asset under the seed-1 layer: one line naming the file
+    assert _cli(["generate", *TINY, "--seed", "2", "-o", "a.usda"], other).returncode == 0
+    shutil.rmtree(w / "a_textures")
+    shutil.copytree(other / "a_textures", w / "a_textures")
+    r = _cli(["validate", "a.usda"], w)
+    assert r.returncode == 1
+    problems = [ln for ln in r.stdout.splitlines() if ln.startswith("  - ")]
+    assert len(problems) == 1 and "a.usda" in problems[0] and "not the ones" in problems[0], r.stdout
+
+
+def test_usdz_does_not_need_tmpdir_and_a_file_size_limit_names_the_path(tmp_path):
+    import resource
+
+    w = tmp_path / "w"
+    w.mkdir()
+    (tmp_path / "tmpfile").write_text("TMPDIR is a file")
+    env = {**os.environ, "TMPDIR": str(tmp_path / "tmpfile")}
+    assert _cli(["generate", *TINY, "-o", "a.usdz"], w, env=env).returncode == 0
+    assert _cli(["validate", "a.usdz"], w).returncode == 0
+    before = _hashes(w)
+
+    def small_files():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (64 << 10, 64 << 10))
+
+    r = _cli(["generate", *TINY, "--seed", "5", "-o", "a.usdz"], w, env=env, preexec_fn=small_files)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("woodgen: error: cannot write a.usdz"), r.stderr
+    assert "internal error" not in lines[0]
+    assert _hashes(w) == before
+    assert sorted(p.name for p in w.iterdir()) == ["a.usdz"]

@@ -92,6 +92,8 @@ def write_error(path, exc: BaseException) -> WoodgenError:
                             f"({free} bytes free)")
     text = error_text(exc)
     detail = text.split(": ", 1)[1] if ": " in text else ""
+    # pxr repeats one failure in a cascade of commentaries: the first says it
+    detail = detail.split("; ", 1)[0]
     return WoodgenError(f"cannot write {path}: {detail or text.rstrip(': ')}")
 
 

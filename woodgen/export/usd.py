@@ -310,7 +310,13 @@ def _write_usdz(path: Path, built, spec, textures) -> None:
             files.append((work / payload_path(f"{stem}.usdc").name, payload))
         members = []
         for f, layer in files:
-            if not layer.Export(str(f)):
+            try:
+                ok = layer.Export(str(f))
+            except WoodgenError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - pxr's Tf.ErrorException (disk full, EFBIG)
+                raise write_error(path, exc) from None
+            if not ok:
                 raise WoodgenError(f"cannot write {shown(path)}: pxr could not write its layer "
                                    f"{f.name}")
             members.append((f.name, f.read_bytes()))
