@@ -29,6 +29,9 @@ def move(src, dst):
     if calls[0] == n:
         if mode == "kill":
             os.kill(os.getpid(), 9)
+        if mode == "interrupt":  # a signal right after the rename, before any bookkeeping
+            real(src, dst)
+            raise KeyboardInterrupt
         raise OSError(28, "No space left on device", str(dst))
     real(src, dst)
 pub._move = move
@@ -99,6 +102,16 @@ def test_failure_at_each_rename_leaves_the_old_asset(tmp_path, n):
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "No space left on device" in lines[0] and "nothing was replaced" in lines[0]
+    assert _state(w) == OLD
+    assert sorted(p.name for p in w.iterdir()) == ["a.glb", "a.usdc", "a_textures"]
+
+
+@pytest.mark.parametrize("n", range(1, RENAMES + 1))
+def test_interrupt_right_after_each_rename_leaves_the_old_asset(tmp_path, n):
+    w = tmp_path / "w"
+    _old_asset(w)
+    r = _publish(w, n, "interrupt")
+    assert r.returncode != 0 and "KeyboardInterrupt" in r.stderr
     assert _state(w) == OLD
     assert sorted(p.name for p in w.iterdir()) == ["a.glb", "a.usdc", "a_textures"]
 

@@ -295,7 +295,6 @@ class Publication:
         :class:`WoodgenError` naming the path that failed, once everything
         already switched is back as it was."""
         journals = self._journals()
-        done: list[tuple[Path, Path]] = []
         current = None
         try:
             for st, journal in journals.items():
@@ -303,18 +302,17 @@ class Publication:
                 _write_journal(st, journal)
             for st, journal in journals.items():
                 for e in journal["entries"]:
-                    final = st.parent / e["final"]
-                    current = final
+                    current = final = st.parent / e["final"]
                     if os.path.lexists(final):
                         _move(final, st / BACKUP / e["final"])
-                        done.append((final, st / BACKUP / e["final"]))
                     if e["new"]:
                         _move(st / e["final"], final)
-                        done.append((st / e["final"], final))
             for st, journal in journals.items():
                 _write_journal(st, {**journal, "state": "published"})
         except BaseException as exc:
-            self._rollback(done)
+            # undone from what is on disk, not from a list of renames made: a
+            # signal may land between a rename and its bookkeeping
+            self._rollback(journals)
             if isinstance(exc, OSError):
                 raise WoodgenError(f"cannot write {current}: {os_error_text(exc)} "
                                    f"(nothing was replaced)") from None
@@ -323,14 +321,16 @@ class Publication:
             _remove(st / BACKUP)
             _remove(st / JOURNAL)
 
-    def _rollback(self, done) -> None:
-        for src, dst in reversed(done):
+    def _rollback(self, journals) -> None:
+        for st, journal in reversed(list(journals.items())):
+            if not (st / JOURNAL).exists():
+                continue
             try:
-                _move(dst, src)
+                _undo(st, journal)
             except OSError as exc:
-                raise WoodgenError(f"cannot restore {src}: {os_error_text(exc)}; the next woodgen "
-                                   f"run writing it restores it from the journal") from None
-        for st in self._stages.values():
+                raise WoodgenError(f"cannot restore the old files in {st.parent}: {os_error_text(exc)}; "
+                                   f"the next woodgen run writing them restores them from "
+                                   f"{st / JOURNAL}") from None
             _remove(st / JOURNAL)
 
     def _release(self) -> None:
