@@ -312,8 +312,6 @@ def _write_usdz(path: Path, built, spec, textures) -> None:
         for f, layer in files:
             try:
                 ok = layer.Export(str(f))
-            except WoodgenError:
-                raise
             except Exception as exc:  # noqa: BLE001 - pxr's Tf.ErrorException (disk full, EFBIG)
                 raise write_error(path, exc) from None
             if not ok:
