@@ -69,7 +69,7 @@ def check_libraries(paths=()) -> None:
 
     from .io import error_text
 
-    usd = any(Path(p).suffix.lower() in (".usda", ".usdc", ".usd", ".usdz") for p in paths)
+    usd = "usd" in _format_keys(paths)
     limit = _address_space_limit()
     need = LIBRARIES_ADDRESS_SPACE[usd]
     if limit is not None and limit < need:
@@ -86,6 +86,13 @@ def check_libraries(paths=()) -> None:
                     f"room to load it" if limit is not None else "")
             raise WoodgenError(f"cannot load {name} ({module}): "
                                f"{error_text(exc).split(': ', 1)[-1]}{hint}") from None
+
+
+def _format_keys(paths) -> set[str]:
+    """The formats ('usd', 'gltf') the outputs ``paths`` are written in."""
+    from .export import exporter_for
+
+    return {exporter_for(p).key for p in paths}
 
 
 def _address_space_limit() -> int | None:
@@ -110,16 +117,16 @@ def memory_needs(spec, paths, static: bool = False) -> tuple[int, int]:
     from .export import texturing
     from .spec import BYTES_PER_NODE
 
-    exts = {Path(p).suffix.lower() for p in paths}
+    kinds = _format_keys(paths)
     n = int(spec.sections) + 1
     full = int(spec.texture_size)
     sets: set = set()
     if static:
         sets |= {(0, full)}
     else:
-        if exts & {".usda", ".usdc", ".usd", ".usdz"}:
+        if "usd" in kinds:
             sets |= {(("usd", k), v) for k, v in texturing.texture_plan(n, range(n), spec, False).items()}
-        if ".glb" in exts:
+        if "gltf" in kinds:
             sets |= {(("glb", k), v) for k, v in texturing.texture_plan(
                 n, range(n), spec, False, texturing.GLB_ANIMATION_FRACTION).items()}
     sets |= {(("age", a), full) for a in spec.age_variants}
