@@ -53,14 +53,46 @@ def test_generate_killed_in_usd_export_leaves_nothing_the_next_run_keeps(tmp_pat
     locks = [".first.woodgen-lock", ".second.woodgen-lock"]
     stages = [n for n in left if n not in locks]
     assert stages and all(n.startswith(".woodgen-stage-") for n in stages)
-    # a pxr temp file of another killed run, next to the outputs
-    (w / f".second.tmp{int(stages[0].rsplit('-', 1)[1])}.EmCKrI").write_bytes(b"x" * 100)
+    # named like a temp file of the killed run, but not marked as woodgen's: it stays
+    foreign = w / f".second.tmp{int(stages[0].rsplit('-', 1)[1])}.EmCKrI"
+    foreign.write_bytes(b"x" * 100)
     from woodgen_cli.main import main
 
     monkeypatch.chdir(w)
     assert main(["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments", "16",
                  "--texture-size", "64", "-q", "-o", "first.glb", "-o", "second.usda"]) == 0
-    assert sorted(p.name for p in w.iterdir()) == ["first.glb", "second.usda", "second_textures"]
+    assert sorted(p.name for p in w.iterdir()) == [foreign.name, "first.glb", "second.usda",
+                                                   "second_textures"]
+
+
+def test_generate_removes_only_what_woodgen_marked(tmp_path):
+    """Files and folders named like woodgen's leftovers but not made by it survive a
+    generate byte for byte; a dead run's marked staging folder and probe go."""
+    from woodgen.ownership import MARKER, marker_text
+
+    dead = int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                              capture_output=True, text=True).stdout)
+    w = tmp_path / "w"
+    w.mkdir()
+    (w / ".photos.old-2019").mkdir()
+    (w / ".photos.old-2019" / "beach.jpg").write_bytes(b"\xff\xd8 holiday")
+    (w / ".report.tmp4242.txt").write_text("draft\n")
+    (w / f".notes.tmp{dead}.usda").write_text("#usda 1.0\n")  # a dead pid, no marker
+    (w / f".woodgen-stage-{dead}").mkdir()  # woodgen's name, a dead pid, no marker
+    (w / f".woodgen-stage-{dead}" / "keep.txt").write_text("mine\n")
+    before = {str(p.relative_to(w)): p.read_bytes() if p.is_file() else None for p in sorted(w.rglob("*"))}
+    stale = w / f".woodgen-stage-{dead + 100000}"  # a killed run's, with woodgen's marker
+    stale.mkdir()
+    (stale / MARKER).write_text(marker_text(dead + 100000))
+    (stale / "log.usda").write_text("#usda 1.0\n")
+    r = subprocess.run([sys.executable, "-m", "woodgen_cli", "generate", "--nodes", "2000",
+                        "--sections", "2", "--years", "0.5", "--segments", "16", "--texture-size", "64",
+                        "-q", "-o", "log.usda"], capture_output=True, text=True, cwd=w, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert not stale.exists()
+    after = {str(p.relative_to(w)): p.read_bytes() if p.is_file() else None for p in sorted(w.rglob("*"))
+             if not str(p.relative_to(w)).startswith("log")}
+    assert after == before
 
 
 @pytest.mark.parametrize("sig, code", [("SIGTERM", 143), ("SIGHUP", 129)])

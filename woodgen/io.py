@@ -20,7 +20,6 @@ import errno
 import hashlib
 import os
 import re
-import shutil
 from pathlib import Path
 
 from .errors import WoodgenError
@@ -160,19 +159,6 @@ def check_writable(path, probe: bool = True) -> Path:
     return folder
 
 
-def pid_alive(pid: int) -> bool:
-    """Whether a process with this id exists on this machine."""
-    if pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def owner_pid(name: str) -> int | None:
     """The process id in a temporary, partial or staging name woodgen made."""
     for rx in _PID_IN_NAME:
@@ -183,23 +169,19 @@ def owner_pid(name: str) -> int | None:
 
 
 def clean_stale(folder, patterns=(".*.tmp*", f"{STAGE_PREFIX}*", f"{PROBE_PREFIX}*")) -> int:
-    """Remove hidden temporary files and staging folders in ``folder`` whose writing
-    process is dead (a killed run's leftovers); those of live processes stay."""
+    """Remove the temporary files and staging folders in ``folder`` that a killed
+    run of woodgen left: only those whose marker proves woodgen made them and whose
+    process is gone (:func:`woodgen.ownership.remove_if_orphaned`); a live run's
+    work, a staging folder holding the journal of an unfinished switch, and
+    anything without woodgen's marker however it is named, stay."""
+    from .ownership import remove_if_orphaned
+
     n = 0
-    folder = Path(folder)
     for pattern in patterns:
-        for p in folder.glob(pattern):
-            pid = owner_pid(p.name)
-            if pid is None or pid == os.getpid() or pid_alive(pid):
-                continue
-            if (p / "journal.json").exists():
+        for p in Path(folder).glob(pattern):
+            if owner_pid(p.name) is None or (p / "journal.json").exists():
                 continue  # an interrupted publish: the next run of its asset restores it
-            if p.is_dir() and not p.is_symlink():
-                shutil.rmtree(p, ignore_errors=True)
-            else:
-                with contextlib.suppress(OSError):
-                    p.unlink()
-            n += 1
+            n += remove_if_orphaned(p)
     return n
 
 

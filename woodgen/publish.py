@@ -52,6 +52,7 @@ from pathlib import Path
 
 from .errors import WoodgenError
 from .io import STAGE_PREFIX, _STAGED, clean_stale, os_error_text
+from .ownership import MARKER, is_ours, make_marked_dir, remove_own
 
 LOCK_SUFFIX = ".woodgen-lock"
 JOURNAL = "journal.json"
@@ -184,6 +185,8 @@ def pending(folder, stems=None) -> list[Path]:
     None)."""
     out = []
     for st in sorted(Path(folder).glob(f"{STAGE_PREFIX}*")):
+        if not is_ours(st):  # a journal only counts in a folder woodgen made
+            continue
         try:
             journal = json.loads((st / JOURNAL).read_text())
         except (OSError, ValueError):
@@ -257,10 +260,11 @@ class Publication:
         if key not in self._stages:
             clean_stale(folder)
             st = folder / f"{STAGE_PREFIX}{os.getpid()}"
-            if st.exists():
-                shutil.rmtree(st)
+            if os.path.lexists(st) and not remove_own(st):  # a dead run's with our pid went above
+                raise WoodgenError(f"cannot write {path}: {st} exists and is not this run's "
+                                   f"(woodgen's marker {MARKER} is missing or names another process)")
             try:
-                st.mkdir()
+                make_marked_dir(st)  # the marker proves the folder is woodgen's (woodgen.ownership)
             except OSError as exc:
                 raise WoodgenError(f"cannot write {path}: {os_error_text(exc)}") from None
             self._stages[key] = st
@@ -281,7 +285,7 @@ class Publication:
         switch finds its side files already new)."""
         out = {}
         for key, st in self._stages.items():
-            names = {p.name for p in st.iterdir() if p.name != BACKUP}
+            names = {p.name for p in st.iterdir() if p.name not in (BACKUP, MARKER)}
             names |= {p.name for p, _ in self.targets if p.parent.resolve() == key}
             mains = {p.name for p in self.outputs if p.parent.resolve() == key}
             order = sorted(names, key=lambda n: (n in mains, not (st / n).is_dir(), n))
