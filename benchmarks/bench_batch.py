@@ -1,4 +1,4 @@
-"""Batch throughput (issue 7 target: 20 small assets, 50,000 nodes, 24 Sections,
+"""Batch throughput (target: 20 small assets, 50,000 nodes, 24 Sections,
 USD; the 2-worker run at least 1.7x the 1-worker run).
 
     python benchmarks/bench_batch.py [--assets 20] [--nodes 50000] [--sections 24]

@@ -1,4 +1,4 @@
-"""Lattice build time and peak memory, 2,000 to 1,000,000 nodes (issue 2 target:
+"""Lattice build time and peak memory, 2,000 to 1,000,000 nodes (target:
 1,000,000 nodes in < 30 s and < 2 GB). Each size runs in a fresh process so the
 peak resident memory is that build's own.
 

@@ -1,4 +1,4 @@
-"""Mesh builder speed (issue 4 targets, on this 2-core machine):
+"""Mesh builder speed (targets, on a 2-core machine):
 
 1. a Section with 100 cracks on a 1 m log at the default resolution meshes in < 1 s;
 2. all Sections of a 200,000-node x 120-Section simulation mesh in < 60 s.

@@ -16,7 +16,7 @@ plain explicit relaxation (the thesis's method) on the same 5,000-node lattice
 measured in the same run. The machine has 2 cores shared with other jobs: the
 CPU seconds are the steadier figure.
 
-Targets (issue 3): 50,000 x 60 < 20 s; 200,000 x 120 < 120 s; 1,000,000 completes.
+Targets: 50,000 x 60 < 20 s; 200,000 x 120 < 120 s; 1,000,000 completes.
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ def speedup(nodes: int = 5000) -> None:
           f"{np.abs(u_fast - u_ref).max() / np.abs(u_ref).max():.2e}")
 
 
-#: Wall-time targets of issue 3, seconds, by (nodes, Sections).
+#: Wall-time targets, seconds, by (nodes, Sections).
 TARGETS = {(50_000, 60): 20.0, (200_000, 120): 120.0}
 
 

@@ -1,4 +1,4 @@
-"""Issue 21's bad inputs: each is one clear line and a non-zero exit before any
+"""Bad inputs: each is one clear line and a non-zero exit before any
 simulation, with nothing written; the Python API raises TypeError / SpecError
 naming the parameter. A hypothesis fuzz of specs, presets and farm files checks
 that no input gets past validation as anything but a Spec or one SpecError."""

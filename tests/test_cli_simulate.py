@@ -1,4 +1,4 @@
-"""The ``woodgen simulate`` and ``woodgen preview`` commands (issue 3's interfaces):
+"""The ``woodgen simulate`` and ``woodgen preview`` commands:
 what they print and write, read back and checked against the Python API."""
 
 import json

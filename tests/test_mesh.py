@@ -444,7 +444,7 @@ def test_real_simulation_stable(real):
 
 def test_interior_and_lone_spring_cracks():
     """A crack inside the wood (closed at both ends: a lens-shaped cavity) and a
-    lone broken spring (METHOD.md step 8, case 1) are cut as closed cavities with
+    lone broken spring (docs/method.md, step 8, case 1) are cut as closed cavities with
     the simulated opening area at their widest point."""
     from woodgen.simulation.states import Crack
 

@@ -102,8 +102,8 @@ class Spec:
     ``ring_boundary_strength`` (1.0: sound wood; < 1 weakens springs across ring
     boundaries so ring shakes form), ``fracture`` ('cohesive': springs soften
     with the species' fracture energy, :mod:`woodgen.simulation.softening`; 'brittle': they
-    snap, as in the thesis; default cohesive for the moisture schedule, brittle
-    for the thesis one), ``species_overrides`` (Species attribute ->
+    snap, as in the thesis, docs/method.md step 7; default cohesive for the
+    moisture schedule, brittle for the thesis one), ``species_overrides`` (Species attribute ->
     SI value).
 
     Mesh and export: ``topology`` ('varying' or 'stable'), ``segments`` (outline

@@ -1,5 +1,5 @@
 """Kernels of the equilibrium solver (:mod:`woodgen.simulation.equilibrium`): spring
-kinematics, nodal forces, the plain explicit relaxation (the thesis's eqs.
+kinematics, nodal forces, the plain explicit relaxation (docs/method.md: the thesis's eqs.
 4.4-4.5, the reference the tests compare the solver with), sparse assembly and
 the recycled directions' rank-one updates; the moisture field uses the graph
 pattern.

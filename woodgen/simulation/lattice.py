@@ -1,8 +1,8 @@
 """The ring-resolved 2D lattice of a log's cross-section.
 
 Nodes sit on rows that follow the growth rings; row spacing is periodic within
-each ring, after the thesis's eq. (4.1) ``D(n) = beta (cos(alpha n) + 1)``: wide
-rows (large cells) in earlywood and narrow rows (small cells) in latewood. Along a
+each ring, after the thesis's eq. (4.1) (docs/method.md, step 1)
+``D(n) = beta (cos(alpha n) + 1)``: wide rows (large cells) in earlywood and narrow rows (small cells) in latewood. Along a
 row, nodes are spaced like the row spacing, so cells are roughly equiaxed. The
 nodes are Delaunay-triangulated (scipy / Qhull), which joins every pair of
 neighbours by a spring, leaves no dangling node and no crossing springs, and
@@ -35,7 +35,7 @@ CONTRAST = 0.35
 #: roughly with density; Kollmann & Cote 1968).
 LATEWOOD_STIFFNESS, EARLYWOOD_STIFFNESS = 1.6, 0.8
 #: Strength factors: earlywood is weaker than latewood, sapwood weaker than
-#: heartwood (METHOD.md, material facts).
+#: heartwood (docs/method.md, "What is simulated").
 EARLYWOOD_STRENGTH, LATEWOOD_STRENGTH = 0.85, 1.25
 SAPWOOD_STRENGTH, HEARTWOOD_STRENGTH = 0.9, 1.15
 #: Weibull modulus of spring strength (wood perpendicular to grain: 4-8).

@@ -31,8 +31,8 @@ elongation is ``ext = n . (u_j - u_i)``, its free elongation ``g = -eps L0 + c``
 sparse symmetric system ``K u = B^T k g`` (:class:`woodgen.simulation.equilibrium.EquilibriumSolver`),
 with a weak grounding spring on every node for detached fragments; the load is
 self-equilibrated, so the section shrinks about its centre. The stopping rule is
-the thesis's eq. (4.5) made relative: the largest nodal force imbalance over the
-typical spring force at break must be below the tolerance.
+the thesis's eq. (4.5) (docs/method.md, step 6) made relative: the largest nodal
+force imbalance over the typical spring force at break must be below the tolerance.
 
 Breaking (eq. 4.6)
 ------------------

@@ -13,7 +13,7 @@ import numpy as np
 
 from .lattice import Lattice
 
-#: Crack kinds (the classification of issue 3 / METHOD.md).
+#: Crack kinds (classified by :mod:`woodgen.simulation.cracks`; docs/method.md).
 CRACK_KINDS = ("radial_check", "ring_shake", "surface_check", "heart_check")
 
 

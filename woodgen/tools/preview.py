@@ -4,7 +4,8 @@
   latewood bands in sapwood and heartwood tones, so a person can see the rings.
 - :func:`draw_state` draws one simulated Section: the lattice cells (triangles)
   filled by wood in their deformed positions, optionally tinted by moisture
-  content, and the cracks drawn with the thesis's three patterns (METHOD.md step 8):
+  content, and the cracks drawn with the thesis's three patterns (docs/method.md,
+  step 8):
 
   1. one broken spring alone: the 4-point region spanned by the spring's two
      ends and the two points at its midpoint offset by +-width/2 across it;
