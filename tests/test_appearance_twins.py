@@ -1,5 +1,5 @@
 """Every numba kernel of the appearance stage against its plain numpy twin
-(tests/appearance_twins.py) on random inputs over every surface label: to the
+(tests/twins/appearance.py) on random inputs over every surface label: to the
 bit where both do the same arithmetic in the same order, to rounding where
 numpy's transcendental functions may differ from LLVM's in the last bit."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-import appearance_twins as T
+import twins.appearance as T
 from woodgen.appearance import _colour_kernels as CK
 from woodgen.appearance import _texture_kernels as TK
 from woodgen.appearance.colour import species_figures

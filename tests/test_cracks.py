@@ -233,7 +233,7 @@ def test_local_axis_matches_eigendecomposition():
     """The closed-form principal axis equals numpy's eigh, point by point, on two
     cracks that cross (each spring sees only its own crack's midpoints): the grid
     kernel and its blocked all-pairs numpy twin."""
-    import kernel_twins as T
+    import twins.simulation as T
     from woodgen.simulation import _crack_kernels as CK
 
     rng = np.random.default_rng(5)
@@ -268,7 +268,7 @@ def test_bfs_forest_matches_scipy_breadth_first_order():
     import scipy.sparse as sp
     from scipy.sparse import csgraph
 
-    import kernel_twins as T
+    import twins.simulation as T
     from woodgen.simulation import _crack_kernels as CK
 
     rng = np.random.default_rng(3)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import woodgen
-import kernel_twins as T
+import twins.simulation as T
 from woodgen.simulation import _event_kernels as EK
 from woodgen.simulation import _solver_kernels as SK
 from woodgen.simulation.lattice import build_lattice, lattice_for
@@ -20,7 +20,7 @@ TOLERANCE = Numerics().tolerance
 # ---------------------------------------------------------------- kernels ----
 
 # (the `small` lattice fixture is in conftest.py; every kernel against its
-# numpy twin: test_kernel_twins.py)
+# numpy twin: tests/twins/simulation.py)
 
 
 @pytest.mark.slow

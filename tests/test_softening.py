@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial import Delaunay
 
 import woodgen
-import kernel_twins as T
+import twins.simulation as T
 from woodgen.simulation import _sawtooth_kernels as SWK
 from woodgen.simulation import softening as SW
 from woodgen.simulation.lattice import lattice_for

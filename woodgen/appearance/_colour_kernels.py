@@ -2,7 +2,7 @@
 points. :mod:`.colour` calls the loops (vertex colours); the texture baker's
 per-texel kernel (:mod:`._texture_kernels`) calls the scalar functions. Parameters
 come as the blocks of :class:`~.params.Model` and the species'
-:class:`~.params.SpeciesFigures`, read by name; tests/appearance_twins.py holds
+:class:`~.params.SpeciesFigures`, read by name; tests/twins/appearance.py holds
 the numpy twin of every kernel."""
 
 from __future__ import annotations

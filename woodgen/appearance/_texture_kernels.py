@@ -10,7 +10,7 @@ and :func:`stains` (each a :func:`mottle`), :func:`checks` (with
 :func:`weather_check`), :func:`edges` and :func:`cavity`. An effect returns what it adds to (or the factor it applies to)
 the texel's lightness, roughness and height, neutral (0 or 1) where it does not
 apply, so a new effect is one function, one block of :class:`~.params.Model`,
-one twin in tests/appearance_twins.py and one line in :func:`shade`.
+one twin in tests/twins/appearance.py and one line in :func:`shade`.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Kernels of the crack geometry (:mod:`woodgen.simulation.cracks`): breadth-first trees of
-the cracks and their local direction. numpy twins in ``tests/kernel_twins.py``."""
+the cracks and their local direction. numpy twins in ``tests/twins/simulation.py``."""
 
 from __future__ import annotations
 

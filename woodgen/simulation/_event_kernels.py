@@ -4,7 +4,7 @@ an event, and the local update after it (the patch of nodes around the event,
 its block Gauss-Seidel relaxation, the lazy advance of the load).
 
 Conventions as in :mod:`woodgen._solver_kernels`; numpy twins in
-``tests/kernel_twins.py``.
+``tests/twins/simulation.py``.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Kernels of the cohesive sawtooth (:mod:`woodgen.simulation.softening`, and the break
-events' tooth steps). numpy twins in ``tests/kernel_twins.py``."""
+events' tooth steps). numpy twins in ``tests/twins/simulation.py``."""
 
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ elongation (shrinkage and creep), m; ``k`` its constant per metre of log, N/m
 per m (0 for a broken spring). A spring's tension is ``k (ext - g)``.
 
 Every numba kernel of the simulation has a plain numpy twin in
-``tests/kernel_twins.py`` that the tests compare it with. Kernels are serial
+``tests/twins/simulation.py`` that the tests compare it with. Kernels are serial
 loops (``cache=True``, no ``parallel``): a parallel reduction would make the
 summation order, and so the last bits, depend on the thread count.
 """

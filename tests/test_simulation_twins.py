@@ -1,12 +1,12 @@
 """Every numba kernel of the simulation against its plain numpy twin
-(tests/kernel_twins.py) on random inputs: to the bit where both do the same
+(tests/twins/simulation.py) on random inputs: to the bit where both do the same
 arithmetic in the same order, to rounding where the twin sums in another order."""
 
 import numba
 import numpy as np
 import pytest
 
-import kernel_twins as T
+import twins.simulation as T
 from woodgen.simulation import _crack_kernels as CK
 from woodgen.simulation import _event_kernels as EK
 from woodgen.simulation import _sawtooth_kernels as SWK

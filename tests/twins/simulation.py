@@ -1,6 +1,6 @@
 """Plain numpy twins of the simulation's numba kernels (``woodgen._solver_kernels``,
 ``_event_kernels``, ``_sawtooth_kernels``, ``_crack_kernels``): the same
-computation written the obvious way, which ``test_kernel_twins.py`` compares
+computation written the obvious way, which ``test_simulation_twins.py`` compares
 every kernel with."""
 
 from __future__ import annotations
