@@ -10,7 +10,8 @@ ROOT = Path(woodgen.__file__).parent
 #: The layers, in pipeline order; a module may import its own layer and those before it.
 LAYERS = [
     ("base", {"woodgen._version", "woodgen._lazy", "woodgen._numba_cache", "woodgen.errors",
-              "woodgen.species", "woodgen.spec", "woodgen.io", "woodgen.ownership", "woodgen.schema",
+              "woodgen.species", "woodgen.spec", "woodgen.io", "woodgen.ownership", "woodgen.locking",
+              "woodgen.schema",
               "woodgen"}),
     ("simulation", {"woodgen.simulation"}),
     ("mesh", {"woodgen.mesh"}),

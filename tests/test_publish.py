@@ -201,6 +201,24 @@ def test_lock_file_that_is_a_symlink_is_refused(tmp_path):
     assert (tmp_path / "elsewhere").read_text() == "x"
 
 
+@pytest.mark.parametrize("kind", ["hardlink", "foreign-content"])
+def test_lock_name_holding_a_users_file_is_never_written(tmp_path, kind):
+    """A hard link to a user's file, or a user's file, at an asset's lock name is
+    refused in one line and keeps its bytes."""
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    lock = tmp_path / ".a.woodgen-lock"
+    if kind == "hardlink":
+        os.link(victim, lock)
+    else:
+        lock.write_text("precious\n")
+    r = _woodgen("generate", *TINY, "-o", "a.glb", cwd=tmp_path)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "cannot lock .a.woodgen-lock" in r.stderr
+    assert victim.read_text() == lock.read_text() == "precious\n"
+    assert not (tmp_path / "a.glb").exists()
+
+
 def test_textures_folder_blocked_by_a_file_fails_before_the_work(tmp_path):
     (tmp_path / "a.usdc").write_text("old")
     (tmp_path / "a.glb").write_text("old")

@@ -52,6 +52,7 @@ from pathlib import Path
 
 from .errors import WoodgenError
 from .io import STAGE_PREFIX, _STAGED, clean_stale, os_error_text
+from .locking import ExclusiveLock
 from .ownership import MARKER, is_ours, make_marked_dir, remove_own
 
 LOCK_SUFFIX = ".woodgen-lock"
@@ -71,52 +72,27 @@ def lock_path(path) -> Path:
     return path.parent / f".{path.stem}{LOCK_SUFFIX}"
 
 
-class AssetLock:
-    """An exclusive ``flock`` on an asset's lock file, which holds the owner's
-    pid and host (for the message a second run gets). The file is removed on
-    release; a run that locked a file since removed tries again on the new one."""
+class AssetLock(ExclusiveLock):
+    """An exclusive lock on an asset's lock file (:mod:`woodgen.locking`), which
+    holds the owner's pid and host for the message a second run gets."""
 
-    def __init__(self, path):
-        self.path = Path(path)
-        self.fd = None
+    def __init__(self, path, what):
+        super().__init__(path)
+        self.what = what
 
-    def acquire(self, what) -> None:
-        import fcntl
+    def holder_text(self) -> str:
+        return f"pid {os.getpid()} on {socket.gethostname()}\n"
 
-        flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0)
-        while True:
-            try:
-                fd = os.open(self.path, flags, 0o644)
-            except OSError as exc:
-                raise WoodgenError(f"cannot write {what}: cannot lock {self.path.name} "
-                                   f"({os_error_text(exc)})") from None
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                try:
-                    holder = os.read(fd, 200).decode(errors="replace").strip() or "another process"
-                finally:
-                    os.close(fd)
-                raise WoodgenError(f"cannot write {what}: another woodgen ({holder}) is writing "
-                                   f"this asset; wait for it to finish") from None
-            try:
-                same = os.fstat(fd).st_ino == os.lstat(self.path).st_ino
-            except FileNotFoundError:
-                same = False
-            if same:
-                break
-            os.close(fd)
-        os.ftruncate(fd, 0)
-        os.write(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode())
-        self.fd = fd
+    def refused(self, why: str) -> WoodgenError:
+        return WoodgenError(f"cannot write {self.what}: cannot lock {self.path.name}: it {why}")
 
-    def release(self) -> None:
-        if self.fd is None:
-            return
-        with contextlib.suppress(OSError):
-            self.path.unlink()
-        os.close(self.fd)
-        self.fd = None
+    def busy(self, holder: str) -> WoodgenError:
+        return WoodgenError(f"cannot write {self.what}: another woodgen ({holder}) is writing "
+                            f"this asset; wait for it to finish")
+
+    def failed(self, exc: OSError) -> WoodgenError:
+        return WoodgenError(f"cannot write {self.what}: cannot lock {self.path.name} "
+                            f"({os_error_text(exc)})")
 
 
 def check_targets(targets) -> None:
@@ -237,8 +213,8 @@ class Publication:
     def __enter__(self):
         try:
             for lp in sorted({lock_path(p) for p in self.outputs}):
-                lock = AssetLock(lp)
-                lock.acquire(next(p for p in self.outputs if lock_path(p) == lp))
+                lock = AssetLock(lp, next(p for p in self.outputs if lock_path(p) == lp))
+                lock.acquire()
                 self._locks.append(lock)
             for folder in sorted({p.parent.resolve() for p in self.outputs}):
                 for st in pending(folder, self._stems(folder)):

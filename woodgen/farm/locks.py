@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import os
-import stat
 from pathlib import Path
 
 from ..errors import WoodgenError
+from ..locking import ExclusiveLock
 
 
 def clean_partials(out_dir, pids=None) -> int:
@@ -29,95 +28,22 @@ def clean_partials(out_dir, pids=None) -> int:
 LOCK_NAME = ".woodgen-batch.lock"
 
 
-class FolderLock:
+class FolderLock(ExclusiveLock):
     """An exclusive lock on an output folder for one batch run (``flock`` on
-    ``DIR/.woodgen-batch.lock``, holding the run's pid). The kernel drops it when the
-    process dies however it dies, so a killed run never blocks the next one; a
-    second live batch into the folder is refused with one line.
-
-    The lock file is only ever written when this run created it: it is opened
-    without following links (a symlinked lock is refused), and a dead run's lock
-    file (a regular file of this user holding a pid, one link) is replaced, never
-    rewritten. Anything else at that name is refused with one line.
-    """
+    ``DIR/.woodgen-batch.lock``, holding the run's pid; :mod:`woodgen.locking`): a
+    second live batch into the folder is refused with one line, a symlinked or
+    foreign file at the lock's name is refused and never written."""
 
     def __init__(self, root: Path):
-        self.path = Path(root) / LOCK_NAME
-        self.fd = None
+        super().__init__(Path(root) / LOCK_NAME)
 
-    def _refuse(self, why: str) -> WoodgenError:
+    def refused(self, why: str) -> WoodgenError:
         return WoodgenError(f"cannot lock output folder {self.path.parent}: {LOCK_NAME} {why}; "
                             f"remove it if no woodgen batch is running")
 
-    def _open(self) -> tuple[int, bool] | None:
-        """(fd, created) of the lock file, or None if it vanished meanwhile."""
-        flags = os.O_NOFOLLOW | os.O_CLOEXEC
-        try:
-            return os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_EXCL | flags, 0o644), True
-        except FileExistsError:
-            pass
-        except OSError as exc:
-            raise WoodgenError(f"cannot lock output folder {self.path.parent}: "
-                               f"{exc.strerror}") from None
-        try:
-            return os.open(self.path, os.O_RDONLY | os.O_NONBLOCK | flags), False
-        except FileNotFoundError:
-            return None
-        except OSError as exc:
-            if os.path.islink(self.path):
-                raise self._refuse("is a symbolic link") from None
-            raise WoodgenError(f"cannot lock output folder {self.path.parent}: "
-                               f"{exc.strerror}") from None
+    def busy(self, holder: str) -> WoodgenError:
+        return WoodgenError(f"output folder {self.path.parent} is in use by another woodgen "
+                            f"batch (pid {holder}); wait for it to finish or use another folder")
 
-    def __enter__(self):
-        import fcntl
-
-        while True:
-            opened = self._open()
-            if opened is None:
-                continue
-            fd, created = opened
-            st = os.fstat(fd)
-            if not stat.S_ISREG(st.st_mode) or st.st_uid != os.geteuid() or st.st_nlink != 1:
-                os.close(fd)
-                raise self._refuse("is not a lock file of this user's")
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                try:
-                    holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
-                finally:
-                    os.close(fd)
-                raise WoodgenError(f"output folder {self.path.parent} is in use by another woodgen "
-                                   f"batch (pid {holder}); wait for it to finish or use another "
-                                   f"folder") from None
-            # The holder before us may have removed the file after we opened it:
-            # the lock must be on the file that is there now.
-            try:
-                same = os.stat(self.path, follow_symlinks=False).st_ino == st.st_ino
-            except FileNotFoundError:
-                same = False
-            if same and created:
-                break
-            if same:
-                # A dead run's lock file: removed (while locked) and made afresh.
-                text = os.read(fd, 64)
-                if len(text) > 32 or not text.strip().isdigit() and text.strip():
-                    os.close(fd)
-                    raise self._refuse("is not woodgen's lock file")
-                os.unlink(self.path)
-            os.close(fd)
-        os.write(fd, f"{os.getpid()}\n".encode())
-        self.fd = fd
-        return self
-
-    def __exit__(self, *exc):
-        if self.fd is not None:
-            try:
-                if os.stat(self.path, follow_symlinks=False).st_ino == os.fstat(self.fd).st_ino:
-                    self.path.unlink()
-            except OSError:
-                pass
-            os.close(self.fd)
-            self.fd = None
-        return False
+    def failed(self, exc: OSError) -> WoodgenError:
+        return WoodgenError(f"cannot lock output folder {self.path.parent}: {exc.strerror}")
