@@ -122,7 +122,7 @@ def test_generate_matches_batch(local_run):
 @pytest.mark.slow
 def test_failing_asset_does_not_stop_others(tmp_path):
     farm = tmp_path / "farm.toml"
-    farm.write_text('count = 1\nformats = ["usda"]\n[base]\nnodes = 2000\nsections = 2\n'
+    farm.write_text('count = 1\nformats = ["usda"]\n[base]\nnodes = 2000\nsections = 2\ntexture_size = 64\n'
                     'length = 0.4\nage_variants = [0.0, 3.0]\n[vary]\nyears = [1.0, 4.0]\n')
     code = subprocess.run([sys.executable, "-m", "woodgen_cli", "batch", str(farm), "-o",
                            str(tmp_path / "out"), "--workers", "1", "--json"],
