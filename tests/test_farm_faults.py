@@ -397,6 +397,21 @@ def test_cleanup_removes_only_what_woodgen_marked(tiny, tmp_path):
     assert (elsewhere / MARKER).exists()
 
 
+def test_a_workers_folder_killed_before_its_marker_is_removed_only_if_empty(tmp_path):
+    """A worker killed between making its partial folder and marking it leaves an
+    empty folder (or one with a half-written marker): its parent removes that, and
+    nothing with content; without the worker's pid nothing unmarked goes."""
+    dead = _dead_pid()
+    empty, half, full = (tmp_path / f".{n}.partial-{dead}" for n in ("a", "b", "c"))
+    for d in (empty, half, full):
+        d.mkdir()
+    (half / MARKER).write_text("")
+    (full / "x.usda").write_text("#usda 1.0\n")
+    assert clean_partials(tmp_path) == 0 and empty.is_dir() and half.is_dir()
+    assert clean_partials(tmp_path, pids={dead}) == 2
+    assert not empty.exists() and not half.exists() and (full / "x.usda").exists()
+
+
 @pytest.mark.parametrize("damage", ["null", "[]", '{"input_hash": "%s", "outputs": [{"bytes": 1}]}',
                                     '{"input_hash": "%s", "outputs": [{"file": "/etc/passwd", '
                                     '"sha256": "0"}]}', "[" * 100000, "\udcff"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from ..errors import WoodgenError
@@ -20,9 +21,31 @@ def clean_partials(out_dir, pids=None) -> int:
     n = 0
     for pattern in (".*.partial-*", ".*.old-*", ".*.tmp*", f"{STAGE_PREFIX}*", f"{PROBE_PREFIX}*"):
         for p in Path(out_dir).glob(pattern):
-            if owner_pid(p.name) is not None and remove_if_orphaned(p, pids):
+            pid = owner_pid(p.name)
+            if pid is not None and remove_if_orphaned(p, pids):
                 n += 1
+            elif pids is not None and pid in pids and _remove_empty_dir(p):
+                n += 1  # a worker of ours killed between making its folder and marking it
     return n
+
+
+def _remove_empty_dir(path: Path) -> bool:
+    """Remove ``path`` if it is a folder (not a link) holding nothing but, at most, a
+    marker file the worker was killed while writing; nothing else is ever removed
+    this way."""
+    from ..ownership import MARKER
+
+    try:
+        if path.is_symlink() or not path.is_dir():
+            return False
+        marker = path / MARKER
+        if os.listdir(path) == [MARKER] and marker.is_file() and not marker.is_symlink() \
+                and marker.stat().st_size < 4096:
+            marker.unlink()
+        os.rmdir(path)  # refuses a folder that holds anything
+    except OSError:
+        return False
+    return True
 
 
 LOCK_NAME = ".woodgen-batch.lock"
