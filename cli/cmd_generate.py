@@ -50,7 +50,10 @@ def run(args) -> int:
         for o in summary["outputs"]:
             print(f"wrote {o['path']} ({o['bytes'] / 1e6:.1f} MB)")
         t = summary["timings"]
-        print(f"{spec.species} {spec.diameter:g} m x {spec.length:g} m, {spec.years:g} years: "
+        a = summary["asset"]
+        when = (f"static asset at {a['age_years']:.3g} years (Section {a['section']} of {a['sections']})"
+                if a["static"] else f"{spec.years:g} years")
+        print(f"{spec.species} {spec.diameter:g} m x {spec.length:g} m, {when}: "
               f"{kinds}; widest {c['widest_opening_mm']:.2f} mm; "
               f"{sum(t.values()):.1f} s ({', '.join(f'{k} {v:.1f}' for k, v in t.items())})",
               file=sys.stdout)

@@ -32,7 +32,6 @@ CASES = [
     (["generate", "--frobnicate"], "unrecognized arguments"),
     (["generate", "--schedule", "fast"], "schedule must be one of"),
     (["generate", "-o", "log.obj"], "unknown output extension '.obj'"),
-    (["generate", "-o", "/nonexistent_dir_woodgen/log.usda"], "does not exist"),
     (["generate", "-o", "x.usda", "-o", "x.usda"], "given twice"),
     (["generate", "--frames-per-section", "0"], "frames_per_section must be a whole number in [1, 1000]"),
     (["generate", "--frames-per-section", "5000"], "frames_per_section must be"),
@@ -72,8 +71,8 @@ def test_unwritable_folder(tmp_path, capsys):
         # root ignores permission bits; a path under a regular file is unwritable for anyone
         target = tmp_path / "file.txt"
         target.write_text("x")
-        out = target / "log.usda"
-        msg = "does not exist"
+        out = target / "sub" / "log.usda"
+        msg = "is not a folder"
     else:
         d = tmp_path / "ro"
         d.mkdir()

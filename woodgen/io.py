@@ -126,14 +126,25 @@ def _remove_pxr_temps(tmp: Path) -> None:
             p.unlink()
 
 
-def check_writable(path, probe: bool = True) -> Path:
+def check_writable(path, probe: bool = True, missing_ok: bool = False) -> Path:
     """Raise :class:`WoodgenError` unless ``path`` can be created or replaced; returns
     its folder. With ``probe`` a file is really created (and removed) in the folder,
     which catches folders that look writable but take no files (``/proc``, a
     read-only mount), and a folder with less than :data:`MIN_FREE_BYTES` free is
-    refused as full."""
+    refused as full. With ``missing_ok`` a folder that does not exist yet is
+    checked at its nearest existing parent (:func:`make_folders` creates it)."""
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
+    if missing_ok and not folder.exists():
+        parent = folder
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        if not parent.is_dir():
+            raise WoodgenError(f"cannot write {path}: {parent} is not a folder")
+        check_writable(parent / path.name, probe=probe)
+        return folder
+    if folder.exists() and not folder.is_dir():
+        raise WoodgenError(f"cannot write {path}: {folder} is not a folder")
     if not folder.is_dir():
         raise WoodgenError(f"cannot write {path}: folder {folder} does not exist")
     if not os.access(folder, os.W_OK):
@@ -192,3 +203,32 @@ def sha256_file(path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def make_folders(paths) -> list[Path]:
+    """Create the missing folders of ``paths`` (parents first); returns the ones
+    created, deepest first, for :func:`remove_empty_folders`."""
+    made: list[Path] = []
+    for p in paths:
+        folder = Path(p).parent
+        missing = []
+        while str(folder) and not folder.exists():
+            missing.append(folder)
+            folder = folder.parent
+        for f in reversed(missing):
+            try:
+                f.mkdir()
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                remove_empty_folders(made)
+                raise WoodgenError(f"cannot create folder {f}: {os_error_text(exc)}") from None
+            made.insert(0, f)
+    return made
+
+
+def remove_empty_folders(folders) -> None:
+    """Remove each of ``folders`` (deepest first) that is empty."""
+    for f in folders:
+        with contextlib.suppress(OSError):
+            f.rmdir()

@@ -38,7 +38,7 @@ def check_outputs(outputs, spec=None) -> list[Path]:
         raise WoodgenError("no output given")
     for p in paths:
         check_extension(p)
-        check_writable(p)
+        check_writable(p, missing_ok=True)
     check_collisions(paths, Spec() if spec is None else spec)
     return paths
 
@@ -278,15 +278,21 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     check_libraries(paths)
     check_memory(spec, paths, static)
 
+    from .io import make_folders, remove_empty_folders
     from .publish import Publication
 
-    # the assets are locked and their targets checked before the work, and held
-    # until they are published
-    with Publication(paths, published_targets(paths, spec)) as publication:
-        try:
-            return _generate(spec, paths, publication, progress, section, age)
-        except MemoryError:
-            raise MemoryError(memory_advice(spec, paths, static)) from None
+    made = make_folders(paths)  # `-o logs/a.usd` makes logs/; removed again if the run fails
+    try:
+        # the assets are locked and their targets checked before the work, and held
+        # until they are published
+        with Publication(paths, published_targets(paths, spec)) as publication:
+            try:
+                return _generate(spec, paths, publication, progress, section, age)
+            except MemoryError:
+                raise MemoryError(memory_advice(spec, paths, static)) from None
+    except BaseException:
+        remove_empty_folders(made)
+        raise
 
 
 def _generate(spec, paths, publication, progress, section, age) -> dict:
@@ -314,11 +320,20 @@ def _generate(spec, paths, publication, progress, section, age) -> dict:
     written = run("export", lambda: _export(publication, writers, meshes, looks, spec, result, section, age, run.report))
     timings = run.seconds
 
-    last = result.states[-1].summary()
+    # a static asset reports its own Section's age and cracks, not the run's end
+    shown = result.states[-1]
+    if section is not None or age is not None:
+        from .mesh.sequence import pick_section
+
+        some = meshes[topologies[0]]
+        shown = result.states[int(some.meshes[pick_section(some, section, age)].section)]
+    last = shown.summary()
     return {
         "outputs": written,
         "timings": {k: round(v, 3) for k, v in timings.items()},
         "nodes": lattice.n_nodes,
+        "asset": {"static": section is not None or age is not None, "section": last["section"],
+                  "age_years": last["time_years"], "sections": len(result.states) - 1},
         "cracks": {"by_kind": last["cracks"], "total_length_m": last["crack_length_m"],
                    "widest_opening_mm": last["widest_opening_mm"],
                    "broken_springs": last["broken_springs"]},
