@@ -21,7 +21,7 @@ SPEC_FLAGS = {
     "--ring-boundary-strength": ("ring_boundary_strength", float,
                                  "strength factor of ring boundaries (1 sound, <1 ring shakes)"),
     "--fracture": ("fracture", str, "fracture law: cohesive (softening, default) or brittle (thesis)"),
-    "--topology": ("topology", str, "mesh topology over time: varying or stable"),
+    "--topology": ("topology", str, "mesh topology over time: stable (default: one mesh, points moved) or varying"),
     "--segments": ("segments", int, "outline segments of the extruded section"),
     "--up-axis": ("up_axis", str, "USD up axis: Y or Z"),
     "--meters-per-unit": ("meters_per_unit", float, "USD metersPerUnit (1.0 or 0.01)"),

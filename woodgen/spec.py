@@ -106,7 +106,8 @@ class Spec:
     moisture schedule, brittle for the thesis one), ``species_overrides`` (Species attribute ->
     SI value).
 
-    Mesh and export: ``topology`` ('varying' or 'stable'), ``segments`` (outline
+    Mesh and export: ``topology`` ('stable', the default: one point count and face
+    list for every Section, cracks opening by moving points; or 'varying'), ``segments`` (outline
     segments of the extruded section), ``crack_detail`` (max points per crack
     polyline), ``up_axis``, ``meters_per_unit``, ``age_variants`` (years),
     ``frames_per_section`` (playback frames per Section at 24 frames a
@@ -132,7 +133,7 @@ class Spec:
     ring_boundary_strength: float = 1.0
     fracture: str | None = None
     species_overrides: dict = field(default_factory=dict, compare=False, hash=False)
-    topology: str = "varying"
+    topology: str = "stable"
     segments: int = 256
     crack_detail: int = 64
     up_axis: str = "Y"

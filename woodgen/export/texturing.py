@@ -7,17 +7,23 @@ Resolution policy (:func:`texture_plan`) and layout
 * A **static** asset (``--age``, ``--section``, each ``years_*`` age variant)
   carries the textures of its own Section at ``spec.texture_size``.
 * The **animated** asset carries one texture set per Section (the growth rings,
-  checks and weathering of that age). USD: as UDIM tiles, Section k in tile
-  ``1001 + k`` (ten a row): its ``st`` is the atlas moved into that tile, and
-  the three UsdUVTexture nodes read ``<map>.<UDIM>.png``, so no asset path is
-  time-sampled (Blender, like other DCCs, reads texture paths once; it does
-  read ``st`` at every frame and resolves UDIM tiles). glTF: one material per
-  Section node. The last Section (also every attribute's default-time value)
-  is baked at ``spec.texture_size``, the others at :data:`ANIMATION_FRACTION`
-  of it (at least :data:`ANIMATION_MIN`), fine enough for the growth rings.
+  checks and weathering of that age). USD: as the tiles of one **Section
+  atlas** per map (:mod:`woodgen.export.atlas`: one ordinary PNG, power-of-two
+  sides up to 8192 px, each Section a power-of-two tile aligned so mipmaps
+  never mix two Sections); each Section's ``st`` is time-sampled into its tile
+  and the three UsdUVTexture nodes read ``atlas_<map>.png``, so no asset path
+  is time-sampled (Blender, like other DCCs, reads texture paths once; it does
+  read ``st`` at every frame) and every validator opens the files (a
+  ``<UDIM>`` path is rejected by pxr's UsdValidation and the Omniverse Asset
+  Validator). glTF: one material per Section node. The last Section (the
+  stable topology's default-time value) is baked at ``spec.texture_size``,
+  the others at :data:`ANIMATION_FRACTION` of it (at least
+  :data:`ANIMATION_MIN`), fine enough for the growth rings; when the tiles do
+  not fit one 8192 px atlas the earlier Sections' tiles are halved first
+  (:func:`woodgen.export.atlas.fit_sizes`).
 
 File names, next to the layer (inside the package for ``.usdz``; embedded in
-the ``.glb``): ``<stem>_textures/<map>.<tile>.png`` (animated) and
+the ``.glb``): ``<stem>_textures/atlas_<map>.png`` (animated) and
 ``<stem>_textures/s<Section>_<size>_<map>.png`` (static assets and age variants).
 """
 
@@ -38,38 +44,54 @@ GLB_ANIMATION_FRACTION = 0.25
 ANIMATION_MIN = 256
 
 
-def texture_plan(n_meshes: int, used, spec, static: bool, fraction: float = ANIMATION_FRACTION) -> dict:
+def texture_plan(n_meshes: int, used, spec, static: bool, fraction: float = ANIMATION_FRACTION,
+                 atlas: bool = False) -> dict:
     """{mesh index: texture size} for the Sections a file holds (``fraction``: of
-    the Sections before the last in an animated file)."""
+    the Sections before the last in an animated file; ``atlas``: shrunk so that
+    the animated file's sets are the tiles of one Section atlas,
+    :func:`woodgen.export.atlas.fit_sizes`, the last Section kept largest)."""
     full = int(spec.texture_size)
     if static:
         return {int(i): full for i in used}
     small = max(ANIMATION_MIN, int(full * fraction))
     small = min(small, full)
-    return {int(i): (full if int(i) == n_meshes - 1 else small) for i in used}
+    plan = {int(i): (full if int(i) == n_meshes - 1 else small) for i in used}
+    if atlas:
+        from .atlas import fit_sizes
+
+        plan = fit_sizes(plan, keep=(n_meshes - 1,))
+    return plan
 
 
-def udim_tile(section: int) -> int:
-    """The UDIM tile of a Section in the animated asset: 1001 + k, ten a row."""
-    k = int(section)
-    return 1001 + k % 10 + 10 * (k // 10)
+def atlas_layout(keys):
+    """The Section atlas of the animated asset's sets ((mesh index, size) keys):
+    a :class:`woodgen.export.atlas.AtlasLayout` whose tiles are keyed by mesh index."""
+    from .atlas import pack
+
+    return pack({int(i): int(size) for i, size in keys})
 
 
-def udim_offset(section: int) -> np.ndarray:
-    """The UV offset (u, v) that moves the atlas into the Section's UDIM tile."""
-    k = int(section)
-    return np.array([k % 10, k // 10], np.float32)
-
-
-def udim_names(stem: str) -> dict:
-    """{map: relative path with the <UDIM> token} of the animated asset's textures."""
+def atlas_names(stem: str) -> dict:
+    """{map: relative path} of the animated asset's Section atlas images."""
     from ..appearance.textures import MAPS
 
-    return {name: f"{textures_folder(stem)}/{name}.<UDIM>.png" for name in MAPS}
+    return {name: f"{textures_folder(stem)}/atlas_{name}.png" for name in MAPS}
 
 
-def udim_files(stem: str, section: int) -> dict:
-    return {name: rel.replace("<UDIM>", str(udim_tile(section))) for name, rel in udim_names(stem).items()}
+#: Atlas pixels outside every tile (never sampled): black, rough, a flat normal.
+_ATLAS_FILL = {"base_color": 0, "roughness": 255, "normal": (128, 128, 255)}
+
+
+def atlas_images(sets: dict, keys) -> dict:
+    """{map: atlas image (H, W[, 3]) uint8} of the sets at ``keys`` ((mesh index,
+    size) into ``sets``), each pasted into its tile of :func:`atlas_layout`."""
+    from ..appearance.textures import MAPS
+    from .atlas import compose
+
+    layout = atlas_layout(keys)
+    by_mesh = {int(k[0]): sets[k] for k in keys}
+    return {name: compose(layout, {i: getattr(ts, name) for i, ts in by_mesh.items()}, _ATLAS_FILL[name])
+            for name in MAPS}
 
 
 def texture_names(stem: str, section: int, size: int) -> dict:
@@ -79,26 +101,25 @@ def texture_names(stem: str, section: int, size: int) -> dict:
     return {name: f"{textures_folder(stem)}/s{int(section):03d}_{int(size)}_{name}.png" for name in MAPS}
 
 
-def texture_files(stem: str, sets: dict, udim=(), static=()) -> dict:
+def texture_files(stem: str, sets: dict, anim=(), static=()) -> dict:
     """{relative path: PNG bytes} of the sets (encoded side by side). ``sets``
-    maps (mesh index, size) to a TextureSet; the keys in ``udim`` are named as
-    the animated asset's tiles (:func:`udim_files`), those in ``static`` as
-    static sets (:func:`texture_names`); a key may be both."""
+    maps (mesh index, size) to a TextureSet; the keys in ``anim`` are composed
+    into the animated asset's Section atlas (:func:`atlas_names`), those in
+    ``static`` written as static sets (:func:`texture_names`); a key may be both."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from ..appearance.textures import worker_threads
+    from ..appearance.textures import png_bytes, worker_threads
 
-    jobs = []
+    jobs = []  # (relative path, a function giving the image)
+    if anim:
+        atlas = atlas_images(sets, sorted(anim))
+        jobs += [(rel, atlas[name]) for name, rel in atlas_names(stem).items()]
     for key, ts in sorted(sets.items()):
-        rels = {}
-        if key in udim:
-            rels.update({("u", k): v for k, v in udim_files(stem, ts.section).items()})
         if key in static:
-            rels.update({("s", k): v for k, v in texture_names(stem, ts.section, key[1]).items()})
-        jobs += [(ts, name[1], rel) for name, rel in rels.items()]
+            jobs += [(rel, getattr(ts, name)) for name, rel in texture_names(stem, ts.section, key[1]).items()]
     with ThreadPoolExecutor(worker_threads(len(jobs))) as pool:  # zlib releases the GIL
-        data = list(pool.map(lambda job: job[0].png_bytes(job[1]), jobs))
-    return {rel: d for (_, _, rel), d in zip(jobs, data)}
+        data = list(pool.map(lambda job: png_bytes(job[1]), jobs))
+    return {rel: d for (rel, _), d in zip(jobs, data)}
 
 
 def texture_digest(files: dict) -> str:
@@ -114,12 +135,12 @@ def texture_digest(files: dict) -> str:
     return h.hexdigest()
 
 
-def write_texture_sets(folder: Path, stem: str, sets: dict, udim=(), static=(), files=None) -> list:
+def write_texture_sets(folder: Path, stem: str, sets: dict, anim=(), static=(), files=None) -> list:
     """Write the sets as PNGs under ``folder`` (temporary names, then renamed);
     returns the paths written. ``files``: the sets already encoded
     (:func:`texture_files`, which takes the other arguments), else encoded here."""
     if files is None:
-        files = texture_files(stem, sets, udim, static)
+        files = texture_files(stem, sets, anim, static)
     out = []
     for rel, data in files.items():
         path = Path(folder) / rel

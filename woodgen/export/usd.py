@@ -41,9 +41,13 @@ primvars instead of split points:
 ``extent`` is at every time sample the exact bounds of that sample's float
 points (what ``UsdGeom.Boundable.ComputeExtent`` computes). Every attribute is
 consistent with ``points`` at every time code and at the default time: in the
-``animated`` variant each time-sampled attribute also has the last Section's
-value as its default (as the WoodgenAgingAPI attributes do), and attributes
-that are the same in every Section are authored once, as the default only.
+``animated`` variant each time-sampled attribute of the mesh also has a
+default value, the last Section's in the stable topology (as the
+WoodgenAgingAPI attributes do) and the first Section's in the varying one
+(its earliest sample: the Omniverse Asset Validator compares normals and
+primvar indices at ``EarliestTime`` with the topology at the default time, so
+both must be one Section's), and attributes that are the same in every
+Section are authored once, as the default only.
 
 Time
 ----
@@ -192,8 +196,8 @@ def _holdings(meshes, spec, static):
 
 
 def _texture_keys(meshes, spec, ages, used, static):
-    """((mesh index, size) of the UDIM tiles, of the static sets)."""
-    anim = (set(texturing.texture_plan(len(meshes.meshes), used, spec, static=False).items())
+    """((mesh index, size) of the Section atlas's tiles, of the static sets)."""
+    anim = (set(texturing.texture_plan(len(meshes.meshes), used, spec, static=False, atlas=True).items())
             if static is None else set())
     return anim, {(k, int(spec.texture_size)) for _, k in ages}
 
@@ -350,7 +354,7 @@ class _Geometry(NamedTuple):
 
 
 def _build(path: Path, result, meshes, spec, static, look):
-    """(entry layer, payload layer or None, (texture sets, UDIM keys, static keys,
+    """(entry layer, payload layer or None, (texture sets, atlas keys, static keys,
     their files {relative path: PNG bytes})).
 
     ``static``: None for the animated asset, else (variant name, index into
@@ -368,7 +372,7 @@ def _build(path: Path, result, meshes, spec, static, look):
     mesh_path, material = _author_mesh_and_material(geo_stage, root_path, layout, look.textured)
     geo = _Geometry(geo_stage, geo_root, mesh_path, material, layout, prepared)
     # Baked textures: which Section at which size (module docstring, "Textures")
-    # (mesh index, size) of the UDIM tiles and of the static sets
+    # (mesh index, size) of the Section atlas's tiles and of the static sets
     anim, still = _texture_keys(meshes, spec, ages, used, static) if look.textured else (set(), set())
     textures = {k: look.textures[k] for k in sorted(anim | still)}
     # encoded here, once, so that the layer records the bytes it is written with
@@ -376,7 +380,7 @@ def _build(path: Path, result, meshes, spec, static, look):
     _author_texture_digest(root, path, files)
     _author_extents_hint(root, prepared)
     _author_variants(geo, root, path, result, meshes, spec, static, (ages, used, variants, selection),
-                     look.textured)
+                     look.textured, anim)
     return entry_layer, payload_layer, (textures, anim, still, files)
 
 
@@ -464,7 +468,7 @@ def _author_extents_hint(root, prepared) -> None:
 
 
 def _author_variants(geo: _Geometry, root, path: Path, result, meshes, spec, static, holdings,
-                     textured: bool) -> None:
+                     textured: bool, atlas_keys=()) -> None:
     """The 'age' variant set: the animated variant (animated asset) and one
     static variant per age, then the selection (also in the entry layer in the
     'payload' layout)."""
@@ -476,7 +480,8 @@ def _author_variants(geo: _Geometry, root, path: Path, result, meshes, spec, sta
     for vname in variants:
         vset.AddVariant(vname)
     if static is None:
-        _author_animated_variant(vset, geo, result, meshes, used, sections, fps, textured, stem)
+        _author_animated_variant(vset, geo, result, meshes, used, sections, fps, textured, stem,
+                                 atlas_keys)
     full = int(spec.texture_size)
     for vname, k in ages:
         vset.SetVariantSelection(vname)
@@ -493,18 +498,18 @@ def _author_variants(geo: _Geometry, root, path: Path, result, meshes, spec, sta
 
 
 def _author_animated_variant(vset, geo: _Geometry, result, meshes, used, sections, fps: int,
-                             textured: bool, stem: str) -> None:
+                             textured: bool, stem: str, atlas_keys=()) -> None:
     """The 'animated' variant: every Section as time samples."""
     vset.SetVariantSelection(ANIMATED_VARIANT)
     with vset.GetVariantEditContext():
         samples = [geo.prepared[i] for i in used]
-        if textured:  # each Section's st in its own UDIM tile
-            samples = [dict(p, **{"pv:st": p["pv:st"] + texturing.udim_offset(meshes.meshes[i].section)})
-                       for i, p in zip(used, samples)]
+        if textured:  # each Section's st in its own tile of the Section atlas
+            layout = texturing.atlas_layout(atlas_keys)
+            samples = [dict(p, **{"pv:st": layout.to_atlas(i, p["pv:st"])}) for i, p in zip(used, samples)]
         _author_animated(geo.stage, geo.mesh_path, geo.layout, samples, sections, meshes.stable, fps)
         _author_aging(geo.root, result, sections, fps, static_section=None)
         if textured:
-            texturing.set_usd_files(geo.stage, geo.material.GetPath(), texturing.udim_names(stem))
+            texturing.set_usd_files(geo.stage, geo.material.GetPath(), texturing.atlas_names(stem))
 
 
 def _unique_ages(ages) -> list[float]:
@@ -834,11 +839,13 @@ _ALWAYS_SAMPLED = ("points", "extent", "pv:normals", "pv:displayColor")
 def _author_animated(stage, mesh_path, layout, prepared, sections, stable: bool, fps: int) -> None:
     """Time samples of every Section (current edit target = the 'animated' variant).
 
-    An array that is identical in every Section (the topology, st and the
+    An array that is identical in every Section (the topology and the
     normals' indices in the stable mode, labels) is authored once, as the
     default value. Every other array gets a sample at each Section's time code
-    and the last Section's value as its default, so the default time shows one
-    consistent mesh too. In varying mode with several time codes per Section,
+    and, as its default, the last Section's value (stable topology) or the
+    first Section's (varying topology: the earliest sample, whose topology
+    readers that mix the default time with ``EarliestTime`` expect), so the
+    default time shows one consistent mesh too. In varying mode with several time codes per Section,
     each Section's values are also authored at its last time code, so
     in-between frames hold the Section's shape (and its exact extent) instead
     of blending two meshes of different topology: only where USD would blend
@@ -859,7 +866,11 @@ def _author_animated(stage, mesh_path, layout, prepared, sections, stable: bool,
             attrs[key].Set(value, Usd.TimeCode(float(k * fps)))
             if hold and i + 1 < len(values) and _blends(v, values[i + 1]):
                 attrs[key].Set(value, Usd.TimeCode(float(k * fps + fps - 1)))
-        attrs[key].Set(_vt(values[-1]))
+        # the default: the last Section; in the varying topology the first, the
+        # earliest sample, so that a reader mixing the default time with the
+        # earliest (the Omniverse validator's normals and indexed-primvar
+        # checks do) sees one topology
+        attrs[key].Set(_vt(values[-1] if stable else values[0]))
 
 
 def _blends(a: np.ndarray, b: np.ndarray) -> bool:
