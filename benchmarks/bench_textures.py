@@ -43,13 +43,13 @@ def main() -> None:
     t_png = time.perf_counter() - t
     print(f"one {args.size} set: bake {t_bake:.2f} s, PNG {t_png:.2f} s, "
           + ", ".join(f"{m} {b / 1e6:.1f} MB" for m, b in sizes.items()))
-    plan = texturing.texture_plan(len(meshes.meshes), range(len(meshes.meshes)), spec, static=False)
+    plan = texturing.texture_plan(len(meshes.meshes), range(len(meshes.meshes)), spec, static=False, atlas=True)
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()
         sets = bake_sets(result, meshes, spec, plan)
         t_plan = time.perf_counter() - t
         t = time.perf_counter()
-        files = texturing.write_texture_sets(Path(d), "aged_log", sets, udim=set(sets))
+        files = texturing.write_texture_sets(Path(d), "aged_log", sets, anim=set(sets))
         t_write = time.perf_counter() - t
         mb = sum(f.stat().st_size for f in files) / 1e6
         print(f"animated plan ({len(sets)} sets): bake {t_plan:.2f} s, write {t_write:.2f} s, "

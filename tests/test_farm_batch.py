@@ -71,9 +71,9 @@ def test_local_batch_makes_everything(local_run):
         assert manifest["input_hash"] == r["input_hash"]
         files = {o["file"] for o in manifest["outputs"]}
         assert {f for f in files if not f.endswith(".png")} == {f"{r['name']}.usdc", f"{r['name']}.glb"}
-        # the USD's textures (one UDIM tile per Section and map) are listed and there
+        # the USD's textures (one Section atlas per map) are listed and there
         pngs = {f for f in files if f.endswith(".png")}
-        assert len(pngs) == 3 * 4 and all(f.startswith(f"{r['name']}_textures/") for f in pngs)
+        assert pngs == {f"{r['name']}_textures/atlas_{m}.png" for m in ("base_color", "normal", "roughness")}
         assert all((folder / f).is_file() for f in files)
         assert manifest["generator"]["name"] == "woodgen"
         assert manifest["libraries"]["numpy"]

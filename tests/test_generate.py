@@ -31,8 +31,8 @@ def test_default_writes_aged_log(tmp_path, monkeypatch, capsys):
     assert stage.GetTimeCodesPerSecond() == stage.GetFramesPerSecond() == 24
     assert sorted(p.name for p in tmp_path.iterdir()) == ["aged_log.usd", "aged_log_textures"]
     tex = sorted(p.name for p in (tmp_path / "aged_log_textures").iterdir())
-    # one UDIM tile per Section for each of the three maps, nothing else
-    assert len(tex) == 3 * (24 + 1) and all(n.endswith(".png") for n in tex)
+    # one Section atlas for each of the three maps, nothing else
+    assert tex == ["atlas_base_color.png", "atlas_normal.png", "atlas_roughness.png"]
 
 
 @pytest.mark.slow
@@ -95,7 +95,7 @@ def test_quiet_on_pipe(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_gltf_morph_mode_from_cli(tmp_path, capsys):
-    """--gltf-mode morph builds the stable topology for the GLB while USD keeps varying."""
+    """--gltf-mode morph: the GLB's morph targets on the stable topology, the USD's too."""
     import pygltflib
 
     glb, usd = tmp_path / "m.glb", tmp_path / "m.usda"

@@ -145,8 +145,9 @@ def test_closed_exact_and_consistent_at_every_time(out, name):
         for pvn in ("normals", "st", "displayColor", "surfaceLabel", "radiusNorm", "ringPhase",
                     "heartwood", "crackSection"):
             per_corner(mesh, pvn, t)  # asserts the element count
-    # the default time shows the last Section (like the WoodgenAgingAPI attributes)
-    wv, _ = welded_points(seq.meshes[-1])
+    # the default time shows the last Section in the stable topology (like the
+    # WoodgenAgingAPI attributes), the first (the earliest sample) in the varying one
+    wv, _ = welded_points(seq.meshes[-1 if seq.stable else 0])
     s = 100.0 if spec.meters_per_unit == 0.01 else 1.0
     rot, _ = stage_frame(spec.up_axis, 1.0)
     np.testing.assert_allclose(np.asarray(mesh.GetPointsAttr().Get()), (wv @ rot.T) * s, atol=1e-4)

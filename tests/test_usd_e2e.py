@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import woodgen  # noqa: F401
-from woodgen.export.texturing import udim_offset
+from woodgen.export.texturing import atlas_layout
 from woodgen import Spec
 from woodgen.appearance.colour import mean_lightness_chroma
 from woodgen.export import usd
@@ -59,16 +59,18 @@ def test_real_run_round_trip(run, topo):
     fps = spec.frames_per_section
     samples = mesh.GetPointsAttr().GetTimeSamples()
     assert [t for t in samples if t % fps == 0] == [float(m.section * fps) for m in meshes.meshes]
-    for m in meshes.meshes:
+    n = len(meshes.meshes)
+    layout = atlas_layout([(k, 256) for k in range(n)])  # texture_size 256: every Section at 256
+    for k, m in enumerate(meshes.meshes):
         t = Usd.TimeCode(m.section * fps)
         wv, wf = m.welded()
         np.testing.assert_allclose(np.asarray(mesh.GetPointsAttr().Get(t)), wv, atol=2e-7)
         np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get(t)), wf.ravel())
         labels = per_corner(mesh, "surfaceLabel", t)
         np.testing.assert_array_equal(labels, np.repeat(m.face_label, 3))
-        # each Section's atlas in its own UDIM tile (1001 + Section)
-        np.testing.assert_array_equal(per_corner(mesh, "st", t),
-                                      m.uv[m.faces.ravel()] + udim_offset(m.section))
+        # each Section's UV atlas in its own tile of the Section atlas
+        np.testing.assert_allclose(per_corner(mesh, "st", t),
+                                   layout.to_atlas(k, m.uv[m.faces.ravel()]), atol=1e-7)
         np.testing.assert_allclose(per_corner(mesh, "normals", t), m.normals[m.faces.ravel()], atol=1e-7)
     root = stage.GetDefaultPrim()
     for s in result.states:

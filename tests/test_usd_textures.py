@@ -1,6 +1,7 @@
-"""Textures in the USD asset: the UsdPreviewSurface network, UDIM tiles of the
-animated asset (one per Section, st moved into its tile), full-size sets of
-static assets and age variants, and the validator's view of missing tiles."""
+"""Textures in the USD asset: the UsdPreviewSurface network, the Section atlas
+of the animated asset (one tile per Section, st moved into its tile), full-size
+sets of static assets and age variants, and the validator's view of a missing
+atlas image."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from woodgen.export.texturing import udim_tile
+from woodgen.export.texturing import atlas_layout
 from woodgen.pipeline import generate
 from woodgen.spec import Spec
 from woodgen.tools.validate import validate_file
@@ -58,29 +59,37 @@ def test_preview_surface_reads_the_three_maps(written):
     assert tuple(ntex.GetInput("bias").Get()) == (-1, -1, -1, 0)
 
 
-def test_animated_asset_has_one_udim_tile_per_section(written):
+def test_animated_asset_has_one_atlas_tile_per_section(written):
     d, anim, _ = written
     stage = Usd.Stage.Open(str(d / "log.usdc"))
     root, _, _ = _network(stage)
     base = UsdShade.Shader(stage.GetPrimAtPath(root.AppendPath("mtl/wood/baseColorTexture")))
     path = base.GetInput("file").Get().path
-    assert path == "./log_textures/base_color.<UDIM>.png"
+    assert path == "./log_textures/atlas_base_color.png"
     assert not base.GetInput("file").GetAttr().GetTimeSamples()  # no time-sampled asset paths
+    n = SPEC.sections + 1
+    # the last Section at full size, the others at half (at least 256)
+    layout = atlas_layout([(k, 512 if k == n - 1 else 256) for k in range(n)])
+    assert (layout.width, layout.height) == (1024, 512)  # 512^2 + 3 x 256^2 in power-of-two sides
+    for name in ("base_color", "roughness", "normal"):
+        with Image.open(d / "log_textures" / f"atlas_{name}.png") as im:
+            assert im.size == (layout.width, layout.height)
+            assert im.mode == ("L" if name == "roughness" else "RGB")
     mesh = UsdGeom.Mesh(stage.GetPrimAtPath(root.AppendPath("geo/log")))
     st = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("st")
     fps = SPEC.frames_per_section
-    for k in range(SPEC.sections + 1):
+    for k in range(n):
         vals = np.asarray(st.Get(Usd.TimeCode(k * fps)))
-        tile_u, tile_v = np.floor(vals[:, 0]), np.floor(vals[:, 1])
-        assert np.all(tile_u == k % 10) and np.all(tile_v == k // 10)  # the whole atlas in tile 1001 + k
-        for name in ("base_color", "roughness", "normal"):
-            f = d / "log_textures" / f"{name}.{udim_tile(k)}.png"
-            with Image.open(f) as im:
-                size = 512 if k == SPEC.sections else 256  # the last Section at full size, the others at half
-                assert im.size == (size, size)
-                assert im.mode == ("L" if name == "roughness" else "RGB")
+        x, y, size = layout.tiles[k]
+        # inside the Section's tile (st's v is up, the tile's y is down from the top row)
+        assert np.all(vals[:, 0] * layout.width > x) and np.all(vals[:, 0] * layout.width < x + size)
+        vy = (1 - vals[:, 1]) * layout.height
+        assert np.all(vy > y) and np.all(vy < y + size)
     listed = {o["path"] for o in anim["outputs"]}
-    assert str(d / "log_textures" / f"normal.{udim_tile(0)}.png") in listed
+    assert str(d / "log_textures" / "atlas_normal.png") in listed
+    assert sorted(p.name for p in (d / "log_textures").iterdir()) == [  # plus the age variant's set
+        "atlas_base_color.png", "atlas_normal.png", "atlas_roughness.png"] + [
+        f"s001_512_{m}.png" for m in ("base_color", "normal", "roughness")]
 
 
 def test_age_variant_and_static_asset_carry_their_own_textures(written):
@@ -91,10 +100,10 @@ def test_age_variant_and_static_asset_carry_their_own_textures(written):
     vset.SetVariantSelection("years_1")
     base = UsdShade.Shader(stage.GetPrimAtPath(root.AppendPath("mtl/wood/baseColorTexture")))
     path = base.GetInput("file").Get().path
-    assert path.startswith("./log_textures/s001_512_") and "<UDIM>" not in path
+    assert path.startswith("./log_textures/s001_512_") and "atlas" not in path
     mesh = UsdGeom.Mesh(stage.GetPrimAtPath(root.AppendPath("geo/log")))
     st = np.asarray(UsdGeom.PrimvarsAPI(mesh).GetPrimvar("st").Get())
-    assert st.min() > 0 and st.max() < 1  # tile 1001
+    assert st.min() > 0 and st.max() < 1  # the set's own [0, 1] square
     assert (d / path[2:]).is_file()
     old = Usd.Stage.Open(str(d / "old.usda"))
     root, _, _ = _network(old)
@@ -106,15 +115,16 @@ def test_age_variant_and_static_asset_carry_their_own_textures(written):
     assert len(static["outputs"]) == 1 + 6
 
 
-def test_validator_accepts_tiles_and_reports_a_missing_one(written):
+def test_validator_accepts_the_atlas_and_reports_a_missing_one(written):
     d, _, _ = written
     assert validate_file(d / "log.usdc") == []
     assert validate_file(d / "old.usda") == []
-    tile = d / "log_textures" / f"roughness.{udim_tile(1)}.png"
-    data = tile.read_bytes()
-    tile.unlink()
+    image = d / "log_textures" / "atlas_roughness.png"
+    data = image.read_bytes()
+    image.unlink()
     try:
         problems = validate_file(d / "log.usdc")
     finally:
-        tile.write_bytes(data)
-    assert any(f"roughness.{udim_tile(1)}.png" in p and "missing" in p for p in problems), problems
+        image.write_bytes(data)
+    # pxr's own validators name the file (nothing of theirs is filtered out)
+    assert any("atlas_roughness.png" in p and p.startswith("UsdValidation") for p in problems), problems

@@ -176,12 +176,18 @@ def compose(layout: AtlasLayout, images: dict, fill=0) -> np.ndarray:
     first = np.asarray(next(iter(images.values())))
     shape = (layout.height, layout.width) + first.shape[2:]
     out = np.empty(shape, dtype=first.dtype)
-    out[...] = fill
+    # every pixel is written once: the tiles, then the cells (of the smallest
+    # tile's edge, which every tile's edge and offset are multiples of) no tile covers
+    g = min(s for _, _, s in layout.tiles.values())
+    covered = np.zeros((layout.height // g, layout.width // g), bool)
     for key, (x, y, s) in layout.tiles.items():
         img = np.asarray(images[key])
         if img.shape[:2] != (s, s):
             raise ValueError(f"tile {key!r}: image {img.shape[:2]} for a {s} px tile")
         out[y:y + s, x:x + s] = img
+        covered[y // g:(y + s) // g, x // g:(x + s) // g] = True
+    for cy, cx in zip(*np.nonzero(~covered)):
+        out[cy * g:(cy + 1) * g, cx * g:(cx + 1) * g] = fill
     return out
 
 

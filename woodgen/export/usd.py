@@ -101,6 +101,23 @@ frame for motion blur see the extent move ahead of the held points; use the
 stable mode for motion blur across Sections). With one frame per Section the
 extent blends over the whole interval.
 
+Validators
+----------
+Every kind of output (animated, ``--age``, age variants, the payload layout,
+``.usdz``, both topologies, Z up, centimetres) gives no error from any
+registered ``pxr.UsdValidation`` validator and none from NVIDIA's Omniverse
+Asset Validator (``woodgen validate`` runs both; ``tests/test_usd_validators.py``).
+The animated asset's textures are one Section atlas per map
+(:mod:`.atlas`, :mod:`.texturing`), not UDIM tiles, whose ``<UDIM>`` path
+the normal-map validators reject. The Omniverse validator's one remaining
+advice, ``IndexedPrimvarChecker: ... contains repeated values that can be
+indexed``, is right to leave: ``normals`` and ``displayColor`` keep one value
+per split vertex so that one index array serves every Section (values that
+repeat at one Section differ at another; per-Section indices would add three
+ints a triangle a Section), and ``radiusNorm`` / ``ringPhase`` are nearly all
+distinct floats (94-95 % in the default asset), which an index array would make
+larger, not smaller.
+
 The output is byte-identical for identical input: no time stamps, no absolute
 paths (assetInfo holds the file's base name only), deterministic ordering.
 """

@@ -1,11 +1,17 @@
 """Validation of written assets: ``woodgen validate FILE``.
 
 USD (``.usda``/``.usdc``/``.usd``/``.usdz``): every validator registered with
-``pxr.UsdValidation`` (all plugins' validators, over every time code) plus
-woodgen's own geometry checks on every ``UsdGeom.Mesh`` at every authored time
-sample and at the default time when any of its attributes has a default value
-(so a default-time value with no default points is caught), for the default
-variant selection and for each variant of every variant set:
+``pxr.UsdValidation`` (all plugins' validators, over every time code), and,
+when asked (:func:`check_file` ``omniverse=True``; the CLI asks whenever the
+``omniverse-asset-validator`` package is installed), NVIDIA's Omniverse Asset
+Validator with its default rules over every variant. Nothing either reports is
+dropped or rewritten: their errors (pxr ``Error``, Omniverse ``ERROR`` and
+``FAILURE``) are problems, their warnings (pxr ``Warn``, Omniverse
+``WARNING``) are warnings, each line naming the validator and its rule.
+woodgen adds its own geometry checks on every ``UsdGeom.Mesh`` at every
+authored time sample and at the default time when any of its attributes has a
+default value (so a default-time value with no default points is caught), for
+the default variant selection and for each variant of every variant set:
 
 - ``faceVertexCounts`` sums to ``len(faceVertexIndices)``, every face has >= 3
   vertices, every index is in ``[0, len(points))``;
@@ -27,27 +33,54 @@ glTF (``.glb``/``.gltf``): :func:`woodgen.tools.gltf_validator.validate_gltf_fil
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from ..errors import WoodgenError
 from ..export import READABLE
-#: UsdValidation error types that count as problems (Info does not).
-_PROBLEM_TYPES = ("Error", "Warn")
+
+#: UsdValidation error types that are problems, and those that are warnings
+#: (Info is neither).
+_PROBLEM_TYPES = ("Error",)
+_WARNING_TYPES = ("Warn",)
+#: Omniverse Asset Validator severities that are problems, and warnings.
+_OMNI_PROBLEMS = ("ERROR", "FAILURE")
+_OMNI_WARNINGS = ("WARNING",)
 #: Relative slack of the extent check: float32 points are rounded at ~6e-8.
 _EXTENT_RTOL = 1e-5
 
 
-def validate_file(path) -> list[str]:
-    """Problems found in one asset file; an empty list means valid.
+class Report(NamedTuple):
+    """What the validators say of one file: ``problems`` (errors: the file is
+    not valid) and ``warnings`` (each validator's advice), readable lines."""
+
+    problems: list
+    warnings: list
+
+
+def omniverse_available() -> bool:
+    """Whether NVIDIA's Omniverse Asset Validator (``omniverse-asset-validator``) is installed."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("omni.asset_validator") is not None
+    except ModuleNotFoundError:
+        return False
+
+
+def validate_file(path, omniverse: bool = False) -> list[str]:
+    """Problems found in one asset file; an empty list means valid (the
+    warnings are in :func:`check_file`).
 
     Parameters
     ----------
     path : str or Path
         A USD or glTF file woodgen can read.
+    omniverse : bool
+        USD: also run the Omniverse Asset Validator (a problem when it is not installed).
 
     Raises
     ------
@@ -55,6 +88,11 @@ def validate_file(path) -> list[str]:
         The file does not exist, is not readable, is not a USD/glTF file, or
         pxr cannot open it at all.
     """
+    return check_file(path, omniverse).problems
+
+
+def check_file(path, omniverse: bool = False) -> Report:
+    """The problems and warnings of one asset file (see :func:`validate_file`)."""
     p = Path(path)
     if not p.exists():
         raise WoodgenError(f"no such file: {p}")
@@ -69,7 +107,9 @@ def validate_file(path) -> list[str]:
     if ext not in READABLE:
         raise WoodgenError(f"cannot validate '{ext or p.name}' files "
                            f"(known: {', '.join(READABLE)})")
-    return READABLE[ext].validate(p)
+    if READABLE[ext].key == "usd":
+        return usd_report(p, omniverse)
+    return Report(READABLE[ext].validate(p), [])
 
 
 def validate_gltf(p: Path) -> list[str]:
@@ -94,6 +134,11 @@ def validate_gltf(p: Path) -> list[str]:
 
 def validate_usd(p: Path) -> list[str]:
     """Problems of a USD file (see the module docstring)."""
+    return usd_report(p).problems
+
+
+def usd_report(p: Path, omniverse: bool = False) -> Report:
+    """Problems and warnings of a USD file (see the module docstring)."""
     from .. import schema as _schema
     from pxr import Sdf, Tf, Usd
 
@@ -112,9 +157,10 @@ def validate_usd(p: Path) -> list[str]:
         stage = Usd.Stage.Open(layer, Usd.Stage.LoadAll)
     except Tf.ErrorException as exc:
         raise WoodgenError(f"cannot open {p} as USD: {_first_line(exc)}") from None
-    base = _usd_validation(stage) + _mesh_checks(stage)
+    errors, warnings = _usd_validation(stage)
+    base = errors + _mesh_checks(stage)
     problems = _publish_checks(p) + _texture_digest_checks(p, stage) + list(base)
-    seen = set(base)
+    seen = set(base) | set(warnings)
     # Each variant of every variant set, one at a time (selections in the session
     # layer, so the file is untouched); only problems the default selection does
     # not already show are added, labelled with the variant.
@@ -129,13 +175,65 @@ def validate_usd(p: Path) -> list[str]:
             vset = stage.GetPrimAtPath(prim_path).GetVariantSets().GetVariantSet(set_name)
             with Usd.EditContext(stage, stage.GetSessionLayer()):
                 vset.SetVariantSelection(variant)
-            for msg in _usd_validation(stage) + _mesh_checks(stage):
-                if msg not in seen:
-                    seen.add(msg)
-                    problems.append(f"[variant {prim_path}{{{set_name}={variant}}}] {msg}")
+            v_errors, v_warnings = _usd_validation(stage)
+            for out, msgs in ((problems, v_errors + _mesh_checks(stage)), (warnings, v_warnings)):
+                for msg in msgs:
+                    if msg not in seen:
+                        seen.add(msg)
+                        out.append(f"[variant {prim_path}{{{set_name}={variant}}}] {msg}")
             with Usd.EditContext(stage, stage.GetSessionLayer()):
                 vset.ClearVariantSelection()
-    return problems
+    if omniverse:
+        o_problems, o_warnings = _omniverse(p)
+        problems += o_problems
+        warnings += o_warnings
+    return Report(problems, warnings)
+
+
+def _omniverse(p: Path) -> tuple[list, list]:
+    """(problems, warnings) of NVIDIA's Omniverse Asset Validator (its default
+    rules, every variant), one line per distinct issue; a problem when the
+    package is not installed ("not validated" is not "valid")."""
+    if not omniverse_available():
+        return (["not validated by the Omniverse Asset Validator: the package "
+                 "omniverse-asset-validator is not installed (pip install omniverse-asset-validator)"], [])
+    import logging
+
+    logger = logging.getLogger("omni.asset_validator")
+    level = logger.level
+    logger.setLevel(logging.ERROR)  # its INFO lines (plugins, progress) are not findings
+    try:
+        import omni.asset_validator as oav
+
+        results = oav.ValidationEngine(variants=True).validate(str(p))
+    finally:
+        logger.setLevel(level)
+    problems, warnings, seen = [], [], set()
+    for issue in results.issues():
+        severity = issue.severity.name if issue.severity is not None else "ERROR"
+        rule = issue.rule.__name__ if issue.rule is not None else "-"
+        at = _omni_site(issue.at)
+        msg = f"Omniverse {severity} {rule}: {' '.join(str(issue.message).split())}" + (f" (at {at})" if at else "")
+        if msg in seen:
+            continue
+        seen.add(msg)
+        (warnings if severity in _OMNI_WARNINGS else problems if severity in _OMNI_PROBLEMS else []).append(msg)
+    return sorted(problems), sorted(warnings)
+
+
+def _omni_site(at) -> str:
+    """The prim or attribute path (or layer) an Omniverse issue is at."""
+    if at is None:
+        return ""
+    for name in ("path", "identifier"):
+        value = getattr(at, name, None)
+        if value is not None:
+            return str(value)
+    prim = getattr(at, "prim_id", None)
+    name = getattr(at, "name", None)
+    if prim is not None and name is not None:
+        return f"{getattr(prim, 'path', prim)}.{name}"
+    return str(at)
 
 
 def _publish_checks(p: Path) -> list[str]:
@@ -185,123 +283,31 @@ def _first_line(exc) -> str:
     return m.group(1) if m else (text or type(exc).__name__)
 
 
-def _usd_validation(stage) -> list[str]:
-    """Every registered UsdValidation validator over the stage and all time codes."""
+def _usd_validation(stage) -> tuple[list, list]:
+    """(errors, warnings) of every registered UsdValidation validator over the
+    stage and all time codes."""
     from pxr import Gf, UsdValidation
 
     registry = UsdValidation.ValidationRegistry()
     validators = registry.GetOrLoadAllValidators()
     ctx = UsdValidation.ValidationContext(validators)
     time_range = UsdValidation.ValidationTimeRange(Gf.Interval.GetFullInterval(), True)
-    with _quiet_udim_warnings():
-        errors = ctx.Validate(stage, time_range)
-    out = []
+    errors = ctx.Validate(stage, time_range)
+    problems, warnings = [], []
     for err in errors:
         if err.HasNoError():
             continue
         kind = str(err.GetType()).rsplit(".", 1)[-1]
-        if kind not in _PROBLEM_TYPES:
+        if kind not in _PROBLEM_TYPES + _WARNING_TYPES:
             continue
         name = err.GetIdentifier() if hasattr(err, "GetIdentifier") else err.GetName()
         sites = ", ".join(str(s.GetPrim().GetPath()) if s.GetPrim() else
                           str(s.GetLayer().identifier if s.GetLayer() else "")
                           for s in err.GetSites())
         msg = " ".join(err.GetMessage().split())
-        if name.endswith("NormalMapTextureValidator.InvalidFile") and "<UDIM>" in msg:
-            continue  # pxr cannot open a UDIM set by its pattern: _udim_checks looks at the tiles
-        out.append(f"UsdValidation {kind} {name}: {msg}" + (f" (at {sites})" if sites else ""))
-    return sorted(out + _udim_checks(stage))
-
-
-class _quiet_udim_warnings:
-    """pxr's dependency walk prints a warning to stderr (from C++) for every
-    ``<UDIM>`` asset path it cannot resolve as one file; the tiles are checked by
-    :func:`_udim_checks`. Capture stderr at the file-descriptor level and pass on
-    every other line."""
-
-    def __enter__(self):
-        import sys
-        import tempfile
-
-        sys.stderr.flush()
-        self._tmp = tempfile.TemporaryFile(mode="w+b")
-        self._saved = os.dup(2)
-        os.dup2(self._tmp.fileno(), 2)
-        return self
-
-    def __exit__(self, *exc):
-        import sys
-
-        sys.stderr.flush()
-        os.dup2(self._saved, 2)
-        os.close(self._saved)
-        self._tmp.seek(0)
-        text = self._tmp.read().decode("utf-8", "replace")
-        self._tmp.close()
-        keep = [line for line in text.splitlines() if "<UDIM>" not in line]
-        if keep:
-            sys.stderr.write("\n".join(keep) + "\n")
-        return False
-
-
-def _udim_checks(stage) -> list[str]:
-    """UDIM textures: every tile that a mesh's ``st`` reaches, at any time sample,
-    exists next to the layer and is a readable image (8-bit normal maps with scale
-    2 and bias -1, as pxr's own normal-map check asks of a single file)."""
-    import math
-
-    from pxr import Usd, UsdGeom, UsdShade
-
-    out = []
-    tiles = set()
-    for prim in stage.Traverse():
-        if prim.IsA(UsdGeom.Mesh):
-            st = UsdGeom.PrimvarsAPI(prim).GetPrimvar("st")
-            if not st:
-                continue
-            times = st.GetAttr().GetTimeSamples() or [Usd.TimeCode.Default()]
-            for t in times:
-                vals = np.asarray(st.Get(t) if not isinstance(t, float) else st.Get(Usd.TimeCode(t)))
-                if len(vals):
-                    tu = np.floor(vals[:, 0] - 1e-6).astype(int)
-                    tv = np.floor(vals[:, 1] - 1e-6).astype(int)
-                    tiles |= {1001 + int(a) + 10 * int(b) for a, b in set(zip(tu.tolist(), tv.tolist()))}
-    for prim in stage.Traverse():
-        shader = UsdShade.Shader(prim)
-        if not shader or shader.GetIdAttr().Get() != "UsdUVTexture":
-            continue
-        f = shader.GetInput("file")
-        value = f.Get() if f else None
-        if value is None or "<UDIM>" not in value.path:
-            continue
-        layer = f.GetAttr().GetPropertyStack(Usd.TimeCode.Default())[0].layer
-        base = Path(layer.realPath).parent if layer.realPath else Path(".")
-        for tile in sorted(tiles):
-            rel = value.path.replace("<UDIM>", str(tile))
-            tile_path = (base / rel).resolve()
-            if not tile_path.exists():
-                if layer.realPath.endswith(".usdz") or ".usdz[" in layer.identifier:
-                    continue  # inside a package: checked by the package's own listing
-                out.append(f"UDIM tile {rel} of {prim.GetPath()} is missing")
-                continue
-            try:
-                from PIL import Image
-
-                with Image.open(tile_path) as im:
-                    im.load()
-                    mode = im.mode
-            except Exception as exc:  # noqa: BLE001 - any unreadable image is a problem
-                out.append(f"UDIM tile {rel} of {prim.GetPath()} is not a readable image ({exc})")
-                continue
-            if prim.GetName().lower().startswith("normal"):
-                scale, bias = shader.GetInput("scale"), shader.GetInput("bias")
-                ok = (mode == "RGB" and scale and bias and
-                      all(math.isclose(a, b) for a, b in zip(scale.Get(), (2, 2, 2, 1))) and
-                      all(math.isclose(a, b) for a, b in zip(bias.Get(), (-1, -1, -1, 0))))
-                if not ok:
-                    out.append(f"UDIM normal map {rel} of {prim.GetPath()}: 8-bit RGB needs scale "
-                               f"(2, 2, 2, 1) and bias (-1, -1, -1, 0)")
-    return out
+        line = f"UsdValidation {kind} {name}: {msg}" + (f" (at {sites})" if sites else "")
+        (problems if kind in _PROBLEM_TYPES else warnings).append(line)
+    return sorted(problems), sorted(warnings)
 
 
 def _mesh_checks(stage) -> list[str]:
