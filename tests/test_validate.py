@@ -262,8 +262,13 @@ def test_usd_validation_errors_are_reported(tmp_path):
 
 
 def test_cli_exit_codes(files, tmp_path, capsys):
-    assert main(["validate", str(files["a.usda"]), str(files["c.usdz"])]) == 0
+    assert main(["validate", "--no-omniverse", str(files["a.usda"]), str(files["c.usdz"])]) == 0
     assert "OK" in capsys.readouterr().out
+    # the Omniverse Asset Validator (installed with the test extra): its advice is
+    # printed as warnings, which do not fail the file
+    assert main(["validate", "--omniverse", str(files["a.usda"])]) == 0
+    out = capsys.readouterr().out
+    assert f"{files['a.usda']}: 0 problems" in out and "  - warning: Omniverse WARNING " in out
     assert main(["validate", str(tmp_path / "nope.usda")]) == 2
     assert "no such file" in capsys.readouterr().err
     (tmp_path / "junk.usdc").write_bytes(b"not a crate file")
@@ -281,9 +286,14 @@ def test_cli_lists_problems(files, tmp_path, capsys):
     layer = _copy(files["a.usda"], dst)
     layer.ClearDefaultPrim()
     layer.Save()
-    assert main(["validate", str(dst)]) == 1
+    assert main(["validate", "--no-omniverse", str(dst)]) == 1
     out = capsys.readouterr().out
     assert f"{dst}: 2 problems" in out and "  - " in out
+    # the Omniverse validator finds it too, and its findings are added, not merged away
+    assert main(["validate", "--omniverse", str(dst)]) == 1
+    out = capsys.readouterr().out
+    assert f"{dst}: 2 problems" not in out
+    assert "  - Omniverse " in out and "  - UsdValidation Error " in out
 
 
 def test_gltf_dispatch(monkeypatch, tmp_path):

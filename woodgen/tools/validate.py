@@ -225,10 +225,13 @@ def _omni_site(at) -> str:
     """The prim or attribute path (or layer) an Omniverse issue is at."""
     if at is None:
         return ""
-    for name in ("path", "identifier"):
-        value = getattr(at, name, None)
-        if value is not None:
-            return str(value)
+    value = getattr(at, "path", None)
+    if value is not None:
+        return str(value)
+    layer = getattr(at, "root_layer", None) or at
+    value = getattr(layer, "identifier", None) if not hasattr(at, "prim_id") else None
+    if value is not None:
+        return str(value)
     prim = getattr(at, "prim_id", None)
     name = getattr(at, "name", None)
     if prim is not None and name is not None:
