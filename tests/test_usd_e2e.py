@@ -125,7 +125,8 @@ def test_real_run_closed_and_exact_at_every_time(run, topo, name):
     for t in sample_times(mesh):
         check_closed_exact(mesh, t)
         pts = np.asarray(mesh.GetPointsAttr().Get(t))
-        m = meshes.meshes[-1] if t.IsDefault() else by_time.get(t.GetValue())
+        # the default time: the last Section (stable), the first (varying: the earliest sample)
+        m = meshes.meshes[-1 if meshes.stable else 0] if t.IsDefault() else by_time.get(t.GetValue())
         if m is None:  # a varying-mode hold sample: the Section before it
             m = max((v for k, v in by_time.items() if k < t.GetValue()), key=lambda v: v.section)
         wv, _ = m.welded()
