@@ -147,8 +147,10 @@ def test_atlas_tiles_read_back(written, name):
         py = (1 - vals[:, 1]) * layout.height  # st's v is up; rows count from the top
         assert px.min() > x and px.max() < x + s and py.min() > y and py.max() < y + s
         # and it is the Section's own UV atlas, scaled into the tile
-        want = layout.to_atlas(k, np.asarray(mesh.uv, np.float32)).astype(np.float64)
+        want = layout.to_atlas(k, layout.quantize(mesh.uv)).astype(np.float64)
         assert set(map(tuple, vals)) == set(map(tuple, want))
+        assert len(set(map(tuple, vals))) == len(vals)  # distinct (float32 rounding merges none)
+        assert np.abs(layout.quantize(mesh.uv) - mesh.uv).max() < 1e-5
 
 
 # layout, without files ------------------------------------------------------
@@ -192,6 +194,16 @@ def test_default_asset_layout():
     layout = texturing.atlas_layout(plan.items())
     assert (layout.width, layout.height) == (8192, 4096)
     assert layout.tiles[n - 1] == (0, 0, 2048) and all(layout.tiles[k][2] == 1024 for k in range(n - 1))
+    # st on the layout's grid: every tile's transform is exact in float32, so
+    # distinct coordinates stay distinct (the Omniverse validator's "repeated
+    # values" advice on st) and invert back bit for bit
+    uv = np.unique(layout.quantize(np.random.default_rng(3).random((100_000, 2))), axis=0)
+    assert layout.uv_bits() == 21
+    for k in (0, n // 2, n - 1):
+        t = layout.to_atlas(k, uv)
+        assert len(np.unique(t, axis=0)) == len(uv)
+        scale, offset = layout.uv_transform(k)
+        np.testing.assert_array_equal((t.astype(np.float64) - offset) / scale, uv)
 
 
 def test_compose_and_mipmaps_do_not_bleed():

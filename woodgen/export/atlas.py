@@ -74,9 +74,26 @@ class AtlasLayout:
         return scale, np.array([x / self.width, v0])
 
     def to_atlas(self, key, uv: np.ndarray, v_up: bool = True) -> np.ndarray:
-        """``uv`` (N, 2) of tile ``key`` in atlas coordinates, float32."""
+        """``uv`` (N, 2) of tile ``key`` in atlas coordinates, float32 (exact,
+        so distinct values stay distinct, when ``uv`` is :meth:`quantize`'d)."""
         scale, offset = self.uv_transform(key, v_up)
         return (np.asarray(uv, np.float64) * scale + offset).astype(np.float32)
+
+    def uv_bits(self) -> int:
+        """Fraction bits of a tile coordinate that every tile's transform keeps
+        exactly in float32: 24 (the float32 significand) less log2 of the
+        largest ratio of atlas edge to tile edge."""
+        ratio = max(self.width, self.height) // min(s for _, _, s in self.tiles.values())
+        return 24 - int(ratio).bit_length() + 1
+
+    def quantize(self, uv: np.ndarray) -> np.ndarray:
+        """``uv`` rounded to multiples of ``2**-uv_bits()`` (float32): then
+        :meth:`to_atlas` is exact for every tile, and values that differ in
+        ``uv`` differ in the atlas too (float32 rounding would merge some). The
+        rounding is below 1e-5 of a tile for any layout :func:`pack` makes of
+        tiles down to 64 px in 8192."""
+        q = float(2 ** self.uv_bits())
+        return (np.round(np.asarray(uv, np.float64) * q) / q).astype(np.float32)
 
 
 def _is_pow2(n: int) -> bool:

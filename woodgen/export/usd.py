@@ -385,12 +385,14 @@ def _build(path: Path, result, meshes, spec, static, look):
     payload_layer, geo_stage, geo_root = _geometry_stage(path, spec, meshes, static, root_path,
                                                          entry, root)
     ages, used, variants, selection = _holdings(meshes, spec, static)
-    layout, prepared = _prepared(meshes, spec, look, used)
-    mesh_path, material = _author_mesh_and_material(geo_stage, root_path, layout, look.textured)
-    geo = _Geometry(geo_stage, geo_root, mesh_path, material, layout, prepared)
     # Baked textures: which Section at which size (module docstring, "Textures")
     # (mesh index, size) of the Section atlas's tiles and of the static sets
     anim, still = _texture_keys(meshes, spec, ages, used, static) if look.textured else (set(), set())
+    # st on the grid that the atlas's transforms keep exact (distinct stays distinct)
+    uv_grid = texturing.atlas_layout(anim) if anim else None
+    layout, prepared = _prepared(meshes, spec, look, used, uv_grid)
+    mesh_path, material = _author_mesh_and_material(geo_stage, root_path, layout, look.textured)
+    geo = _Geometry(geo_stage, geo_root, mesh_path, material, layout, prepared)
     textures = {k: look.textures[k] for k in sorted(anim | still)}
     # encoded here, once, so that the layer records the bytes it is written with
     files = texturing.texture_files(asset_stem(path), textures, anim, still)
@@ -449,11 +451,12 @@ def _geometry_stage(path: Path, spec, meshes, static, root_path, entry, root):
     return payload_layer, geo_stage, geo_root
 
 
-def _prepared(meshes, spec, look, used):
-    """(primvar layout, {mesh index: arrays}) of the Sections this file holds."""
+def _prepared(meshes, spec, look, used, uv_grid=None):
+    """(primvar layout, {mesh index: arrays}) of the Sections this file holds
+    (``uv_grid``: the Section atlas whose grid ``st`` is rounded to, or None)."""
     rot, scale = stage_frame(spec.up_axis, spec.meters_per_unit)
     # Only the Sections this file holds are prepared (a static asset: its ages).
-    raw = {i: _raw(meshes.meshes[i], look.colours[i], rot, scale) for i in used}
+    raw = {i: _raw(meshes.meshes[i], look.colours[i], rot, scale, uv_grid) for i in used}
     layout = _primvar_layout(list(raw.values()))
     prepared = {i: _arrays(r, layout) for i, r in raw.items()}
     return layout, prepared
@@ -709,9 +712,11 @@ def _weld_map(m) -> tuple[np.ndarray, np.ndarray]:
     return weld, first
 
 
-def _raw(m, colours, rot, scale) -> dict:
+def _raw(m, colours, rot, scale, uv_grid=None) -> dict:
     """One Section in the stage's frame: the shared points, the split mesh's
-    faces and weld map, and every primvar's data per split vertex (or per face)."""
+    faces and weld map, and every primvar's data per split vertex (or per face);
+    ``st`` rounded to ``uv_grid``'s grid (:meth:`~woodgen.export.atlas.AtlasLayout.quantize`,
+    under 1e-5 of a texture's edge) when given."""
     weld, first = _weld_map(m)
     faces = np.asarray(m.faces, dtype=np.int64)
     pts = ((np.asarray(m.vertices, dtype=np.float64)[first] @ rot.T) * scale).astype(np.float32)
@@ -722,7 +727,7 @@ def _raw(m, colours, rot, scale) -> dict:
         "vertex": {
             "normals": nrm,
             "displayColor": np.asarray(colours, dtype=np.float32),
-            "st": np.asarray(m.uv, dtype=np.float32),
+            "st": np.asarray(m.uv, dtype=np.float32) if uv_grid is None else uv_grid.quantize(m.uv),
             "radiusNorm": np.asarray(m.radius_norm, dtype=np.float32),
             "ringPhase": np.asarray(m.ring_phase, dtype=np.float32),
             "heartwood": np.asarray(m.heartwood, dtype=np.float32),
