@@ -231,8 +231,10 @@ def test_failed_switch_keeps_the_old_asset_and_validate_catches_foreign_textures
     shutil.copytree(other / "a_textures", w / "a_textures")
     r = _cli(["validate", "a.usda"], w)
     assert r.returncode == 1
-    problems = [ln for ln in r.stdout.splitlines() if ln.startswith("  - ")]
+    # (the validators' warnings, "  - warning: ...", are not problems)
+    problems = [ln for ln in r.stdout.splitlines() if ln.startswith("  - ") and not ln.startswith("  - warning: ")]
     assert len(problems) == 1 and "a.usda" in problems[0] and "not the ones" in problems[0], r.stdout
+    assert "a.usda: 1 problem," in r.stdout
 
 
 def test_usdz_does_not_need_tmpdir_and_a_file_size_limit_names_the_path(tmp_path):
