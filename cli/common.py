@@ -30,6 +30,8 @@ SPEC_FLAGS = {
                              "playback frames per Section at 24 fps, USD and glTF (default 12)"),
     "--layout": ("layout", str, "USD layout: single or payload"),
     "--gltf-mode": ("gltf_mode", str, "glTF animation: nodes (one per Section) or morph (targets)"),
+    "--gltf-compression": ("gltf_compression", str,
+                           "glTF geometry: draco (default; Blender reads it), meshopt or none"),
     "--texture-size": ("texture_size", int,
                        "edge of baked textures, pixels (power of two, 64-8192; default 2048)"),
 }

@@ -42,6 +42,8 @@ UP_AXES = ("Y", "Z")
 LAYOUTS = ("single", "payload")
 FRACTURES = ("cohesive", "brittle")
 GLTF_MODES = ("nodes", "morph")
+#: glTF geometry compression (woodgen.export.gltf, "Compression").
+GLTF_COMPRESSIONS = ("draco", "meshopt", "none")
 #: Playback frames (and USD time codes) per second of the written assets.
 FRAMES_PER_SECOND = 24
 MAX_FRAMES_PER_SECTION = 1000
@@ -114,6 +116,7 @@ class Spec:
     s; the default 12 plays 24 Sections in 12 s), ``layout`` ('single' or
     'payload'), ``gltf_mode`` ('nodes': one node per Section switched by a STEP
     scale animation; 'morph': morph targets on the stable topology),
+    ``gltf_compression`` ('draco', 'meshopt' or 'none': the GLB's geometry),
     ``texture_size`` (edge of baked textures, pixels: a power of two from
     :data:`TEXTURE_SIZES`).
     """
@@ -141,6 +144,7 @@ class Spec:
     frames_per_section: int = 12
     layout: str = "single"
     gltf_mode: str = "nodes"
+    gltf_compression: str = "draco"
     texture_size: int = 2048
 
     def __post_init__(self):
@@ -434,6 +438,8 @@ def _validate(s: Spec) -> None:
            f"texture_size must be a power of two from {TEXTURE_SIZES[0]} to {TEXTURE_SIZES[-1]}, "
            f"got {s.texture_size!r}")
     _check(s.layout in LAYOUTS, f"layout must be one of {', '.join(LAYOUTS)}, got '{s.layout}'")
+    _check(s.gltf_compression in GLTF_COMPRESSIONS,
+           f"gltf_compression must be one of {', '.join(GLTF_COMPRESSIONS)}, got '{s.gltf_compression}'")
     _check(s.gltf_mode in GLTF_MODES,
            f"gltf_mode must be one of {', '.join(GLTF_MODES)}, got '{s.gltf_mode}'")
 

@@ -112,7 +112,7 @@ import numpy as np
 from ..errors import WoodgenError
 from ..io import atomic_write
 from ..mesh.sequence import pick_section
-from . import texturing
+from . import gltf_atlas, texturing
 
 #: Default cap on the Sections an animated file holds (see "Size limits").
 MAX_SECTIONS = 64
@@ -124,6 +124,8 @@ SHADER_ATTRIBUTES = {"_LABEL": "vertex_label", "_RADIUS_NORM": "radius_norm",
 #: GLB lengths are uint32; many loaders (ArrayBuffer, Unity) also stop at 2 GiB.
 GLB_MAX_BYTES = 2**31 - 1
 INTERPOLATIONS = ("STEP", "LINEAR")
+#: Geometry compression of a GLB (module docstring, "Compression").
+from ..spec import GLTF_COMPRESSIONS as COMPRESSIONS  # noqa: E402 - one list, the spec checks it
 
 # glTF enums
 _BYTE, _UBYTE, _SHORT, _USHORT, _UINT, _FLOAT = 5120, 5121, 5122, 5123, 5125, 5126
@@ -144,6 +146,7 @@ class _Buffer:
         self.views: list[dict] = []
         self.accessors: list[dict] = []
         self._seen: dict = {}
+        self._geometry: list = []  # (view, target, element bytes, count) of every view, in order
 
     def add(self, data: np.ndarray, type_: str, component: int, *, normalized: bool = False,
             target: int | None = None, minmax: bool = False) -> int:
@@ -155,19 +158,29 @@ class _Buffer:
         key = (hashlib.sha256(raw).digest(), type_, component, normalized, target, minmax)
         if key in self._seen:
             return self._seen[key]
-        view = self._view(raw, target)
+        stride = arr.itemsize * n
+        view = self._view(raw, target, stride=stride, count=int(arr.shape[0]))
         acc = {"bufferView": view, "componentType": component,
                "count": int(arr.shape[0]), "type": type_}
         if normalized:
             acc["normalized"] = True
         if minmax:
-            a2 = arr.reshape(arr.shape[0], -1)
-            conv = float if component == _FLOAT else int
-            acc["min"] = [conv(v) for v in a2.min(axis=0)]
-            acc["max"] = [conv(v) for v in a2.max(axis=0)]
+            acc.update(_minmax(arr, component))
         self.accessors.append(acc)
         self._seen[key] = len(self.accessors) - 1
         return self._seen[key]
+
+    def add_bare(self, count: int, type_: str, component: int, *, normalized: bool = False,
+                 bounds: np.ndarray | None = None) -> int:
+        """An accessor with no bufferView (its data comes from a Draco primitive);
+        ``bounds``: the decoded values whose min/max it declares."""
+        acc = {"componentType": component, "count": int(count), "type": type_}
+        if normalized:
+            acc["normalized"] = True
+        if bounds is not None:
+            acc.update(_minmax(np.ascontiguousarray(bounds, _DTYPE[component]), component))
+        self.accessors.append(acc)
+        return len(self.accessors) - 1
 
     def add_image(self, data: bytes) -> int:
         """Append an image's bytes as a bufferView (no accessor); return its index."""
@@ -176,7 +189,11 @@ class _Buffer:
             self._seen[key] = self._view(data, None)
         return self._seen[key]
 
-    def _view(self, raw: bytes, target) -> int:
+    def add_raw(self, data: bytes) -> int:
+        """Append opaque bytes (a Draco bitstream) as a bufferView; return its index."""
+        return self._view(data, None)
+
+    def _view(self, raw: bytes, target, stride: int = 0, count: int = 0) -> int:
         """Append ``raw`` 4-byte aligned as a new bufferView; return its index."""
         pad = (-self.size) % 4
         if pad:
@@ -188,11 +205,61 @@ class _Buffer:
         self.views.append(view)
         self.parts.append(raw)
         self.size += len(raw)
+        self._geometry.append((len(self.views) - 1, target, stride, count))
         return len(self.views) - 1
 
     def blob(self) -> bytes:
         out = b"".join(self.parts)
         return out + b"\0" * ((-len(out)) % 4)
+
+    def meshopt(self) -> tuple[bytes, list]:
+        """Re-encode every vertex and index view with EXT_meshopt_compression:
+        (the GLB's BIN chunk, the buffers list). The compressed bytes go to buffer
+        0 (the BIN chunk); the views keep their uncompressed layout in buffer 1,
+        a fallback buffer with no data (``extensionsRequired``: a loader must
+        decode). Images and animation data stay as they are in buffer 0."""
+        from . import gltf_codecs
+
+        blob = self.blob()
+        parts, size, fallback = [], 0, 0
+        for vi, target, stride, count in self._geometry:
+            view = self.views[vi]
+            raw = blob[view["byteOffset"]:view["byteOffset"] + view["byteLength"]]
+            ext = None
+            if target == _ARRAY_BUFFER and stride % 4 == 0:
+                ext = {"mode": "ATTRIBUTES", "byteStride": stride, "count": count}
+                data = gltf_codecs.meshopt_vertices(raw, stride)
+                view["byteStride"] = stride
+            elif target == _ELEMENT_ARRAY_BUFFER and count % 3 == 0:
+                ext = {"mode": "TRIANGLES", "byteStride": stride, "count": count}
+                idx = np.frombuffer(raw, _DTYPE[_USHORT if stride == 2 else _UINT])
+                data = gltf_codecs.meshopt_indices(idx, int(idx.max()) + 1 if len(idx) else 0)
+            else:
+                data = raw
+            pad = (-size) % 4
+            parts.append(b"\0" * pad)
+            size += pad
+            if ext is None:
+                view["byteOffset"] = size
+            else:
+                fallback += (-fallback) % 4
+                ext.update(buffer=0, byteOffset=size, byteLength=len(data))
+                view.update(buffer=1, byteOffset=fallback)
+                view["extensions"] = {"EXT_meshopt_compression": ext}
+                fallback += view["byteLength"]
+            parts.append(data)
+            size += len(data)
+        out = b"".join(parts)
+        out += b"\0" * ((-len(out)) % 4)
+        buffers = [{"byteLength": len(out)},
+                   {"byteLength": fallback, "extensions": {"EXT_meshopt_compression": {"fallback": True}}}]
+        return out, buffers
+
+
+def _minmax(arr: np.ndarray, component: int) -> dict:
+    a2 = arr.reshape(arr.shape[0], -1)
+    conv = float if component == _FLOAT else int
+    return {"min": [conv(v) for v in a2.min(axis=0)], "max": [conv(v) for v in a2.max(axis=0)]}
 
 
 def subsample(n: int, max_sections: int | None) -> list[int]:
@@ -235,18 +302,27 @@ def _check_mesh(m) -> None:
 
 
 class _Writer:
-    def __init__(self, colour_bits: int, shader_attributes: bool = False):
+    """Builds the primitives into one :class:`_Buffer`: plain accessors
+    (``compression`` 'none' and 'meshopt', whose views the buffer re-encodes
+    at the end) or Draco-compressed primitives ('draco')."""
+
+    def __init__(self, colour_bits: int, shader_attributes: bool = False, compression: str = "none",
+                 box=None):
         if colour_bits not in (8, 16):
             raise WoodgenError(f"colour_bits must be 8 or 16, got {colour_bits}")
+        if compression not in COMPRESSIONS:
+            raise WoodgenError(f"glTF compression must be one of {', '.join(COMPRESSIONS)}, "
+                               f"got '{compression}'")
         self.colour_bits = colour_bits
         self.shader_attributes = bool(shader_attributes)
+        self.compression = compression
+        self.box = box  # (origin (3,), extent): Draco's quantisation cube, one per file
         self.buf = _Buffer()
+        self.decoded = None  # the last Draco primitive's decoded attributes
 
     def indices(self, m) -> int:
         faces = np.asarray(m.faces).reshape(-1)
-        # 65535 is the primitive-restart value of uint16, so it may not be used as an index.
-        comp = _USHORT if len(m.vertices) < 65535 else _UINT
-        return self.buf.add(faces, "SCALAR", comp, target=_ELEMENT_ARRAY_BUFFER)
+        return self.buf.add(faces, "SCALAR", _index_type(len(m.vertices)), target=_ELEMENT_ARRAY_BUFFER)
 
     def colour(self, rgb: np.ndarray) -> int:
         rgba = np.concatenate([np.clip(rgb, 0.0, 1.0), np.ones((len(rgb), 1))], axis=1)
@@ -256,32 +332,84 @@ class _Writer:
         q = np.round(rgba * 255.0).astype(np.uint8)
         return self.buf.add(q, "VEC4", _UBYTE, normalized=True, target=_ARRAY_BUFFER)
 
-    def attributes(self, m, rgb=None, tangents: bool = False) -> dict:
-        """POSITION, NORMAL, TEXCOORD_0 (v flipped: glTF's images start at the top
-        row, as woodgen's do), TANGENT when textured, and (when ``rgb`` is given)
-        quantised COLOR_0."""
-        b = self.buf
+    @staticmethod
+    def uv(m, tile=None) -> np.ndarray:
+        """TEXCOORD_0: v flipped (glTF's images start at the top row, as woodgen's
+        do), then moved into the Section's atlas tile (``tile``: (scale, offset))."""
         uv = np.asarray(m.uv, np.float64).copy()
         uv[:, 1] = 1.0 - uv[:, 1]
-        out = {
-            "POSITION": b.add(np.asarray(m.vertices, np.float32), "VEC3", _FLOAT,
-                              target=_ARRAY_BUFFER, minmax=True),
-            "NORMAL": b.add(_unit_normals(m.normals, m.section), "VEC3", _FLOAT, target=_ARRAY_BUFFER),
-            "TEXCOORD_0": b.add(uv.astype(np.float32), "VEC2", _FLOAT, target=_ARRAY_BUFFER),
-        }
+        if tile is not None:
+            scale, offset = tile
+            uv = offset + uv * scale
+        return uv.astype(np.float32)
+
+    def _extras(self, m, rgb, tangents: bool, colour_float: bool) -> dict:
+        """{name: (N, k) array} of the attributes beyond POSITION, NORMAL and TEXCOORD_0."""
+        out = {}
         if tangents:
             from ..appearance.textures import vertex_tangents
 
-            out["TANGENT"] = b.add(vertex_tangents(m, flip_v=True), "VEC4", _FLOAT, target=_ARRAY_BUFFER)
-        if rgb is not None:
-            out["COLOR_0"] = self.colour(rgb)
+            out["TANGENT"] = np.asarray(vertex_tangents(m, flip_v=True), np.float32)
+        if rgb is not None and colour_float:
+            out["COLOR_0"] = _rgba(rgb)
         if self.shader_attributes:
-            # Application-specific attributes (glTF: names start with "_"), float so
-            # every element is 4-byte aligned; shared between Sections when equal.
             for name, field in SHADER_ATTRIBUTES.items():
-                out[name] = b.add(np.asarray(getattr(m, field), np.float32), "SCALAR", _FLOAT,
-                                  target=_ARRAY_BUFFER)
+                out[name] = np.asarray(getattr(m, field), np.float32).reshape(-1, 1)
         return out
+
+    def primitive(self, m, rgb=None, *, tangents: bool = False, material: int = 0, tile=None,
+                  preserve_order: bool = False, colour_float: bool = False) -> dict:
+        """One triangle primitive of Section mesh ``m``: POSITION, NORMAL,
+        TEXCOORD_0 (in its atlas tile), TANGENT when textured, COLOR_0 when ``rgb``
+        is given (quantised, or float with ``colour_float``), the shader
+        attributes when asked. ``preserve_order``: keep the vertex order (morph
+        targets refer to it; Draco then codes sequentially)."""
+        if self.compression == "draco":
+            return self._draco_primitive(m, rgb, tangents, material, tile, preserve_order, colour_float)
+        b = self.buf
+        attrs = {
+            "POSITION": b.add(np.asarray(m.vertices, np.float32), "VEC3", _FLOAT,
+                              target=_ARRAY_BUFFER, minmax=True),
+            "NORMAL": b.add(_unit_normals(m.normals, m.section), "VEC3", _FLOAT, target=_ARRAY_BUFFER),
+            "TEXCOORD_0": b.add(self.uv(m, tile), "VEC2", _FLOAT, target=_ARRAY_BUFFER),
+        }
+        for name, arr in self._extras(m, rgb, tangents, colour_float).items():
+            attrs[name] = b.add(arr, _TYPE_OF[arr.shape[1]], _FLOAT, target=_ARRAY_BUFFER)
+        if rgb is not None and not colour_float:
+            attrs["COLOR_0"] = self.colour(rgb)
+        return {"attributes": attrs, "indices": self.indices(m), "material": material, "mode": _TRIANGLES}
+
+    def _draco_primitive(self, m, rgb, tangents, material, tile, preserve_order, colour_float) -> dict:
+        from . import gltf_codecs
+
+        extra = self._extras(m, rgb, tangents, colour_float or rgb is not None)
+        origin, extent = self.box
+        dm = gltf_codecs.draco_encode(np.asarray(m.vertices, np.float64), np.asarray(m.faces),
+                                      _unit_normals(m.normals, m.section), self.uv(m, tile), extra,
+                                      origin=origin, extent=extent, preserve_order=preserve_order)
+        n = len(dm.attributes["POSITION"])
+        self.decoded = dm.attributes
+        if preserve_order and (n != len(m.vertices) or not np.array_equal(dm.faces, np.asarray(m.faces))):
+            raise WoodgenError(f"Section {m.section}: Draco did not keep the vertex order")
+        b = self.buf
+        attrs = {"POSITION": b.add_bare(n, "VEC3", _FLOAT, bounds=dm.attributes["POSITION"]),
+                 "NORMAL": b.add_bare(n, "VEC3", _FLOAT),
+                 "TEXCOORD_0": b.add_bare(n, "VEC2", _FLOAT)}
+        for name, arr in extra.items():
+            attrs[name] = b.add_bare(n, _TYPE_OF[arr.shape[1]], _FLOAT)
+        indices = b.add_bare(dm.faces.size, "SCALAR", _index_type(n))
+        view = b.add_raw(dm.data)
+        return {"attributes": attrs, "indices": indices, "material": material, "mode": _TRIANGLES,
+                "extensions": {"KHR_draco_mesh_compression": {
+                    "bufferView": view, "attributes": {k: int(dm.ids[k]) for k in attrs}}}}
+
+
+_TYPE_OF = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}
+
+
+def _index_type(vertex_count: int) -> int:
+    # 65535 is the primitive-restart value of uint16, so it may not be used as an index.
+    return _USHORT if vertex_count < 65535 else _UINT
 
 
 def _node_extras(m) -> dict:
@@ -303,12 +431,13 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
                max_sections: int | None = MAX_SECTIONS, seconds_per_section: float | None = None,
                interpolation: str = "STEP", colour_bits: int = 16,
                node_visibility: bool = False, shader_attributes: bool = False,
-               look=None) -> tuple[dict, bytes]:
+               look=None, compression: str | None = None) -> tuple[dict, bytes]:
     """The glTF JSON document and binary buffer (see the module docstring).
 
     Parameters are those of :func:`write`. Returns ``(gltf_json, bin_bytes)``.
     """
     seconds_per_section = _checked_arguments(meshes, spec, mode, interpolation, seconds_per_section)
+    compression = spec.gltf_compression if compression is None else compression
     static = section is not None or age is not None
     picked, chosen = _chosen_sections(meshes, section, age, max_sections)
     request = look_request(result, meshes, spec, section, age, mode=mode, max_sections=max_sections)
@@ -318,17 +447,32 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
         look = appearance_look(result, meshes, spec, request)
     colours = _vertex_colours(look, picked, chosen)
 
-    w = _Writer(colour_bits, shader_attributes)
-    materials, tex_doc, mat_of = _materials(w.buf, look, request, meshes, chosen,
-                                            per_section=not static and mode == "nodes")
+    w = _Writer(colour_bits, shader_attributes, compression, _quantisation_box(chosen))
+    materials, tex_doc, layout_atlas = _material(w.buf, look, request)
+    # the atlas tile of each written Section: its own set (nodes layout), else the one set
+    tiles = {}
+    if layout_atlas is not None:
+        only = next(iter(layout_atlas.tiles))
+        tiles = {j: layout_atlas.uv_transform(i if i in layout_atlas.tiles else only)
+                 for j, i in enumerate(picked)}
     if static:
-        layout = _static_layout(w, chosen[0], colours[0], look.textured)
+        layout = _static_layout(w, chosen[0], colours[0], look.textured, tiles.get(0))
     elif mode == "nodes":
-        layout = _nodes_layout(w, chosen, colours, mat_of, look.textured, seconds_per_section,
+        layout = _nodes_layout(w, chosen, colours, tiles, look.textured, seconds_per_section,
                                node_visibility)
     else:
-        layout = _morph_layout(w, chosen, colours, look.textured, seconds_per_section, interpolation)
-    return _document(w.buf, layout, materials, tex_doc, meshes, spec, chosen, seconds_per_section)
+        layout = _morph_layout(w, chosen, colours, look.textured, seconds_per_section, interpolation,
+                               tiles.get(0))
+    return _document(w, layout, materials, tex_doc, meshes, spec, chosen, seconds_per_section)
+
+
+def _quantisation_box(chosen) -> tuple[np.ndarray, float]:
+    """(origin, extent): one cube around every written Section, so Draco
+    quantises a point that does not move to the same value at every Section."""
+    lo = np.min([np.asarray(m.vertices).min(axis=0) for m in chosen], axis=0)
+    hi = np.max([np.asarray(m.vertices).max(axis=0) for m in chosen], axis=0)
+    extent = float(np.max(hi - lo)) * (1.0 + 1e-6) + 1e-9
+    return lo.astype(np.float64), extent
 
 
 def _checked_arguments(meshes, spec, mode, interpolation, seconds_per_section) -> float:
@@ -371,46 +515,36 @@ def _vertex_colours(look, picked, chosen) -> list:
     return colours
 
 
-def _materials(buf: _Buffer, look, request, meshes, chosen, *, per_section: bool):
-    """(materials, the images/textures/samplers lists, {index into chosen:
-    material index}): the vertex-colour material, or one textured material per
-    baked set (``per_section``: the nodes layout, one set per written Section)."""
-    materials = [{
-        "name": "weathered_wood",
-        "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, 1.0],
-                                 "metallicFactor": 0.0, "roughnessFactor": 0.8},
-    }]
+def _material(buf: _Buffer, look, request):
+    """(materials, the images/textures/samplers lists, the atlas layout or None):
+    one material, the vertex-colour one or the textured one whose three images
+    hold every baked set in its atlas tile (:mod:`woodgen.export.gltf_atlas`)."""
     tex_doc = {"images": [], "textures": [], "samplers": []}
-    mat_of = {}  # index into chosen -> material index
-    if look.textured:
-        # the textures of each written Section (module docstring, "Textures"):
-        # static and morph layouts one set, the nodes layout one per Section node
-        sets = {k: look.textures[k] for k in sorted(request.textures)}
-        materials = [_textured_material(buf, tex_doc, ts, meshes.meshes[i].section)
-                     for (i, _), ts in sorted(sets.items())]
-        if per_section:  # one set per written Section, in order
-            mat_of = {j: j for j in range(len(chosen))}
-    return materials, tex_doc, mat_of
+    if not look.textured:
+        return [{"name": "weathered_wood",
+                 "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, 1.0],
+                                          "metallicFactor": 0.0, "roughnessFactor": 0.8}}], tex_doc, None
+    sets = {i: look.textures[(i, size)] for i, size in sorted(request.textures)}
+    layout = gltf_atlas.pack({i: ts.size for i, ts in sets.items()})
+    return [_textured_material(buf, tex_doc, layout, sets)], tex_doc, layout
 
 
-def _static_layout(w: _Writer, m, rgb, textured: bool) -> _Layout:
+def _static_layout(w: _Writer, m, rgb, textured: bool, tile) -> _Layout:
     """One node, one mesh of Section ``m``, no animation."""
-    prim = {"attributes": w.attributes(m, rgb, tangents=textured), "indices": w.indices(m),
-            "material": 0, "mode": _TRIANGLES}
+    prim = w.primitive(m, rgb, tangents=textured, tile=tile)
     gmeshes = [{"name": f"log_section_{m.section}", "primitives": [prim]}]
     nodes = [{"name": "woodgen_log", "mesh": 0, "extras": _node_extras(m)}]
     return _Layout(nodes, gmeshes, [], [0], [], "static")
 
 
-def _nodes_layout(w: _Writer, chosen, colours, mat_of, textured: bool, seconds_per_section,
+def _nodes_layout(w: _Writer, chosen, colours, tiles, textured: bool, seconds_per_section,
                   node_visibility: bool) -> _Layout:
     """A root node with one child node and mesh per Section, switched by scale
     (and optionally KHR_node_visibility)."""
     nodes, gmeshes, animations, ext_used = [], [], [], []
     kids = []
     for j, (m, rgb) in enumerate(zip(chosen, colours)):
-        prim = {"attributes": w.attributes(m, rgb, tangents=textured), "indices": w.indices(m),
-                "material": mat_of.get(j, 0), "mode": _TRIANGLES}
+        prim = w.primitive(m, rgb, tangents=textured, tile=tiles.get(j))
         gmeshes.append({"name": f"log_section_{m.section}", "primitives": [prim]})
         node = {"name": f"section_{m.section}", "mesh": j, "extras": _node_extras(m)}
         if j > 0:
@@ -430,7 +564,7 @@ def _nodes_layout(w: _Writer, chosen, colours, mat_of, textured: bool, seconds_p
 
 
 def _morph_layout(w: _Writer, chosen, colours, textured: bool, seconds_per_section,
-                  interpolation: str) -> _Layout:
+                  interpolation: str, tile) -> _Layout:
     """One node, one mesh based on the first Section with a morph target per
     later Section and a one-hot weights animation (stable topology only)."""
     nv, faces0 = len(chosen[0].vertices), np.asarray(chosen[0].faces)
@@ -440,13 +574,11 @@ def _morph_layout(w: _Writer, chosen, colours, textured: bool, seconds_per_secti
                                "and faces at every Section): mesh with topology='stable' "
                                "or use mode='nodes'")
     base = chosen[0]
-    attrs = w.attributes(base, tangents=textured)
     # Morph mode: COLOR_0 as float so base + delta is the exact colour
     # (quantised bases and deltas would not add up to the quantised colour).
-    if not textured:
-        attrs["COLOR_0"] = w.buf.add(_rgba(colours[0]), "VEC4", _FLOAT, target=_ARRAY_BUFFER)
-    targets = _morph_targets(w.buf, chosen, colours, textured)
-    prim = {"attributes": attrs, "indices": w.indices(base), "material": 0, "mode": _TRIANGLES}
+    prim = w.primitive(base, None if textured else colours[0], tangents=textured, tile=tile,
+                       preserve_order=True, colour_float=True)
+    targets = _morph_targets(w.buf, chosen, colours, textured, w.decoded)
     gmesh = {"name": "log", "primitives": [prim]}
     if targets:
         prim["targets"] = targets
@@ -462,14 +594,15 @@ def _morph_layout(w: _Writer, chosen, colours, textured: bool, seconds_per_secti
     return _Layout(nodes, [gmesh], animations, [0], [], "morph")
 
 
-def _morph_targets(buf: _Buffer, chosen, colours, textured: bool) -> list:
+def _morph_targets(buf: _Buffer, chosen, colours, textured: bool, decoded=None) -> list:
     """POSITION, NORMAL (and without textures COLOR_0) deltas of each later
-    Section against the first."""
+    Section against the first (``decoded``: the base as a Draco decoder gives
+    it, so base + delta is each Section's position to float32 rounding)."""
     base = chosen[0]
     if not textured:
-        c0 = _rgba(colours[0])
-    p0 = np.asarray(base.vertices, np.float32)
-    n0 = _unit_normals(base.normals, base.section)
+        c0 = _rgba(colours[0]) if decoded is None else decoded["COLOR_0"]
+    p0 = np.asarray(base.vertices, np.float32) if decoded is None else decoded["POSITION"]
+    n0 = _unit_normals(base.normals, base.section) if decoded is None else decoded["NORMAL"]
     targets = []
     for m, rgb in zip(chosen[1:], colours[1:]):
         # Delta against the float32 base, computed in float64: base32 + delta32
@@ -487,12 +620,13 @@ def _morph_targets(buf: _Buffer, chosen, colours, textured: bool) -> list:
     return targets
 
 
-def _document(buf: _Buffer, layout: _Layout, materials, tex_doc, meshes, spec, chosen,
+def _document(w: _Writer, layout: _Layout, materials, tex_doc, meshes, spec, chosen,
               seconds_per_section) -> tuple[dict, bytes]:
     """The glTF JSON document (asset and its extras, scene, the layout, the
     materials and textures, the buffer's accessors and views) and the BIN chunk."""
     from .._version import __version__
 
+    buf = w.buf
     extras = {
         "generator_version": __version__,
         "species": spec.species,
@@ -502,6 +636,7 @@ def _document(buf: _Buffer, layout: _Layout, materials, tex_doc, meshes, spec, c
         "ages": [float(m.time) for m in chosen],
         "seconds_per_section": float(seconds_per_section) if layout.mode != "static" else None,
         "topology": str(meshes.topology),
+        "compression": w.compression,
         "spec": spec.to_dict(),
     }
     doc = {
@@ -517,34 +652,58 @@ def _document(buf: _Buffer, layout: _Layout, materials, tex_doc, meshes, spec, c
             doc[key] = tex_doc[key]
     if layout.animations:
         doc["animations"] = layout.animations
-    if layout.ext_used:
-        doc["extensionsUsed"] = layout.ext_used
-    blob = buf.blob()
+    # Required, not only used: no uncompressed fallback is written (its size is
+    # what the compression saves), so a loader without them cannot show the asset.
+    required = (["EXT_texture_webp"] if tex_doc["images"] else []) + {
+        "draco": ["KHR_draco_mesh_compression"], "meshopt": ["EXT_meshopt_compression"],
+        "none": []}[w.compression]
+    if layout.ext_used or required:
+        doc["extensionsUsed"] = sorted(set(layout.ext_used) | set(required))
+    if required:
+        doc["extensionsRequired"] = sorted(required)
+    if w.compression == "meshopt":
+        blob, buffers = buf.meshopt()
+    else:
+        blob = buf.blob()
+        buffers = [{"byteLength": len(blob)}]
     doc["accessors"] = buf.accessors
     doc["bufferViews"] = buf.views
-    doc["buffers"] = [{"byteLength": len(blob)}]
+    doc["buffers"] = buffers
     return doc, blob
 
 
-def _textured_material(buf: _Buffer, tex_doc: dict, ts, section: int) -> dict:
-    """A metallic-roughness material of one baked texture set: base colour
-    (sRGB), metallic-roughness (G roughness, B metallic 0) and normal map."""
-    if not tex_doc["samplers"]:
-        # linear mipmapped filtering, clamped (the atlas has padded islands)
-        tex_doc["samplers"].append({"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071})
+def _textured_material(buf: _Buffer, tex_doc: dict, layout, sets: dict) -> dict:
+    """The one metallic-roughness material: base colour (sRGB), metallic-roughness
+    (G roughness, B metallic 0) and normal map, each one WebP atlas
+    (EXT_texture_webp) of every set in ``sets`` ({tile key: TextureSet})."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from . import gltf_codecs
+
+    # linear mipmapped filtering, clamped (the atlas keeps a gutter round each tile)
+    tex_doc["samplers"].append({"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071})
+    maps = {k: texturing.gltf_maps(ts) for k, ts in sets.items()}
+    names = ("base_color", "metallic_roughness", "normal")
+    atlases = {name: gltf_atlas.compose(layout, {k: m[name] for k, m in maps.items()},
+                                        gltf_atlas.FILL[name]) for name in names}
+    with ThreadPoolExecutor(len(names)) as pool:  # libwebp releases the GIL
+        data = dict(zip(names, pool.map(
+            lambda n: gltf_codecs.webp_bytes(atlases[n], gltf_codecs.WEBP_QUALITY[n]), names)))
     index = {}
-    for name, data in texturing.gltf_images(ts).items():
-        view = buf.add_image(data)
-        tex_doc["images"].append({"bufferView": view, "mimeType": "image/png",
-                                  "name": f"section_{section}_{name}"})
-        tex_doc["textures"].append({"sampler": 0, "source": len(tex_doc["images"]) - 1})
+    for name in names:
+        view = buf.add_image(data[name])
+        tex_doc["images"].append({"bufferView": view, "mimeType": "image/webp", "name": f"atlas_{name}"})
+        tex_doc["textures"].append({"sampler": 0, "extensions": {
+            "EXT_texture_webp": {"source": len(tex_doc["images"]) - 1}}})
         index[name] = len(tex_doc["textures"]) - 1
     return {
-        "name": f"weathered_wood_section_{section}",
+        "name": "weathered_wood",
         "pbrMetallicRoughness": {"baseColorTexture": {"index": index["base_color"]},
                                  "metallicRoughnessTexture": {"index": index["metallic_roughness"]},
                                  "metallicFactor": 1.0, "roughnessFactor": 1.0},
         "normalTexture": {"index": index["normal"]},
+        "extras": {"atlas": {"width": layout.width, "height": layout.height,
+                             "tiles": {str(k): [t.x, t.y, t.size] for k, t in layout.tiles.items()}}},
     }
 
 
@@ -660,14 +819,15 @@ def look_request(result, meshes, spec, section=None, age=None, *, mode: str | No
     else:
         plan = texturing.texture_plan(len(meshes.meshes), picked, spec, static=False,
                                       fraction=texturing.GLB_ANIMATION_FRACTION)
-    return LookRequest(textures=frozenset(plan.items()))
+    # baked at the sizes their atlas tiles have (no resampling at export)
+    return LookRequest(textures=frozenset(gltf_atlas.fit_sizes(plan).items()))
 
 
 def write(meshes, spec, path, *, result, look=None, section=None, age=None,
           mode: str | None = None, max_sections: int | None = MAX_SECTIONS,
           seconds_per_section: float | None = None, interpolation: str = "STEP",
           colour_bits: int = 16, node_visibility: bool = False,
-          shader_attributes: bool = False) -> list[Path]:
+          shader_attributes: bool = False, compression: str | None = None) -> list[Path]:
     """Write a binary glTF 2.0 file of the log (see the module docstring).
 
     The arguments up to ``age`` are every format's (:mod:`woodgen.export`); the
@@ -710,6 +870,9 @@ def write(meshes, spec, path, *, result, look=None, section=None, age=None,
         Also write the per-vertex float attributes of :data:`SHADER_ATTRIBUTES`
         (surface label 0 side / 1 end grain / 2 crack, normalised radius, ring
         phase, heartwood, crack opening Section or -1) for custom shaders.
+    compression : {'draco', 'meshopt', 'none'}, optional
+        Geometry compression (module docstring, "Compression"); by default the
+        spec's ``gltf_compression``.
 
     Returns ``[path]``. Raises :class:`WoodgenError` for bad parameters or an
     unwritable path.
@@ -718,7 +881,7 @@ def write(meshes, spec, path, *, result, look=None, section=None, age=None,
     doc, blob = build_gltf(result, meshes, spec, section, age, mode=mode, max_sections=max_sections,
                            seconds_per_section=seconds_per_section, interpolation=interpolation,
                            colour_bits=colour_bits, node_visibility=node_visibility,
-                           shader_attributes=shader_attributes, look=look)
+                           shader_attributes=shader_attributes, look=look, compression=compression)
     data = glb_bytes(doc, blob)
     with atomic_write(path) as tmp:
         with open(tmp, "wb") as fh:

@@ -11,8 +11,8 @@ Resolution policy (:func:`texture_plan`) and layout
   ``1001 + k`` (ten a row): its ``st`` is the atlas moved into that tile, and
   the three UsdUVTexture nodes read ``<map>.<UDIM>.png``, so no asset path is
   time-sampled (Blender, like other DCCs, reads texture paths once; it does
-  read ``st`` at every frame and resolves UDIM tiles). glTF: one material per
-  Section node. The last Section (also every attribute's default-time value)
+  read ``st`` at every frame and resolves UDIM tiles). glTF: every Section's
+  set a tile of one atlas (:mod:`.gltf_atlas`) of the one material. The last Section (also every attribute's default-time value)
   is baked at ``spec.texture_size``, the others at :data:`ANIMATION_FRACTION`
   of it (at least :data:`ANIMATION_MIN`), fine enough for the growth rings.
 
@@ -185,12 +185,10 @@ def set_usd_files(stage, material_path, names: dict) -> None:
 # glTF
 
 
-def gltf_images(ts) -> dict:
-    """PNG bytes of a set in glTF's layout: base colour (sRGB), metallic-roughness
-    (roughness in G, metallic 0 in B, R unused = 255), normal (OpenGL, as glTF)."""
-    from ..appearance.textures import png_bytes
-
+def gltf_maps(ts) -> dict:
+    """A set's images in glTF's layout, (H, W, 3) uint8 each: base colour (sRGB),
+    metallic-roughness (roughness in G, metallic 0 in B, R unused = 255), normal
+    (OpenGL, as glTF). The GLB packs them into its atlas (:mod:`.gltf_atlas`)."""
     r = ts.roughness
     mr = np.stack([np.full_like(r, 255), r, np.zeros_like(r)], axis=-1)
-    return {"base_color": ts.png_bytes("base_color"), "metallic_roughness": png_bytes(mr),
-            "normal": ts.png_bytes("normal")}
+    return {"base_color": ts.base_color, "metallic_roughness": mr, "normal": ts.normal}
