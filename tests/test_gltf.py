@@ -70,7 +70,9 @@ def fake_result(times=TIMES):
 
 @pytest.fixture(scope="module")
 def spec():
-    return Spec(sections=len(TIMES) - 1, years=TIMES[-1], nodes=3000, seed=7)
+    # plain buffers: these tests read the accessors directly (test_gltf_game.py decodes
+    # the compressed files)
+    return Spec(sections=len(TIMES) - 1, years=TIMES[-1], nodes=3000, seed=7, gltf_compression="none")
 
 
 @pytest.fixture(scope="module")
@@ -122,10 +124,11 @@ class Glb:
 
         from PIL import Image
 
-        img = self.doc["images"][self.doc["textures"][texture_index]["source"]]
+        tex = self.doc["textures"][texture_index]
+        img = self.doc["images"][tex["extensions"]["EXT_texture_webp"]["source"]]
         v = self.doc["bufferViews"][img["bufferView"]]
         raw = self.bin[v.get("byteOffset", 0):v.get("byteOffset", 0) + v["byteLength"]]
-        assert img["mimeType"] == "image/png"
+        assert img["mimeType"] == "image/webp"
         return np.asarray(Image.open(io.BytesIO(raw)))
 
     def acc(self, i, normalize=True):
@@ -534,7 +537,7 @@ def built(tmp_path_factory):
     from woodgen.mesh import build_meshes
 
     spec = Spec(nodes=3000, sections=4, years=2.0, seed=3, topology="stable", segments=64,
-                texture_size=256)
+                texture_size=256, gltf_compression="none")
     result = synthetic_result(spec)
     meshes = build_meshes(result, spec, topology="stable")
     varying = build_meshes(result, spec, topology="varying")
@@ -549,7 +552,7 @@ def real(tmp_path_factory):
     from woodgen.simulation.run import simulate
 
     spec = Spec(nodes=3000, sections=4, years=2.0, seed=3, topology="stable", segments=64,
-                texture_size=256)
+                texture_size=256, gltf_compression="none")
     result = simulate(spec)
     meshes = build_meshes(result, spec, topology="stable")
     files = _write_all(tmp_path_factory.mktemp("gltf_real"), result, meshes, spec)
@@ -568,13 +571,13 @@ def _check_pipeline_files(run):
         np.testing.assert_array_equal(g.acc(prim["attributes"]["POSITION"]), m.vertices.astype(np.float32))
         np.testing.assert_array_equal(g.acc(prim["indices"]).reshape(-1, 3), m.faces)
         # textured: no vertex colour (glTF would multiply it into the texture),
-        # tangents for the normal map, this Section's own material and maps
+        # tangents for the normal map, the one material (its atlas holds every Section)
         assert "COLOR_0" not in prim["attributes"]
         tan = g.acc(prim["attributes"]["TANGENT"])
         np.testing.assert_allclose(np.linalg.norm(tan[:, :3], axis=1), 1.0, atol=1e-5)
         assert set(np.unique(tan[:, 3])) <= {-1.0, 1.0}
-        mat = g.doc["materials"][prim["material"]]
-        assert mat["name"].endswith(f"section_{m.section}")
+        assert prim["material"] == 0 and len(g.doc["materials"]) == 1
+        mat = g.doc["materials"][0]
         pbr = mat["pbrMetallicRoughness"]
         base = g.image(pbr["baseColorTexture"]["index"])
         mr = g.image(pbr["metallicRoughnessTexture"]["index"])

@@ -3,17 +3,56 @@
 What is written
 ---------------
 Metres, +Y up (glTF's fixed frame; the spec's ``up_axis``/``meters_per_unit``
-apply to USD only), one PBR metallic-roughness material ``weathered_wood``
-(metallic 0, roughness 0.8, baseColorFactor white so the vertex colour is the
-colour), and per vertex: POSITION (float32), NORMAL (float32, unit), TEXCOORD_0
-(float32) and COLOR_0 (linear RGBA, normalized unsigned short by default, alpha
-1) from :func:`woodgen.appearance.colour.vertex_colours`, the one shared colour model
-(the USD exporter uses the same). Triangles are indexed (uint16 below 65,535
-vertices, else uint32). ``asset.extras`` holds ``species``, ``seed``, ``ages``
-(years of each written Section), ``sections`` (their indices), ``mode``,
-``seconds_per_section``, ``generator_version`` and ``spec`` (the resolved spec,
+apply to USD only), one PBR metallic-roughness material ``weathered_wood`` for
+the whole asset, and per vertex: POSITION, NORMAL (unit), TEXCOORD_0 and, when
+textured, TANGENT (plain and meshopt buffers; Draco leaves it to the client's
+MikkTSpace, see "Compression"); without textures COLOR_0 (linear RGBA, normalized unsigned
+short by default, alpha 1) from :func:`woodgen.appearance.colour.vertex_colours`,
+the one shared colour model (the USD exporter uses the same). Triangles are
+indexed (uint16 below 65,535 vertices, else uint32). ``asset.extras`` holds
+``species``, ``seed``, ``ages`` (years of each written Section), ``sections``
+(their indices), ``mode``, ``seconds_per_section``, ``topology``,
+``compression``, ``generator_version`` and ``spec`` (the resolved spec,
 ``Spec.to_dict()``). Each Section's node carries ``extras.section`` and
 ``extras.age_years``.
+
+Textures
+--------
+One material, three images (base colour sRGB, metallic-roughness with roughness
+in G and metallic 0 in B, an OpenGL tangent-space normal map): an atlas of
+every written Section's baked set (:mod:`woodgen.export.gltf_atlas`: power-of-two
+tiles aligned to their size, at most 4096 texels a side; the tile of each Section
+is in the material's ``extras.atlas.tiles``, ``[column, row, edge]``). Each
+Section node's TEXCOORD_0 is moved into its tile, so the Sections share the
+material (one draw state for the whole animation; KHR_texture_transform would
+need a material per Section, since the transform sits on the material's
+texture references). Images are lossy WebP (``EXT_texture_webp``, required; no
+PNG fallback: a PNG atlas of the default asset alone is over the 10 MB budget,
+and every loader that reads the compressed geometry reads WebP). Why WebP and
+not KTX2: :mod:`woodgen.export.gltf_codecs`. Static assets and the morph layout
+carry one set, their own Section's / the last Section's.
+
+Compression
+-----------
+``compression`` (``spec.gltf_compression``, ``--gltf-compression``):
+
+``'draco'`` (default): ``KHR_draco_mesh_compression``, required. Each
+    primitive's positions (14 bits over one cube round the whole file, so points
+    that do not move decode the same at every Section), normals (10 bits),
+    texture coordinates (14 bits) and the other attributes (generic, float) in
+    one Draco bitstream, without TANGENT (unquantised floats would be 80 % of the
+    bitstream; glTF clients compute MikkTSpace tangents when they are absent); the accessors describe the decoded mesh (Draco
+    renumbers the vertices; the morph base keeps its order, its targets stay
+    plain floats). The default because Blender 5.0's importer, three.js,
+    Babylon.js, Godot 4, glTFast and Unreal read it; Blender refuses
+    EXT_meshopt_compression.
+``'meshopt'``: ``EXT_meshopt_compression``, required: every vertex and index
+    view re-encoded by meshoptimizer's codecs (lossless; a fallback buffer with
+    no data keeps the views' uncompressed layout). Decodes faster than Draco
+    (three.js, Babylon.js, glTFast, gltfpack's tools); not Blender. Needs the
+    ``meshopt`` extra (``pip install "woodgen[meshopt]"``).
+``'none'``: plain buffers (indices and UVs written once and shared between
+    Section nodes where equal, as in the stable topology).
 
 Timing: Section k plays from ``k * seconds_per_section`` s, by default
 ``spec.frames_per_section / 24`` (the USD exporter's time code
@@ -29,8 +68,9 @@ Modes
 
 Default, ``mode="nodes"`` (scale switch): an animated asset through the ages.
     A root node ``woodgen_log`` with one child node per Section, each with its
-    own mesh (POSITION, NORMAL, COLOR_0 of that Section; indices and TEXCOORD_0
-    are written once and shared when identical, as in the stable topology). One
+    own mesh (that Section's POSITION, NORMAL and TEXCOORD_0 in its atlas tile;
+    with plain or meshopt buffers the indices are written once and shared when
+    identical, as in the stable topology). One
     animation ``ageing`` switches the children with STEP-interpolated ``scale``
     channels: Section k's node has scale 1 from k * seconds_per_section until
     the next written Section and 0 otherwise (the nodes' static scales show Section 0,
@@ -43,7 +83,7 @@ Default, ``mode="nodes"`` (scale switch): an animated asset through the ages.
     level sequence) and Blender (per-object scale keyframes, constant
     interpolation); the draw cost is one visible mesh at a time. This is the
     mode to use when the greying must show. Cost: one full vertex set per
-    Section (32 bytes a vertex a Section with 16-bit colour).
+    Section (uncompressed: 48 bytes a vertex a Section with tangents).
     ``node_visibility=True`` adds the optional KHR_node_visibility flag on each
     Section node, switched by KHR_animation_pointer channels with the same keys,
     for viewers that implement those extensions (they hide nodes by flag instead
@@ -89,9 +129,11 @@ evenly spaced subset that always keeps the first and last Section is written
 ``colour_bits=8`` halves the colour attribute (normalized unsigned byte; 8-bit
 linear colour bands visibly in dark tones, so 16 is the default).
 
-Validation: every layout passes the Khronos glTF-Validator with zero errors and
-zero warnings (its infos: TEXCOORD_0 is "unused" because the material has no
-texture; it is there for engine-side wood shaders).
+Validation: every layout and compression passes the Khronos glTF-Validator
+(2.0.0-dev.3.10) with zero errors and zero warnings. Its infos: it cannot decode
+Draco or meshopt (UNSUPPORTED_EXTENSION), so it checks their JSON and not the
+decoded data, and sees the Draco bitstreams' views as unused (UNUSED_OBJECT);
+the tests decode both and compare.
 
 The file is written by hand with numpy (header, JSON chunk, BIN chunk) so the
 same input gives byte-identical output; it goes through
@@ -319,6 +361,7 @@ class _Writer:
         self.box = box  # (origin (3,), extent): Draco's quantisation cube, one per file
         self.buf = _Buffer()
         self.decoded = None  # the last Draco primitive's decoded attributes
+        self.quantised = False  # KHR_mesh_quantization used (compressed files)
 
     def indices(self, m) -> int:
         faces = np.asarray(m.faces).reshape(-1)
@@ -367,14 +410,23 @@ class _Writer:
         if self.compression == "draco":
             return self._draco_primitive(m, rgb, tangents, material, tile, preserve_order, colour_float)
         b = self.buf
+        quantise = self.compression == "meshopt"
         attrs = {
             "POSITION": b.add(np.asarray(m.vertices, np.float32), "VEC3", _FLOAT,
                               target=_ARRAY_BUFFER, minmax=True),
             "NORMAL": b.add(_unit_normals(m.normals, m.section), "VEC3", _FLOAT, target=_ARRAY_BUFFER),
-            "TEXCOORD_0": b.add(self.uv(m, tile), "VEC2", _FLOAT, target=_ARRAY_BUFFER),
         }
+        uv = self.uv(m, tile)
+        if quantise:  # 1/65535 of the atlas: 0.06 texel at 4096
+            attrs["TEXCOORD_0"] = b.add(_unorm16(uv), "VEC2", _USHORT, normalized=True, target=_ARRAY_BUFFER)
+            self.quantised = True
+        else:
+            attrs["TEXCOORD_0"] = b.add(uv, "VEC2", _FLOAT, target=_ARRAY_BUFFER)
         for name, arr in self._extras(m, rgb, tangents, colour_float).items():
-            attrs[name] = b.add(arr, _TYPE_OF[arr.shape[1]], _FLOAT, target=_ARRAY_BUFFER)
+            if name == "TANGENT" and quantise:
+                attrs[name] = self.tangent(arr)
+            else:
+                attrs[name] = b.add(arr, _TYPE_OF[arr.shape[1]], _FLOAT, target=_ARRAY_BUFFER)
         if rgb is not None and not colour_float:
             attrs["COLOR_0"] = self.colour(rgb)
         return {"attributes": attrs, "indices": self.indices(m), "material": material, "mode": _TRIANGLES}
@@ -382,7 +434,13 @@ class _Writer:
     def _draco_primitive(self, m, rgb, tangents, material, tile, preserve_order, colour_float) -> dict:
         from . import gltf_codecs
 
-        extra = self._extras(m, rgb, tangents, colour_float or rgb is not None)
+        # TANGENT outside the bitstream: DracoPy stores generic attributes as
+        # unquantised floats, 80 % of the bitstream (15.0 against 3.1 bytes a
+        # triangle). It goes beside it as a plain accessor in the decoded vertex
+        # order (the extension allows attributes it does not hold), int8 under
+        # KHR_mesh_quantization: 4 bytes a vertex.
+        extra = self._extras(m, rgb, False, colour_float or rgb is not None)
+        tangent = self._extras(m, None, True, False)["TANGENT"] if tangents else None
         origin, extent = self.box
         dm = gltf_codecs.draco_encode(np.asarray(m.vertices, np.float64), np.asarray(m.faces),
                                       _unit_normals(m.normals, m.section), self.uv(m, tile), extra,
@@ -399,9 +457,39 @@ class _Writer:
             attrs[name] = b.add_bare(n, _TYPE_OF[arr.shape[1]], _FLOAT)
         indices = b.add_bare(dm.faces.size, "SCALAR", _index_type(n))
         view = b.add_raw(dm.data)
+        ext = {"bufferView": view, "attributes": {k: int(dm.ids[k]) for k in attrs}}
+        if tangent is not None:
+            attrs["TANGENT"] = self.tangent(tangent[_decoded_to_source(m, dm, self.uv(m, tile))])
         return {"attributes": attrs, "indices": indices, "material": material, "mode": _TRIANGLES,
-                "extensions": {"KHR_draco_mesh_compression": {
-                    "bufferView": view, "attributes": {k: int(dm.ids[k]) for k in attrs}}}}
+                "extensions": {"KHR_draco_mesh_compression": ext}}
+
+    def tangent(self, t: np.ndarray) -> int:
+        """TANGENT as normalized signed bytes (KHR_mesh_quantization): xyz to 1/127
+        (under half a degree), w exactly +-1."""
+        self.quantised = True
+        q = np.clip(np.round(np.asarray(t, np.float64) * 127.0), -127, 127).astype(np.int8)
+        return self.buf.add(q, "VEC4", _BYTE, normalized=True, target=_ARRAY_BUFFER)
+
+
+def _unorm16(x: np.ndarray) -> np.ndarray:
+    return np.round(np.clip(np.asarray(x, np.float64), 0.0, 1.0) * 65535.0).astype(np.uint16)
+
+
+def _decoded_to_source(m, dm, uv) -> np.ndarray:
+    """For each vertex of a decoded Draco mesh, the source vertex it came from:
+    the nearest in position, normal and UV (Draco renumbers vertices and merges
+    those whose every attribute is equal; seams repeat a position with another
+    UV or normal, which the weights keep apart: quantisation moves a point by
+    under 0.1 mm, a UV by under 1e-4, a normal by under 0.01)."""
+    from scipy.spatial import cKDTree
+
+    def key(p, n, t):
+        return np.hstack([np.asarray(p, np.float64), 0.01 * np.asarray(n, np.float64),
+                          0.1 * np.asarray(t, np.float64)])
+
+    src = key(m.vertices, _unit_normals(m.normals, m.section), uv)
+    dec = key(dm.attributes["POSITION"], dm.attributes["NORMAL"], dm.attributes["TEXCOORD_0"])
+    return cKDTree(src).query(dec)[1]
 
 
 _TYPE_OF = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}
@@ -448,13 +536,13 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
     colours = _vertex_colours(look, picked, chosen)
 
     w = _Writer(colour_bits, shader_attributes, compression, _quantisation_box(chosen))
-    materials, tex_doc, layout_atlas = _material(w.buf, look, request)
+    materials, tex_doc, layout_atlas = _material(w.buf, look, request, meshes)
     # the atlas tile of each written Section: its own set (nodes layout), else the one set
     tiles = {}
     if layout_atlas is not None:
         only = next(iter(layout_atlas.tiles))
-        tiles = {j: layout_atlas.uv_transform(i if i in layout_atlas.tiles else only)
-                 for j, i in enumerate(picked)}
+        tiles = {j: layout_atlas.uv_transform(m.section if m.section in layout_atlas.tiles else only)
+                 for j, m in enumerate(chosen)}
     if static:
         layout = _static_layout(w, chosen[0], colours[0], look.textured, tiles.get(0))
     elif mode == "nodes":
@@ -515,7 +603,7 @@ def _vertex_colours(look, picked, chosen) -> list:
     return colours
 
 
-def _material(buf: _Buffer, look, request):
+def _material(buf: _Buffer, look, request, meshes):
     """(materials, the images/textures/samplers lists, the atlas layout or None):
     one material, the vertex-colour one or the textured one whose three images
     hold every baked set in its atlas tile (:mod:`woodgen.export.gltf_atlas`)."""
@@ -524,8 +612,9 @@ def _material(buf: _Buffer, look, request):
         return [{"name": "weathered_wood",
                  "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, 1.0],
                                           "metallicFactor": 0.0, "roughnessFactor": 0.8}}], tex_doc, None
-    sets = {i: look.textures[(i, size)] for i, size in sorted(request.textures)}
-    layout = gltf_atlas.pack({i: ts.size for i, ts in sets.items()})
+    # tiles keyed by Section (SectionMesh.section)
+    sets = {int(meshes.meshes[i].section): look.textures[(i, size)] for i, size in sorted(request.textures)}
+    layout = gltf_atlas.pack({k: ts.size for k, ts in sets.items()})
     return [_textured_material(buf, tex_doc, layout, sets)], tex_doc, layout
 
 
@@ -656,7 +745,7 @@ def _document(w: _Writer, layout: _Layout, materials, tex_doc, meshes, spec, cho
     # what the compression saves), so a loader without them cannot show the asset.
     required = (["EXT_texture_webp"] if tex_doc["images"] else []) + {
         "draco": ["KHR_draco_mesh_compression"], "meshopt": ["EXT_meshopt_compression"],
-        "none": []}[w.compression]
+        "none": []}[w.compression] + (["KHR_mesh_quantization"] if w.quantised else [])
     if layout.ext_used or required:
         doc["extensionsUsed"] = sorted(set(layout.ext_used) | set(required))
     if required:
@@ -702,6 +791,7 @@ def _textured_material(buf: _Buffer, tex_doc: dict, layout, sets: dict) -> dict:
                                  "metallicRoughnessTexture": {"index": index["metallic_roughness"]},
                                  "metallicFactor": 1.0, "roughnessFactor": 1.0},
         "normalTexture": {"index": index["normal"]},
+        # each Section's tile: [column, row (from the top), edge], texels
         "extras": {"atlas": {"width": layout.width, "height": layout.height,
                              "tiles": {str(k): [t.x, t.y, t.size] for k, t in layout.tiles.items()}}},
     }

@@ -160,6 +160,9 @@ def meshopt_decode_vertices(data: bytes, count: int, stride: int) -> bytes:
     return np.ascontiguousarray(m.decode_vertex_buffer(count, stride, data)).tobytes()
 
 
-def meshopt_decode_indices(data: bytes, count: int, size: int) -> np.ndarray:
+def meshopt_decode_indices(data: bytes, count: int) -> np.ndarray:
+    """uint32 indices of a meshopt index bitstream (which does not depend on the
+    index size; the binding's 16-bit output comes back viewed as 32-bit, so
+    decode as 32-bit)."""
     m = _meshopt()
-    return np.asarray(m.decode_index_buffer(count, size, data)).reshape(-1)
+    return np.asarray(m.decode_index_buffer(count, 4, data)).reshape(-1)
