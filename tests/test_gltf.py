@@ -583,7 +583,8 @@ def _check_pipeline_files(run):
         mr = g.image(pbr["metallicRoughnessTexture"]["index"])
         nrm = g.image(mat["normalTexture"]["index"])
         assert base.shape[2] == 3 and mr.shape == base.shape and nrm.shape == base.shape
-        assert np.all(mr[..., 2] == 0)  # metallic 0 everywhere
+        # metallic 0 everywhere: by the factor (lossy WebP leaves a few levels in B)
+        assert mat["pbrMetallicRoughness"]["metallicFactor"] == 0.0 and mr[..., 2].mean() < 2
         # the side's texels (sampled at its vertices' UVs) lose chroma Section by Section
         uv = g.acc(prim["attributes"]["TEXCOORD_0"])[m.vertex_label == SIDE]
         H, W = base.shape[:2]

@@ -789,7 +789,9 @@ def _textured_material(buf: _Buffer, tex_doc: dict, layout, sets: dict) -> dict:
         "name": "weathered_wood",
         "pbrMetallicRoughness": {"baseColorTexture": {"index": index["base_color"]},
                                  "metallicRoughnessTexture": {"index": index["metallic_roughness"]},
-                                 "metallicFactor": 1.0, "roughnessFactor": 1.0},
+                                 # metallic 0 by the factor: lossy WebP leaves a few
+                                 # levels in B where the map holds 0
+                                 "metallicFactor": 0.0, "roughnessFactor": 1.0},
         "normalTexture": {"index": index["normal"]},
         # each Section's tile: [column, row (from the top), edge], texels
         "extras": {"atlas": {"width": layout.width, "height": layout.height,
