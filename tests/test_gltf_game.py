@@ -104,10 +104,14 @@ class Glb:
         n = _N[a["type"]]
         raw = self.view_bytes(a["bufferView"])
         dt = np.dtype(_NP[a["componentType"]])
-        arr = np.frombuffer(raw, dt, a["count"] * n, a.get("byteOffset", 0))
+        stride = self.doc["bufferViews"][a["bufferView"]].get("byteStride", dt.itemsize * n)
+        assert stride % 4 == 0 or "target" not in self.doc["bufferViews"][a["bufferView"]] \
+            or self.doc["bufferViews"][a["bufferView"]]["target"] != 34962
+        width = stride // dt.itemsize  # elements padded to 4 bytes (VEC3 of bytes or shorts)
+        arr = np.frombuffer(raw, dt, a["count"] * width, a.get("byteOffset", 0)).reshape(a["count"], width)[:, :n]
         if a.get("normalized") and normalize:
             arr = np.maximum(arr.astype(np.float64) / np.iinfo(dt).max, -1.0)
-        return arr.reshape(a["count"], n) if n > 1 else arr
+        return arr if n > 1 else arr.reshape(-1)
 
     def primitive(self, prim) -> dict:
         """{attribute: array, 'indices': (T, 3)} of a primitive, decoded."""
@@ -288,9 +292,15 @@ def test_draco_morph_keeps_vertex_order(built):
     step = 0.5 * float(np.ptp(np.vstack([m.vertices for m in built.meshes["stable"].meshes]), axis=0).max()) \
         / (2 ** DRACO_BITS["POSITION"] - 1)
     assert np.abs(d["POSITION"] - base.vertices).max() <= step * 1.01
-    # base + target = each Section's points to float32 rounding (deltas against the decoded base)
+    # base + target = each Section's points (deltas against the decoded base, as
+    # normalized shorts: 1/32767 m)
     for m, t in zip(built.meshes["stable"].meshes[1:], prim["targets"]):
-        np.testing.assert_allclose(d["POSITION"] + g.acc(t["POSITION"]), m.vertices, atol=2e-6)
+        assert g.doc["accessors"][t["POSITION"]]["componentType"] == 5122
+        np.testing.assert_allclose(d["POSITION"] + g.acc(t["POSITION"]), m.vertices,
+                                   atol=0.5 / 32767 + 2e-6, rtol=0)
+        n = d["NORMAL"] + g.acc(t["NORMAL"])
+        want = m.normals / np.linalg.norm(m.normals, axis=1)[:, None]
+        assert np.percentile(np.abs(n - want), 99) < 0.02
 
 
 def _rotated(f):
@@ -303,8 +313,8 @@ def _rotated(f):
 @pytest.mark.parametrize("name", ["nodes", "nodes_varying", "morph", "age"])
 def test_meshopt_round_trip(built, name):
     """meshopt-decoded data equal the plain file's: positions, normals, indices and
-    morph targets bit for bit (the codec is lossless; triangles may be rotated), TEXCOORD_0 and TANGENT
-    within their quantisation (16-bit and 8-bit normalized)."""
+    bit for bit (the codec is lossless; triangles may be rotated), TEXCOORD_0,
+    TANGENT and the morph deltas within their quantisation."""
     g, plain = Glb(built.files[name, "meshopt"]), Glb(built.files[name, "none"])
     compressed = [v for v in g.doc["bufferViews"] if "extensions" in v]
     assert compressed and all(v["buffer"] == 1 for v in compressed)
@@ -320,9 +330,12 @@ def test_meshopt_round_trip(built, name):
                 np.testing.assert_allclose(d[k], p[k], atol=tol[k], rtol=0)
             else:
                 np.testing.assert_array_equal(d[k], p[k])
+        # morph deltas quantised: positions to 1/32767 m, normals to 1/127
         for t, pt in zip(prim.get("targets", []), pprim.get("targets", [])):
-            for k in t:
-                np.testing.assert_array_equal(g.acc(t[k]), plain.acc(pt[k]))
+            np.testing.assert_allclose(g.acc(t["POSITION"]), plain.acc(pt["POSITION"]),
+                                       atol=0.5 / 32767 + 1e-7, rtol=0)
+            np.testing.assert_allclose(g.acc(t["NORMAL"]), plain.acc(pt["NORMAL"]),
+                                       atol=0.5 / 127 + 1e-6, rtol=0)
 
 
 # sizes and determinism -----------------------------------------------------------
@@ -339,9 +352,10 @@ def test_compression_sizes(built, name):
     draco = _geometry_bytes(Glb(built.files[name, "draco"]))
     meshopt = _geometry_bytes(Glb(built.files[name, "meshopt"]))
     assert meshopt < 0.9 * plain
-    # morph targets stay plain under Draco (they refer to the vertex order): only
-    # the base (one Section of 5) is compressed
-    assert draco < (0.85 if name == "morph" else 0.3) * plain
+    # morph targets are not in the Draco bitstream (they refer to the vertex
+    # order): position deltas as shorts (8 bytes a vertex against 12); normal
+    # deltas stay float where a normal turns by over 90 degrees (crack mouths)
+    assert draco < (0.75 if name == "morph" else 0.3) * plain
 
 
 def test_smaller_than_the_png_per_section_glb(built):

@@ -192,16 +192,27 @@ class _Buffer:
 
     def add(self, data: np.ndarray, type_: str, component: int, *, normalized: bool = False,
             target: int | None = None, minmax: bool = False) -> int:
-        """Append an accessor for ``data`` (count, n) or (count,); return its index."""
+        """Append an accessor for ``data`` (count, n) or (count,); return its index.
+        Vertex elements that are not a multiple of 4 bytes (VEC3 of bytes or shorts)
+        are padded to one, with the view's ``byteStride`` saying so (glTF aligns
+        every vertex element to 4 bytes)."""
         arr = np.ascontiguousarray(data, dtype=_DTYPE[component])
         n = _COMPONENTS[type_]
         arr = arr.reshape(-1, n) if n > 1 else arr.reshape(-1)
-        raw = arr.tobytes()
+        stride = arr.itemsize * n
+        padded = arr
+        if target == _ARRAY_BUFFER and stride % 4:
+            width = -(-stride // 4) * 4 // arr.itemsize
+            padded = np.zeros((arr.shape[0], width), arr.dtype)
+            padded[:, :n] = arr
+            stride = width * arr.itemsize
+        raw = padded.tobytes()
         key = (hashlib.sha256(raw).digest(), type_, component, normalized, target, minmax)
         if key in self._seen:
             return self._seen[key]
-        stride = arr.itemsize * n
         view = self._view(raw, target, stride=stride, count=int(arr.shape[0]))
+        if padded is not arr:
+            self.views[view]["byteStride"] = stride
         acc = {"bufferView": view, "componentType": component,
                "count": int(arr.shape[0]), "type": type_}
         if normalized:
@@ -662,12 +673,15 @@ def _morph_layout(w: _Writer, chosen, colours, textured: bool, seconds_per_secti
             raise WoodgenError("glTF morph mode needs the stable topology (the same vertices "
                                "and faces at every Section): mesh with topology='stable' "
                                "or use mode='nodes'")
-    base = chosen[0]
+    base = _with_seen_normals(chosen)
+    chosen = [base] + list(chosen[1:])
     # Morph mode: COLOR_0 as float so base + delta is the exact colour
     # (quantised bases and deltas would not add up to the quantised colour).
     prim = w.primitive(base, None if textured else colours[0], tangents=textured, tile=tile,
                        preserve_order=True, colour_float=True)
-    targets = _morph_targets(w.buf, chosen, colours, textured, w.decoded)
+    targets, quantised = _morph_targets(w.buf, chosen, colours, textured, w.decoded,
+                                        quantise=w.compression != "none")
+    w.quantised |= quantised
     gmesh = {"name": "log", "primitives": [prim]}
     if targets:
         prim["targets"] = targets
@@ -683,30 +697,73 @@ def _morph_layout(w: _Writer, chosen, colours, textured: bool, seconds_per_secti
     return _Layout(nodes, [gmesh], animations, [0], [], "morph")
 
 
-def _morph_targets(buf: _Buffer, chosen, colours, textured: bool, decoded=None) -> list:
+#: Largest morph delta (metres) a normalized short holds, and its step (30.5 um).
+_DELTA_RANGE = 1.0
+
+
+def _with_seen_normals(chosen):
+    """The morph base with the normals of its zero-area faces' vertices (a crack
+    not open yet: no normal, its shading never seen) taken from the first
+    Section where they have one, so the targets' normal deltas stay small (and
+    fit normalized bytes) instead of swinging from the +Y placeholder."""
+    import dataclasses
+
+    base = chosen[0]
+    n = np.asarray(base.normals, np.float64).copy()
+    missing = np.linalg.norm(n, axis=1) < 1e-12
+    for m in chosen[1:]:
+        if not missing.any():
+            break
+        nm = np.asarray(m.normals, np.float64)
+        found = missing & (np.linalg.norm(nm, axis=1) >= 1e-12)
+        n[found] = nm[found]
+        missing &= ~found
+    if np.array_equal(n, np.asarray(base.normals, np.float64)):
+        return base
+    return dataclasses.replace(base, normals=n.astype(np.asarray(base.normals).dtype))
+
+
+def _morph_targets(buf: _Buffer, chosen, colours, textured: bool, decoded=None,
+                   quantise: bool = False) -> list:
     """POSITION, NORMAL (and without textures COLOR_0) deltas of each later
     Section against the first (``decoded``: the base as a Draco decoder gives
-    it, so base + delta is each Section's position to float32 rounding)."""
+    it, so base + delta is each Section's position to float32 rounding).
+    ``quantise`` (compressed files, KHR_mesh_quantization): position deltas as
+    normalized shorts (1/32767 m, 0.03 mm, as fine as Draco's positions) and
+    normal deltas as normalized bytes (when every position delta is under 1 m
+    and every normal delta component within [-1, 1]; floats otherwise).
+    Returns (targets, whether any was quantised)."""
     base = chosen[0]
     if not textured:
         c0 = _rgba(colours[0]) if decoded is None else decoded["COLOR_0"]
     p0 = np.asarray(base.vertices, np.float32) if decoded is None else decoded["POSITION"]
     n0 = _unit_normals(base.normals, base.section) if decoded is None else decoded["NORMAL"]
-    targets = []
+    targets, quantised = [], False
     for m, rgb in zip(chosen[1:], colours[1:]):
         # Delta against the float32 base, computed in float64: base32 + delta32
         # is then the float32 nearest the builder's position (to rounding).
         dp = (np.asarray(m.vertices, np.float64) - p0.astype(np.float64)).astype(np.float32)
         dn = (_unit_normals(m.normals, m.section).astype(np.float64) - n0).astype(np.float32)
-        target = {
-            "POSITION": buf.add(dp, "VEC3", _FLOAT, target=_ARRAY_BUFFER, minmax=True),
-            "NORMAL": buf.add(dn, "VEC3", _FLOAT, target=_ARRAY_BUFFER),
-        }
+        if quantise and np.abs(dp).max() < _DELTA_RANGE:
+            quantised = True
+            qp = np.round(dp.astype(np.float64) * (32767.0 / _DELTA_RANGE)).astype(np.int16)
+            target = {"POSITION": buf.add(qp, "VEC3", _SHORT, normalized=True, target=_ARRAY_BUFFER,
+                                          minmax=True)}
+            if np.abs(dn).max() <= 1.0:
+                qn = np.round(dn.astype(np.float64) * 127.0).astype(np.int8)
+                target["NORMAL"] = buf.add(qn, "VEC3", _BYTE, normalized=True, target=_ARRAY_BUFFER)
+            else:  # a normal turning by more than 90 degrees: its delta leaves [-1, 1]
+                target["NORMAL"] = buf.add(dn, "VEC3", _FLOAT, target=_ARRAY_BUFFER)
+        else:
+            target = {
+                "POSITION": buf.add(dp, "VEC3", _FLOAT, target=_ARRAY_BUFFER, minmax=True),
+                "NORMAL": buf.add(dn, "VEC3", _FLOAT, target=_ARRAY_BUFFER),
+            }
         if not textured:
             dc = (_rgba(rgb) - c0).astype(np.float32)
             target["COLOR_0"] = buf.add(dc, "VEC4", _FLOAT, target=_ARRAY_BUFFER)
         targets.append(target)
-    return targets
+    return targets, quantised
 
 
 def _document(w: _Writer, layout: _Layout, materials, tex_doc, meshes, spec, chosen,
