@@ -40,15 +40,20 @@ Compression
     primitive's positions (14 bits over one cube round the whole file, so points
     that do not move decode the same at every Section), normals (10 bits),
     texture coordinates (14 bits) and the other attributes (generic, float) in
-    one Draco bitstream, without TANGENT (unquantised floats would be 80 % of the
-    bitstream; glTF clients compute MikkTSpace tangents when they are absent); the accessors describe the decoded mesh (Draco
+    one Draco bitstream. TANGENT sits beside it as a plain accessor in the
+    decoded vertex order, normalized bytes (``KHR_mesh_quantization``,
+    required): as a Draco generic attribute DracoPy stores it as unquantised
+    floats, 80 % of the bitstream, and without it the validator warns
+    (MESH_PRIMITIVE_GENERATED_TANGENT_SPACE); the accessors describe the decoded mesh (Draco
     renumbers the vertices; the morph base keeps its order, its targets stay
     plain floats). The default because Blender 5.0's importer, three.js,
     Babylon.js, Godot 4, glTFast and Unreal read it; Blender refuses
     EXT_meshopt_compression.
 ``'meshopt'``: ``EXT_meshopt_compression``, required: every vertex and index
-    view re-encoded by meshoptimizer's codecs (lossless; a fallback buffer with
-    no data keeps the views' uncompressed layout). Decodes faster than Draco
+    view re-encoded by meshoptimizer's codecs (lossless on what it is given; a
+    fallback buffer with no data keeps the views' uncompressed layout), with
+    NORMAL and TANGENT as normalized bytes and TEXCOORD_0 as normalized shorts
+    (``KHR_mesh_quantization``); positions stay float32. Decodes faster than Draco
     (three.js, Babylon.js, glTFast, gltfpack's tools); not Blender. Needs the
     ``meshopt`` extra (``pip install "woodgen[meshopt]"``).
 ``'none'``: plain buffers (indices and UVs written once and shared between
@@ -108,7 +113,10 @@ Default, ``mode="nodes"`` (scale switch): an animated asset through the ages.
     support it): three.js applies it, but importers that carry only position
     and normal blend shapes (Blender's shape keys, most engine importers) show
     the base (Section 0) colour throughout. Cost: 40 bytes a vertex a Section
-    (float32 deltas).
+    (float32 deltas); compressed files (Draco, meshopt) store position deltas as
+    normalized shorts (1/32767 m) and normal deltas as normalized bytes where
+    they fit in [-1, 1] (``KHR_mesh_quantization``), and Draco keeps the base's
+    vertex order (sequential coding) for them.
 
 Shader attributes
 -----------------
@@ -371,7 +379,7 @@ class _Writer:
         self.compression = compression
         self.box = box  # (origin (3,), extent): Draco's quantisation cube, one per file
         self.buf = _Buffer()
-        self.decoded = None  # the last Draco primitive's decoded attributes
+        self.decoded = None  # the last compressed primitive's attributes as a loader reads them
         self.quantised = False  # KHR_mesh_quantization used (compressed files)
 
     def indices(self, m) -> int:
@@ -422,11 +430,19 @@ class _Writer:
             return self._draco_primitive(m, rgb, tangents, material, tile, preserve_order, colour_float)
         b = self.buf
         quantise = self.compression == "meshopt"
-        attrs = {
-            "POSITION": b.add(np.asarray(m.vertices, np.float32), "VEC3", _FLOAT,
-                              target=_ARRAY_BUFFER, minmax=True),
-            "NORMAL": b.add(_unit_normals(m.normals, m.section), "VEC3", _FLOAT, target=_ARRAY_BUFFER),
-        }
+        attrs = {"POSITION": b.add(np.asarray(m.vertices, np.float32), "VEC3", _FLOAT,
+                                   target=_ARRAY_BUFFER, minmax=True)}
+        normals = _unit_normals(m.normals, m.section)
+        if quantise:  # normalized bytes, padded to 4: under half a degree
+            qn = _snorm8(normals)
+            attrs["NORMAL"] = b.add(qn, "VEC3", _BYTE, normalized=True, target=_ARRAY_BUFFER)
+            # what a loader reads, for morph deltas against it
+            self.decoded = {"POSITION": np.asarray(m.vertices, np.float32),
+                            "NORMAL": qn.astype(np.float32) / 127.0}
+            if rgb is not None and colour_float:
+                self.decoded["COLOR_0"] = _rgba(rgb)
+        else:
+            attrs["NORMAL"] = b.add(normals, "VEC3", _FLOAT, target=_ARRAY_BUFFER)
         uv = self.uv(m, tile)
         if quantise:  # 1/65535 of the atlas: 0.06 texel at 4096
             attrs["TEXCOORD_0"] = b.add(_unorm16(uv), "VEC2", _USHORT, normalized=True, target=_ARRAY_BUFFER)
@@ -480,6 +496,11 @@ class _Writer:
         self.quantised = True
         q = np.clip(np.round(np.asarray(t, np.float64) * 127.0), -127, 127).astype(np.int8)
         return self.buf.add(q, "VEC4", _BYTE, normalized=True, target=_ARRAY_BUFFER)
+
+
+def _snorm8(v: np.ndarray) -> np.ndarray:
+    """Components in [-1, 1] as normalized signed bytes (1/127)."""
+    return np.clip(np.round(np.asarray(v, np.float64) * 127.0), -127, 127).astype(np.int8)
 
 
 def _unorm16(x: np.ndarray) -> np.ndarray:
