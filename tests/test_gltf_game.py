@@ -394,3 +394,17 @@ def test_cli_compression_flag_refused_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "gltf_compression must be one of draco, meshopt, none" in err[0]
     assert not list(tmp_path.iterdir())
+
+
+def test_missing_codec_refused_before_the_run(tmp_path, capsys, monkeypatch):
+    """Without meshoptimizer, --gltf-compression meshopt fails in one line before any work."""
+    import sys
+
+    from woodgen_cli.main import main
+
+    monkeypatch.setitem(sys.modules, "meshoptimizer", None)  # import raises ImportError
+    out = tmp_path / "a.glb"
+    assert main(["generate", "--gltf-compression", "meshopt", "-q", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "meshoptimizer" in err[0] and "--gltf-compression" in err[0]
+    assert not out.exists()

@@ -276,6 +276,10 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     paths = check_outputs(outputs, spec)
     static = section is not None or age is not None
     check_libraries(paths)
+    if "gltf" in _format_keys(paths):
+        from .export.gltf_codecs import check_codec
+
+        check_codec(spec.gltf_compression)  # a missing codec fails now, not after the run
     check_memory(spec, paths, static)
 
     from .publish import Publication

@@ -128,6 +128,15 @@ def draco_encode(positions, faces, normals, uv, extra: dict, *, origin, extent: 
     return DracoMesh(data, ids, np.asarray(mesh.faces, np.int64).reshape(-1, 3), attributes)
 
 
+def check_codec(compression: str) -> None:
+    """Load the library a GLB's ``compression`` needs ('draco': DracoPy,
+    'meshopt': meshoptimizer); :class:`WoodgenError` in one line when it is missing."""
+    if compression == "draco":
+        _draco()
+    elif compression == "meshopt":
+        _meshopt()
+
+
 def _meshopt():
     try:
         import meshoptimizer
