@@ -312,14 +312,15 @@ def _rotated(f):
 
 @pytest.mark.parametrize("name", ["nodes", "nodes_varying", "morph", "age"])
 def test_meshopt_round_trip(built, name):
-    """meshopt-decoded data equal the plain file's: positions and indices bit for
-    bit (the codec is lossless; triangles may be rotated), NORMAL, TEXCOORD_0,
-    TANGENT and the morph deltas within their quantisation."""
+    """meshopt-decoded data equal the plain file's: indices exactly (the codec is
+    lossless; triangles may be rotated), POSITION (normalized shorts), NORMAL,
+    TEXCOORD_0, TANGENT and the morph deltas within their quantisation."""
     g, plain = Glb(built.files[name, "meshopt"]), Glb(built.files[name, "none"])
     compressed = [v for v in g.doc["bufferViews"] if "extensions" in v]
     assert compressed and all(v["buffer"] == 1 for v in compressed)
     assert g.doc["buffers"][1]["extensions"]["EXT_meshopt_compression"]["fallback"] is True
-    tol = {"TEXCOORD_0": 0.5 / 65535 + 1e-7, "TANGENT": 0.5 / 127 + 1e-6, "NORMAL": 0.5 / 127 + 1e-6}
+    tol = {"TEXCOORD_0": 0.5 / 65535 + 1e-7, "TANGENT": 0.5 / 127 + 1e-6, "NORMAL": 0.5 / 127 + 1e-6,
+           "POSITION": 0.5 / 32767 + 1e-7}
     for (_, prim), (_, pprim) in zip(_section_prims(g), _section_prims(plain)):
         d, p = g.primitive(prim), plain.primitive(pprim)
         assert set(d) == set(p)
@@ -332,8 +333,9 @@ def test_meshopt_round_trip(built, name):
                 np.testing.assert_array_equal(d[k], p[k])
         # morph deltas quantised: positions to 1/32767 m, normals to 1/127
         for t, pt in zip(prim.get("targets", []), pprim.get("targets", [])):
-            np.testing.assert_allclose(g.acc(t["POSITION"]), plain.acc(pt["POSITION"]),
-                                       atol=0.5 / 32767 + 1e-7, rtol=0)
+            np.testing.assert_allclose(d["POSITION"] + g.acc(t["POSITION"]),
+                                       p["POSITION"] + plain.acc(pt["POSITION"]),
+                                       atol=1.0 / 32767 + 1e-6, rtol=0)
             # against the quantised base: base + delta within a step of the plain file's
             np.testing.assert_allclose(d["NORMAL"] + g.acc(t["NORMAL"]), p["NORMAL"] + plain.acc(pt["NORMAL"]),
                                        atol=1.0 / 127 + 1e-6, rtol=0)

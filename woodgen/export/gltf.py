@@ -52,8 +52,9 @@ Compression
 ``'meshopt'``: ``EXT_meshopt_compression``, required: every vertex and index
     view re-encoded by meshoptimizer's codecs (lossless on what it is given; a
     fallback buffer with no data keeps the views' uncompressed layout), with
-    NORMAL and TANGENT as normalized bytes and TEXCOORD_0 as normalized shorts
-    (``KHR_mesh_quantization``); positions stay float32. Decodes faster than Draco
+    POSITION as normalized shorts in metres (1/32767 m; float32 for a log
+    reaching 1 m from its centre), NORMAL and TANGENT as normalized bytes and
+    TEXCOORD_0 as normalized shorts (``KHR_mesh_quantization``). Decodes faster than Draco
     (three.js, Babylon.js, glTFast, gltfpack's tools); not Blender. Needs the
     ``meshopt`` extra (``pip install "woodgen[meshopt]"``).
 ``'none'``: plain buffers (indices and UVs written once and shared between
@@ -362,6 +363,11 @@ def _check_mesh(m) -> None:
         raise WoodgenError(f"Section {m.section}: a face index is out of range")
 
 
+#: Largest position or morph delta (metres) a normalized short holds; its step
+#: is 1/32767 of it (30.5 um).
+_DELTA_RANGE = 1.0
+
+
 class _Writer:
     """Builds the primitives into one :class:`_Buffer`: plain accessors
     (``compression`` 'none' and 'meshopt', whose views the buffer re-encodes
@@ -430,15 +436,23 @@ class _Writer:
             return self._draco_primitive(m, rgb, tangents, material, tile, preserve_order, colour_float)
         b = self.buf
         quantise = self.compression == "meshopt"
-        attrs = {"POSITION": b.add(np.asarray(m.vertices, np.float32), "VEC3", _FLOAT,
-                                   target=_ARRAY_BUFFER, minmax=True)}
+        positions = np.asarray(m.vertices, np.float32)
+        if quantise and np.abs(m.vertices).max() < _DELTA_RANGE:
+            # normalized shorts in metres, no node transform: 1/32767 m (0.03 mm,
+            # as fine as Draco's 14 bits of a 1 m log); a log reaching 1 m from
+            # its centre keeps float32
+            qp = np.round(np.asarray(m.vertices, np.float64) * (32767.0 / _DELTA_RANGE)).astype(np.int16)
+            attrs = {"POSITION": b.add(qp, "VEC3", _SHORT, normalized=True, target=_ARRAY_BUFFER,
+                                       minmax=True)}
+            positions = (qp.astype(np.float64) * (_DELTA_RANGE / 32767.0)).astype(np.float32)
+        else:
+            attrs = {"POSITION": b.add(positions, "VEC3", _FLOAT, target=_ARRAY_BUFFER, minmax=True)}
         normals = _unit_normals(m.normals, m.section)
         if quantise:  # normalized bytes, padded to 4: under half a degree
             qn = _snorm8(normals)
             attrs["NORMAL"] = b.add(qn, "VEC3", _BYTE, normalized=True, target=_ARRAY_BUFFER)
             # what a loader reads, for morph deltas against it
-            self.decoded = {"POSITION": np.asarray(m.vertices, np.float32),
-                            "NORMAL": qn.astype(np.float32) / 127.0}
+            self.decoded = {"POSITION": positions, "NORMAL": qn.astype(np.float32) / 127.0}
             if rgb is not None and colour_float:
                 self.decoded["COLOR_0"] = _rgba(rgb)
         else:
@@ -718,8 +732,6 @@ def _morph_layout(w: _Writer, chosen, colours, textured: bool, seconds_per_secti
     return _Layout(nodes, [gmesh], animations, [0], [], "morph")
 
 
-#: Largest morph delta (metres) a normalized short holds, and its step (30.5 um).
-_DELTA_RANGE = 1.0
 
 
 def _with_seen_normals(chosen):
