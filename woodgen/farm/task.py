@@ -105,7 +105,8 @@ def library_versions() -> dict:
     from importlib.metadata import PackageNotFoundError, version
 
     out = {}
-    for name in ("numpy", "scipy", "numba", "pyamg", "usd-core", "trimesh", "manifold3d", "pygltflib"):
+    for name in ("numpy", "scipy", "numba", "pyamg", "usd-core", "trimesh", "manifold3d", "pygltflib",
+                 "pillow", "DracoPy", "meshoptimizer"):  # the GLB's codecs shape its bytes
         try:
             out[name] = version(name)
         except PackageNotFoundError:
