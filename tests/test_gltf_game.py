@@ -20,7 +20,7 @@ from PIL import Image
 from scipy.spatial import cKDTree
 
 from woodgen.errors import SpecError
-from woodgen.export import gltf, gltf_atlas, texturing
+from woodgen.export import atlas, gltf, texturing
 from woodgen.export.gltf_codecs import DRACO_BITS
 from woodgen.spec import Spec
 from woodgen.tools.gltf_validator import find_node, validate_gltf_file
@@ -187,7 +187,7 @@ def test_one_material_webp_and_extensions(built, name, comp):
     w, h = g.doc["materials"][0]["extras"]["atlas"]["width"], g.doc["materials"][0]["extras"]["atlas"]["height"]
     for name_ in ("base_color", "metallic_roughness", "normal"):
         assert g.image(name_).shape == (h, w, 3)
-    assert w <= gltf_atlas.MAX_ATLAS and h <= gltf_atlas.MAX_ATLAS
+    assert w <= gltf.MAX_ATLAS and h <= gltf.MAX_ATLAS
     assert w & (w - 1) == 0 and h & (h - 1) == 0
 
 
@@ -230,19 +230,21 @@ def test_texcoords_inside_their_tile(built, name, comp):
 
 
 def test_atlas_packing_rules():
+    """The GLB's atlas (woodgen.export.atlas at gltf.MAX_ATLAS): aligned tiles, no
+    overlap, and tiles that do not fit are shrunk earlier Sections first."""
     sizes = {k: 512 for k in range(24)} | {24: 2048}
-    lay = gltf_atlas.pack(sizes)
-    assert (lay.width, lay.height) == (4096, 4096)
+    lay = atlas.pack(sizes, max_size=gltf.MAX_ATLAS)
+    assert lay.width <= 4096 and lay.height <= 4096
     occupied = np.zeros((lay.height, lay.width), int)
-    for k, t in lay.tiles.items():
-        assert t.size == sizes[k] and t.x % t.size == 0 and t.y % t.size == 0  # aligned: mips stay apart
-        occupied[t.y:t.y + t.size, t.x:t.x + t.size] += 1
+    for k, (x, y, size) in lay.tiles.items():
+        assert size == sizes[k] and x % size == 0 and y % size == 0  # aligned: mips stay apart
+        occupied[y:y + size, x:x + size] += 1
     assert occupied.max() == 1
-    # too big: halved together, ratios kept, never over 4096
-    fit = gltf_atlas.fit_sizes({k: 1024 for k in range(24)} | {24: 4096})
-    assert fit[24] == 2048 and {fit[k] for k in range(24)} == {512}
-    assert gltf_atlas.fit_sizes({0: 8192}) == {0: 4096}
-    assert gltf_atlas.pack({0: 256}).tiles[0] == gltf_atlas.Tile(0, 0, 256)
+    # too big for 4096: the earlier Sections shrink first, the last keeps its size
+    fit = atlas.fit_sizes({k: 1024 for k in range(24)} | {24: 4096}, keep=(24,), max_size=gltf.MAX_ATLAS)
+    assert fit == {k: 512 for k in range(24)} | {24: 2048}  # 4x the others' edge, not all halved
+    assert atlas.fit_sizes({0: 8192}, max_size=gltf.MAX_ATLAS) == {0: 4096}
+    assert atlas.pack({0: 256}, max_size=gltf.MAX_ATLAS).tiles[0] == (0, 0, 256)
 
 
 # geometry round trips ------------------------------------------------------------

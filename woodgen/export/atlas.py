@@ -161,16 +161,22 @@ def pack(sizes: dict, max_size: int = MAX_SIZE) -> AtlasLayout:
     return AtlasLayout(width=w, height=h, tiles=tiles)
 
 
-def fit_sizes(sizes: dict, keep=(), max_size: int = MAX_SIZE, min_size: int = 64) -> dict:
-    """Shrink tiles until they pack into a ``max_size`` atlas: halve the largest
-    tiles not in ``keep`` first (down to ``min_size``), then the ``keep`` ones.
-    Returns {key: edge}; unchanged when they already fit."""
+def fit_sizes(sizes: dict, keep=(), max_size: int = MAX_SIZE, min_size: int = 64,
+              ratio: int = 4) -> dict:
+    """Shrink tiles until they pack into a ``max_size`` atlas. The ``keep`` tiles
+    (the last Section: the asset's default look) shrink last: the largest other
+    tiles are halved (down to ``min_size``) while they are more than 1/``ratio``
+    of the largest ``keep`` tile's edge, else the ``keep`` tiles are. Returns
+    {key: edge}; unchanged when they already fit."""
     out = {k: int(s) for k, s in sizes.items()}
     while not fits(out.values(), max_size):
+        kept = [k for k in out if k in keep and out[k] > min_size]
         others = [k for k in out if k not in keep and out[k] > min_size]
-        pool = others or [k for k in out if out[k] > min_size]
-        if not pool:
+        top_kept = max((out[k] for k in kept), default=0)
+        top_other = max((out[k] for k in others), default=0)
+        if not kept and not others:
             raise ValueError(f"{len(out)} tiles of {min_size} px do not fit a {max_size} px atlas")
+        pool = others if others and top_other * ratio > top_kept else kept or others
         big = max(out[k] for k in pool)
         for k in pool:
             if out[k] == big:

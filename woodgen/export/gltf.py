@@ -20,8 +20,8 @@ Textures
 --------
 One material, three images (base colour sRGB, metallic-roughness with roughness
 in G and metallic 0 in B, an OpenGL tangent-space normal map): an atlas of
-every written Section's baked set (:mod:`woodgen.export.gltf_atlas`: power-of-two
-tiles aligned to their size, at most 4096 texels a side; the tile of each Section
+every written Section's baked set (:mod:`woodgen.export.atlas`, the USD exporter's layout: power-of-two
+tiles aligned to their size, at most :data:`MAX_ATLAS` texels a side; the tile of each Section
 is in the material's ``extras.atlas.tiles``, ``[column, row, edge]``). Each
 Section node's TEXCOORD_0 is moved into its tile, so the Sections share the
 material (one draw state for the whole animation; KHR_texture_transform would
@@ -163,8 +163,13 @@ import numpy as np
 from ..errors import WoodgenError
 from ..io import atomic_write
 from ..mesh.sequence import pick_section
-from . import gltf_atlas, texturing
+from . import atlas as section_atlas, texturing
 
+#: Largest edge of the GLB's atlas, texels (mobile GPUs' common limit; the
+#: USD atlas goes to :data:`woodgen.export.atlas.MAX_SIZE`).
+MAX_ATLAS = 4096
+#: Value of the atlas texels outside every tile, per map (never sampled).
+ATLAS_FILL = {"base_color": (128, 128, 128), "metallic_roughness": (255, 200, 0), "normal": (128, 128, 255)}
 #: Default cap on the Sections an animated file holds (see "Size limits").
 MAX_SECTIONS = 64
 MODES = ("nodes", "morph")
@@ -587,7 +592,8 @@ def build_gltf(result, meshes, spec, section=None, age=None, *, mode: str = "nod
     tiles = {}
     if layout_atlas is not None:
         only = next(iter(layout_atlas.tiles))
-        tiles = {j: layout_atlas.uv_transform(m.section if m.section in layout_atlas.tiles else only)
+        tiles = {j: layout_atlas.uv_transform(m.section if m.section in layout_atlas.tiles else only,
+                                                 v_up=False)
                  for j, m in enumerate(chosen)}
     if static:
         layout = _static_layout(w, chosen[0], colours[0], look.textured, tiles.get(0))
@@ -652,7 +658,7 @@ def _vertex_colours(look, picked, chosen) -> list:
 def _material(buf: _Buffer, look, request, meshes):
     """(materials, the images/textures/samplers lists, the atlas layout or None):
     one material, the vertex-colour one or the textured one whose three images
-    hold every baked set in its atlas tile (:mod:`woodgen.export.gltf_atlas`)."""
+    hold every baked set in its atlas tile (:mod:`woodgen.export.atlas`)."""
     tex_doc = {"images": [], "textures": [], "samplers": []}
     if not look.textured:
         return [{"name": "weathered_wood",
@@ -660,7 +666,7 @@ def _material(buf: _Buffer, look, request, meshes):
                                           "metallicFactor": 0.0, "roughnessFactor": 0.8}}], tex_doc, None
     # tiles keyed by Section (SectionMesh.section)
     sets = {int(meshes.meshes[i].section): look.textures[(i, size)] for i, size in sorted(request.textures)}
-    layout = gltf_atlas.pack({k: ts.size for k, ts in sets.items()})
+    layout = section_atlas.pack({k: ts.size for k, ts in sets.items()}, max_size=MAX_ATLAS)
     return [_textured_material(buf, tex_doc, layout, sets)], tex_doc, layout
 
 
@@ -863,8 +869,8 @@ def _textured_material(buf: _Buffer, tex_doc: dict, layout, sets: dict) -> dict:
     tex_doc["samplers"].append({"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071})
     maps = {k: texturing.gltf_maps(ts) for k, ts in sets.items()}
     names = ("base_color", "metallic_roughness", "normal")
-    atlases = {name: gltf_atlas.compose(layout, {k: m[name] for k, m in maps.items()},
-                                        gltf_atlas.FILL[name]) for name in names}
+    atlases = {name: section_atlas.compose(layout, {k: m[name] for k, m in maps.items()},
+                                           ATLAS_FILL[name]) for name in names}
     with ThreadPoolExecutor(len(names)) as pool:  # libwebp releases the GIL
         data = dict(zip(names, pool.map(
             lambda n: gltf_codecs.webp_bytes(atlases[n], gltf_codecs.WEBP_QUALITY[n]), names)))
@@ -885,7 +891,7 @@ def _textured_material(buf: _Buffer, tex_doc: dict, layout, sets: dict) -> dict:
         "normalTexture": {"index": index["normal"]},
         # each Section's tile: [column, row (from the top), edge], texels
         "extras": {"atlas": {"width": layout.width, "height": layout.height,
-                             "tiles": {str(k): [t.x, t.y, t.size] for k, t in layout.tiles.items()}}},
+                             "tiles": {str(k): list(t) for k, t in layout.tiles.items()}}},
     }
 
 
@@ -1002,7 +1008,9 @@ def look_request(result, meshes, spec, section=None, age=None, *, mode: str | No
         plan = texturing.texture_plan(len(meshes.meshes), picked, spec, static=False,
                                       fraction=texturing.GLB_ANIMATION_FRACTION)
     # baked at the sizes their atlas tiles have (no resampling at export)
-    return LookRequest(textures=frozenset(gltf_atlas.fit_sizes(plan).items()))
+    # (the last Section keeps its size longest: earlier ones are halved first)
+    fitted = section_atlas.fit_sizes(plan, keep=(max(plan),), max_size=MAX_ATLAS)
+    return LookRequest(textures=frozenset(fitted.items()))
 
 
 def write(meshes, spec, path, *, result, look=None, section=None, age=None,

@@ -16,7 +16,7 @@ Resolution policy (:func:`texture_plan`) and layout
   read ``st`` at every frame) and every validator opens the files (a
   ``<UDIM>`` path is rejected by pxr's UsdValidation and the Omniverse Asset
   Validator). glTF: every Section's set a tile of one atlas
-  (:mod:`.gltf_atlas`) of the one material. The last Section (the
+  (:mod:`.atlas`) of the one material. The last Section (the
   stable topology's default-time value) is baked at ``spec.texture_size``,
   the others at :data:`ANIMATION_FRACTION` of it (at least
   :data:`ANIMATION_MIN`), fine enough for the growth rings; when the tiles do
@@ -210,7 +210,7 @@ def set_usd_files(stage, material_path, names: dict) -> None:
 def gltf_maps(ts) -> dict:
     """A set's images in glTF's layout, (H, W, 3) uint8 each: base colour (sRGB),
     metallic-roughness (roughness in G, metallic 0 in B, R unused = 255), normal
-    (OpenGL, as glTF). The GLB packs them into its atlas (:mod:`.gltf_atlas`)."""
+    (OpenGL, as glTF). The GLB packs them into its atlas (:mod:`.atlas`)."""
     r = ts.roughness
     mr = np.stack([np.full_like(r, 255), r, np.zeros_like(r)], axis=-1)
     return {"base_color": ts.base_color, "metallic_roughness": mr, "normal": ts.normal}
