@@ -7,7 +7,8 @@ carries), :mod:`.geometry` (the 3D frame, plane geometry, normals),
 ``SectionMesh`` and ``MeshSequence``, ``pick_section``), :mod:`.crack_volumes`
 (crack polylines to cutter solids), :mod:`.solid` (the log prism, the boolean's
 mesh, vertex splitting), :mod:`.endcaps` (end-face retriangulation), :mod:`.uvatlas`
-(the UV atlas), :mod:`.stable` (the stable topology), :mod:`.builder`
+(the UV atlas), :mod:`.stable` (the stable topology), :mod:`.lod` (levels of
+detail, ``build_lods``), :mod:`.builder`
 (``build_meshes``, ``build_section_mesh``: the pipeline); :mod:`._kernels` (numba
 kernels).
 """
@@ -18,4 +19,5 @@ __getattr__, __dir__ = lazy_exports(__name__, {
     "build_meshes": ".builder", "build_section_mesh": ".builder",
     "MeshSequence": ".sequence", "SectionMesh": ".sequence", "pick_section": ".sequence",
     "SIDE": ".labels", "END": ".labels", "CRACK": ".labels",
+    "build_lods": ".lod",
 })

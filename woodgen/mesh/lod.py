@@ -1,0 +1,447 @@
+"""Levels of detail: the log's mesh simplified to a chain of triangle budgets.
+
+:func:`build_lods` turns a :class:`~.sequence.MeshSequence` into one sequence per
+level: level 0 is the input itself, level k keeps about ``ratios[k]`` of its
+triangles (:data:`DEFAULT_RATIOS`: 1, 1/4, 1/16 and :data:`FLOOR_TRIANGLES`, a few
+hundred triangles, for the last level).
+
+The simplifier is meshoptimizer's (``meshopt_simplifyWithAttributes``, edge
+collapses under a quadric error with attributes). It keeps a subset of the
+original vertices and only re-indexes them, so:
+
+* every per-vertex attribute (UV, labels, ring data, the appearance stage's
+  vertex colours) of a level is the original's, picked by
+  ``meta['lod_source']`` (the original vertex of each kept vertex); textures
+  baked for level 0 fit every level;
+* split vertices (one position, several copies, where the label, the crack or the
+  UV island changes) are seams for meshoptimizer, which collapses seam edges only
+  along the seam: UV islands keep their borders and no triangle spans two
+  islands or two labels (each kept triangle lies in one label: its corners come
+  from one island);
+* under the stable topology one simplified face list serves every Section: the
+  simplification is computed on the last Section (the one topology holds every
+  crack at its final opening) and its index buffer re-indexes every Section's
+  positions.
+
+Two repairs follow the simplifier: where a thin crack's two walls collapse onto
+each other meshoptimizer can leave pairs of coincident triangles of opposite
+orientation (one per wall, distinct split vertices, so its own duplicate filter
+does not see them); both of each pair are removed, which keeps the welded surface
+closed. :func:`lod_report` measures what a level is: its triangles, whether it
+is closed, its labels, its deviation from level 0 and its flipped faces at
+every Section.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import numbers
+
+import numpy as np
+
+from ..errors import WoodgenError
+from .labels import CRACK, END, SIDE
+from .sequence import MeshSequence, SectionMesh
+
+#: Triangle fractions of the default chain: full, a quarter, a sixteenth, then
+#: :data:`FLOOR_TRIANGLES` (a fraction of 0 in a ratio list means "the floor").
+DEFAULT_RATIOS = (1.0, 0.25, 0.0625, 0.0)
+#: Triangle target of a level whose ratio is 0: "a few hundred triangles". The
+#: simplifier stops above it when the seams (UV islands: the side, two ends and
+#: two walls per crack) leave nothing more to collapse.
+FLOOR_TRIANGLES = 300
+#: Most levels a chain may have.
+MAX_LEVELS = 6
+#: Attribute weights: UV (atlas units) and normals against positions normalised
+#: by the mesh's extent (meshoptimizer's convention).
+_UV_WEIGHT, _NORMAL_WEIGHT = 1.0, 0.5
+#: Error bound handed to meshoptimizer (relative to the extent): high, so the
+#: triangle target rules; the deviation is measured afterwards (lod_report).
+_MAX_ERROR = 1.0
+#: Per-vertex meta arrays re-indexed with the vertices.
+_VERTEX_META = ("crack_id", "weld", "uv_raw", "wall_side", "ring_pos")
+_FACE_META = ("face_crack",)
+
+
+def check_ratios(ratios) -> tuple[float, ...]:
+    """``ratios`` as a tuple of floats: the first 1, each in [0, 1), strictly
+    decreasing (a 0 only last); :class:`WoodgenError` in one line otherwise."""
+    try:
+        out = tuple(float(r) for r in ratios)
+    except (TypeError, ValueError):
+        raise WoodgenError(f"LOD ratios must be a sequence of numbers, got {ratios!r}") from None
+    if not out or out[0] != 1.0:
+        raise WoodgenError(f"LOD ratios must start with 1 (the full mesh), got {list(out)}")
+    if len(out) > MAX_LEVELS:
+        raise WoodgenError(f"at most {MAX_LEVELS} LOD levels, got {len(out)}")
+    for a, b in zip(out, out[1:]):
+        if not (0.0 <= b < a) or not np.isfinite(b):
+            raise WoodgenError(f"LOD ratios must decrease from 1 towards 0, got {list(out)}")
+    return out
+
+
+def default_ratios(levels: int) -> tuple[float, ...]:
+    """The first ``levels`` ratios of the default chain; the last level is the
+    floor when ``levels`` is the chain's length (4)."""
+    if isinstance(levels, bool) or not isinstance(levels, numbers.Integral) or not 1 <= levels <= 4:
+        raise WoodgenError(f"LOD levels must be a whole number in [1, 4], got {levels!r}")
+    return DEFAULT_RATIOS[:int(levels)]
+
+
+def build_lods(meshes: MeshSequence, ratios=DEFAULT_RATIOS) -> list[MeshSequence]:
+    """The chain of levels of detail of ``meshes``.
+
+    Parameters
+    ----------
+    meshes : MeshSequence
+        The mesh stage's output (either topology).
+    ratios : sequence of float
+        Triangle fraction of each level (:func:`check_ratios`): 1 first (level 0
+        is ``meshes`` itself), a 0 last means :data:`FLOOR_TRIANGLES` triangles.
+
+    Returns
+    -------
+    list of MeshSequence
+        One per level, in the input's topology; every level's Sections share
+        their level's face list under the stable topology. Each level-k mesh
+        holds ``meta['lod_level']`` and ``meta['lod_source']`` (index of each
+        vertex in the level-0 mesh of its Section), so per-vertex data computed
+        for level 0 (vertex colours) applies as ``data[lod_source]``.
+    """
+    ratios = check_ratios(ratios)
+    if not meshes.meshes:
+        raise WoodgenError("no Section meshes to simplify")
+    out = [meshes]
+    for level, ratio in enumerate(ratios[1:], 1):
+        if meshes.stable:
+            ref = meshes.meshes[-1]
+            faces = simplify_faces(ref, _target(ref, ratio))
+            level_meshes = [_subset(m, faces, level) for m in meshes.meshes]
+        else:
+            level_meshes = [_subset(m, simplify_faces(m, _target(m, ratio)), level)
+                            for m in meshes.meshes]
+        out.append(MeshSequence(meshes=level_meshes, topology=meshes.topology, times=meshes.times))
+    return out
+
+
+def _target(m: SectionMesh, ratio: float) -> int:
+    return FLOOR_TRIANGLES if ratio == 0.0 else max(FLOOR_TRIANGLES, int(round(len(m.faces) * ratio)))
+
+
+def lods_for(meshes: MeshSequence, ratios) -> list[MeshSequence]:
+    """:func:`build_lods`, computed once per sequence and ratio list (the USD and
+    glTF writers of one run share it)."""
+    ratios = check_ratios(ratios)
+    cache = meshes.__dict__.setdefault("_lod_cache", {})
+    if ratios not in cache:
+        cache[ratios] = build_lods(meshes, ratios)
+    return cache[ratios]
+
+
+# simplification ----------------------------------------------------------------
+
+
+def _simplifier():
+    """meshoptimizer's ``meshopt_simplifyWithAttributes`` with its C signature.
+
+    The PyPI wrapper (0.2.30a0, meshoptimizer 0.22) declares no argument types for
+    this entry, so its Python function cannot pass the float error bound; the
+    library it ships is called here with the header's signature.
+    """
+    from meshoptimizer._loader import lib
+
+    fn = lib.meshopt_simplifyWithAttributes
+    if fn.restype is not ctypes.c_size_t:
+        P = ctypes.POINTER
+        fn.argtypes = [P(ctypes.c_uint), P(ctypes.c_uint), ctypes.c_size_t, P(ctypes.c_float),
+                       ctypes.c_size_t, ctypes.c_size_t, P(ctypes.c_float), ctypes.c_size_t,
+                       P(ctypes.c_float), ctypes.c_size_t, P(ctypes.c_ubyte), ctypes.c_size_t,
+                       ctypes.c_float, ctypes.c_uint, P(ctypes.c_float)]
+        fn.restype = ctypes.c_size_t
+    return fn
+
+
+def simplify_faces(m: SectionMesh, target: int) -> np.ndarray:
+    """(F', 3) int32 faces over ``m``'s vertices with about ``target`` triangles.
+
+    meshoptimizer's attribute-aware simplifier (positions, UV, normals), then
+    :func:`_drop_fins`. meshoptimizer checks no link condition, so a collapse
+    can join a thin crack's two walls along an extra edge (an edge of four
+    triangles); where the welded result is not a closed manifold, the
+    original vertices around each such edge (two rings, every split copy) are
+    locked and the simplification is run again, up to :data:`_REPAIRS` times.
+    Deterministic: the same mesh gives the same faces.
+    """
+    if target >= len(m.faces):
+        return np.asarray(m.faces, np.int32).copy()
+    weld = _weld_ids(m)
+    lock = np.zeros(len(m.vertices), np.uint8)
+    faces = None
+    for _ in range(_REPAIRS + 1):
+        faces = _drop_fins(_meshopt(m, target, lock), weld)
+        bad = _bad_edges(weld[faces])
+        if not len(bad):
+            return faces
+        lock[_rings(m.faces, weld, np.unique(bad), 2)] = 1
+    raise WoodgenError(f"the LOD simplifier left an open mesh at Section {m.section} "
+                       f"({len(bad)} edges not shared by two triangles) after {_REPAIRS} repairs")
+
+
+_REPAIRS = 8
+
+
+def _meshopt(m: SectionMesh, target: int, lock: np.ndarray) -> np.ndarray:
+    P = ctypes.POINTER
+    idx = np.ascontiguousarray(m.faces, np.uint32).reshape(-1)
+    pos = np.ascontiguousarray(m.vertices, np.float32)
+    attrs = np.ascontiguousarray(np.hstack([m.uv, m.normals]), np.float32)
+    weights = np.array([_UV_WEIGHT] * 2 + [_NORMAL_WEIGHT] * 3, np.float32)
+    lock = np.ascontiguousarray(lock, np.uint8)
+    dest = np.empty_like(idx)
+    err = ctypes.c_float(0.0)
+    n = _simplifier()(dest.ctypes.data_as(P(ctypes.c_uint)), idx.ctypes.data_as(P(ctypes.c_uint)),
+                      idx.size, pos.ctypes.data_as(P(ctypes.c_float)), len(pos), 12,
+                      attrs.ctypes.data_as(P(ctypes.c_float)), attrs.shape[1] * 4,
+                      weights.ctypes.data_as(P(ctypes.c_float)), len(weights),
+                      lock.ctypes.data_as(P(ctypes.c_ubyte)),
+                      int(target) * 3, _MAX_ERROR, 0, ctypes.byref(err))
+    return dest[:n].reshape(-1, 3).astype(np.int32)
+
+
+def _bad_edges(w: np.ndarray) -> np.ndarray:
+    """Welded vertex ids on edges not used exactly once in each direction."""
+    e = np.concatenate([w[:, [0, 1]], w[:, [1, 2]], w[:, [2, 0]]])
+    und, inv, counts = np.unique(np.sort(e, axis=1), axis=0, return_inverse=True, return_counts=True)
+    _, dcounts = np.unique(e, axis=0, return_counts=True)
+    bad = und[counts != 2].reshape(-1)
+    if (dcounts > 1).any():
+        d, dc = np.unique(e, axis=0, return_counts=True)
+        bad = np.concatenate([bad, d[dc > 1].reshape(-1)])
+    return bad
+
+
+def _rings(faces: np.ndarray, weld: np.ndarray, seeds: np.ndarray, rings: int) -> np.ndarray:
+    """Mask of the original vertices within ``rings`` triangle rings of the welded
+    vertices ``seeds`` (every split copy)."""
+    w = weld[faces]
+    hit = np.zeros(int(weld.max()) + 1, bool)
+    hit[seeds] = True
+    for _ in range(rings):
+        touched = hit[w].any(axis=1)
+        hit[w[touched].reshape(-1)] = True
+    return hit[weld]
+
+
+def _weld_ids(m: SectionMesh) -> np.ndarray:
+    weld = m.meta.get("weld")
+    if weld is not None:
+        return np.asarray(weld, np.int64)
+    _, inv = np.unique(m.vertices, axis=0, return_inverse=True)
+    return inv.reshape(-1).astype(np.int64)
+
+
+def _drop_fins(faces: np.ndarray, weld: np.ndarray) -> np.ndarray:
+    """``faces`` without the triangles whose welded corners another triangle of
+    the opposite orientation also has (both go): collapsed pairs of crack walls."""
+    for _ in range(8):
+        w = weld[faces]
+        key = np.sort(w, axis=1)
+        _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        dup = counts[inv.reshape(-1)] > 1
+        if not dup.any():
+            return faces
+        faces = faces[~dup]
+    return faces
+
+
+def _subset(m: SectionMesh, faces: np.ndarray, level: int) -> SectionMesh:
+    """``m`` with ``faces`` (over its vertices), its unused vertices dropped."""
+    used = np.unique(faces)
+    remap = np.full(len(m.vertices), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    new_faces = remap[faces].astype(np.int32)
+    # per-face data: each kept triangle takes the label and crack of an original
+    # triangle at its first corner (all its corners lie in one island)
+    src_face = _source_faces(m, faces)
+    meta = dict(m.meta)
+    for k in _VERTEX_META:
+        if k in meta and meta[k] is not None and len(meta[k]) == len(m.vertices):
+            meta[k] = np.asarray(meta[k])[used]
+    if meta.get("weld") is not None:  # keep weld ids compact (0..W'-1)
+        _, meta["weld"] = np.unique(meta["weld"], return_inverse=True)
+        meta["weld"] = meta["weld"].reshape(-1).astype(np.int32)
+    for k in _FACE_META:
+        if k in meta and meta[k] is not None:
+            meta[k] = np.asarray(meta[k])[src_face]
+    meta["lod_level"] = int(level)
+    meta["lod_source"] = used.astype(np.int32)
+    return SectionMesh(section=m.section, time=m.time, vertices=m.vertices[used], faces=new_faces,
+                       normals=m.normals[used], uv=m.uv[used], face_label=m.face_label[src_face],
+                       vertex_label=m.vertex_label[used], radius_norm=m.radius_norm[used],
+                       ring_phase=m.ring_phase[used], heartwood=m.heartwood[used],
+                       crack_section=m.crack_section[used], meta=meta)
+
+
+def _source_faces(m: SectionMesh, faces: np.ndarray) -> np.ndarray:
+    """For each simplified triangle, an original triangle holding its first corner
+    (the label and crack of a triangle are those of its corners' island)."""
+    corner_face = np.zeros(len(m.vertices), np.int64)
+    flat = m.faces.reshape(-1)
+    corner_face[flat] = np.repeat(np.arange(len(m.faces)), 3)
+    return corner_face[faces[:, 0]]
+
+
+# measurement --------------------------------------------------------------------
+
+
+def is_closed(m: SectionMesh) -> bool:
+    """Whether the welded mesh (split copies merged) is a closed, consistently
+    wound 2-manifold: every edge used twice, once in each direction."""
+    weld = _weld_ids(m)
+    w = weld[m.faces]
+    e = np.concatenate([w[:, [0, 1]], w[:, [1, 2]], w[:, [2, 0]]])
+    if (e[:, 0] == e[:, 1]).any():
+        return False
+    directed, counts = np.unique(e, axis=0, return_counts=True)
+    if (counts != 1).any():
+        return False
+    und, ucounts = np.unique(np.sort(e, axis=1), axis=0, return_counts=True)
+    return bool((ucounts == 2).all())
+
+
+def flipped_faces(m: SectionMesh, ref: SectionMesh) -> tuple[int, float]:
+    """(count, area fraction) of the triangles of ``m`` (a level of ``ref``'s
+    Section, vertices from ``ref``'s via ``meta['lod_source']``) whose normal
+    points against ``ref``'s surface there (the sum of ``ref``'s vertex normals
+    at its corners). Degenerate triangles (area under 1e-12 of the mesh's
+    squared extent: collinear corners along an end face's rim) have no normal
+    and are not counted."""
+    src = m.meta.get("lod_source")
+    src = np.arange(len(m.vertices)) if src is None else np.asarray(src)
+    v = np.asarray(m.vertices, float)
+    f = m.faces
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    area = np.linalg.norm(n, axis=1)
+    extent = float(np.ptp(v, axis=0).max())
+    ref_n = np.asarray(ref.normals, float)[src[f]].sum(axis=1)
+    bad = ((n * ref_n).sum(axis=1) < 0) & (area > 1e-12 * extent ** 2)
+    return int(bad.sum()), float(area[bad].sum() / max(area.sum(), 1e-300))
+
+
+def deviation(m: SectionMesh, ref: SectionMesh, samples: int = 4000, seed: int = 0,
+              labels=None) -> float:
+    """Symmetric Hausdorff distance between ``m`` and ``ref``, m, estimated from
+    the vertices and ``samples`` area-weighted surface points (seeded) of each
+    (of its triangles with a label in ``labels`` when given: ``(SIDE, END)``
+    measures the silhouette, the outer surface, against the whole other mesh),
+    to the nearest of the other's triangles among the 24 whose centroids are
+    closest (so never below the true distance to those triangles: an upper
+    estimate of the point's distance to the surface)."""
+    worst = 0.0
+    for src, dst in ((m, ref), (ref, m)):
+        pts = _surface_points(src, samples, seed, labels)
+        keep = np.ones(len(src.vertices), bool) if labels is None else np.isin(src.vertex_label, labels)
+        pts = np.vstack([pts, np.asarray(src.vertices, float)[keep]])
+        worst = max(worst, float(_distance_to_surface(pts, dst).max()))
+    return worst
+
+
+def _surface_points(m: SectionMesh, n: int, seed: int, labels=None) -> np.ndarray:
+    v = np.asarray(m.vertices, float)
+    faces = m.faces if labels is None else m.faces[np.isin(m.face_label, labels)]
+    tri = v[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(tri), size=n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    flip = r1 + r2 > 1
+    r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
+    t = tri[pick]
+    return t[:, 0] + r1[:, None] * (t[:, 1] - t[:, 0]) + r2[:, None] * (t[:, 2] - t[:, 0])
+
+
+def _distance_to_surface(pts: np.ndarray, m: SectionMesh, k: int = 16) -> np.ndarray:
+    """Distance of each point to the nearest of ``m``'s candidate triangles: the
+    triangles of the ``k`` nearest of points strewn over every triangle (its
+    corners, its edges and its inside at spacing extent / 200)."""
+    from scipy.spatial import cKDTree
+
+    v = np.asarray(m.vertices, float)
+    tri = v[m.faces]
+    h = float(np.ptp(v, axis=0).max()) / 200.0
+    rng = np.random.default_rng(1)
+    seeds, owner = [tri.mean(axis=1)], [np.arange(len(tri))]
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        n = np.maximum(1, np.ceil(np.linalg.norm(tri[:, j] - tri[:, i], axis=1) / h)).astype(int)
+        f = np.repeat(np.arange(len(tri)), n)
+        t = (np.arange(len(f)) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+        seeds.append(tri[f, i] + t[:, None] * (tri[f, j] - tri[f, i]))
+        owner.append(f)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    n = np.minimum(np.ceil(area / h ** 2), 2000).astype(int)
+    f = np.repeat(np.arange(len(tri)), n)
+    r1, r2 = rng.random(len(f)), rng.random(len(f))
+    flip = r1 + r2 > 1
+    r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
+    seeds.append(tri[f, 0] + r1[:, None] * (tri[f, 1] - tri[f, 0]) + r2[:, None] * (tri[f, 2] - tri[f, 0]))
+    owner.append(f)
+    owner = np.concatenate(owner)
+    _, near = cKDTree(np.vstack(seeds)).query(pts, k=k)
+    cand = owner[np.asarray(near).reshape(len(pts), -1)]
+    best = np.full(len(pts), np.inf)
+    for j in range(cand.shape[1]):
+        best = np.minimum(best, _point_triangle(pts, tri[cand[:, j]]))
+    return best
+
+
+def _point_triangle(p: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Distance of each point to its triangle (Ericson, Real-Time Collision
+    Detection 5.1.5: the closest point by Voronoi region)."""
+    a, b, c = t[:, 0], t[:, 1], t[:, 2]
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = (ab * ap).sum(1), (ac * ap).sum(1)
+    bp = p - b
+    d3, d4 = (ab * bp).sum(1), (ac * bp).sum(1)
+    cp = p - c
+    d5, d6 = (ab * cp).sum(1), (ac * cp).sum(1)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    denom = va + vb + vc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.where(denom != 0, vb / denom, 0.0)
+        w = np.where(denom != 0, vc / denom, 0.0)
+        q = a + ab * v[:, None] + ac * w[:, None]  # interior
+        # edges
+        t_ab = np.clip(d1 / np.where(d1 - d3 != 0, d1 - d3, 1), 0, 1)
+        t_ac = np.clip(d2 / np.where(d2 - d6 != 0, d2 - d6, 1), 0, 1)
+        t_bc = np.clip((d4 - d3) / np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) + (d5 - d6), 1), 0, 1)
+    q_ab = a + ab * t_ab[:, None]
+    q_ac = a + ac * t_ac[:, None]
+    q_bc = b + (c - b) * t_bc[:, None]
+    inside = (va >= 0) & (vb >= 0) & (vc >= 0) & (denom > 0)
+    d_in = np.where(inside, np.linalg.norm(p - q, axis=1), np.inf)
+    d_edge = np.minimum.reduce([np.linalg.norm(p - q_ab, axis=1), np.linalg.norm(p - q_ac, axis=1),
+                                np.linalg.norm(p - q_bc, axis=1)])
+    return np.minimum(d_in, d_edge)
+
+
+def lod_report(levels: list[MeshSequence], sections=None) -> list[dict]:
+    """Per level: triangles of each Section (``triangles``), closed at every
+    Section (``closed``), triangles per label of the last Section (``labels``:
+    side, end, crack), and the flipped faces at each Section against level 0's
+    surface (``flipped``) next to level 0's own count there (``flipped_lod0``)."""
+    idx = range(len(levels[0].meshes)) if sections is None else sections
+    out = []
+    for level, seq in enumerate(levels):
+        last = seq.meshes[-1]
+        out.append({
+            "level": level,
+            "triangles": [len(seq.meshes[i].faces) for i in idx],
+            "closed": all(is_closed(seq.meshes[i]) for i in idx),
+            "labels": {name: int((last.face_label == lab).sum())
+                       for name, lab in (("side", SIDE), ("end", END), ("crack", CRACK))},
+            "flipped": [flipped_faces(seq.meshes[i], levels[0].meshes[i]) for i in idx],
+            "flipped_lod0": [flipped_faces(levels[0].meshes[i], levels[0].meshes[i]) for i in idx],
+        })
+    return out
