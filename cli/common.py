@@ -32,7 +32,18 @@ SPEC_FLAGS = {
     "--gltf-mode": ("gltf_mode", str, "glTF animation: nodes (one per Section) or morph (targets)"),
     "--texture-size": ("texture_size", int,
                        "edge of baked textures, pixels (power of two, 64-8192; default 2048)"),
+    "--lods": ("lods", lambda v: _lods(v),
+               "levels of detail, 1-4 (full, 1/4, 1/16, a few hundred triangles) or none (default)"),
 }
+
+
+def _lods(value: str):
+    """``--lods``: 'none' is 1 (the full mesh only); a whole number as such; anything
+    else is passed on as given, for the spec's one-line error."""
+    text = value.strip().lower()
+    if text == "none":
+        return 1
+    return int(text) if text.isdigit() else value
 
 
 def add_spec_flags(parser: argparse.ArgumentParser, only: tuple[str, ...] | None = None,

@@ -42,6 +42,9 @@ UP_AXES = ("Y", "Z")
 LAYOUTS = ("single", "payload")
 FRACTURES = ("cohesive", "brittle")
 GLTF_MODES = ("nodes", "morph")
+#: Most levels of detail (``lods``): full, 1/4, 1/16 and a few hundred triangles
+#: (woodgen.mesh.lod.DEFAULT_RATIOS).
+MAX_LODS = 4
 #: Playback frames (and USD time codes) per second of the written assets.
 FRAMES_PER_SECOND = 24
 MAX_FRAMES_PER_SECTION = 1000
@@ -115,7 +118,10 @@ class Spec:
     'payload'), ``gltf_mode`` ('nodes': one node per Section switched by a STEP
     scale animation; 'morph': morph targets on the stable topology),
     ``texture_size`` (edge of baked textures, pixels: a power of two from
-    :data:`TEXTURE_SIZES`).
+    :data:`TEXTURE_SIZES`), ``lods`` (levels of detail, 1 to :data:`MAX_LODS`:
+    1 writes the full mesh only; n > 1 adds levels of 1/4, 1/16 and a few
+    hundred triangles, in that order, :mod:`woodgen.mesh.lod`: a ``lod``
+    variant set in USD, ``<stem>_lod<k>.glb`` files beside a ``.glb``).
     """
 
     species: str = "hinoki"
@@ -142,6 +148,7 @@ class Spec:
     layout: str = "single"
     gltf_mode: str = "nodes"
     texture_size: int = 2048
+    lods: int = 1
 
     def __post_init__(self):
         _validate(self)
@@ -433,6 +440,8 @@ def _validate(s: Spec) -> None:
     _check(_is_int(s.texture_size) and s.texture_size in TEXTURE_SIZES,
            f"texture_size must be a power of two from {TEXTURE_SIZES[0]} to {TEXTURE_SIZES[-1]}, "
            f"got {s.texture_size!r}")
+    _check(_is_int(s.lods) and 1 <= s.lods <= MAX_LODS,
+           f"lods must be a whole number in [1, {MAX_LODS}] (1: the full mesh only), got {s.lods!r}")
     _check(s.layout in LAYOUTS, f"layout must be one of {', '.join(LAYOUTS)}, got '{s.layout}'")
     _check(s.gltf_mode in GLTF_MODES,
            f"gltf_mode must be one of {', '.join(GLTF_MODES)}, got '{s.gltf_mode}'")

@@ -711,7 +711,8 @@ def write(meshes, spec, path, *, result, look=None, section=None, age=None,
         (surface label 0 side / 1 end grain / 2 crack, normalised radius, ring
         phase, heartwood, crack opening Section or -1) for custom shaders.
 
-    Returns ``[path]``. Raises :class:`WoodgenError` for bad parameters or an
+    Returns ``[path]``, then the levels of detail (``spec.lods`` > 1,
+    :mod:`woodgen.export.lod_gltf`). Raises :class:`WoodgenError` for bad parameters or an
     unwritable path.
     """
     mode = spec.gltf_mode if mode is None else mode
@@ -723,4 +724,11 @@ def write(meshes, spec, path, *, result, look=None, section=None, age=None,
     with atomic_write(path) as tmp:
         with open(tmp, "wb") as fh:
             fh.write(data)
-    return [Path(path)]
+    # levels of detail (spec.lods > 1): <stem>_lod<k>.glb beside it
+    from .lod_gltf import write_levels
+
+    return [Path(path)] + write_levels(write, meshes, spec, path, result=result, look=look, section=section,
+                                       age=age, mode=mode, max_sections=max_sections,
+                                       seconds_per_section=seconds_per_section, interpolation=interpolation,
+                                       colour_bits=colour_bits, node_visibility=node_visibility,
+                                       shader_attributes=shader_attributes)

@@ -1,7 +1,9 @@
 """The glTF format's declaration (light: the writer is :mod:`woodgen.export.gltf`).
 
-woodgen writes binary glTF (``.glb``), textures embedded: one file. The tools
-also read ``.gltf`` (JSON) files.
+woodgen writes binary glTF (``.glb``), textures embedded: one file, and with
+``spec.lods = n > 1`` one more per level of detail beside it,
+``<stem>_lod1.glb`` .. ``<stem>_lod<n-1>.glb`` (:mod:`woodgen.export.lod_gltf`).
+The tools also read ``.gltf`` (JSON) files.
 """
 
 from __future__ import annotations
@@ -11,9 +13,16 @@ from pathlib import Path
 from .format import Format, OutputFile
 
 
+def lod_path(path, level: int) -> Path:
+    """The file of level of detail ``level`` (>= 1) of the ``.glb`` at ``path``."""
+    p = Path(path)
+    return p.with_name(f"{p.stem}_lod{int(level)}{p.suffix}")
+
+
 def files(path, spec) -> list[OutputFile]:
-    """The one file a ``.glb`` output writes."""
-    return [OutputFile(Path(path), "asset")]
+    """The ``.glb`` an output writes, then its levels of detail (``spec.lods``)."""
+    return [OutputFile(Path(path), "asset")] + [
+        OutputFile(lod_path(path, k), f"level of detail {k}") for k in range(1, int(spec.lods))]
 
 
 def topology(spec):
