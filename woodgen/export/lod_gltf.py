@@ -7,9 +7,11 @@ same textures (the simplifier keeps the original vertices and their UVs) and the
 vertex colours of the kept vertices. Each level file is a complete asset (same
 animation and materials; its ``asset.extras`` spec says ``lods = 1``: it holds one level).
 
-One file per level rather than ``MSFT_lod``: MSFT_lod is a vendor extension the
-Khronos validator does not know (it reports it as an unsupported extension), and
-an engine streams or picks the levels as separate assets anyway.
+One file per level rather than ``MSFT_lod``: the Khronos validator (2.0.0-dev.3.10)
+does not check MSFT_lod (it reports ``UNSUPPORTED_EXTENSION``, an info), so the
+levels inside such a file would go unvalidated, while each level file here gets
+the validator's full check; an engine streams or picks the levels as separate
+assets anyway.
 """
 
 from __future__ import annotations

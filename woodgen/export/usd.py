@@ -3,10 +3,11 @@
 Layout (USD Working Group asset structure guidelines, Pixar's Kitchen_set)::
 
     /<Asset>                  Xform, defaultPrim, kind=component, assetInfo,
-      |                       WoodgenAgingAPI, variantSet "age"
+      |                       WoodgenAgingAPI, variantSet "age" (and "lod", lod_usd)
       geo/                    Scope
         log                   Mesh, MaterialBindingAPI -> /<Asset>/mtl/wood
           side, endGrain, crack   GeomSubsets (family "surface", a partition of the faces)
+        log_lod1 ...          with spec.lods > 1: the levels of detail (woodgen.export.lod_usd)
       mtl/                    Scope
         wood                  Material
           PreviewSurface      UsdPreviewSurface, diffuseColor <- displayColorReader
@@ -105,6 +106,7 @@ from __future__ import annotations
 
 import re
 import struct
+import sys
 import zipfile
 from pathlib import Path
 from typing import NamedTuple
@@ -377,6 +379,10 @@ def _build(path: Path, result, meshes, spec, static, look):
     _author_extents_hint(root, prepared)
     _author_variants(geo, root, path, result, meshes, spec, static, (ages, used, variants, selection),
                      look.textured)
+    # levels of detail (spec.lods > 1): geo/log_lod<k> and the 'lod' variant set
+    from . import lod_usd
+
+    lod_usd.author_levels(sys.modules[__name__], geo, root, path, result, meshes, spec, static, look)
     return entry_layer, payload_layer, (textures, anim, still, files)
 
 
