@@ -117,6 +117,8 @@ def build_lods(meshes: MeshSequence, ratios=DEFAULT_RATIOS) -> list[MeshSequence
             ref = meshes.meshes[-1]
             faces = simplify_faces(ref, _target(ref, ratio))
             level_meshes = [_subset(m, faces, level) for m in meshes.meshes]
+            for m in level_meshes[1:]:  # one face list for every Section, as in level 0
+                m.faces = level_meshes[0].faces
         else:
             level_meshes = [_subset(m, simplify_faces(m, _target(m, ratio)), level)
                             for m in meshes.meshes]

@@ -1,0 +1,263 @@
+"""Levels of detail (woodgen.mesh.lod, woodgen.export.lod_usd / lod_gltf).
+
+Geometry over a sweep (species, diameters, ages, seeds, both topologies) on the
+synthetic simulation (real lattice, hand-made radial checks: fast): triangle
+counts against the targets, closed welded surfaces, labels and UV islands kept,
+silhouette deviation from level 0, no flipped faces at any Section of the stable
+topology. Export: the USD 'lod' variant set (single and payload layouts, with age
+variants) and the glTF level files read back, validators clean, the CLI flag.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from synthetic_simulation import synthetic_result
+from woodgen import Spec, WoodgenError
+from woodgen.mesh import CRACK, END, SIDE, build_meshes
+from woodgen.mesh.lod import (DEFAULT_RATIOS, FLOOR_TRIANGLES, build_lods, check_ratios,
+                              default_ratios, deviation, flipped_faces, is_closed)
+
+#: (species, diameter m, years, seed, topology, cracks)
+SWEEP = [
+    ("hinoki", 0.30, 5.0, 1, "stable", 5),
+    ("white_oak", 0.45, 8.0, 21, "stable", 7),
+    ("norway_spruce", 0.20, 2.0, 7, "stable", 3),
+    ("sugi", 0.25, 4.0, 3, "varying", 4),
+]
+#: Bounds of the silhouette deviation (Hausdorff distance of the outer surface,
+#: side and ends, to the other level's surface) per level, as a fraction of the
+#: diameter.
+SILHOUETTE = {1: 0.02, 2: 0.05, 3: 0.15}
+
+
+def _case(species, diameter, years, seed, topology, cracks):
+    spec = Spec(species=species, diameter=diameter, years=years, seed=seed, nodes=4000,
+                sections=3, texture_size=64, segments=256)
+    result = synthetic_result(spec, n_cracks=cracks)
+    meshes = build_meshes(result, spec, topology)
+    return spec, result, meshes, build_lods(meshes, DEFAULT_RATIOS)
+
+
+@pytest.fixture(scope="module", params=SWEEP, ids=lambda c: f"{c[0]}-{c[1]}m-{c[2]}y-s{c[3]}-{c[4]}")
+def case(request):
+    return _case(*request.param)
+
+
+def test_triangle_counts(case):
+    _, _, meshes, levels = case
+    assert len(levels) == len(DEFAULT_RATIOS) and levels[0] is meshes
+    for i, m0 in enumerate(meshes.meshes):
+        n0 = len(m0.faces)
+        counts = [len(lv.meshes[i].faces) for lv in levels]
+        for k, ratio in enumerate(DEFAULT_RATIOS[1:-1], 1):
+            # 1/4 and 1/16 (never under the floor): the simplifier stops at the
+            # target or a few triangles under it (collapses remove two at a time;
+            # the wall repairs drop pairs)
+            target = max(FLOOR_TRIANGLES, round(ratio * n0))
+            assert 0.9 * target <= counts[k] <= 1.02 * target + 2, (k, counts, n0)
+        # the floor level: a few hundred triangles, or where the seams of the crack
+        # walls stop the simplifier, under a tenth of level 0
+        assert counts[-1] <= max(FLOOR_TRIANGLES + 2, 0.1 * n0), counts
+        assert counts == sorted(counts, reverse=True) and counts[1] < n0
+
+
+def test_closed_at_every_section(case):
+    _, _, meshes, levels = case
+    for k, lv in enumerate(levels):
+        for m in lv.meshes:
+            assert is_closed(m), f"level {k} Section {m.section}"
+            tm = m.to_trimesh(welded=True)
+            assert tm.is_watertight and tm.is_winding_consistent, f"level {k} Section {m.section}"
+            assert tm.volume > 0
+
+
+def test_labels_and_islands_kept(case):
+    _, _, meshes, levels = case
+    for k, lv in enumerate(levels[1:], 1):
+        for m, m0 in zip(lv.meshes, meshes.meshes):
+            src = m.meta["lod_source"]
+            present0 = set(np.unique(m0.face_label).tolist())
+            assert set(np.unique(m.face_label).tolist()) == present0 >= {SIDE, END}
+            if meshes.stable or m0.meta["cracks"]:
+                assert CRACK in present0
+            # every triangle lies in one label and one UV island: its three corners
+            # are original vertices of that label and, for crack walls, of one crack
+            # and one wall side
+            assert (m.vertex_label[m.faces] == m.face_label[:, None]).all()
+            cid = np.asarray(m0.meta["crack_id"])[src][m.faces]
+            assert (cid == cid[:, :1]).all()
+            side = np.asarray(m0.meta["wall_side"])[src][m.faces]
+            assert (side[m.face_label == CRACK] == side[m.face_label == CRACK][:, :1]).all()
+            # the kept vertices carry their original attributes unchanged
+            np.testing.assert_array_equal(m.uv, m0.uv[src])
+            np.testing.assert_array_equal(m.vertices, m0.vertices[src])
+
+
+def test_silhouette_deviation(case):
+    spec, _, meshes, levels = case
+    for k, lv in enumerate(levels[1:], 1):
+        for i in (len(meshes.meshes) - 1,):
+            d = deviation(lv.meshes[i], meshes.meshes[i], samples=1000, labels=(SIDE, END))
+            assert d <= SILHOUETTE[k] * spec.diameter, (k, i, d / spec.diameter)
+
+
+def test_valid_at_every_section(case):
+    """Stable: one face list serves every Section, and no face points against level
+    0's surface at any Section beyond a sliver (0.1 % of the area); varying:
+    each Section simplified on its own, the same bound."""
+    _, _, meshes, levels = case
+    for k, lv in enumerate(levels[1:], 1):
+        if meshes.stable:
+            assert all(m.faces is lv.meshes[0].faces for m in lv.meshes)
+        for m, m0 in zip(lv.meshes, meshes.meshes):
+            count, area = flipped_faces(m, m0)
+            _, area0 = flipped_faces(m0, m0)
+            assert area <= max(1e-3, 2 * area0), (k, m.section, count, area)
+
+
+def test_deterministic():
+    a = _case(*SWEEP[2])[3]
+    b = _case(*SWEEP[2])[3]
+    for la, lb in zip(a, b):
+        for ma, mb in zip(la.meshes, lb.meshes):
+            np.testing.assert_array_equal(ma.faces, mb.faces)
+
+
+@pytest.mark.parametrize("bad", [(), (0.5,), (1.0, 0.5, 0.5), (1.0, 1.5), (1.0, -0.1), ("x",),
+                                 (1.0, 0.5, 0.3, 0.2, 0.1, 0.05, 0.01)])
+def test_bad_ratios(bad):
+    with pytest.raises(WoodgenError):
+        check_ratios(bad)
+
+
+def test_spec_lods():
+    assert Spec().lods == 1 and default_ratios(4) == DEFAULT_RATIOS
+    for bad in (0, 5, 2.5, True, "2"):
+        with pytest.raises(WoodgenError):
+            Spec(lods=bad)
+
+
+@pytest.mark.parametrize("value, message", [("0", "lods must be a whole number in [1, 4]"),
+                                            ("9", "lods must be a whole number in [1, 4]"),
+                                            ("many", "'lods' has a bad value 'many'")])
+def test_cli_bad_lods_one_line(value, message, capsys, tmp_path, monkeypatch):
+    from woodgen_cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    code = main(["generate", "--lods", value, "-o", "x.glb"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.strip().count("\n") == 0 and message in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_lods_none():
+    from woodgen_cli.common import _lods
+
+    assert _lods("none") == 1 and _lods("4") == 4 and _lods("x") == "x"
+
+
+# export ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """A stable 3-Section log at --lods 4 as USD (single .usda; payload .usdc with
+    age variants) and GLB."""
+    from woodgen.appearance.stage import look as appearance_look
+    from woodgen.export import exporter_for, output_files
+
+    spec, result, meshes, levels = _case(*SWEEP[0])
+    spec = spec.replace(lods=4, age_variants=(1.0, 4.0))
+    out = tmp_path_factory.mktemp("lods")
+    paths = {"single": out / "log.usda", "payload": out / "logp.usdc", "glb": out / "log.glb"}
+    written = {}
+    for key, p in paths.items():
+        s = spec.replace(layout="payload") if key == "payload" else spec
+        fmt = exporter_for(p)
+        look = appearance_look(result, meshes, s, fmt.look_request(result, meshes, s))
+        written[key] = [str(x) for x in fmt.write(meshes, s, p, result=result, look=look)]
+        declared = [str(f.path) for f in output_files(p, s) if not f.folder]
+        assert set(declared) <= set(written[key]), (declared, written[key])
+    return spec, meshes, levels, paths, written
+
+
+def test_glb_files_per_level(exported):
+    from woodgen.export.gltf_format import lod_path
+
+    spec, meshes, levels, paths, written = exported
+    assert written["glb"] == [str(paths["glb"])] + [str(lod_path(paths["glb"], k)) for k in (1, 2, 3)]
+    for k in range(4):
+        p = paths["glb"] if k == 0 else lod_path(paths["glb"], k)
+        doc = _glb_json(p)
+        # nodes layout: one mesh per written Section; each holds that Section's level-k faces
+        by_section = {n["extras"]["section"]: doc["meshes"][n["mesh"]] for n in doc["nodes"] if "mesh" in n}
+        for m in levels[k].meshes:
+            tris = sum(doc["accessors"][prim["indices"]]["count"] // 3
+                       for prim in by_section[m.section]["primitives"])
+            assert tris == len(m.faces), (k, m.section)
+
+
+def test_glb_validator_clean(exported):
+    from woodgen.tools.gltf_validator import validate_gltf_file
+
+    _, _, _, paths, written = exported
+    for p in written["glb"]:
+        available, problems = validate_gltf_file(p)
+        if not available:
+            pytest.skip(problems[0])
+        assert problems == [], (p, problems)
+
+
+@pytest.mark.parametrize("key", ["single", "payload"])
+def test_usd_lod_variant_set(exported, key):
+    from pxr import Usd, UsdGeom
+
+    spec, meshes, levels, paths, _ = exported
+    stage = Usd.Stage.Open(str(paths[key]))
+    root = stage.GetDefaultPrim()
+    lod = root.GetVariantSets().GetVariantSet("lod")
+    assert lod.GetVariantNames() == ["lod0", "lod1", "lod2", "lod3"]
+    assert lod.GetVariantSelection() == "lod0"
+    age = root.GetVariantSets().GetVariantSet("age")
+    assert len(age.GetVariantNames()) == 3  # animated + two ages
+    last_time = Usd.TimeCode(stage.GetEndTimeCode())
+    for k in range(4):
+        lod.SetVariantSelection(f"lod{k}")
+        for name in age.GetVariantNames():
+            age.SetVariantSelection(name)
+            shown = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+            assert len(shown) == 1, (k, name, shown)
+            mesh = UsdGeom.Mesh(shown[0])
+            t = last_time if name == "animated" else Usd.TimeCode.Default()
+            counts = mesh.GetFaceVertexCountsAttr().Get(t)
+            pts = mesh.GetPointsAttr().Get(t)
+            m = levels[k].meshes[-1]
+            assert len(counts) == len(m.faces), (k, name)
+            assert len(pts) == len(m.welded()[0]), (k, name)
+    # the age variants move the level's points (Section 1 against the last one)
+    lod.SetVariantSelection("lod2")
+    age.SetVariantSelection(age.GetVariantNames()[1])
+    mesh = UsdGeom.Mesh([p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)][0])
+    a = np.asarray(mesh.GetPointsAttr().Get())
+    age.SetVariantSelection("animated")
+    b = np.asarray(mesh.GetPointsAttr().Get(last_time))
+    assert a.shape == b.shape and not np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("key", ["single", "payload"])
+def test_usd_validator_clean(exported, key):
+    from woodgen.tools.validate import validate_usd
+
+    _, _, _, paths, _ = exported
+    assert validate_usd(paths[key]) == []
+
+
+def _glb_json(path) -> dict:
+    raw = open(path, "rb").read()
+    n = struct.unpack("<I", raw[12:16])[0]
+    return json.loads(raw[20:20 + n])
