@@ -36,7 +36,8 @@ def author_levels(usd, geo, root, path, result, meshes, spec, static, look) -> N
     """Author levels 1 .. ``spec.lods - 1`` beside ``geo``'s level-0 mesh and the
     ``lod`` variant set on ``root`` (the entry layer's model root). ``usd`` is the
     writer module (:mod:`woodgen.export.usd`), whose authoring functions build each
-    level's mesh as they build level 0's. Nothing when ``spec.lods`` is 1."""
+    level's mesh as they build level 0's (passed in, not imported: the writer
+    imports this module). Nothing when ``spec.lods`` is 1."""
     if int(spec.lods) <= 1:
         return
     from ..mesh.lod import default_ratios, lods_for
@@ -47,16 +48,14 @@ def author_levels(usd, geo, root, path, result, meshes, spec, static, look) -> N
     for k, seq in enumerate(levels[1:], 1):
         holdings = usd._holdings(seq, spec, static)
         layout, prepared = usd._prepared(seq, spec, level_look(look, seq), holdings[1])
-        mesh_path = _author_mesh(geo.stage, geo_path.AppendChild(mesh_name(k)), layout, geo.material)
+        mesh_path = _author_mesh(usd, geo.stage, geo_path.AppendChild(mesh_name(k)), layout, geo.material)
         level_geo = geo._replace(mesh_path=mesh_path, layout=layout, prepared=prepared)
         usd._author_variants(level_geo, root, path, result, seq, spec, static, holdings, look.textured)
     _author_variant_set(root, geo_path, len(levels))
 
 
-def _author_mesh(stage, mesh_path, layout, material):
+def _author_mesh(usd, stage, mesh_path, layout, material):
     from pxr import UsdGeom, UsdShade
-
-    from . import usd
 
     mesh = UsdGeom.Mesh.Define(stage, mesh_path)
     usd._author_mesh_static(mesh, layout)
