@@ -32,7 +32,7 @@ SWEEP = [
 #: Bounds of the silhouette deviation (Hausdorff distance of the outer surface,
 #: side and ends, to the other level's surface) per level, as a fraction of the
 #: diameter.
-SILHOUETTE = {1: 0.02, 2: 0.05, 3: 0.15}
+SILHOUETTE = {1: 0.02, 2: 0.05, 3: 0.06}
 
 
 def _case(species, diameter, years, seed, topology, cracks):

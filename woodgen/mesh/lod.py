@@ -48,16 +48,25 @@ from .sequence import MeshSequence, SectionMesh
 DEFAULT_RATIOS = (1.0, 0.25, 0.0625, 0.0)
 #: Triangle target of a level whose ratio is 0: "a few hundred triangles". The
 #: simplifier stops above it when the seams (UV islands: the side, two ends and
-#: two walls per crack) leave nothing more to collapse.
+#: two walls per crack) leave nothing more to collapse, or at the error bound
+#: (:data:`MAX_ERROR_OF_DIAMETER`).
 FLOOR_TRIANGLES = 300
 #: Most levels a chain may have.
 MAX_LEVELS = 6
 #: Attribute weights: UV (atlas units) and normals against positions normalised
 #: by the mesh's extent (meshoptimizer's convention).
 _UV_WEIGHT, _NORMAL_WEIGHT = 1.0, 0.5
-#: Error bound handed to meshoptimizer (relative to the extent): high, so the
-#: triangle target rules; the deviation is measured afterwards (lod_report).
-_MAX_ERROR = 1.0
+#: Error bound handed to meshoptimizer, a fraction of the log's diameter (the
+#: cross-section's extent), absolute (meshopt_SimplifyErrorAbsolute): the
+#: simplifier stops at a level's triangle target or where a further collapse would
+#: move the surface more than this, whichever comes first. At 1/4 and 1/16 the
+#: target comes first (silhouette deviation 0.8 and 1.9 % of the diameter on a
+#: 30,096-triangle log); it keeps the floor level from cutting chords across the
+#: side: there, unbounded, 1,078 triangles and a silhouette deviation of 10 % of
+#: the diameter; bounded at 0.05 / 0.08 / 0.1 / 0.2 of the diameter, 1,676 / 1,288
+#: / 1,292 / 1,204 triangles, each 2.9 %.
+MAX_ERROR_OF_DIAMETER = 0.1
+_ERROR_ABSOLUTE = 1 << 2
 #: Per-vertex meta arrays re-indexed with the vertices.
 _VERTEX_META = ("crack_id", "weld", "uv_raw", "wall_side", "ring_pos")
 _FACE_META = ("face_crack",)
@@ -206,8 +215,14 @@ def _meshopt(m: SectionMesh, target: int, lock: np.ndarray) -> np.ndarray:
                       attrs.ctypes.data_as(P(ctypes.c_float)), attrs.shape[1] * 4,
                       weights.ctypes.data_as(P(ctypes.c_float)), len(weights),
                       lock.ctypes.data_as(P(ctypes.c_ubyte)),
-                      int(target) * 3, _MAX_ERROR, 0, ctypes.byref(err))
+                      int(target) * 3, _error_bound(pos), _ERROR_ABSOLUTE, ctypes.byref(err))
     return dest[:n].reshape(-1, 3).astype(np.int32)
+
+
+def _error_bound(pos: np.ndarray) -> float:
+    """:data:`MAX_ERROR_OF_DIAMETER` times the log's diameter (its largest extent
+    across the axis, X), in the mesh's units."""
+    return float(MAX_ERROR_OF_DIAMETER * np.ptp(pos[:, 1:], axis=0).max())
 
 
 def _bad_edges(w: np.ndarray) -> np.ndarray:
