@@ -6,8 +6,11 @@ triangles (:data:`DEFAULT_RATIOS`: 1, 1/4, 1/16 and :data:`FLOOR_TRIANGLES`, a f
 hundred triangles, for the last level).
 
 The simplifier is meshoptimizer's (``meshopt_simplifyWithAttributes``, edge
-collapses under a quadric error with attributes). It keeps a subset of the
-original vertices and only re-indexes them, so:
+collapses under a quadric error with attributes), stopped at the level's
+triangle target or at an error of :data:`MAX_ERROR_OF_DIAMETER` of the log's
+diameter, whichever comes first (the bound is what keeps the last level's
+silhouette: it then holds more than :data:`FLOOR_TRIANGLES`). It keeps a subset
+of the original vertices and only re-indexes them, so:
 
 * every per-vertex attribute (UV, labels, ring data, the appearance stage's
   vertex colours) of a level is the original's, picked by
