@@ -108,16 +108,19 @@ def test_silhouette_deviation(case):
 
 def test_valid_at_every_section(case):
     """Stable: one face list serves every Section, and no face points against level
-    0's surface at any Section beyond a sliver (0.1 % of the area); varying:
-    each Section simplified on its own, the same bound."""
+    0's surface at any Section beyond a sliver (0.1 % of the area) and level 0's
+    own count; varying: each Section simplified on its own, the same bounds."""
     _, _, meshes, levels = case
     for k, lv in enumerate(levels[1:], 1):
         if meshes.stable:
             assert all(m.faces is lv.meshes[0].faces for m in lv.meshes)
         for m, m0 in zip(lv.meshes, meshes.meshes):
             count, area = flipped_faces(m, m0)
-            _, area0 = flipped_faces(m0, m0)
+            count0, area0 = flipped_faces(m0, m0)
             assert area <= max(1e-3, 2 * area0), (k, m.section, count, area)
+            # no more flipped triangles than level 0 has there (the stable topology's
+            # own, at early Sections)
+            assert count <= count0, (k, m.section, count, count0)
 
 
 def test_deterministic():

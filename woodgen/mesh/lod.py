@@ -126,15 +126,62 @@ def build_lods(meshes: MeshSequence, ratios=DEFAULT_RATIOS) -> list[MeshSequence
     out = [meshes]
     for level, ratio in enumerate(ratios[1:], 1):
         if meshes.stable:
-            ref = meshes.meshes[-1]
-            faces = simplify_faces(ref, _target(ref, ratio))
+            faces = _checked_faces(meshes.meshes, _target(meshes.meshes[-1], ratio))
             level_meshes = [_subset(m, faces, level) for m in meshes.meshes]
             for m in level_meshes[1:]:  # one face list for every Section, as in level 0
                 m.faces = level_meshes[0].faces
         else:
-            level_meshes = [_subset(m, simplify_faces(m, _target(m, ratio)), level)
+            level_meshes = [_subset(m, _checked_faces([m], _target(m, ratio)), level)
                             for m in meshes.meshes]
         out.append(MeshSequence(meshes=level_meshes, topology=meshes.topology, times=meshes.times))
+    return out
+
+
+def _checked_faces(sections: list, target: int) -> np.ndarray:
+    """Simplified faces for the meshes ``sections`` (one topology; varying: one
+    Section, stable: every Section), made on the last: where a kept triangle points
+    against level 0's surface at some Section although no level-0 triangle at its
+    corners does there (a flip the simplification made, not one the stable
+    topology already has), its corners and their ring are locked and it is made
+    again, up to :data:`_FLIP_REPAIRS` times."""
+    ref = sections[-1]
+    weld = _weld_ids(ref)
+    lock = np.zeros(len(ref.vertices), bool)
+    faces = simplify_faces(ref, target)
+    for _ in range(_FLIP_REPAIRS):
+        new = np.zeros(len(ref.vertices), bool)
+        for m in sections:
+            new |= _new_flips(m, faces)
+        if not (new & ~lock).any():
+            break
+        lock |= _rings(ref.faces, weld, np.unique(weld[new]), 1)
+        faces = simplify_faces(ref, target, lock)
+    return faces
+
+
+_FLIP_REPAIRS = 4
+
+
+def _flipped_mask(v: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    n = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+    area = np.linalg.norm(n, axis=1)
+    extent = float(np.ptp(v, axis=0).max())
+    ref_n = normals[faces].sum(axis=1)
+    return ((n * ref_n).sum(axis=1) < 0) & (area > 1e-12 * extent ** 2)
+
+
+def _new_flips(m: SectionMesh, faces: np.ndarray) -> np.ndarray:
+    """(V,) mask of the corners of ``faces`` (over ``m``'s vertices) flipped at
+    ``m``'s positions where no level-0 triangle touching the corner is flipped."""
+    v = np.asarray(m.vertices, float)
+    nrm = np.asarray(m.normals, float)
+    weld = _weld_ids(m)
+    bad0 = np.zeros(int(weld.max()) + 1, bool)
+    bad0[weld[m.faces[_flipped_mask(v, m.faces, nrm)]].reshape(-1)] = True
+    flipped = _flipped_mask(v, faces, nrm)
+    fresh = flipped & ~bad0[weld[faces]].any(axis=1)
+    out = np.zeros(len(v), bool)
+    out[faces[fresh].reshape(-1)] = True
     return out
 
 
@@ -175,7 +222,7 @@ def _simplifier():
     return fn
 
 
-def simplify_faces(m: SectionMesh, target: int) -> np.ndarray:
+def simplify_faces(m: SectionMesh, target: int, lock=None) -> np.ndarray:
     """(F', 3) int32 faces over ``m``'s vertices with about ``target`` triangles.
 
     meshoptimizer's attribute-aware simplifier (positions, UV, normals), then
@@ -184,12 +231,13 @@ def simplify_faces(m: SectionMesh, target: int) -> np.ndarray:
     triangles); where the welded result is not a closed manifold, the
     original vertices around each such edge (two rings, every split copy) are
     locked and the simplification is run again, up to :data:`_REPAIRS` times.
+    ``lock``: (V,) bool, vertices that must not move (more are added).
     Deterministic: the same mesh gives the same faces.
     """
     if target >= len(m.faces):
         return np.asarray(m.faces, np.int32).copy()
     weld = _weld_ids(m)
-    lock = np.zeros(len(m.vertices), np.uint8)
+    lock = np.zeros(len(m.vertices), np.uint8) if lock is None else np.asarray(lock, np.uint8).copy()
     faces = None
     for _ in range(_REPAIRS + 1):
         faces = _drop_fins(_meshopt(m, target, lock), weld)
@@ -230,14 +278,16 @@ def _error_bound(pos: np.ndarray) -> float:
 
 def _bad_edges(w: np.ndarray) -> np.ndarray:
     """Welded vertex ids on edges not used exactly once in each direction."""
-    e = np.concatenate([w[:, [0, 1]], w[:, [1, 2]], w[:, [2, 0]]])
-    und, inv, counts = np.unique(np.sort(e, axis=1), axis=0, return_inverse=True, return_counts=True)
-    _, dcounts = np.unique(e, axis=0, return_counts=True)
-    bad = und[counts != 2].reshape(-1)
-    if (dcounts > 1).any():
-        d, dc = np.unique(e, axis=0, return_counts=True)
-        bad = np.concatenate([bad, d[dc > 1].reshape(-1)])
-    return bad
+    w = np.asarray(w, np.int64)
+    a = w.reshape(-1)
+    b = w[:, [1, 2, 0]].reshape(-1)
+    n = int(w.max()) + 1 if len(w) else 1
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    und, counts = np.unique(lo * n + hi, return_counts=True)
+    directed, dcounts = np.unique(a * n + b, return_counts=True)
+    keys = np.concatenate([und[counts != 2], directed[dcounts > 1]])
+    lo_d, hi_d = keys // n, keys % n
+    return np.concatenate([lo_d, hi_d])
 
 
 def _rings(faces: np.ndarray, weld: np.ndarray, seeds: np.ndarray, rings: int) -> np.ndarray:
