@@ -26,11 +26,16 @@ of the original vertices and only re-indexes them, so:
   crack at its final opening) and its index buffer re-indexes every Section's
   positions.
 
-Two repairs follow the simplifier: where a thin crack's two walls collapse onto
+Three repairs follow the simplifier: where a thin crack's two walls collapse onto
 each other meshoptimizer can leave pairs of coincident triangles of opposite
 orientation (one per wall, distinct split vertices, so its own duplicate filter
-does not see them); both of each pair are removed, which keeps the welded surface
-closed. :func:`lod_report` measures what a level is: its triangles, whether it
+does not see them); both of each pair are removed. It checks no link condition,
+so it can join two walls along an extra edge (four triangles on one edge): the
+original vertices around such edges are locked and the level made again, until
+the welded surface is closed. And where a level flips a face at some Section
+that level 0 does not flip there (the simplification is computed on one
+Section's positions), the face's corners are locked and the level made again
+(:func:`_checked_faces`). :func:`lod_report` measures what a level is: its triangles, whether it
 is closed, its labels, its deviation from level 0 and its flipped faces at
 every Section.
 """
