@@ -68,8 +68,8 @@ _UV_WEIGHT, _NORMAL_WEIGHT = 1.0, 0.5
 #: cross-section's extent), absolute (meshopt_SimplifyErrorAbsolute): the
 #: simplifier stops at a level's triangle target or where a further collapse would
 #: move the surface more than this, whichever comes first. At 1/4 and 1/16 the
-#: target comes first (silhouette deviation 0.8 and 1.9 % of the diameter on a
-#: 30,096-triangle log); it keeps the floor level from cutting chords across the
+#: target comes first (silhouette deviation 0.5 and 4.7 % of the diameter on a
+#: 30,096-triangle stable log, 0.5 and 3.3 % varying); it keeps the floor level from cutting chords across the
 #: side: there, unbounded, 1,078 triangles and a silhouette deviation of 10 % of
 #: the diameter; bounded at 0.05 / 0.08 / 0.1 / 0.2 of the diameter, 1,676 / 1,288
 #: / 1,292 / 1,204 triangles, each 2.9 %.
