@@ -280,6 +280,10 @@ def generate(spec, outputs, progress=None, section: int | None = None,
         from .export.gltf_codecs import check_codec
 
         check_codec(spec.gltf_compression)  # a missing codec fails now, not after the run
+    if int(spec.lods) > 1:
+        from .mesh.lod import check_simplifier
+
+        check_simplifier()
     check_memory(spec, paths, static)
 
     from .io import make_folders, remove_empty_folders
