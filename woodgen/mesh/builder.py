@@ -165,7 +165,7 @@ def _build(result, state, cracks, spec) -> _Built:
     id_to_label.update(dict.fromkeys(id_to_crack, CRACK))
     solid = log - _union_cutters(cutters) if cutters else log
     vp, tv, face_label, face_crack, mfrom, mto = _labelled_mesh(solid, id_to_label, id_to_crack)
-    vp, tv, face_label, face_crack, mfrom, mto = retriangulate_end_faces(
+    vp, tv, face_label, face_crack, mfrom, mto, end_kept = retriangulate_end_faces(
         vp, tv, face_label, face_crack, mfrom, mto, L, diameter, pith)
 
     faces, face_label, face_crack, V, ukey = _split_vertices(
@@ -189,6 +189,7 @@ def _build(result, state, cracks, spec) -> _Built:
               "uv_raw": uvs.astype(np.float64), "wall_side": wall_side, "atlas": atlas,
               "perimeter": perim, "diameter": diameter,
               "ring_pos": ringpos.astype(np.float32), "pith": pith.copy(),
+              "end_faces_kept": int(end_kept),
               "cracks": [{k: v for k, v in sh.info.items() if k != "centre_line"}
                          for sh in shapes if sh.info is not None]})
     return _Built(mesh, centre, delta, vcrack, shapes)

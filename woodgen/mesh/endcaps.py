@@ -28,11 +28,23 @@ import numpy as np
 
 from .properties import _P_CRACK, _P_CX, _P_CY, _P_LABEL, _P_U, _P_V
 
-#: Smallest angle the refinement aims for, degrees (Ruppert-style refinement
-#: terminates for thresholds up to about 25-30 degrees in practice).
-MIN_ANGLE_DEG = 25.0
-#: Cap on the inserted vertices, as a multiple of the boundary vertices.
-MAX_INSERT_FACTOR = 40
+#: Growth of the sizing field (target edge length gained per metre from the
+#: boundary), tried in turn until the end face fits its triangle budget.
+GROWTHS = (0.45, 0.7, 1.0, 1.5, 2.5)
+#: Floor of an end face's triangle budget, per boundary point: a face with n
+#: boundary points has n triangles with the pith alone (all slivers at the
+#: pith), so an uncracked log, whose side has 2 n, cannot be held to the side's
+#: count; it gets this many per boundary point instead.
+MIN_BUDGET_PER_BOUNDARY_POINT = 3.0
+#: Largest target edge length, as a fraction of the section's radius.
+H_MAX_FRACTION = 0.35
+#: Graded points keep at least this many target sizes from the boundary and pith.
+_BOUNDARY_CLEARANCE = 0.6
+#: Boundary vertices whose sizes are looked at for a point's target size.
+_SIZING_NEIGHBOURS = 8
+
+#: Rings of the boolean's faces kept around a self-crossing of the face's boundary.
+_KEEP_RINGS = 3
 
 # columns of a property row (x, y, z, then the channels of .properties)
 _LABEL, _CRACK, _U, _V, _CX, _CY = (3 + c for c in (_P_LABEL, _P_CRACK, _P_U, _P_V, _P_CX, _P_CY))
@@ -64,23 +76,152 @@ def _boundary(faces_root: np.ndarray) -> np.ndarray:
     return e[fwd[pos] != rev]
 
 
-def _triangulate(pts: np.ndarray, edges: np.ndarray, extra: np.ndarray):
-    """CDT of boundary points (n, 2) with constraint edges (E, 2), plus ``extra``
-    points (m, 2) inserted before refinement; returns (points (P, 2), triangles
-    (T, 3) counter-clockwise), the first n points being ``pts`` in order."""
+def _segment_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance (m,) of points q (m, 2) to segments a-b ((m, 2) each)."""
+    d = b - a
+    ln2 = np.maximum((d * d).sum(axis=1), 1e-300)
+    t = np.clip(((q - a) * d).sum(axis=1) / ln2, 0.0, 1.0)
+    return np.hypot(*(q - a - t[:, None] * d).T)
+
+
+class _Sizing:
+    """The target edge length at a point of the end face, m.
+
+    ``h(q) = min(h_max, min_v (h_v + growth * |q - v|))`` over the boundary
+    vertices v, where h_v is the mean length of the boundary edges at v: as fine
+    as the boundary next to it (outline segments, check mouths, crack holes), and
+    growing linearly, by ``growth`` metres per metre, towards the inside. The
+    minimum runs over the :data:`_SIZING_NEIGHBOURS` nearest boundary vertices.
+    """
+
+    def __init__(self, xy: np.ndarray, edges: np.ndarray, growth: float, h_max: float):
+        from scipy.spatial import cKDTree
+
+        ln = np.hypot(*(xy[edges[:, 1]] - xy[edges[:, 0]]).T)
+        tot = np.bincount(edges.ravel(), np.repeat(ln, 2), minlength=len(xy))
+        cnt = np.bincount(edges.ravel(), minlength=len(xy))
+        self.hv = tot / np.maximum(cnt, 1)
+        self.tree = cKDTree(xy)
+        self.mid_tree = cKDTree(0.5 * (xy[edges[:, 0]] + xy[edges[:, 1]]))
+        self.xy, self.edges, self.growth, self.h_max = xy, edges, float(growth), float(h_max)
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        k = min(_SIZING_NEIGHBOURS, len(self.xy))
+        d, i = self.tree.query(q, k=k)
+        d, i = d.reshape(len(q), k), i.reshape(len(q), k)
+        h = (self.hv[i] + self.growth * d).min(axis=1)
+        return np.minimum(h, self.h_max)
+
+    def boundary_distance(self, q: np.ndarray) -> np.ndarray:
+        """Distance of points q (m, 2) to the nearest boundary edge (of the
+        :data:`_SIZING_NEIGHBOURS` with the nearest midpoints), m."""
+        k = min(_SIZING_NEIGHBOURS, len(self.edges))
+        _, j = self.mid_tree.query(q, k=k)
+        j = j.reshape(len(q), k)
+        a, b = self.xy[self.edges[j, 0]], self.xy[self.edges[j, 1]]
+        qq = np.repeat(q[:, None, :], k, axis=1)
+        return _segment_distance(qq.reshape(-1, 2), a.reshape(-1, 2), b.reshape(-1, 2)).reshape(len(q), k).min(axis=1)
+
+
+def _inside(q: np.ndarray, xy: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Points q (m, 2) inside the region bounded by the oriented edges (even-odd
+    crossings of a ray towards +x; each edge meets only the points in its span
+    of y, found by sorting)."""
+    if len(q) == 0:
+        return np.zeros(0, bool)
+    a, b = xy[edges[:, 0]], xy[edges[:, 1]]
+    oy = np.argsort(q[:, 1], kind="stable")
+    ys = q[oy, 1]
+    ylo, yhi = np.minimum(a[:, 1], b[:, 1]), np.maximum(a[:, 1], b[:, 1])
+    lo, hi = np.searchsorted(ys, ylo, "left"), np.searchsorted(ys, yhi, "left")  # ylo <= y < yhi
+    cnt = hi - lo
+    e = np.repeat(np.arange(len(edges)), cnt)
+    k = oy[np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))]
+    ax, ay, bx, by = a[e, 0], a[e, 1], b[e, 0], b[e, 1]
+    xc = ax + (q[k, 1] - ay) * (bx - ax) / (by - ay)
+    hits = np.bincount(k[q[k, 0] < xc], minlength=len(q))
+    return hits % 2 == 1
+
+
+def _graded_points(size: _Sizing, xy: np.ndarray, edges: np.ndarray, keep_off: np.ndarray) -> np.ndarray:
+    """Interior points (m, 2) spaced by the sizing field: the centres of a
+    quadtree's leaves, each cell split while it is larger than the target size at
+    its centre; only points inside the face, at least :data:`_BOUNDARY_CLEARANCE`
+    target sizes from the boundary and from the ``keep_off`` points (the pith)."""
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    s = float((hi - lo).max())
+    centres = (0.5 * (lo + hi))[None]
+    leaves = []
+    while len(centres) and s > 1e-9:
+        h = size(centres)
+        split = s > h
+        # a cell whose centre is farther outside than its half-diagonal holds nothing
+        leaves.append(centres[~split])
+        c = centres[split]
+        s *= 0.5
+        off = 0.5 * s
+        centres = np.concatenate([c + [-off, -off], c + [off, -off], c + [-off, off], c + [off, off]])
+        if len(centres):
+            far = size.boundary_distance(centres) > 0.75 * s * 2.0
+            if far.any():
+                far_out = far & ~_inside(centres, xy, edges)
+                centres = centres[~far_out]
+        if len(leaves) > 64:
+            break
+    pts = np.concatenate(leaves) if leaves else np.zeros((0, 2))
+    if len(pts) == 0:
+        return pts
+    h = size(pts)
+    ok = size.boundary_distance(pts) >= _BOUNDARY_CLEARANCE * h
+    if len(keep_off):
+        from scipy.spatial import cKDTree
+
+        dk, _ = cKDTree(keep_off).query(pts)
+        ok &= dk >= _BOUNDARY_CLEARANCE * h
+    pts = pts[ok]
+    pts = pts[_inside(pts, xy, edges)]
+    return pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+
+
+def _cdt(pts: np.ndarray, edges: np.ndarray, extra: np.ndarray):
+    """Constrained Delaunay triangulation of boundary points (n, 2) with
+    constraint edges (E, 2) and ``extra`` interior points (m, 2), outside and
+    holes removed: (points (n + m, 2), triangles (T, 3) counter-clockwise)."""
     import pythoncdt as cdt
 
     t = cdt.Triangulation(cdt.VertexInsertionOrder.AS_PROVIDED,
                           cdt.IntersectingConstraintEdges.NOT_ALLOWED, 0.0)
-    t.insert_vertices([cdt.V2d(float(x), float(y)) for x, y in np.vstack([pts, extra])])
-    t.insert_edges([cdt.Edge(int(a), int(b)) for a, b in edges])
-    erase = t.collect_outer_triangles_and_holes()
-    t.refine_triangles(MAX_INSERT_FACTOR * len(pts), cdt.RefinementCriterion.SMALLEST_ANGLE,
-                       cdt.deg_to_rad(MIN_ANGLE_DEG), to_erase=erase)
+    t.insert_vertices(np.ascontiguousarray(np.vstack([pts, extra]), dtype=np.float64))
+    t.insert_edges(np.ascontiguousarray(edges, dtype=np.uint32))
     t.erase_outer_triangles_and_holes()
-    P = np.array([[v.x, v.y] for v in t.vertices], float)
-    T = np.array([tr.vertices for tr in t.triangles], np.int64).reshape(-1, 3)
+    v = t.vertices_array()
+    P = np.stack([v["x"], v["y"]], axis=1).astype(float)
+    T = t.triangles_array()["vertices"].astype(np.int64).reshape(-1, 3)
     return P, T
+
+
+def _triangulate(pts: np.ndarray, edges: np.ndarray, extra: np.ndarray, budget: int, radius: float):
+    """Graded quality triangulation of the face bounded by ``edges`` (E, 2) over the
+    boundary points ``pts`` (n, 2), with the ``extra`` points (the pith); at most
+    ``budget`` triangles. Returns (points (P, 2), triangles (T, 3) counter-clockwise),
+    the first n points being ``pts`` in order.
+
+    The growth of the sizing field starts at ``GROWTHS[0]`` and is raised (coarser
+    inside) until the triangulation fits the budget; when even the coarsest does
+    not, the graded points nearest the boundary are dropped until it does.
+    """
+    for growth in GROWTHS:
+        size = _Sizing(pts, edges, growth, H_MAX_FRACTION * radius)
+        inner = _graded_points(size, pts, edges, extra)
+        P, T = _cdt(pts, edges, np.vstack([extra, inner]))
+        if len(T) <= budget:
+            return P, T
+    # a CDT of n boundary points and m inner points has n + 2 m + 2 (holes - 1)
+    # triangles: keep the m farthest from the boundary that fit
+    over = (len(T) - budget + 1) // 2
+    far = np.argsort(-size.boundary_distance(inner), kind="stable")
+    inner = inner[np.sort(far[:max(0, len(inner) - over)])]
+    return _cdt(pts, edges, np.vstack([extra, inner]))
 
 
 def _area2(p: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -88,15 +229,48 @@ def _area2(p: np.ndarray, t: np.ndarray) -> np.ndarray:
     return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
 
 
-def _one_end(vp, tv, sel, root, x_end, top, diameter, pith, label_end):
-    """New property rows and triangles for the end face made of faces ``sel``;
-    None when the face cannot be triangulated again (the old faces are kept)."""
+def _crossing_vertices(xy: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Indices of the boundary points on edges that cross or touch another,
+    non-adjacent boundary edge, and of points that share a position (the
+    boolean's output can fold a crack tip over itself by a few micrometres)."""
+    from scipy.spatial import cKDTree
+
+    bad = []
+    _, inv, cnt = np.unique(xy, axis=0, return_inverse=True, return_counts=True)
+    bad.append(np.flatnonzero(cnt[inv.ravel()] > 1))
+    a, b = xy[edges[:, 0]], xy[edges[:, 1]]
+    ln = np.hypot(*(b - a).T)
+    pairs = cKDTree(0.5 * (a + b)).query_pairs(float(ln.max()) * 1.0001, output_type="ndarray")
+    if len(pairs):
+        i, j = pairs[:, 0], pairs[:, 1]
+        ei, ej = edges[i], edges[j]
+        adj = ((ei[:, :, None] == ej[:, None, :]).any(axis=(1, 2)))
+        i, j = i[~adj], j[~adj]
+
+        def orient(p, q, r):
+            return (q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0])
+
+        p1, p2, q1, q2 = a[i], b[i], a[j], b[j]
+        tol = 1e-9 * ln[i] * ln[j]
+        d1, d2 = orient(p1, p2, q1), orient(p1, p2, q2)
+        d3, d4 = orient(q1, q2, p1), orient(q1, q2, p2)
+        hit = (d1 * d2 <= tol * tol) & (d3 * d4 <= tol * tol)
+        # collinear-looking pairs must also overlap in extent
+        lo_i, hi_i = np.minimum(p1, p2), np.maximum(p1, p2)
+        lo_j, hi_j = np.minimum(q1, q2), np.maximum(q1, q2)
+        hit &= np.all((lo_i <= hi_j) & (lo_j <= hi_i), axis=1)
+        bad.append(edges[i[hit]].ravel())
+        bad.append(edges[j[hit]].ravel())
+    return np.unique(np.concatenate(bad)).astype(np.int64)
+
+
+def _face_boundary(vp, tv, sel, root, top):
+    """Boundary roots (sorted by position), their points (n, 2), the oriented
+    constraint edges (E, 2) into them, and each root's end-grain property row."""
     fr = root[tv[sel]]
     if not top:  # orient counter-clockwise in (u, v)
         fr = fr[:, ::-1]
     bnd = _boundary(fr)
-    if len(bnd) < 3:
-        return None
     # each boundary root's end-grain property vertex (the smallest index of those
     # the end faces use, so the choice does not depend on the face order)
     use = tv[sel].ravel()
@@ -104,17 +278,55 @@ def _one_end(vp, tv, sel, root, x_end, top, diameter, pith, label_end):
     ru, first = np.unique(root[use][order_u], return_index=True)
     prop_of = dict(zip(ru.tolist(), use[order_u][first].tolist()))
     broots = np.unique(bnd)
-    xy = vp[[prop_of[int(r)] for r in broots], 0:2]
+    xy = vp[[prop_of[int(r)] for r in broots], 0:2] if len(broots) else np.zeros((0, 2))
     order = np.lexsort((xy[:, 1], xy[:, 0]))
     broots, xy = broots[order], xy[order]
-    if len(np.unique(xy, axis=0)) != len(xy):
-        return None  # two boundary vertices at one point: keep manifold3d's faces
-    idx = {int(r): k for k, r in enumerate(broots)}
-    edges = np.array([[idx[int(a)], idx[int(b)]] for a, b in bnd], np.int64)
+    by_root = np.argsort(broots)
+    edges = by_root[np.searchsorted(broots[by_root], bnd)] if len(bnd) else np.zeros((0, 2), np.int64)
     edges = edges[np.lexsort((edges[:, 1], edges[:, 0]))]
-    old_area = 0.5 * _area2(vp[:, 0:2], tv[sel] if top else tv[sel][:, ::-1]).sum()
+    return broots, xy, edges, prop_of
+
+
+def _one_end(vp, tv, sel, root, x_end, top, diameter, pith, label_end, budget):
+    """New property rows and triangles for the end face made of faces ``sel``.
+
+    Returns (rows, triangles, replaced): ``replaced`` are the faces of
+    ``sel`` the new triangles stand for. Where the boolean's boundary of the face
+    crosses itself (a crack tip folded over by micrometres) or two boundary
+    vertices share a position, the boolean's faces within :data:`_KEEP_RINGS`
+    rings of the offending vertices are kept as they are and only the rest is
+    triangulated again (the caller counts them). None when nothing can be.
+    """
+    sel = np.asarray(sel)
+    kept_roots = np.zeros(0, np.int64)
+    for attempt in range(_KEEP_RINGS + 1):
+        broots, xy, edges, prop_of = _face_boundary(vp, tv, sel, root, top)
+        if len(edges) < 3:
+            return None
+        # the boolean's faces flipped in the face's plane (a fold of zero volume)
+        f = tv[sel] if top else tv[sel][:, ::-1]
+        flipped = _area2(vp[:, 0:2], f) <= 0
+        bad = np.union1d(broots[_crossing_vertices(xy, edges)], root[tv[sel[flipped]]].ravel())
+        if len(bad) == 0:
+            break
+        if attempt == _KEEP_RINGS:
+            return None
+        # keep the boolean's faces touching the offending vertices (one more ring
+        # of faces at each attempt)
+        kept_roots = np.union1d(kept_roots, bad)
+        touch = np.isin(root[tv[sel]], kept_roots).any(axis=1)
+        kept_roots = np.union1d(kept_roots, root[tv[sel[touch]]].ravel())
+        sel = sel[~touch]
+    # the area the boundary encloses (the boolean's own faces can fold over by a
+    # few square millimetres, so their signed sum is not the reference)
+    old_area = 0.5 * float(np.sum(xy[edges[:, 0], 0] * xy[edges[:, 1], 1] - xy[edges[:, 1], 0] * xy[edges[:, 0], 1]))
     try:
-        P, T = _triangulate(xy, edges, np.asarray(pith, float)[None])
+        radius = float(np.hypot(*(xy - np.asarray(pith, float)).T).max())
+        budget = max(int(budget), int(MIN_BUDGET_PER_BOUNDARY_POINT * len(xy)))
+        extra = np.asarray(pith, float)[None]
+        if _Sizing(xy, edges, GROWTHS[0], radius).boundary_distance(extra)[0] < 1e-9 * radius:
+            extra = extra[:0]  # a pith on the boundary is a boundary point already
+        P, T = _triangulate(xy, edges, extra, budget, radius)
     except RuntimeError:
         return None
     if len(T) == 0 or not np.allclose(P[:len(xy)], xy, rtol=0, atol=0):
@@ -138,31 +350,12 @@ def _one_end(vp, tv, sel, root, x_end, top, diameter, pith, label_end):
     tris = index[T]
     if not top:
         tris = tris[:, ::-1]
-    # Refinement splits boundary edges that a new point would encroach on; the
-    # face on the other side of such an edge (side or crack wall) is split at the
-    # same points, so the mesh stays closed.
-    splits = []
-    for a, b in edges:
-        pa, pb = xy[a], xy[b]
-        d = pb - pa
-        ln2 = float(d @ d)
-        q = P[new] - pa
-        t = (q @ d) / ln2
-        off = np.abs(q[:, 0] * d[1] - q[:, 1] * d[0]) / np.sqrt(ln2)
-        on = (t > 0) & (t < 1) & (off <= 1e-9 * np.sqrt(ln2))
-        if on.any():
-            k = np.flatnonzero(on)
-            k = k[np.argsort(t[k])]
-            ra, rb, tk, rows_k = int(broots[a]), int(broots[b]), t[k], index[new[k]]
-            if not top:  # the mesh has this face clockwise in (u, v): its edge is b -> a
-                ra, rb, tk, rows_k = rb, ra, (1.0 - tk)[::-1], rows_k[::-1]
-            splits.append((ra, rb, tk, rows_k))
-    return rows, tris, splits
+    return rows, tris, sel
 
 
 def retriangulate_end_faces(vp, tv, face_label, face_crack, mfrom, mto, length, diameter, pith,
                             label_end: int = 1):
-    """Replace the boolean's end-face triangles by a quality triangulation.
+    """Replace the boolean's end-face triangles by a graded quality triangulation.
 
     Parameters
     ----------
@@ -175,87 +368,54 @@ def retriangulate_end_faces(vp, tv, face_label, face_crack, mfrom, mto, length, 
     Returns
     -------
     vp, tv, face_label, face_crack, mfrom, mto with the end faces triangulated
-    again (both left as they were when the result would not be closed).
+    again, and ``kept``: how many of the boolean's end faces were kept as they
+    were (around self-crossings and folds of its end-face boundary, see
+    :func:`_one_end`; all of an end face's when it could not be triangulated
+    again, or both when the result would not be closed).
+
+    Budget: the two end faces together get at most as many triangles as the
+    other faces (side and crack walls) have, or :data:`MIN_BUDGET_PER_BOUNDARY_POINT`
+    per boundary point of each face when that is more.
     """
     root = _roots(len(vp), mfrom, mto)
     x = vp[tv, 2].mean(axis=1)
+    budget = int(np.count_nonzero(face_label != label_end)) // 2
     rows_all, keep = [vp], np.ones(len(tv), bool)
-    new_tris, splits = [], []
+    new_tris = []
+    kept = 0
     for top in (False, True):
         x_end = (0.5 if top else -0.5) * float(length)
         sel = np.flatnonzero((face_label == label_end) & ((x > 0) == top))
         if len(sel) == 0:
             continue
-        got = _one_end(np.concatenate(rows_all), tv, sel, root, x_end, top, diameter, pith, label_end)
+        got = _one_end(np.concatenate(rows_all), tv, sel, root, x_end, top, diameter, pith, label_end,
+                       budget)
         if got is None:
+            kept += len(sel)
             continue
-        rows, tris, sp = got
+        rows, tris, replaced = got
+        kept += len(sel) - len(replaced)
         rows_all.append(rows)
         new_tris.append(tris)
-        splits += sp
-        keep[sel] = False
+        keep[replaced] = False
     if not new_tris:
-        return vp, tv, face_label, face_crack, mfrom, mto
+        return vp, tv, face_label, face_crack, mfrom, mto, kept
     nt = np.concatenate(new_tris)
     out_tv = np.concatenate([tv[keep], nt])
     out_label = np.concatenate([face_label[keep], np.full(len(nt), label_end, face_label.dtype)])
     out_crack = np.concatenate([face_crack[keep], np.full(len(nt), -1, face_crack.dtype)])
     out_vp = np.concatenate(rows_all)
-    got = _split_neighbours(out_vp, out_tv, out_label, out_crack, mfrom, mto, splits)
-    if got is None:
-        return vp, tv, face_label, face_crack, mfrom, mto
-    return got
+    if not _closed(_roots(len(out_vp), mfrom, mto)[out_tv]):
+        return vp, tv, face_label, face_crack, mfrom, mto, int(np.count_nonzero(face_label == label_end))
+    return out_vp, out_tv, out_label, out_crack, mfrom, mto, kept
 
 
-def _split_neighbours(vp, tv, label, crack, mfrom, mto, splits):
-    """Split the faces across the split boundary edges; new property rows for
-    the split points (interpolated from the face's own corners) are merged onto
-    the end face's rows. None when the result is not closed (the caller keeps
-    the boolean's own end faces)."""
-    root = _roots(len(vp), mfrom, mto)
-    fr = root[tv]
-    keys = np.concatenate([_edge_keys(fr[:, c], fr[:, (c + 1) % 3]) for c in range(3)])
-    fids = np.tile(np.arange(len(tv)), 3)
-    ko = np.argsort(keys, kind="stable")
-    keys, fids = keys[ko], fids[ko]
-
-    class _Owner:
-        def get(self, edge):
-            k = _edge_keys(np.array([edge[0]]), np.array([edge[1]]))[0]
-            i = int(np.searchsorted(keys, k))
-            return int(fids[i]) if i < len(keys) and keys[i] == k else None
-
-    owner = _Owner()
-    rows, faces, flab, fcr, mf, mt = [], [], [], [], [], []
-    dead = np.zeros(len(tv), bool)
-    n = len(vp)
-    for ra, rb, t, end_rows in splits:
-        f = owner.get((rb, ra))  # the neighbour has the edge the other way round
-        if f is None or dead[f]:
-            return None
-        c = [int(x) for x in fr[f]].index(rb)
-        pb, pa, pc = tv[f, c], tv[f, (c + 1) % 3], tv[f, (c + 2) % 3]
-        new = vp[pb][None] + (1.0 - t)[:, None] * (vp[pa] - vp[pb])[None]  # from b to a
-        new[:, 0:3] = vp[end_rows, 0:3]  # exactly the end face's points
-        ids = n + sum(len(r) for r in rows) + np.arange(len(new))
-        rows.append(new)
-        mf += list(ids)
-        mt += list(end_rows)
-        chain = [pb, *ids[::-1], pa]
-        for p, q in zip(chain[:-1], chain[1:]):
-            faces.append((p, q, pc))
-            flab.append(label[f])
-            fcr.append(crack[f])
-        dead[f] = True
-    if not splits:
-        out = vp, tv, label, crack, mfrom, mto
-    else:
-        out = (np.concatenate([vp, *rows]), np.concatenate([tv[~dead], np.array(faces, np.int64)]),
-               np.concatenate([label[~dead], np.array(flab, label.dtype)]),
-               np.concatenate([crack[~dead], np.array(fcr, crack.dtype)]),
-               np.concatenate([mfrom, np.array(mf, np.int64)]), np.concatenate([mto, np.array(mt, np.int64)]))
-    r = _roots(len(out[0]), out[4], out[5])[out[1]]
-    e = np.concatenate([r[:, [0, 1]], r[:, [1, 2]], r[:, [2, 0]]])
-    if len(np.unique(e, axis=0)) != len(e) or len(np.unique(np.sort(e, axis=1), axis=0)) * 2 != len(e):
-        return None
-    return out
+def _closed(fr: np.ndarray) -> bool:
+    """Every directed edge of the triangles (root ids) once, and its reverse too."""
+    e = np.concatenate([fr[:, [0, 1]], fr[:, [1, 2]], fr[:, [2, 0]]])
+    fwd = np.sort(_edge_keys(e[:, 0], e[:, 1]))
+    if np.any(fwd[1:] == fwd[:-1]):
+        return False
+    rev = _edge_keys(e[:, 1], e[:, 0])
+    pos = np.clip(np.searchsorted(fwd, rev), 0, len(fwd) - 1)
+    return bool(np.all(fwd[pos] == rev))

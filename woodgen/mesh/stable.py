@@ -110,5 +110,6 @@ def _build_stable(result, built, secs) -> list:
                   "weld": grp, "stable": True, "outline": fm.meta["outline"],
                   "uv_raw": fm.meta["uv_raw"], "wall_side": fm.meta["wall_side"],
                   "atlas": fm.meta["atlas"], "ring_pos": fm.meta["ring_pos"],
-                  "pith": pk[_pith_node(lat)].copy()}))
+                  "pith": pk[_pith_node(lat)].copy(),
+                  "end_faces_kept": fm.meta.get("end_faces_kept", 0)}))
     return meshes
