@@ -30,7 +30,7 @@ from .properties import _P_CRACK, _P_CX, _P_CY, _P_LABEL, _P_U, _P_V
 
 #: Growth of the sizing field (target edge length gained per metre from the
 #: boundary), tried in turn until the end face fits its triangle budget.
-GROWTHS = (0.45, 0.7, 1.0, 1.5, 2.5)
+GROWTHS = (0.45, 0.7, 1.0)
 #: Floor of an end face's triangle budget, per boundary point: a face with n
 #: boundary points has n triangles with the pith alone (all slivers at the
 #: pith), so an uncracked log, whose side has 2 n, cannot be held to the side's
@@ -114,13 +114,15 @@ class _Sizing:
 
     def boundary_distance(self, q: np.ndarray) -> np.ndarray:
         """Distance of points q (m, 2) to the nearest boundary edge (of the
-        :data:`_SIZING_NEIGHBOURS` with the nearest midpoints), m."""
+        :data:`_SIZING_NEIGHBOURS` with the nearest midpoints) or vertex, m."""
         k = min(_SIZING_NEIGHBOURS, len(self.edges))
         _, j = self.mid_tree.query(q, k=k)
         j = j.reshape(len(q), k)
         a, b = self.xy[self.edges[j, 0]], self.xy[self.edges[j, 1]]
         qq = np.repeat(q[:, None, :], k, axis=1)
-        return _segment_distance(qq.reshape(-1, 2), a.reshape(-1, 2), b.reshape(-1, 2)).reshape(len(q), k).min(axis=1)
+        d = _segment_distance(qq.reshape(-1, 2), a.reshape(-1, 2), b.reshape(-1, 2)).reshape(len(q), k).min(axis=1)
+        dv, _ = self.tree.query(q)  # a vertex of long edges whose midpoints are far
+        return np.minimum(d, dv)
 
 
 def _inside(q: np.ndarray, xy: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -326,7 +328,10 @@ def _one_end(vp, tv, sel, root, x_end, top, diameter, pith, label_end, budget):
         extra = np.asarray(pith, float)[None]
         if _Sizing(xy, edges, GROWTHS[0], radius).boundary_distance(extra)[0] < 1e-9 * radius:
             extra = extra[:0]  # a pith on the boundary is a boundary point already
-        P, T = _triangulate(xy, edges, extra, budget, radius)
+        try:
+            P, T = _triangulate(xy, edges, extra, budget, radius)
+        except RuntimeError:  # the pith on a boundary vertex it was not found at
+            P, T = _triangulate(xy, edges, extra[:0], budget, radius)
     except RuntimeError:
         return None
     if len(T) == 0 or not np.allclose(P[:len(xy)], xy, rtol=0, atol=0):

@@ -1,0 +1,151 @@
+"""End caps at every Section: quality, a triangle budget, closed meshes.
+
+Over a sweep of species, diameters (0.15-0.6 m), lengths (0.5-3 m), ages (1-10
+years) and seeds, the real simulation (small node counts, few Sections) meshed in
+both topology modes, and at every Section:
+
+* at least 90 % of the end-grain triangles have every angle >= 15 degrees (in
+  ``stable`` mode too, where the last Section's mesh is moved to each Section and
+  closed cracks squeeze the triangles next to them);
+* the two end faces hold no more triangles than the side and the crack walls of
+  the same mesh, or, where that is fewer, than the floor of the budget
+  (:data:`woodgen.mesh.endcaps.MIN_BUDGET_PER_BOUNDARY_POINT` per end-face
+  boundary edge: an uncracked end face with n boundary points cannot be a quality
+  triangulation in the side's 2 n);
+* the mesh is closed and consistently wound, and the boolean's end faces kept
+  around its own folds (``meta['end_faces_kept']``) are a small count.
+
+The white oak (0.45 m x 1.5 m, 8 years, seed 21) and Norway spruce (0.32 m x
+1.2 m, 4 years, seed 7) runs whose late Sections fell back to the boolean's
+slivers are in the sweep at small node counts, and at their full size as slow
+tests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from woodgen import Spec
+from woodgen.mesh import CRACK, END, SIDE, build_meshes
+from woodgen.mesh.endcaps import MIN_BUDGET_PER_BOUNDARY_POINT
+
+# (species, diameter m, length m, years, seed, nodes, sections)
+CASES = [
+    ("white_oak", 0.45, 1.5, 8.0, 21, 4000, 4),
+    ("norway_spruce", 0.32, 1.2, 4.0, 7, 4000, 4),
+    ("hinoki", 0.15, 0.5, 1.0, 3, 3000, 3),
+    ("sugi", 0.6, 3.0, 10.0, 4, 4000, 4),
+    ("scots_pine", 0.25, 2.0, 6.0, 11, 3000, 3),
+    ("douglas_fir", 0.5, 0.8, 2.0, 5, 3000, 3),
+]
+SLOW_CASES = [
+    ("white_oak", 0.45, 1.5, 8.0, 21, 10_000, 24),
+    ("norway_spruce", 0.32, 1.2, 4.0, 7, 10_000, 24),
+]
+
+_CACHE: dict = {}
+
+
+def _meshes(case, topology):
+    key = case
+    if key not in _CACHE:
+        simulation = pytest.importorskip("woodgen.simulation")
+        sp, d, L, y, seed, nodes, sections = case
+        spec = Spec(species=sp, diameter=d, length=L, years=y, seed=seed, nodes=nodes, sections=sections)
+        _CACHE[key] = {"spec": spec, "result": simulation.simulate(spec)}
+    got = _CACHE[key]
+    if topology not in got:
+        got[topology] = build_meshes(got["result"], got["spec"], topology)
+    return got[topology]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _drop_cache():
+    yield
+    _CACHE.clear()
+
+
+def _min_angles(v, f):
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+
+    def ang(p, q, r):  # a triangle with a zero-length edge (squeezed shut) counts as bad: nan
+        u, w = q - p, r - p
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cs = (u * w).sum(1) / (np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1))
+        return np.degrees(np.arccos(np.clip(cs, -1.0, 1.0)))
+
+    return np.minimum(np.minimum(ang(a, b, c), ang(b, c, a)), ang(c, a, b))
+
+
+def _end_boundary_edges(m) -> int:
+    """Edges between an end-grain face and a face of another label."""
+    _, f = m.welded()
+    end = m.face_label == END
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]).astype(np.int64)
+    lab = np.tile(end, 3)
+    key = np.sort(e, axis=1)
+    code = key[:, 0] * (int(f.max()) + 1) + key[:, 1]
+    order = np.argsort(code, kind="stable")
+    code, lab = code[order], lab[order]
+    # each edge appears twice (closed mesh): count pairs with one end face
+    pairs = code[0::2] == code[1::2]
+    assert pairs.all()
+    return int(np.count_nonzero(lab[0::2] != lab[1::2]))
+
+
+def _section_numbers(m):
+    end = m.face_label == END
+    ne = int(end.sum())
+    ns = int((m.face_label == SIDE).sum())
+    nw = int((m.face_label == CRACK).sum())
+    good = float(np.mean(_min_angles(m.vertices, m.faces[end]) >= 15.0))
+    floor = int(MIN_BUDGET_PER_BOUNDARY_POINT * _end_boundary_edges(m))
+    return ne, ns, nw, good, floor
+
+
+def _check_case(case, topology):
+    seq = _meshes(case, topology)
+    rows = []
+    for m in seq.meshes:
+        ne, ns, nw, good, floor = _section_numbers(m)
+        rows.append((m.section, ne, ns + nw, good))
+        assert good >= 0.9, (case, topology, m.section, good)
+        assert ne <= max(ns + nw, floor), (case, topology, m.section, ne, ns + nw, floor)
+        tm = m.to_trimesh(welded=True)
+        assert tm.is_watertight and tm.is_winding_consistent, (case, topology, m.section)
+        kept = int(m.meta["end_faces_kept"])
+        assert kept <= max(50, 0.02 * ne), (case, topology, m.section, kept, ne)
+    worst_good = min(r[3] for r in rows)
+    ratios = [r[1] / r[2] for r in rows]
+    cracked = [r[1] / r[2] for r, m in zip(rows, seq.meshes) if np.any(m.face_label == CRACK)]
+    print(f"{case} {topology}: worst good {worst_good:.3f}, worst end/(side+walls) {max(ratios):.2f}"
+          f" (Sections with crack walls: {max(cracked, default=float('nan')):.2f})")
+    return rows
+
+
+@pytest.mark.parametrize("topology", ["varying", "stable"])
+@pytest.mark.parametrize("case", CASES, ids=lambda c: f"{c[0]}-{c[1]}m-{c[2]}m-{c[3]:g}y-s{c[4]}")
+def test_end_caps_quality_budget_closed(case, topology):
+    _check_case(case, topology)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("topology", ["varying", "stable"])
+@pytest.mark.parametrize("case", SLOW_CASES, ids=lambda c: f"{c[0]}-full")
+def test_end_caps_issue_cases_full_size(case, topology):
+    rows = _check_case(case, topology)
+    # the cracked Sections (walls present) are within the side + walls budget
+    cracked = [r for r in rows if r[2] > 4 * 256]
+    assert cracked and all(r[1] <= r[2] for r in cracked)
+
+
+def test_end_caps_are_deterministic():
+    """Two builds of the same Section give the same bytes."""
+    case = CASES[0]
+    seq = _meshes(case, "varying")
+    again = build_meshes(_CACHE[case]["result"], _CACHE[case]["spec"], "varying", sections=[len(seq.meshes) - 1])
+    a, b = seq.meshes[-1], again.meshes[0]
+    assert a.faces.tobytes() == b.faces.tobytes()
+    assert a.vertices.tobytes() == b.vertices.tobytes()
+    assert a.meta["uv_raw"].tobytes() == b.meta["uv_raw"].tobytes()  # (the atlas is shared by all Sections)
