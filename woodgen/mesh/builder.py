@@ -17,9 +17,10 @@ Pipeline, per Section (:func:`build_section_mesh`):
    boxes overlap are unioned, the rest composed, and the whole set subtracted in
    one boolean.
 4. **End grain.** Each end face is triangulated again after the boolean
-   (:mod:`.endcaps`: constrained Delaunay with refinement to a 25-degree smallest
-   angle, the pith a vertex, edges the refinement splits split in the neighbouring
-   faces too), instead of the boolean's slivers.
+   (:mod:`.endcaps`: constrained Delaunay of the boundary, the pith and points
+   graded by a sizing field, fine at the boundary and coarse inside, within a
+   triangle budget set by the side and crack walls), instead of the boolean's
+   slivers.
 5. **Labels and attributes.** Every input vertex carries manifold3d vertex
    properties (:mod:`.properties`: surface label, crack id, UV, crack centre point
    and wall offset, wall side) that manifold3d interpolates onto the vertices its

@@ -1,4 +1,4 @@
-"""Quality triangulation of the log's end faces, after the crack boolean.
+"""Graded quality triangulation of the log's end faces, after the crack boolean.
 
 manifold3d's booleans return each planar end face as whatever triangles its
 polygon clipping and simplification leave: long slivers fanning out from the
@@ -10,16 +10,30 @@ radial streaks. So each end face is triangulated again here:
 * the boundary of the end face (outline, the mouths of the checks that open
   through it, holes where interior cracks meet it) is taken from the boolean's
   output as it is, so every edge shared with the side or a crack wall is kept and
-  the mesh stays closed;
-* a constrained Delaunay triangulation of those edges (pythoncdt, the CDT
-  library: MPL-2.0, deterministic, with Delaunay refinement) is refined until
-  every triangle's smallest angle is at least :data:`MIN_ANGLE_DEG`, inserting
-  points only inside the face (refinement does not split the fixed boundary
-  edges), with the pith as one more vertex;
+  the mesh stays closed; no boundary edge is split;
+* a sizing field gives the target edge length at each point: as fine as the
+  boundary next to it (outline segments, check mouths, crack holes) and growing
+  linearly towards the inside, up to :data:`H_MAX_FRACTION` of the radius
+  (:class:`_Sizing`); interior points are the centres of a quadtree's leaves, each
+  cell split while larger than the target size, kept clear of the boundary and the
+  pith (:func:`_graded_points`);
+* one constrained Delaunay triangulation (pythoncdt, the CDT library: MPL-2.0,
+  deterministic) of the boundary, the pith and those points. No Delaunay
+  refinement: Ruppert refinement to 25 degrees cascaded at the sharp crack tips
+  (30,000-90,000 triangles an end face) and, capped, left the slivers;
+* a hard budget: both end faces together get no more triangles than the side and
+  crack walls, or :data:`MIN_BUDGET_PER_BOUNDARY_POINT` per boundary point when
+  that is more (an uncracked face); the growth is raised through :data:`GROWTHS`
+  until the face fits, then the graded points nearest the boundary are dropped;
+* where the boolean's boundary crosses itself or its faces are flipped in the
+  plane (zero-volume folds of micrometres at crack tips), its faces around them
+  are kept and only the rest is triangulated again; the count of kept faces is
+  returned (``meta['end_faces_kept']``);
 * the new interior vertices get end-grain properties (label, planar UV).
 
-The input order of the CDT is canonical (boundary vertices sorted by position), so
-the result does not depend on the order in which manifold3d emitted its mesh.
+The input order of the CDT is canonical (boundary vertices sorted by position,
+interior points by position), so the result does not depend on the order in
+which manifold3d emitted its mesh.
 """
 
 from __future__ import annotations
