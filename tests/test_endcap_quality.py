@@ -149,3 +149,24 @@ def test_end_caps_are_deterministic():
     assert a.faces.tobytes() == b.faces.tobytes()
     assert a.vertices.tobytes() == b.vertices.tobytes()
     assert a.meta["uv_raw"].tobytes() == b.meta["uv_raw"].tobytes()  # (the atlas is shared by all Sections)
+
+
+def test_budget_is_hard_and_sizes_graded():
+    """A disk of 256 boundary points: the triangle count never exceeds the
+    budget, however small; with room to spare, triangles near the boundary are
+    smaller than those inside (graded), and they are quality triangles."""
+    from woodgen.mesh.endcaps import _triangulate
+
+    th = np.linspace(0.0, 2 * np.pi, 256, endpoint=False)
+    xy = 0.2 * np.c_[np.cos(th), np.sin(th)]
+    e = np.c_[np.arange(256), (np.arange(256) + 1) % 256]
+    for budget in (5000, 900, 600, 300, 256):
+        P, T = _triangulate(xy, e, np.zeros((1, 2)), budget, 0.2)
+        assert len(T) <= budget
+    P, T = _triangulate(xy, e, np.zeros((1, 2)), 5000, 0.2)
+    a, b, c = P[T[:, 0]], P[T[:, 1]], P[T[:, 2]]
+    area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    r = np.hypot(*((a + b + c) / 3).T)
+    assert np.median(area[r > 0.19]) * 20 < np.median(area[r < 0.1])
+    assert np.mean(_min_angles(np.c_[P, np.zeros(len(P))], T) >= 15.0) >= 0.95
+    assert np.isclose(area.sum(), 0.5 * 256 * 0.2**2 * np.sin(2 * np.pi / 256), rtol=1e-12)

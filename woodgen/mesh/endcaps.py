@@ -171,7 +171,8 @@ def _graded_points(size: _Sizing, xy: np.ndarray, edges: np.ndarray, keep_off: n
     while len(centres) and s > 1e-9:
         h = size(centres)
         split = s > h
-        # a cell whose centre is farther outside than its half-diagonal holds nothing
+        # a cell whose centre is outside and farther from the boundary than its
+        # diagonal holds nothing of the face
         leaves.append(centres[~split])
         c = centres[split]
         s *= 0.5
@@ -234,10 +235,12 @@ def _triangulate(pts: np.ndarray, edges: np.ndarray, extra: np.ndarray, budget: 
             return P, T
     # a CDT of n boundary points and m inner points has n + 2 m + 2 (holes - 1)
     # triangles: keep the m farthest from the boundary that fit
-    over = (len(T) - budget + 1) // 2
     far = np.argsort(-size.boundary_distance(inner), kind="stable")
-    inner = inner[np.sort(far[:max(0, len(inner) - over)])]
-    return _cdt(pts, edges, np.vstack([extra, inner]))
+    m = len(inner)
+    while len(T) > budget and m > 0:
+        m = max(0, m - (len(T) - budget + 1) // 2)
+        P, T = _cdt(pts, edges, np.vstack([extra, inner[np.sort(far[:m])]]))
+    return P, T
 
 
 def _area2(p: np.ndarray, t: np.ndarray) -> np.ndarray:
