@@ -17,9 +17,10 @@ Pipeline, per Section (:func:`build_section_mesh`):
    boxes overlap are unioned, the rest composed, and the whole set subtracted in
    one boolean.
 4. **End grain.** Each end face is triangulated again after the boolean
-   (:mod:`.endcaps`: constrained Delaunay with refinement to a 25-degree smallest
-   angle, the pith a vertex, edges the refinement splits split in the neighbouring
-   faces too), instead of the boolean's slivers.
+   (:mod:`.endcaps`: constrained Delaunay of the boundary, the pith and points
+   graded by a sizing field, fine at the boundary and coarse inside, within a
+   triangle budget set by the side and crack walls), instead of the boolean's
+   slivers.
 5. **Labels and attributes.** Every input vertex carries manifold3d vertex
    properties (:mod:`.properties`: surface label, crack id, UV, crack centre point
    and wall offset, wall side) that manifold3d interpolates onto the vertices its
@@ -165,7 +166,7 @@ def _build(result, state, cracks, spec) -> _Built:
     id_to_label.update(dict.fromkeys(id_to_crack, CRACK))
     solid = log - _union_cutters(cutters) if cutters else log
     vp, tv, face_label, face_crack, mfrom, mto = _labelled_mesh(solid, id_to_label, id_to_crack)
-    vp, tv, face_label, face_crack, mfrom, mto = retriangulate_end_faces(
+    vp, tv, face_label, face_crack, mfrom, mto, end_kept = retriangulate_end_faces(
         vp, tv, face_label, face_crack, mfrom, mto, L, diameter, pith)
 
     faces, face_label, face_crack, V, ukey = _split_vertices(
@@ -189,6 +190,7 @@ def _build(result, state, cracks, spec) -> _Built:
               "uv_raw": uvs.astype(np.float64), "wall_side": wall_side, "atlas": atlas,
               "perimeter": perim, "diameter": diameter,
               "ring_pos": ringpos.astype(np.float32), "pith": pith.copy(),
+              "end_faces_kept": int(end_kept),
               "cracks": [{k: v for k, v in sh.info.items() if k != "centre_line"}
                          for sh in shapes if sh.info is not None]})
     return _Built(mesh, centre, delta, vcrack, shapes)
