@@ -176,6 +176,44 @@ def case_raster(key):
     np.testing.assert_allclose(out, o2, rtol=0, atol=1e-5)
 
 
+def case_raster_index(key):
+    rng = np.random.default_rng(9)
+    H, W = 48, 40
+    px = rng.uniform(-4, 52, (30, 3, 2))
+    tri = np.zeros((H, W), np.int32)
+    bary = np.zeros((H, W, 3))
+    cover = np.zeros((H, W), np.uint8)
+    TK.raster_index(px, tri, bary, cover)
+    t2, b2, c2 = T.raster_index_np(px, H, W)
+    np.testing.assert_array_equal(cover, c2)
+    np.testing.assert_array_equal(tri, t2)
+    np.testing.assert_allclose(bary, b2, rtol=0, atol=1e-12)
+    assert cover.mean() > 0.3
+
+
+def case_raster_gather(key):
+    rng = np.random.default_rng(10)
+    H, W, C, n = 20, 24, 3, 7
+    tri = rng.integers(0, n, (H, W)).astype(np.int32)
+    bary = rng.dirichlet([1, 1, 1], (H, W))
+    cover = (rng.uniform(size=(H, W)) < 0.6).astype(np.uint8)
+    attr = rng.normal(size=(n, 3, C))
+    out = np.zeros((H, W, C), np.float32)
+    TK.raster_gather(tri, bary, cover, attr, out)
+    np.testing.assert_allclose(out, T.raster_gather_np(tri, bary, cover, attr), rtol=0, atol=1e-6)
+
+
+def case_noise_fields_at(key):
+    H, W, m_per_unit, seed = 30, 44, 0.7, 12
+    mask = (np.random.default_rng(11).uniform(size=(H, W)) < 0.5).astype(np.uint8)
+    out = np.zeros((H, W, 4))
+    TK.noise_fields_at(MODEL, m_per_unit, np.int64(seed), 0, H, mask, out)
+    np.testing.assert_allclose(out, T.noise_fields_at_np(MODEL, m_per_unit, seed, mask), rtol=0, atol=1e-12)
+    full = np.empty((H, W, 4))
+    TK.noise_fields(MODEL, m_per_unit, np.int64(seed), 0, H, full)
+    assert np.array_equal(out[mask > 0], full[mask > 0]) and not out[mask == 0].any()
+
+
 def case_fbm1(key):
     rng = np.random.default_rng(8)
     x, y = rng.uniform(-50, 50, 200), rng.uniform(-50, 50, 200)

@@ -127,6 +127,41 @@ def raster_np(px, attr, H, W):
     return out, cover
 
 
+def raster_index_np(px, H, W):
+    """numpy twin of :func:`raster_index`: (tri (H, W) int32, bary (H, W, 3), cover)."""
+    tri = np.zeros((H, W), np.int32)
+    bary = np.zeros((H, W, 3))
+    cover = np.zeros((H, W), np.uint8)
+    jj, ii = np.mgrid[0:H, 0:W]
+    cx, cy = ii + 0.5, jj + 0.5
+    for t in range(len(px)):
+        (x0, y0), (x1, y1), (x2, y2) = px[t]
+        den = (y1 - y2) * (x0 - x2) + (x2 - x1) * (y0 - y2)
+        if abs(den) < 1e-18:
+            continue
+        a = ((y1 - y2) * (cx - x2) + (x2 - x1) * (cy - y2)) / den
+        b = ((y2 - y0) * (cx - x2) + (x0 - x2) * (cy - y2)) / den
+        c = 1.0 - a - b
+        inside = (a >= -1e-9) & (b >= -1e-9) & (c >= -1e-9)
+        tri[inside] = t
+        bary[inside] = np.stack([a, b, c], axis=-1)[inside]
+        cover[inside] = 1
+    return tri, bary, cover
+
+
+def raster_gather_np(tri, bary, cover, attr):
+    """numpy twin of :func:`raster_gather`: (H, W, C) float32, 0 where not covered."""
+    w = attr[tri]  # (H, W, 3, C)
+    out = (bary[..., 0:1] * w[..., 0, :] + bary[..., 1:2] * w[..., 1, :] + bary[..., 2:3] * w[..., 2, :])
+    return np.where(cover[..., None] > 0, out, 0.0).astype(np.float32)
+
+
+def noise_fields_at_np(m, m_per_unit, seed, mask):
+    """numpy twin of :func:`noise_fields_at` (every row, out zero first)."""
+    H, W = mask.shape
+    return np.where(mask[..., None] > 0, noise_fields_np(m, m_per_unit, seed, H, W), 0.0)
+
+
 def _hash_np(ix, iy, seed):
     """The kernels' integer hash, in -1..1."""
     m = np.int64(0xFFFFFFFF)

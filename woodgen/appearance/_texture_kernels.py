@@ -55,6 +55,57 @@ def raster(px, attr, out, cover):
                 cover[j, i] = 1
 
 
+@njit(cache=True, nogil=True)
+def raster_index(px, tri, bary, cover):
+    """:func:`raster`'s coverage without the attributes: the triangle (row of px)
+    that wins each pixel into tri (H, W) int32 and its barycentric weights into
+    bary (H, W, 3), the same test and the same arithmetic, so that
+    :func:`raster_gather` of it equals :func:`raster` to the bit. Meshes that share
+    their faces and UVs (the stable topology's Sections) rasterise once."""
+    H, W = cover.shape
+    for t in range(px.shape[0]):
+        x0, y0 = px[t, 0, 0], px[t, 0, 1]
+        x1, y1 = px[t, 1, 0], px[t, 1, 1]
+        x2, y2 = px[t, 2, 0], px[t, 2, 1]
+        den = (y1 - y2) * (x0 - x2) + (x2 - x1) * (y0 - y2)
+        if abs(den) < 1e-18:
+            continue
+        xmin = max(int(np.floor(min(x0, x1, x2) - 0.5)), 0)
+        xmax = min(int(np.ceil(max(x0, x1, x2) - 0.5)), W - 1)
+        ymin = max(int(np.floor(min(y0, y1, y2) - 0.5)), 0)
+        ymax = min(int(np.ceil(max(y0, y1, y2) - 0.5)), H - 1)
+        for j in range(ymin, ymax + 1):
+            py = j + 0.5
+            for i in range(xmin, xmax + 1):
+                pxx = i + 0.5
+                a = ((y1 - y2) * (pxx - x2) + (x2 - x1) * (py - y2)) / den
+                b = ((y2 - y0) * (pxx - x2) + (x0 - x2) * (py - y2)) / den
+                c = 1.0 - a - b
+                if a < -1e-9 or b < -1e-9 or c < -1e-9:
+                    continue
+                tri[j, i] = t
+                bary[j, i, 0] = a
+                bary[j, i, 1] = b
+                bary[j, i, 2] = c
+                cover[j, i] = 1
+
+
+@njit(cache=True, nogil=True)
+def raster_gather(tri, bary, cover, attr, out):
+    """The attributes attr (T, 3, C) interpolated at every covered pixel of a
+    :func:`raster_index`, into out (H, W, C): what :func:`raster` writes."""
+    H, W = cover.shape
+    C = attr.shape[2]
+    for j in range(H):
+        for i in range(W):
+            if cover[j, i] == 0:
+                continue
+            t = tri[j, i]
+            a, b, c = bary[j, i, 0], bary[j, i, 1], bary[j, i, 2]
+            for k in range(C):
+                out[j, i, k] = a * attr[t, 0, k] + b * attr[t, 1, k] + c * attr[t, 2, k]
+
+
 @njit(cache=True, inline="always")
 def _hash(ix, iy, seed):
     v = (ix * 0x27D4EB2F + iy * 0x165667B1 + seed * 0x9E3779B1) & 0xFFFFFFFF
@@ -92,16 +143,34 @@ def noise_fields(m, m_per_unit, seed, r0, r1, out):
     They depend only on the texel's place in the atlas (metres), so one
     computation serves every Section of a shared atlas."""
     H, W = out.shape[0], out.shape[1]
-    fb, bl, st = m.fibres, m.blotches, m.stains
     for r in range(r0, r1):
-        ny = (H - r - 0.5) / H * m_per_unit
         for c in range(W):
-            nx = (c + 0.5) / W * m_per_unit
-            out[r, c, N_STREAK] = fbm1(nx / fb.streak_scale[0], ny / fb.streak_scale[1], seed, fb.streak_octaves)
-            out[r, c, N_FINE] = fbm1(nx / fb.speckle_scale[0], ny / fb.speckle_scale[1], seed + 1,
-                                     fb.speckle_octaves)
-            out[r, c, N_BLOTCH] = fbm1(nx / bl.scale[0], ny / bl.scale[1], seed + 2, bl.octaves)
-            out[r, c, N_STAIN] = fbm1(nx / st.scale[0], ny / st.scale[1], seed + 3, st.octaves)
+            _noise_texel(m, m_per_unit, seed, r, c, out)
+
+
+@njit(cache=True, nogil=True)
+def noise_fields_at(m, m_per_unit, seed, r0, r1, mask, out):
+    """:func:`noise_fields` at the texels of rows r0..r1 where mask (H, W) is
+    nonzero (the same values); the others are left alone. The shading pass reads
+    the noise only where a face covers the texel."""
+    H, W = out.shape[0], out.shape[1]
+    for r in range(r0, r1):
+        for c in range(W):
+            if mask[r, c] != 0:
+                _noise_texel(m, m_per_unit, seed, r, c, out)
+
+
+@njit(cache=True, inline="always")
+def _noise_texel(m, m_per_unit, seed, r, c, out):
+    H, W = out.shape[0], out.shape[1]
+    fb, bl, st = m.fibres, m.blotches, m.stains
+    ny = (H - r - 0.5) / H * m_per_unit
+    nx = (c + 0.5) / W * m_per_unit
+    out[r, c, N_STREAK] = fbm1(nx / fb.streak_scale[0], ny / fb.streak_scale[1], seed, fb.streak_octaves)
+    out[r, c, N_FINE] = fbm1(nx / fb.speckle_scale[0], ny / fb.speckle_scale[1], seed + 1,
+                             fb.speckle_octaves)
+    out[r, c, N_BLOTCH] = fbm1(nx / bl.scale[0], ny / bl.scale[1], seed + 2, bl.octaves)
+    out[r, c, N_STAIN] = fbm1(nx / st.scale[0], ny / st.scale[1], seed + 3, st.octaves)
 
 
 @njit(cache=True, inline="always")
@@ -297,8 +366,13 @@ def segment_distance(seg, reach, dist):
                 px = c + 0.5
                 t = 0.0 if ln2 <= 0.0 else min(max(((px - ax) * dx + (py - ay) * dy) / ln2, 0.0), 1.0)
                 ex, ey = px - (ax + t * dx), py - (ay + t * dy)
-                d = np.sqrt(ex * ex + ey * ey)
-                if d < dist[r, c]:
+                q = ex * ex + ey * ey
+                cur = dist[r, c]
+                # sqrt(q) >= cur for sure (rounding is monotone): skip the root
+                if q >= cur * cur * (1.0 + 1e-9):
+                    continue
+                d = np.sqrt(q)
+                if d < cur:
                     dist[r, c] = d
 
 

@@ -106,11 +106,58 @@ def rasterise(uv_tri: np.ndarray, attr: np.ndarray, size: int, out=None, cover=N
         out = np.zeros((h, w, C), np.float32)
     if cover is None:
         cover = np.zeros((h, w), np.uint8)
+    raster(_pixels(uv_tri, size, r0, c0), np.ascontiguousarray(attr, dtype=float), out, cover)
+    return out, cover
+
+
+def _pixels(uv_tri: np.ndarray, size: int, r0: int = 0, c0: int = 0) -> np.ndarray:
+    """Atlas UV (T, 3, 2) in pixel units of a size x size image (row 0 = v 1),
+    less the window's corner (r0, c0)."""
     px = np.empty(uv_tri.shape, float)
     px[..., 0] = uv_tri[..., 0] * size - c0
     px[..., 1] = (1.0 - uv_tri[..., 1]) * size - r0
-    raster(np.ascontiguousarray(px), np.ascontiguousarray(attr, dtype=float), out, cover)
-    return out, cover
+    return np.ascontiguousarray(px)
+
+
+@dataclass
+class Shared:
+    """What the bakes of meshes with the same faces, face labels and UVs (the
+    stable topology's Sections) share at one size: the raster's coverage
+    (triangle and barycentric weights a texel, :func:`raster_index`) and the
+    edge segments (:func:`_edge_segments`, when the labels and raw UVs agree
+    too). Bakes that use it give the same bits as bakes without it."""
+
+    raster: tuple | None = None  # (tri (H, W) int32, bary (H, W, 3), cover (H, W) uint8)
+    segments: dict | None = None  # labels -> (S, 2, 2) atlas UV segments
+
+
+def _face_order(mesh) -> np.ndarray:
+    """The faces in raster order: crack walls last, so their texels win where a
+    wall meets the side at the mouth."""
+    return mesh.faces[np.argsort(mesh.face_label, kind="stable")]
+
+
+def raster_index(mesh, size: int) -> tuple:
+    """(tri, bary, cover) of the mesh's faces in raster order (:func:`_face_order`)
+    at ``size``: what :func:`bake` interpolates every Section's attributes from."""
+    from ._texture_kernels import raster_index as kernel
+
+    tri = np.zeros((size, size), np.int32)
+    bary = np.zeros((size, size, 3))
+    cover = np.zeros((size, size), np.uint8)
+    kernel(_pixels(np.asarray(mesh.uv, float)[_face_order(mesh)], size), tri, bary, cover)
+    return tri, bary, cover
+
+
+def _same_faces(a, b) -> bool:
+    return a is b or (np.array_equal(a.faces, b.faces) and np.array_equal(a.face_label, b.face_label)
+                      and np.array_equal(a.uv, b.uv))
+
+
+def _same_edges(a, b) -> bool:
+    """Whether :func:`_edge_segments` of a and b are the same (given :func:`_same_faces`)."""
+    return a is b or (np.array_equal(a.vertex_label, b.vertex_label)
+                      and np.array_equal(np.asarray(a.meta["uv_raw"])[:, 0], np.asarray(b.meta["uv_raw"])[:, 0]))
 
 
 # --------------------------------------------------------------------------
@@ -197,18 +244,19 @@ def _edge_segments(mesh, labels) -> np.ndarray:
     return np.asarray(mesh.uv, float)[e]
 
 
-def _edges(mesh, img, size: int, reach_m: float) -> np.ndarray:
+def _edges(mesh, img, size: int, reach_m: float, segments: dict | None = None) -> np.ndarray:
     """Distance, m, from each side and end-grain texel to the nearest edge of its
     face (a check's mouth, or the arris where the side meets an end face), up to
-    ``reach_m``; inf elsewhere and farther."""
+    ``reach_m``; inf elsewhere and farther. ``segments``: {labels:
+    :func:`_edge_segments`}, computed when None."""
     from ._texture_kernels import segment_distance
     from ..mesh.uvatlas import END_DENSITY
 
     side_m = 1.0 / (mesh.meta["atlas"].texel_per_metre * size)
     lab = np.rint(img[..., A_LABEL])
     d = np.full(img.shape[:2], np.inf)
-    for labels, texel_m in (((SIDE,), side_m), ((END,), side_m / END_DENSITY)):
-        uv = _edge_segments(mesh, labels)
+    for labels, texel_m in zip(EDGE_LABELS, (side_m, side_m / END_DENSITY)):
+        uv = segments[labels] if segments is not None else _edge_segments(mesh, labels)
         px = np.empty_like(uv)
         px[..., 0] = uv[..., 0] * size
         px[..., 1] = (1.0 - uv[..., 1]) * size
@@ -254,22 +302,33 @@ def srgb8_table() -> np.ndarray:
     return table
 
 
-def noise_fields(mesh, spec, size: int, pool=None) -> np.ndarray:
+def noise_fields(mesh, spec, size: int, pool=None, mask=None) -> np.ndarray:
     """The bake's noise at every texel, (size, size, 4) (``params.N_*``):
     a function of the atlas and the seed only, so Sections sharing an atlas share
-    it. ``pool`` (a thread pool) computes bands of rows side by side."""
+    it. ``pool`` (a thread pool) computes bands of rows side by side. ``mask``
+    (size, size): only where it is nonzero (0 elsewhere), for bakes whose faces
+    cover no other texel (the shading pass reads the noise only there)."""
     from ._texture_kernels import noise_fields as kernel
+    from ._texture_kernels import noise_fields_at
 
-    out = np.empty((size, size, 4))
+    out = np.empty((size, size, 4)) if mask is None else np.zeros((size, size, 4))
     m_per_unit = 1.0 / mesh.meta["atlas"].texel_per_metre
     bands = np.linspace(0, size, 9 if pool is not None else 2).astype(int)
     jobs = [(int(a), int(b)) for a, b in zip(bands[:-1], bands[1:])]
-    run = (lambda job: kernel(MODEL, m_per_unit, np.int64(spec.seed), job[0], job[1], out))
+    if mask is None:
+        run = (lambda job: kernel(MODEL, m_per_unit, np.int64(spec.seed), job[0], job[1], out))
+    else:
+        run = (lambda job: noise_fields_at(MODEL, m_per_unit, np.int64(spec.seed), job[0], job[1], mask, out))
     list(pool.map(run, jobs) if pool is not None else map(run, jobs))
     return out
 
 
-def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=None) -> TextureSet:
+#: The face labels whose boundaries :func:`_edges` measures from (side, end grain).
+EDGE_LABELS = ((SIDE,), (END,))
+
+
+def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=None,
+         shared: Shared | None = None) -> TextureSet:
     """Bake the texture set of one :class:`~woodgen.mesh.SectionMesh`.
 
     Parameters
@@ -281,6 +340,8 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=
     size : texture resolution, texels
     section_times : (S,) years of every Section (crack exposure); default from result
     noise : :func:`noise_fields` of this mesh's atlas at ``size`` (computed when None)
+    shared : :class:`Shared` of meshes with this mesh's faces and UVs at ``size``
+        (the same bits, less work; computed for this mesh alone when None)
     """
     size = int(size if size is not None else getattr(spec, "texture_size", 2048))
     species = spec.resolved_species()
@@ -288,10 +349,16 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=
         section_times = ap.section_times(result)
     t = float(mesh.time)
     attr = _mesh_attributes(mesh, section_times)
-    f = mesh.faces
-    # crack walls last, so their texels win where a wall meets the side at the mouth
-    order = np.argsort(mesh.face_label, kind="stable")
-    img, cover = rasterise(np.asarray(mesh.uv, float)[f[order]], attr[f[order]], size)
+    faces = _face_order(mesh)
+    if shared is not None and shared.raster is not None:
+        from ._texture_kernels import raster_gather
+
+        tri, bary, cover = shared.raster
+        cover = cover.copy()
+        img = np.zeros((size, size, attr.shape[1]), np.float32)
+        raster_gather(tri, bary, cover, np.ascontiguousarray(attr[faces]), img)
+    else:
+        img, cover = rasterise(np.asarray(mesh.uv, float)[faces], attr[faces], size)
     _end_rings(mesh, result.lattice, result.states[mesh.section].positions, size, img)
 
     from ._texture_kernels import fill_outside, shade
@@ -299,7 +366,7 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=
         noise = noise_fields(mesh, spec, size)
     tex_m = _texel_metres(mesh, size, img[..., A_LABEL])
     band, radius = edge_band(t), edge_radius(t)
-    edge = _edges(mesh, img, size, max(5.0 * band, radius))
+    edge = _edges(mesh, img, size, max(5.0 * band, radius), None if shared is None else shared.segments)
     rgb8 = np.zeros((size, size, 3), np.uint8)
     rough8 = np.full((size, size), 255, np.uint8)
     height = np.zeros((size, size))
@@ -391,22 +458,55 @@ def bake_sets(result, meshes, spec, plan) -> dict:
         return {}
 
     def one(key):
-        ts = bake(meshes.meshes[key[0]], result, spec, key[1], section_times=times, noise=noise.get(key[1]))
+        ts = bake(meshes.meshes[key[0]], result, spec, key[1], section_times=times, noise=noise.get(key[1]),
+                  shared=shared.get((group[key[0]], key[1])))
         ts.section = int(meshes.meshes[key[0]].section)
         return ts
 
     bake(meshes.meshes[keys[0][0]], result, spec, 16, section_times=times)  # loads the kernels, once
+    group, segments = _geometry_groups(meshes.meshes, {k[0] for k in keys})
+    counts: dict = {}  # (group, size) -> bakes; those baked more than once rasterise once
+    for i, size in keys:
+        counts[group[i], size] = counts.get((group[i], size), 0) + 1
+    twice = sorted(k for k, n in counts.items() if n > 1)
     # the kernels release the GIL: bake Sections side by side, the largest first
     # (each is independent, so the result does not depend on the number of threads)
     with ThreadPoolExecutor(worker_threads(len(keys))) as pool:
         # the noise depends on the atlas and the size only: once a size when the
         # Sections share one atlas (the mesh builder's default)
-        shared = len({id(m.meta["atlas"]) for m in meshes.meshes}) == 1
-        noise = ({s: noise_fields(meshes.meshes[0], spec, s, pool) for s in sorted({k[1] for k in keys})}
-                 if shared else {})
+        indexes = dict(zip(twice, pool.map(lambda gs: raster_index(meshes.meshes[gs[0]], gs[1]), twice)))
+        one_atlas = len({id(m.meta["atlas"]) for m in meshes.meshes}) == 1
+        noise = {}
+        for s in sorted({k[1] for k in keys}) if one_atlas else ():
+            # where every bake of this size shares one raster, only its covered texels
+            groups = {g for g, size in counts if size == s}
+            only = indexes.get((next(iter(groups)), s)) if len(groups) == 1 else None
+            noise[s] = noise_fields(meshes.meshes[0], spec, s, pool, None if only is None else only[2])
+        shared = {(g, size): Shared(raster=indexes.get((g, size)), segments=segments.get(g))
+                  for g, size in counts}
         order = sorted(keys, key=lambda k: (-k[1], k[0]))
         sets = dict(zip(order, pool.map(one, order)))
     return {k: sets[k] for k in keys}
+
+
+def _geometry_groups(meshes, used) -> tuple[dict, dict]:
+    """({mesh index: group}, {group: edge segments}) of the meshes ``used``: a
+    group is named by the first of the meshes with its faces, face labels and UVs
+    (:func:`_same_faces`); its edge segments are shared when every member's
+    labels and raw UVs agree too (:func:`_same_edges`)."""
+    group: dict = {}
+    heads: list = []
+    for i in sorted(used):
+        g = next((h for h in heads if _same_faces(meshes[h], meshes[i])), None)
+        if g is None:
+            heads.append(i)
+            g = i
+        group[i] = g
+    segments = {}
+    for h in heads:
+        if all(_same_edges(meshes[h], meshes[i]) for i, g in group.items() if g == h):
+            segments[h] = {labels: _edge_segments(meshes[h], labels) for labels in EDGE_LABELS}
+    return group, segments
 
 
 def worker_threads(n: int) -> int:

@@ -1,0 +1,102 @@
+"""The bake's shared work (issue 27, speed): Sections with the same faces and UVs
+(the stable topology) rasterise once a size and share their edge segments, and
+give the same bits as bakes of each Section alone; `--fast` lowers nodes,
+Sections and texture size and nothing else."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from synthetic_simulation import synthetic_result
+from woodgen import Spec
+from woodgen.appearance import colour as ap
+from woodgen.appearance import textures as T
+from woodgen.appearance._texture_kernels import raster, raster_gather, raster_index
+from woodgen.mesh import build_meshes
+
+MAPS = ("base_color", "roughness", "normal")
+
+
+@pytest.fixture(scope="module", params=[("stable", 1, 64), ("varying", 5, 128)], ids=["stable", "varying"])
+def case(request):
+    topology, seed, size = request.param
+    spec = Spec(nodes=3000, sections=4, seed=seed, years=6.0, topology=topology)
+    result = synthetic_result(spec, n_cracks=4, max_width=5e-3)
+    return spec, result, build_meshes(result, spec, topology=topology), size
+
+
+def test_groups_follow_the_topology(case):
+    spec, result, meshes, _ = case
+    group, segments = T._geometry_groups(meshes.meshes, range(len(meshes.meshes)))
+    heads = set(group.values())
+    if spec.topology == "stable":
+        assert heads == {0} and set(segments) == {0}
+    else:  # each Section's cracks change its faces: no two share
+        n_distinct = len({(len(m.faces), m.faces.tobytes(), m.uv.tobytes()) for m in meshes.meshes})
+        assert len(heads) == n_distinct > 1
+
+
+def test_shared_bakes_equal_single_bakes_bit_for_bit(case):
+    spec, result, meshes, size = case
+    n = len(meshes.meshes)
+    plan = [(i, size) for i in range(n)] + [(n - 1, 2 * size), (0, 2 * size)]
+    together = T.bake_sets(result, meshes, spec, plan)
+    times = ap.section_times(result, meshes)
+    for (i, s), ts in together.items():
+        alone = T.bake(meshes.meshes[i], result, spec, s, section_times=times)
+        for name in MAPS:
+            assert np.array_equal(getattr(ts, name), getattr(alone, name)), (i, s, name)
+        # the maps show the Section: the later ones differ from the first
+    assert not np.array_equal(together[0, size].base_color, together[n - 1, size].base_color)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_raster_index_and_gather_equal_raster(seed):
+    rng = np.random.default_rng(seed)
+    T_, H, W, C = 300, 96, 80, 5
+    # overlapping triangles, slivers and degenerate ones among them: the last wins
+    px = rng.uniform(-10, 100, (T_, 3, 2))
+    px[::17, 2] = px[::17, 1]  # degenerate
+    px[::13, 1] = px[::13, 0] + rng.uniform(0, 0.3, (len(px[::13]), 2))  # slivers
+    attr = rng.normal(size=(T_, 3, C))
+    out = np.zeros((H, W, C), np.float32)
+    cover = np.zeros((H, W), np.uint8)
+    raster(px, attr, out, cover)
+    tri = np.zeros((H, W), np.int32)
+    bary = np.zeros((H, W, 3))
+    cover2 = np.zeros((H, W), np.uint8)
+    raster_index(px, tri, bary, cover2)
+    out2 = np.zeros((H, W, C), np.float32)
+    raster_gather(tri, bary, cover2, attr, out2)
+    assert cover.sum() > H * W // 4
+    assert np.array_equal(cover, cover2)
+    assert np.array_equal(out.view(np.uint32), out2.view(np.uint32))
+
+
+def test_fast_lowers_only_its_limits():
+    from woodgen.spec import FAST, fast
+
+    big = Spec(species="sugi", diameter=0.4, years=7.0, nodes=50_000, sections=48, texture_size=4096)
+    f = fast(big)
+    assert {k: getattr(f, k) for k in FAST} == FAST
+    same = {k: v for k, v in big.to_dict().items() if k not in FAST}
+    assert {k: v for k, v in f.to_dict().items() if k not in FAST} == same
+    small = Spec(nodes=2000, sections=3, texture_size=128)
+    assert fast(small) == small
+
+
+def test_fast_flag_and_explicit_flags(tmp_path):
+    import argparse
+
+    from woodgen_cli.common import add_fast_flag, add_spec_flags, spec_from_args
+
+    p = argparse.ArgumentParser()
+    add_spec_flags(p, preset=True)
+    add_fast_flag(p)
+    preset = str(tmp_path / "p.toml")
+    (tmp_path / "p.toml").write_text('species = "sugi"\nnodes = 20000\nsections = 12\n')
+    s = spec_from_args(p.parse_args([preset, "--fast", "--texture-size", "1024"]))
+    assert (s.species, s.nodes, s.sections, s.texture_size) == ("sugi", 3000, 6, 1024)
+    s = spec_from_args(p.parse_args([preset]))
+    assert (s.nodes, s.sections, s.texture_size) == (20000, 12, 2048)
