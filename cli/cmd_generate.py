@@ -13,13 +13,14 @@ import sys
 
 from woodgen.export import EXTENSIONS
 
-from .common import add_spec_flags, spec_from_args
+from .common import add_fast_flag, add_spec_flags, spec_from_args
 from .progress import StageProgress
 
 
 def register(sub):
     p = sub.add_parser("generate", help="write one aged log asset (USD, glTF)")
     add_spec_flags(p, preset=True)
+    add_fast_flag(p)
     p.add_argument("-o", "--output", action="append", dest="outputs", metavar="FILE",
                    help=f"output file ({' '.join(EXTENSIONS)}); repeat for several "
                         "(default aged_log.usd)")

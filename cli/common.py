@@ -45,11 +45,25 @@ def add_spec_flags(parser: argparse.ArgumentParser, only: tuple[str, ...] | None
             parser.add_argument(flag, dest=dest, type=typ, default=None, help=help_)
 
 
+def add_fast_flag(parser: argparse.ArgumentParser) -> None:
+    from woodgen.spec import FAST
+
+    parser.add_argument("--fast", action="store_true",
+                        help="look development: at most " + ", ".join(
+                            f"{v:,} {k.replace('_', ' ')}" for k, v in FAST.items())
+                        + " (flags given still win)")
+
+
 def spec_from_args(args: argparse.Namespace, base: Spec | None = None) -> Spec:
-    """Preset (if given) or ``base`` or defaults, overridden by every flag that was set."""
+    """Preset (if given) or ``base`` or defaults, overridden by every flag that was
+    set; with ``--fast`` (:func:`woodgen.spec.fast`) between the two."""
     overrides = {dest: getattr(args, dest) for _, (dest, _, _) in SPEC_FLAGS.items()
                  if getattr(args, dest, None) is not None}
     preset = getattr(args, "preset", None)
+    if getattr(args, "fast", False):
+        from woodgen.spec import fast
+
+        return fast(load_preset(preset) if preset else (base or Spec())).replace(**overrides)
     if preset:
         return load_preset(preset, **overrides)
     return (base or Spec()).replace(**overrides)

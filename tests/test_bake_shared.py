@@ -100,3 +100,36 @@ def test_fast_flag_and_explicit_flags(tmp_path):
     assert (s.species, s.nodes, s.sections, s.texture_size) == ("sugi", 3000, 6, 1024)
     s = spec_from_args(p.parse_args([preset]))
     assert (s.nodes, s.sections, s.texture_size) == (20000, 12, 2048)
+
+
+def _glb_png_widths(path) -> list[int]:
+    import json
+    import struct
+
+    data = path.read_bytes()
+    n = struct.unpack_from("<I", data, 12)[0]
+    doc = json.loads(data[20:20 + n])
+    bin0 = 20 + n + 8
+    views = doc["bufferViews"]
+    out = []
+    for im in doc.get("images", []):
+        v = views[im["bufferView"]]
+        png = data[bin0 + v.get("byteOffset", 0): bin0 + v.get("byteOffset", 0) + v["byteLength"]]
+        if png[:8] == b"\x89PNG\r\n\x1a\n":
+            out.append(struct.unpack(">I", png[16:20])[0])
+    return out
+
+
+def test_generate_fast_writes_the_smaller_asset(tmp_path, capsys):
+    import json
+
+    from woodgen_cli.main import main
+
+    glb = tmp_path / "f.glb"
+    assert main(["generate", "--fast", "--years", "0.5", "--json", "-o", str(glb)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    s = summary["spec"]
+    assert (s["nodes"], s["sections"], s["texture_size"], s["years"]) == (3000, 6, 512, 0.5)
+    assert summary["nodes"] <= 3000 * 1.1
+    widths = _glb_png_widths(glb)
+    assert widths and max(widths) == 512

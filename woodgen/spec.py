@@ -221,6 +221,22 @@ class Spec:
         return tuple(getattr(self, k) for k in keys) + (json.dumps(self.species_overrides, sort_keys=True),)
 
 
+#: ``woodgen generate --fast``, for look development: at most this many lattice
+#: nodes, Sections and texels a texture edge, every other parameter as given.
+#: Fewer nodes make a coarser crack pattern (the checks are fewer and wider
+#: apart) and most of the time saved (the simulation); fewer Sections mean fewer
+#: meshes and texture sets (the monthly mechanical steps stay, so the last
+#: Section's cracks are those of the same lattice with more Sections); smaller
+#: textures bake and encode faster and show the rings less finely.
+FAST = {"nodes": 3_000, "sections": 6, "texture_size": 512}
+
+
+def fast(spec: Spec) -> Spec:
+    """``spec`` with :data:`FAST`'s limits: each of its parameters lowered to
+    the limit when above it (a smaller value is kept)."""
+    return spec.replace(**{k: min(getattr(spec, k), v) for k, v in FAST.items()})
+
+
 def load_preset(path: str | os.PathLike, **overrides) -> Spec:
     """Read a TOML preset (flat ``key = value`` pairs, see ``samples/``).
 
