@@ -33,7 +33,7 @@ seeded by ``spec.seed``.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -59,9 +59,16 @@ class TextureSet:
     roughness: np.ndarray  # (H, W) uint8, linear
     normal: np.ndarray  # (H, W, 3) uint8, linear, OpenGL convention
     section: int = -1  # the Section it was baked for
+    # PNG files already encoded, by map: a set two outputs share (the USD's and
+    # the GLB's last Section) is encoded once
+    _png: dict = field(default_factory=dict, repr=False, compare=False)
 
     def png_bytes(self, name: str) -> bytes:
-        return png_bytes(getattr(self, name))
+        """The PNG file of map ``name`` (:func:`png_bytes`), encoded once."""
+        data = self._png.get(name)
+        if data is None:
+            data = self._png[name] = png_bytes(getattr(self, name))
+        return data
 
 
 def png_bytes(arr: np.ndarray) -> bytes:
@@ -339,7 +346,8 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=
     spec : Spec (species, seed; ``texture_size`` when ``size`` is None)
     size : texture resolution, texels
     section_times : (S,) years of every Section (crack exposure); default from result
-    noise : :func:`noise_fields` of this mesh's atlas at ``size`` (computed when None)
+    noise : :func:`noise_fields` of this mesh's atlas at ``size`` (computed at the
+        texels the mesh covers when None)
     shared : :class:`Shared` of meshes with this mesh's faces and UVs at ``size``
         (the same bits, less work; computed for this mesh alone when None)
     """
@@ -362,8 +370,8 @@ def bake(mesh, result, spec, size: int | None = None, section_times=None, noise=
     _end_rings(mesh, result.lattice, result.states[mesh.section].positions, size, img)
 
     from ._texture_kernels import fill_outside, shade
-    if noise is None:
-        noise = noise_fields(mesh, spec, size)
+    if noise is None:  # at the covered texels only, the others are never read
+        noise = noise_fields(mesh, spec, size, mask=cover)
     tex_m = _texel_metres(mesh, size, img[..., A_LABEL])
     band, radius = edge_band(t), edge_radius(t)
     edge = _edges(mesh, img, size, max(5.0 * band, radius), None if shared is None else shared.segments)
@@ -449,6 +457,7 @@ def can_bake(meshes, result) -> bool:
 def bake_sets(result, meshes, spec, plan) -> dict:
     """{(mesh index, size): TextureSet} of the pairs in ``plan`` ({index: size} or
     (index, size) pairs); several sizes of one Section are baked once each."""
+    from collections import Counter
     from concurrent.futures import ThreadPoolExecutor
 
     times = ap.section_times(result, meshes)
@@ -472,13 +481,15 @@ def bake_sets(result, meshes, spec, plan) -> dict:
     # the kernels release the GIL: bake Sections side by side, the largest first
     # (each is independent, so the result does not depend on the number of threads)
     with ThreadPoolExecutor(worker_threads(len(keys))) as pool:
-        # the noise depends on the atlas and the size only: once a size when the
-        # Sections share one atlas (the mesh builder's default)
         indexes = dict(zip(twice, pool.map(lambda gs: raster_index(meshes.meshes[gs[0]], gs[1]), twice)))
+        # the noise depends on the atlas and the size only: once a size baked more
+        # than once when the Sections share one atlas (the mesh builder's default),
+        # at the covered texels only where all those bakes share one raster; a size
+        # baked once computes its own in its bake, at the texels it covers
         one_atlas = len({id(m.meta["atlas"]) for m in meshes.meshes}) == 1
         noise = {}
-        for s in sorted({k[1] for k in keys}) if one_atlas else ():
-            # where every bake of this size shares one raster, only its covered texels
+        per_size = Counter(size for _, size in keys)
+        for s in sorted(size for size, n in per_size.items() if n > 1) if one_atlas else ():
             groups = {g for g, size in counts if size == s}
             only = indexes.get((next(iter(groups)), s)) if len(groups) == 1 else None
             noise[s] = noise_fields(meshes.meshes[0], spec, s, pool, None if only is None else only[2])
