@@ -28,6 +28,11 @@ filtering and mipmaps do not bleed background into the surface). The image's
 first row is the top of the texture (v = 1), as PNG files are read by USD and,
 with v flipped in the texture coordinates, by glTF. Deterministic: the noise is
 seeded by ``spec.seed``.
+
+Many Sections at once (:func:`bake_sets`): the noise is computed once a size,
+and Sections with the same faces and UVs (the stable topology) rasterise once a
+size and share their edge segments (:class:`Shared`); every set has the same bits
+as a bake of its Section alone (tested).
 """
 
 from __future__ import annotations
