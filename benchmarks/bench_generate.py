@@ -24,7 +24,8 @@ vary with it, the ratios and the counts much less. Nothing is asserted: this
 measures.
 
     python benchmarks/bench_generate.py [--repeat 3] [--skip-cold] [--skip-ratios]
-        [--presets hinoki_5y,white_oak] [--preset-texture-size 256] [--fast] [--json]
+        [--presets hinoki_5y,white_oak] [--preset-texture-size 256] [--fast]
+        [--flags '--topology stable'] [--json]
 """
 
 from __future__ import annotations
@@ -137,10 +138,13 @@ def main(argv=None) -> None:
                     help="comma-separated cases for the ratios (preset stems, white_oak); default all")
     ap.add_argument("--preset-texture-size", type=int, default=256)
     ap.add_argument("--fast", action="store_true", help="time `generate --fast` instead of the default")
+    ap.add_argument("--flags", default="", help="more generate flags for every run, e.g. '--topology stable'")
     ap.add_argument("--json", action="store_true", help="also print everything as one JSON object")
     a = ap.parse_args(argv)
-    extra = ["--fast"] if a.fast else []
-    print(f"woodgen generate {'--fast ' if a.fast else ''}{' '.join(DEFAULT_OUTPUTS)}; "
+    import shlex
+
+    extra = (["--fast"] if a.fast else []) + shlex.split(a.flags)
+    print(f"woodgen generate {' '.join(extra + list(DEFAULT_OUTPUTS))}; "
           f"{os.cpu_count()} CPUs; load {_load()}", flush=True)
     out = {}
     if not a.skip_cold:
