@@ -102,22 +102,25 @@ def test_fast_flag_and_explicit_flags(tmp_path):
     assert (s.nodes, s.sections, s.texture_size) == (20000, 12, 2048)
 
 
-def _glb_png_widths(path) -> list[int]:
+def _glb_tile_sizes(path) -> list[int]:
+    """Edges of the Sections' tiles in the GLB's atlas (its WebP images hold them
+    side by side; the material's extras list each tile as [x, y, edge])."""
+    import io
     import json
     import struct
+
+    from PIL import Image
 
     data = path.read_bytes()
     n = struct.unpack_from("<I", data, 12)[0]
     doc = json.loads(data[20:20 + n])
     bin0 = 20 + n + 8
-    views = doc["bufferViews"]
-    out = []
-    for im in doc.get("images", []):
-        v = views[im["bufferView"]]
-        png = data[bin0 + v.get("byteOffset", 0): bin0 + v.get("byteOffset", 0) + v["byteLength"]]
-        if png[:8] == b"\x89PNG\r\n\x1a\n":
-            out.append(struct.unpack(">I", png[16:20])[0])
-    return out
+    atlas = doc["materials"][0]["extras"]["atlas"]
+    for im in doc.get("images", []):  # the images really are the atlas's size
+        v = doc["bufferViews"][im["bufferView"]]
+        raw = data[bin0 + v.get("byteOffset", 0): bin0 + v.get("byteOffset", 0) + v["byteLength"]]
+        assert Image.open(io.BytesIO(raw)).size == (atlas["width"], atlas["height"])
+    return [t[2] for t in atlas["tiles"].values()]
 
 
 def test_generate_fast_writes_the_smaller_asset(tmp_path, capsys):
@@ -131,5 +134,5 @@ def test_generate_fast_writes_the_smaller_asset(tmp_path, capsys):
     s = summary["spec"]
     assert (s["nodes"], s["sections"], s["texture_size"], s["years"]) == (3000, 6, 512, 0.5)
     assert summary["nodes"] <= 3000 * 1.1
-    widths = _glb_png_widths(glb)
+    widths = _glb_tile_sizes(glb)
     assert widths and max(widths) == 512

@@ -11,7 +11,6 @@ Units: metres, years, fractions (moisture content 0.15 = 15 %).
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import math

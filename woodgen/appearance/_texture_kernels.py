@@ -142,7 +142,7 @@ def noise_fields(m, m_per_unit, seed, r0, r1, out):
     side, end-grain stains, at the scales of their blocks of the Model ``m``.
     They depend only on the texel's place in the atlas (metres), so one
     computation serves every Section of a shared atlas."""
-    H, W = out.shape[0], out.shape[1]
+    W = out.shape[1]
     for r in range(r0, r1):
         for c in range(W):
             _noise_texel(m, m_per_unit, seed, r, c, out)
@@ -153,7 +153,7 @@ def noise_fields_at(m, m_per_unit, seed, r0, r1, mask, out):
     """:func:`noise_fields` at the texels of rows r0..r1 where mask (H, W) is
     nonzero (the same values); the others are left alone. The shading pass reads
     the noise only where a face covers the texel."""
-    H, W = out.shape[0], out.shape[1]
+    W = out.shape[1]
     for r in range(r0, r1):
         for c in range(W):
             if mask[r, c] != 0:
@@ -162,7 +162,7 @@ def noise_fields_at(m, m_per_unit, seed, r0, r1, mask, out):
 
 @njit(cache=True, inline="always")
 def _noise_texel(m, m_per_unit, seed, r, c, out):
-    H, W = out.shape[0], out.shape[1]
+    W = out.shape[1]
     fb, bl, st = m.fibres, m.blotches, m.stains
     ny = (H - r - 0.5) / H * m_per_unit
     nx = (c + 0.5) / W * m_per_unit
