@@ -162,7 +162,7 @@ def noise_fields_at(m, m_per_unit, seed, r0, r1, mask, out):
 
 @njit(cache=True, inline="always")
 def _noise_texel(m, m_per_unit, seed, r, c, out):
-    W = out.shape[1]
+    H, W = out.shape[0], out.shape[1]
     fb, bl, st = m.fibres, m.blotches, m.stains
     ny = (H - r - 0.5) / H * m_per_unit
     nx = (c + 0.5) / W * m_per_unit
