@@ -31,7 +31,11 @@ def test_groups_follow_the_topology(case):
     group, segments = T._geometry_groups(meshes.meshes, range(len(meshes.meshes)))
     heads = set(group.values())
     if spec.topology == "stable":
-        assert heads == {0} and set(segments) == {0}
+        # one raster group; the edge segments are shared only while the same
+        # cracks are shut (a crack's mouth is no edge before it opens)
+        shut = {tuple(np.flatnonzero(np.unique(m.meta["crack_id"][m.crack_section > m.section])))
+                for m in meshes.meshes}
+        assert heads == {0} and set(segments) == ({0} if len(shut) == 1 else set())
     else:  # each Section's cracks change its faces: no two share
         n_distinct = len({(len(m.faces), m.faces.tobytes(), m.uv.tobytes()) for m in meshes.meshes})
         assert len(heads) == n_distinct > 1
@@ -136,3 +140,35 @@ def test_generate_fast_writes_the_smaller_asset(tmp_path, capsys):
     assert summary["nodes"] <= 3000 * 1.1
     widths = _glb_tile_sizes(glb)
     assert widths and max(widths) == 512
+
+
+def test_shut_cracks_have_no_edges(case):
+    """Stable topology: a Section's edge segments (the darkened, rounded edges)
+    are its arrises and the mouths of the cracks open by then; the mouths of cracks
+    that open later (there, shut) are not edges. Each Section's segments equal the
+    varying topology's count of arris + open-mouth edges in kind: none lies on a
+    shut crack's mouth, and the last Section (every crack open) keeps them all."""
+    spec, result, meshes, _ = case
+    if spec.topology != "stable":
+        pytest.skip("only the stable topology carries shut cracks")
+    last = meshes.meshes[-1]
+    weld = np.asarray(last.meta["weld"])
+    full = {lab: T._edge_segments(last, lab) for lab in T.EDGE_LABELS}
+    assert not (last.crack_section > last.section).any()
+    seen_shut = False
+    for m in meshes.meshes:
+        shut = m.crack_section > m.section
+        seen_shut |= bool(shut.any())
+        shut_w = set(weld[shut].tolist())
+        for lab in T.EDGE_LABELS:
+            seg = T._edge_segments(m, lab)
+            assert len(seg) <= len(full[lab])
+            # segments are UV pairs: map back to vertices by UV to check their welds
+            uv_key = {tuple(np.round(u, 12)): i for i, u in enumerate(np.asarray(m.uv, float))}
+            for a, b in seg:
+                ia, ib = uv_key[tuple(np.round(a, 12))], uv_key[tuple(np.round(b, 12))]
+                assert not (weld[ia] in shut_w and weld[ib] in shut_w), (m.section, lab)
+        if shut.any():
+            assert sum(map(len, (T._edge_segments(m, lab) for lab in T.EDGE_LABELS))) < \
+                sum(map(len, full.values())), m.section
+    assert seen_shut, "the case should have a crack that opens after Section 0"
