@@ -33,8 +33,7 @@ def test_groups_follow_the_topology(case):
     if spec.topology == "stable":
         # one raster group; the edge segments are shared only while the same
         # cracks are shut (a crack's mouth is no edge before it opens)
-        shut = {tuple(np.flatnonzero(np.unique(m.meta["crack_id"][m.crack_section > m.section])))
-                for m in meshes.meshes}
+        shut = {np.asarray(m.meta["shut"]).tobytes() for m in meshes.meshes}
         assert heads == {0} and set(segments) == ({0} if len(shut) == 1 else set())
     else:  # each Section's cracks change its faces: no two share
         n_distinct = len({(len(m.faces), m.faces.tobytes(), m.uv.tobytes()) for m in meshes.meshes})
@@ -144,21 +143,24 @@ def test_generate_fast_writes_the_smaller_asset(tmp_path, capsys):
 
 def test_shut_cracks_have_no_edges(case):
     """Stable topology: a Section's edge segments (the darkened, rounded edges)
-    are its arrises and the mouths of the cracks open by then; the mouths of cracks
-    that open later (there, shut) are not edges. Each Section's segments equal the
-    varying topology's count of arris + open-mouth edges in kind: none lies on a
-    shut crack's mouth, and the last Section (every crack open) keeps them all."""
+    are its arrises and the mouths of the cracks open by then. The points the
+    mesh calls shut are those of cracks not open there (every crack point at
+    Section 0), no segment joins two shut points, and the last Section (every
+    crack open) keeps every segment."""
     spec, result, meshes, _ = case
     if spec.topology != "stable":
         pytest.skip("only the stable topology carries shut cracks")
     last = meshes.meshes[-1]
     weld = np.asarray(last.meta["weld"])
     full = {lab: T._edge_segments(last, lab) for lab in T.EDGE_LABELS}
-    assert not (last.crack_section > last.section).any()
+    assert not last.meta["shut"].any()
     seen_shut = False
     for m in meshes.meshes:
-        shut = m.crack_section > m.section
+        shut = np.asarray(m.meta["shut"])
         seen_shut |= bool(shut.any())
+        # shut points sit where the crack's walls meet: Section 0 has every crack shut
+        if m.section == 0:
+            assert shut[np.asarray(m.meta["crack_id"]) >= 0].all()
         shut_w = set(weld[shut].tolist())
         for lab in T.EDGE_LABELS:
             seg = T._edge_segments(m, lab)

@@ -170,8 +170,8 @@ def _same_edges(a, b) -> bool:
     """Whether :func:`_edge_segments` of a and b are the same (given :func:`_same_faces`)."""
     return a is b or (np.array_equal(a.vertex_label, b.vertex_label)
                       and np.array_equal(np.asarray(a.meta["uv_raw"])[:, 0], np.asarray(b.meta["uv_raw"])[:, 0])
-                      and np.array_equal(np.asarray(a.crack_section) > int(a.section),
-                                         np.asarray(b.crack_section) > int(b.section)))
+                      and np.array_equal(_shut(a) if _shut(a) is not None else False,
+                                         _shut(b) if _shut(b) is not None else False))
 
 
 # --------------------------------------------------------------------------
@@ -244,7 +244,7 @@ def _edge_segments(mesh, labels) -> np.ndarray:
     """(S, 2, 2) atlas UV segments of the boundary of the faces labelled
     ``labels`` (edges that one of those faces has and no other): the arrises and
     the checks' mouths, less the side's seam (where u wraps from 1 to 0) and
-    the mouths of cracks that open after the mesh's Section (stable topology)."""
+    the mouths of cracks not open at the mesh's Section (stable topology)."""
     f = mesh.faces[np.isin(mesh.face_label, labels)]
     if len(f) == 0:
         return np.zeros((0, 2, 2))
@@ -256,15 +256,19 @@ def _edge_segments(mesh, labels) -> np.ndarray:
     lab = np.asarray(mesh.vertex_label)
     on_seam = lambda i: (lab[i] == SIDE) & ((raw_u[i] < 1e-9) | (raw_u[i] > 1.0 - 1e-9))  # noqa: E731
     e = e[~(on_seam(e[:, 0]) & on_seam(e[:, 1]))]
-    # the mouths of cracks not open yet at this Section (the stable topology
-    # carries every crack from the start, shut): no edge there
-    shut = np.asarray(mesh.crack_section) > int(mesh.section)
-    if shut.any():
-        weld = np.asarray(mesh.meta["weld"])
-        closed = np.zeros(int(weld.max()) + 1, bool)
-        closed[weld[shut]] = True
-        e = e[~(closed[weld[e[:, 0]]] & closed[weld[e[:, 1]]])]
+    # the stable topology carries every crack from the start: where a crack is
+    # not open at this Section (meta 'shut': its walls and mouth meet) no edge
+    shut = _shut(mesh)
+    if shut is not None:
+        e = e[~(shut[e[:, 0]] & shut[e[:, 1]])]
     return np.asarray(mesh.uv, float)[e]
+
+
+def _shut(mesh):
+    """(V,) bool of the points of cracks not open at the mesh's Section (stable
+    topology), or None when there are none."""
+    shut = mesh.meta.get("shut")
+    return None if shut is None or not np.any(shut) else np.asarray(shut, bool)
 
 
 def _edges(mesh, img, size: int, reach_m: float, segments: dict | None = None) -> np.ndarray:

@@ -108,6 +108,8 @@ def _build_stable(result, built, secs) -> list:
                   "length": fm.meta["length"], "cracks": fm.meta["cracks"],
                   "crack_open": np.array([s >= c["opened_section"] for c in fm.meta["cracks"]], bool),
                   "weld": grp, "stable": True, "outline": fm.meta["outline"],
+                  # points of a crack not open here (yet): its walls and mouth meet
+                  "shut": (cid >= 0) & (ratio <= 0.0) if s != len(result.states) - 1 else np.zeros(V, bool),
                   "uv_raw": fm.meta["uv_raw"], "wall_side": fm.meta["wall_side"],
                   "atlas": fm.meta["atlas"], "ring_pos": fm.meta["ring_pos"],
                   "pith": pk[_pith_node(lat)].copy(),
