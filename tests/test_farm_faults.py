@@ -308,18 +308,38 @@ def _woodgen(*args, **kw):
                           capture_output=True, text=True, **kw)
 
 
+@pytest.fixture
+def cli(capfd):
+    """``woodgen ...`` run in this process (``woodgen_cli.main.main``), for the
+    tests of what the command prints and returns rather than of the process
+    itself: saves a Python start and the imports (seconds) per call. Output is
+    captured at the file descriptors, so what the batch's worker processes and
+    C libraries write is seen as a subprocess's caller would see it."""
+    from types import SimpleNamespace
+
+    from woodgen_cli.main import main
+
+    def run(*args):
+        capfd.readouterr()
+        code = main([str(a) for a in args])
+        out, err = capfd.readouterr()
+        return SimpleNamespace(returncode=code, stdout=out, stderr=err)
+
+    return run
+
+
 def _dead_pid() -> int:
     return int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                               capture_output=True, text=True).stdout)
 
 
-def test_symlinked_lock_is_refused_and_its_target_untouched(tiny, tmp_path):
+def test_symlinked_lock_is_refused_and_its_target_untouched(tiny, tmp_path, cli):
     out = tmp_path / "out"
     out.mkdir()
     victim = tmp_path / "victim.txt"
     victim.write_text("precious\n")
     (out / ".woodgen-batch.lock").symlink_to("../victim.txt")
-    r = _woodgen("batch", tiny, "-o", out)
+    r = cli("batch", tiny, "-o", out)
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [
         f"woodgen: error: cannot lock output folder {out}: .woodgen-batch.lock is a symbolic "
@@ -329,7 +349,7 @@ def test_symlinked_lock_is_refused_and_its_target_untouched(tiny, tmp_path):
 
 
 @pytest.mark.parametrize("kind", ["hardlink", "foreign-content"])
-def test_lock_name_holding_a_users_file_is_never_written(tiny, tmp_path, kind):
+def test_lock_name_holding_a_users_file_is_never_written(tiny, tmp_path, kind, cli):
     out = tmp_path / "out"
     out.mkdir()
     victim = tmp_path / "victim.txt"
@@ -339,7 +359,7 @@ def test_lock_name_holding_a_users_file_is_never_written(tiny, tmp_path, kind):
         os.link(victim, lock)
     else:
         lock.write_text("precious\n")
-    r = _woodgen("batch", tiny, "-o", out)
+    r = cli("batch", tiny, "-o", out)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert r.stderr.startswith(f"woodgen: error: cannot lock output folder {out}: .woodgen-batch.lock")
@@ -347,11 +367,11 @@ def test_lock_name_holding_a_users_file_is_never_written(tiny, tmp_path, kind):
 
 
 @pytest.mark.slow  # real processes: seconds each
-def test_a_dead_runs_lock_file_is_replaced(tiny, tmp_path):
+def test_a_dead_runs_lock_file_is_replaced(tiny, tmp_path, cli):
     out = tmp_path / "out"
     out.mkdir()
     (out / ".woodgen-batch.lock").write_text(f"{_dead_pid()}\n")
-    r = _woodgen("batch", tiny, "-o", out, "-q")
+    r = cli("batch", tiny, "-o", out, "-q")
     assert r.returncode == 0, r.stderr
     assert _hidden(out) == [] and len(_complete(out)) == 1
 
@@ -363,7 +383,7 @@ def _tree(root: Path) -> dict:
 
 
 @pytest.mark.slow  # real processes: seconds each
-def test_cleanup_removes_only_what_woodgen_marked(tiny, tmp_path):
+def test_cleanup_removes_only_what_woodgen_marked(tiny, tmp_path, cli):
     """Files and folders named like woodgen's leftovers but not made by it survive a
     batch byte for byte; a dead run's marked partial folder is removed."""
     from woodgen.ownership import make_marked_dir
@@ -387,7 +407,7 @@ def test_cleanup_removes_only_what_woodgen_marked(tiny, tmp_path):
     stale.mkdir()
     (stale / MARKER).write_text(marker_text(dead))
     (stale / "x.usda").write_text("#usda 1.0\n")
-    r = _woodgen("batch", tiny, "-o", out, "-q")
+    r = cli("batch", tiny, "-o", out, "-q")
     assert r.returncode == 0, r.stderr
     assert not stale.exists()
     name, = _complete(out)
@@ -415,7 +435,7 @@ def test_a_workers_folder_killed_before_its_marker_is_removed_only_if_empty(tmp_
 @pytest.mark.parametrize("damage", ["null", "[]", '{"input_hash": "%s", "outputs": [{"bytes": 1}]}',
                                     '{"input_hash": "%s", "outputs": [{"file": "/etc/passwd", '
                                     '"sha256": "0"}]}', "[" * 100000, "\udcff"])
-def test_damaged_manifest_is_an_asset_to_make_in_dry_run(tiny, tmp_path, damage):
+def test_damaged_manifest_is_an_asset_to_make_in_dry_run(tiny, tmp_path, damage, cli):
     from woodgen.farm.task import task_hash
 
     task, = load_farm(tiny)["tasks"]
@@ -423,30 +443,30 @@ def test_damaged_manifest_is_an_asset_to_make_in_dry_run(tiny, tmp_path, damage)
     folder.mkdir(parents=True)
     text = damage % task_hash(task) if "%s" in damage else damage
     (folder / "manifest.json").write_bytes(text.encode(errors="surrogateescape"))
-    r = _woodgen("batch", tiny, "-o", tmp_path / "out", "--dry-run", "--json")
+    r = cli("batch", tiny, "-o", tmp_path / "out", "--dry-run", "--json")
     assert r.returncode == 0 and r.stderr == "", r.stderr
     assert json.loads(r.stdout)["action"] == "make"
 
 
 @pytest.mark.slow  # makes an asset
-def test_damaged_manifest_asset_is_remade(tiny, tmp_path):
+def test_damaged_manifest_asset_is_remade(tiny, tmp_path, cli):
     task, = load_farm(tiny)["tasks"]
     out = tmp_path / "out"
     (out / task["name"]).mkdir(parents=True)
     (out / task["name"] / "manifest.json").write_text("null\n")
-    r = _woodgen("batch", tiny, "-o", out, "--json", "--workers", "1")
+    r = cli("batch", tiny, "-o", out, "--json", "--workers", "1")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["status"] == "made"
     assert json.loads((out / task["name"] / "manifest.json").read_text())["outputs"]
 
 
 @pytest.mark.parametrize("dry", [False, True])
-def test_asset_name_too_long_is_one_line_before_any_work(tmp_path, dry):
+def test_asset_name_too_long_is_one_line_before_any_work(tmp_path, dry, cli):
     long = "x" * 240
     farm = tmp_path / "farm.toml"
     farm.write_text(TINY.replace('name = "{species}_s{seed}"', f'name = "{long}_{{seed}}"'))
     out = tmp_path / "out"
-    r = _woodgen("batch", farm, "-o", out, *(["--dry-run"] if dry else []))
+    r = cli("batch", farm, "-o", out, *(["--dry-run"] if dry else []))
     assert r.returncode == 2, r.stderr
     line, = r.stderr.strip().splitlines()
     assert line.startswith(f"woodgen: error: asset name '{long}_") and "shorten the farm's name" \
@@ -587,21 +607,21 @@ def test_a_hung_asset_is_stopped_and_the_others_finish(tmp_path):
 
 @pytest.mark.parametrize("value, shown", [("0", "0"), ("-1", "-1"), ("inf", "inf"),
                                           ("true", "True"), ('"long"', "'long'")])
-def test_bad_asset_timeout_is_one_line(tmp_path, value, shown):
+def test_bad_asset_timeout_is_one_line(tmp_path, value, shown, cli):
     farm = tmp_path / "farm.toml"
     farm.write_text(f"asset_timeout = {value}\n" + TINY)
-    r = _woodgen("batch", farm, "-o", tmp_path / "out", "--dry-run")
+    r = cli("batch", farm, "-o", tmp_path / "out", "--dry-run")
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [
         f"woodgen: error: {farm}: asset_timeout must be a number of seconds > 0, got {shown}"]
 
 
-def test_asset_timeout_from_the_farm_file_and_the_command_line(tiny, tmp_path):
+def test_asset_timeout_from_the_farm_file_and_the_command_line(tiny, tmp_path, cli):
     farm = tmp_path / "farm.toml"
     farm.write_text("asset_timeout = 90\n" + TINY)
     assert load_farm(farm)["asset_timeout"] == 90.0
     assert "asset_timeout" not in load_farm(tiny)
-    r = _woodgen("batch", tiny, "-o", tmp_path / "out", "--asset-timeout", "0")
+    r = cli("batch", tiny, "-o", tmp_path / "out", "--asset-timeout", "0")
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [
         "woodgen: error: --asset-timeout must be a number of seconds > 0, got 0.0"]
     assert not (tmp_path / "out").exists()
