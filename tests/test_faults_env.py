@@ -29,6 +29,26 @@ def _woodgen(*args, cwd, limits=(), env=None):
                           env=env)
 
 
+@pytest.fixture
+def cli(capfd, monkeypatch):
+    """``woodgen ...`` run in this process (``woodgen_cli.main.main``) in folder
+    ``cwd``, for the tests of what the command prints and returns, not of the
+    process (no limits, no environment of its own): saves a Python start and
+    the imports per call. Output is captured at the file descriptors."""
+    from types import SimpleNamespace
+
+    from woodgen_cli.main import main
+
+    def run(*args, cwd):
+        monkeypatch.chdir(cwd)
+        capfd.readouterr()
+        code = main(list(args))
+        out, err = capfd.readouterr()
+        return SimpleNamespace(returncode=code, stdout=out, stderr=err)
+
+    return run
+
+
 def _one_line(r, *words):
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
@@ -107,8 +127,8 @@ def test_memory_advice_names_the_larger_cost():
 # control characters in paths ----------------------------------------------
 
 
-def test_newline_in_an_output_path_stays_one_line(tmp_path):
-    r = _woodgen("generate", *TINY, "-o", "no\nsuch/a\x1b[31m.usdc", cwd=tmp_path)
+def test_newline_in_an_output_path_stays_one_line(tmp_path, cli):
+    r = cli("generate", *TINY, "-o", "no\nsuch/a\x1b[31m.usdc", cwd=tmp_path)
     line = _one_line(r, "no\\nsuch", "\\x1b[31m")
     assert "\x1b" not in line
 
@@ -117,8 +137,8 @@ def test_newline_in_an_output_path_stays_one_line(tmp_path):
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-1", "0", "1e9"])
-def test_preview_crack_scale_must_be_finite_and_in_range(tmp_path, value):
-    r = _woodgen("preview", "--nodes", "2000", "--sheet", "2", "--crack-scale", value,
+def test_preview_crack_scale_must_be_finite_and_in_range(tmp_path, value, cli):
+    r = cli("preview", "--nodes", "2000", "--sheet", "2", "--crack-scale", value,
                  "-o", "p.png", cwd=tmp_path)
     _one_line(r, "--crack-scale")
     assert list(tmp_path.iterdir()) == []
@@ -136,9 +156,9 @@ def test_preview_crack_scale_must_be_finite_and_in_range(tmp_path, value):
     ('species_overrides = { fsp = "0.3" }', "'species_overrides.fsp'"),
     ("species_overrides = { fsp = true }", "'species_overrides.fsp'"),
 ])
-def test_preset_string_or_bool_where_a_number_goes_is_refused(tmp_path, line, key):
+def test_preset_string_or_bool_where_a_number_goes_is_refused(tmp_path, line, key, cli):
     (tmp_path / "p.toml").write_text(f'species = "hinoki"\nyears = 3\n{line}\n')
-    r = _woodgen("generate", "p.toml", *TINY, "-o", "a.glb", cwd=tmp_path)
+    r = cli("generate", "p.toml", *TINY, "-o", "a.glb", cwd=tmp_path)
     _one_line(r, key)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.toml"]
 
@@ -154,10 +174,10 @@ def test_api_raises_spec_type_error_for_strings_and_bools():
     assert woodgen.Spec.from_mapping({"years": 3, "age_variants": "1,2"}).age_variants == (1.0, 2.0)
 
 
-def test_farm_vary_string_is_refused_naming_the_key(tmp_path):
+def test_farm_vary_string_is_refused_naming_the_key(tmp_path, cli):
     (tmp_path / "farm.toml").write_text('name = "{diameter}"\nformats = ["glb"]\n'
                                         '[base]\nnodes = 2000\nsections = 2\n'
                                         '[vary]\ndiameter = [0.2, "0.3"]\n')
-    r = _woodgen("batch", "farm.toml", "-o", "out", cwd=tmp_path)
+    r = cli("batch", "farm.toml", "-o", "out", cwd=tmp_path)
     _one_line(r, "vary.diameter", "'0.3'")
     assert not (tmp_path / "out").exists()
