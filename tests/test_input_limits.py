@@ -1,10 +1,9 @@
 """No hang from any accepted input: values that used to loop forever or end in an
-internal error are refused with one line and exit code 2 within seconds (a real
-CLI process under a timeout); the edges of the ranges run."""
+internal error are refused with one line and exit code 2 within seconds (in a real
+CLI process under a timeout, one for all the values); the edges of the ranges run."""
 
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -30,17 +29,61 @@ FORMERLY = [
 ]
 
 
-@pytest.mark.parametrize("args,name,before", FORMERLY, ids=[" ".join(a) for a, _, _ in FORMERLY])
-def test_formerly_hanging_or_crashing_values_are_one_line_and_exit_2(args, name, before, tmp_path):
+#: One fresh Python runs ``woodgen simulate`` (``woodgen_cli.main.main``) on each
+#: value in turn, standard output and error sent to files per value at the file
+#: descriptors, and prints per value the exit code and the seconds it took.
+#: One process start for all the values instead of one each (~2-3 s each on 2
+#: cores), still a real CLI process under a timeout, so a value that hangs fails
+#: the tests instead of hanging the suite.
+RUNNER = """
+import json, os, sys, time
+from woodgen_cli.main import main
+
+folder, cases = sys.argv[1], json.loads(sys.argv[2])
+rows = []
+for i, args in enumerate(cases):
+    out, err = (os.path.join(folder, f"{i}.{n}") for n in ("out", "err"))
+    sys.stdout.flush(), sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    fo, fe = os.open(out, os.O_WRONLY | os.O_CREAT), os.open(err, os.O_WRONLY | os.O_CREAT)
+    os.dup2(fo, 1), os.dup2(fe, 2)
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", "woodgen_cli", "simulate", "--nodes", "2000", "--sections", "3",
-                        *args], capture_output=True, text=True, cwd=tmp_path, timeout=60)
-    seconds = time.monotonic() - t0
-    lines = r.stderr.strip().splitlines()
-    assert r.returncode == 2, (before, r.stderr[-500:])
-    assert len(lines) == 1 and lines[0].startswith(f"woodgen: error: {name} must be in"), r.stderr
-    assert "internal error" not in r.stderr and r.stdout == ""
-    assert seconds < 30, seconds
+    try:
+        code = main(["simulate", "--nodes", "2000", "--sections", "3", *args])
+    finally:
+        sys.stdout.flush(), sys.stderr.flush()
+        os.dup2(saved[0], 1), os.dup2(saved[1], 2)
+        os.close(fo), os.close(fe)
+    rows.append({"code": code, "seconds": time.monotonic() - t0, "out": out, "err": err})
+print(json.dumps(rows))
+"""
+
+
+@pytest.fixture(scope="module")
+def formerly(tmp_path_factory):
+    import json
+
+    folder = tmp_path_factory.mktemp("limits")
+    cwd = tmp_path_factory.mktemp("cwd")
+    r = subprocess.run([sys.executable, "-c", RUNNER, str(folder), json.dumps([a for a, _, _ in FORMERLY])],
+                       capture_output=True, text=True, cwd=cwd, timeout=60 + 30 * len(FORMERLY))
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = json.loads(r.stdout)
+    assert list(cwd.iterdir()) == []  # nothing written
+    return {tuple(a): row for (a, _, _), row in zip(FORMERLY, rows)}
+
+
+@pytest.mark.parametrize("args,name,before", FORMERLY, ids=[" ".join(a) for a, _, _ in FORMERLY])
+def test_formerly_hanging_or_crashing_values_are_one_line_and_exit_2(args, name, before, formerly):
+    from pathlib import Path
+
+    row = formerly[tuple(args)]
+    stdout, stderr = Path(row["out"]).read_text(), Path(row["err"]).read_text()
+    lines = stderr.strip().splitlines()
+    assert row["code"] == 2, (before, stderr[-500:])
+    assert len(lines) == 1 and lines[0].startswith(f"woodgen: error: {name} must be in"), stderr
+    assert "internal error" not in stderr and stdout == ""
+    assert row["seconds"] < 30, row["seconds"]
 
 
 def test_range_edges_are_accepted_and_the_reason_is_named():
