@@ -166,21 +166,37 @@ with pub.Publication([Path(sys.argv[1]) / "a.usdc"]):
 """
 
 
-def _woodgen(*args, cwd, **kw):
-    return subprocess.run([sys.executable, "-m", "woodgen_cli", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=300, **kw)
+@pytest.fixture
+def cli(capfd, monkeypatch):
+    """``woodgen ...`` run in this process (``woodgen_cli.main.main``) in folder
+    ``cwd``: these tests are about what the command refuses and leaves behind,
+    not about its process (the lock holder stays a process of its own). Saves a
+    Python start and the imports (~2-3 s) per call; output captured at the file
+    descriptors."""
+    from types import SimpleNamespace
+
+    from woodgen_cli.main import main
+
+    def run(*args, cwd):
+        monkeypatch.chdir(cwd)
+        capfd.readouterr()
+        code = main(list(args))
+        out, err = capfd.readouterr()
+        return SimpleNamespace(returncode=code, stdout=out, stderr=err)
+
+    return run
 
 
 TINY = ("--nodes", "2000", "--sections", "3", "--texture-size", "64", "-q")
 
 
-def test_second_writer_of_an_asset_is_refused_in_one_line(tmp_path):
+def test_second_writer_of_an_asset_is_refused_in_one_line(tmp_path, cli):
     holder = subprocess.Popen([sys.executable, "-c", HOLD, str(tmp_path)], stdin=subprocess.PIPE,
                               stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "locked"
         t = time.monotonic()
-        r = _woodgen("generate", *TINY, "-o", "a.usda", "-o", "b.glb", cwd=tmp_path)
+        r = cli("generate", *TINY, "-o", "a.usda", "-o", "b.glb", cwd=tmp_path)
         assert r.returncode == 2
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and "another woodgen" in lines[0] and f"pid {holder.pid}" in lines[0]
@@ -192,17 +208,17 @@ def test_second_writer_of_an_asset_is_refused_in_one_line(tmp_path):
     assert list(tmp_path.iterdir()) == []  # the lock file goes with its holder
 
 
-def test_lock_file_that_is_a_symlink_is_refused(tmp_path):
+def test_lock_file_that_is_a_symlink_is_refused(tmp_path, cli):
     (tmp_path / "elsewhere").write_text("x")
     (tmp_path / ".a.woodgen-lock").symlink_to(tmp_path / "elsewhere")
-    r = _woodgen("generate", *TINY, "-o", "a.glb", cwd=tmp_path)
+    r = cli("generate", *TINY, "-o", "a.glb", cwd=tmp_path)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "cannot lock" in r.stderr
     assert (tmp_path / "elsewhere").read_text() == "x"
 
 
 @pytest.mark.parametrize("kind", ["hardlink", "foreign-content"])
-def test_lock_name_holding_a_users_file_is_never_written(tmp_path, kind):
+def test_lock_name_holding_a_users_file_is_never_written(tmp_path, kind, cli):
     """A hard link to a user's file, or a user's file, at an asset's lock name is
     refused in one line and keeps its bytes."""
     victim = tmp_path / "victim.txt"
@@ -212,19 +228,19 @@ def test_lock_name_holding_a_users_file_is_never_written(tmp_path, kind):
         os.link(victim, lock)
     else:
         lock.write_text("precious\n")
-    r = _woodgen("generate", *TINY, "-o", "a.glb", cwd=tmp_path)
+    r = cli("generate", *TINY, "-o", "a.glb", cwd=tmp_path)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "cannot lock .a.woodgen-lock" in r.stderr
     assert victim.read_text() == lock.read_text() == "precious\n"
     assert not (tmp_path / "a.glb").exists()
 
 
-def test_textures_folder_blocked_by_a_file_fails_before_the_work(tmp_path):
+def test_textures_folder_blocked_by_a_file_fails_before_the_work(tmp_path, cli):
     (tmp_path / "a.usdc").write_text("old")
     (tmp_path / "a.glb").write_text("old")
     (tmp_path / "a_textures").write_text("not a folder")
     t = time.monotonic()
-    r = _woodgen("generate", *TINY, "-o", "a.glb", "-o", "a.usdc", cwd=tmp_path)
+    r = cli("generate", *TINY, "-o", "a.glb", "-o", "a.usdc", cwd=tmp_path)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "a_textures" in lines[0] and "not a folder" in lines[0], r.stderr
@@ -234,14 +250,14 @@ def test_textures_folder_blocked_by_a_file_fails_before_the_work(tmp_path):
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders: chmod proves nothing")
-def test_read_only_textures_folder_fails_before_the_work(tmp_path):
+def test_read_only_textures_folder_fails_before_the_work(tmp_path, cli):
     (tmp_path / "a.usdc").write_text("old")
     tex = tmp_path / "a_textures"
     tex.mkdir()
     (tex / "t.png").write_text("old")
     tex.chmod(0o555)
     try:
-        r = _woodgen("generate", *TINY, "-o", "a.usdc", cwd=tmp_path)
+        r = cli("generate", *TINY, "-o", "a.usdc", cwd=tmp_path)
     finally:
         tex.chmod(0o755)
     assert r.returncode == 2
