@@ -184,21 +184,29 @@ def test_disk_full_in_a_texture_names_the_final_path(tmp_path, capsys, monkeypat
 TINY = ["--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments", "16",
         "--texture-size", "64", "-q"]
 
-FAIL_NTH_RENAME = """
-import woodgen.publish as pub
-real, calls = pub._move, [0]
-def move(src, dst):
-    calls[0] += 1
-    if calls[0] == {n}:
-        raise OSError(30, "Read-only file system", str(dst))
-    real(src, dst)
-pub._move = move
-"""
+def _cli(args, cwd, **kw):
+    return subprocess.run([sys.executable, "-m", "woodgen_cli", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=300, **kw)
 
 
-def _cli(args, cwd, script=None, **kw):
-    argv = [sys.executable, str(script)] if script else [sys.executable, "-m", "woodgen_cli"]
-    return subprocess.run(argv + list(args), capture_output=True, text=True, cwd=cwd, timeout=300, **kw)
+@pytest.fixture
+def cli(capfd, monkeypatch):
+    """``woodgen ...`` in this process (``woodgen_cli.main.main``) in folder ``cwd``,
+    output captured at the file descriptors: for the calls whose process is not
+    what is tested (no signal, limit or environment of its own); saves a Python
+    start, the imports and the kernels' cache load per call."""
+    from types import SimpleNamespace
+
+    from woodgen_cli.main import main
+
+    def run(args, cwd):
+        monkeypatch.chdir(cwd)
+        capfd.readouterr()
+        code = main(list(args))
+        out, err = capfd.readouterr()
+        return SimpleNamespace(returncode=code, stdout=out, stderr=err)
+
+    return run
 
 
 def _hashes(folder):
@@ -208,34 +216,44 @@ def _hashes(folder):
             for p in sorted(Path(folder).rglob("*")) if p.is_file()}
 
 
-def test_failed_switch_keeps_the_old_asset_and_validate_catches_foreign_textures(tmp_path):
+def test_failed_switch_keeps_the_old_asset_and_validate_catches_foreign_textures(tmp_path, cli, monkeypatch):
+    import woodgen.publish as pub
+
     w, other = tmp_path / "w", tmp_path / "other"
     w.mkdir()
     other.mkdir()
     outs = ["-o", "a.usda", "-o", "a.glb"]
-    assert _cli(["generate", *TINY, "--seed", "1", *outs], w).returncode == 0
+    assert cli(["generate", *TINY, "--seed", "1", *outs], w).returncode == 0
     before = _hashes(w)
     # seed 2 over it, the 4th rename of the switch failing: the old asset stays whole
-    script = tmp_path / "gen.py"
-    script.write_text("import sys\n" + FAIL_NTH_RENAME.format(n=4) +
-                      "from woodgen_cli.main import main\nsys.exit(main(sys.argv[1:]))\n")
-    r = _cli(["generate", *TINY, "--seed", "2", *outs], w, script)
+    real, calls = pub._move, [0]
+
+    def move(src, dst):
+        calls[0] += 1
+        if calls[0] == 4:
+            raise OSError(30, "Read-only file system", str(dst))
+        real(src, dst)
+
+    with monkeypatch.context() as m:
+        m.setattr(pub, "_move", move)
+        r = cli(["generate", *TINY, "--seed", "2", *outs], w)
+    assert calls[0] >= 4  # the switch got as far as the failing rename (then rolled back)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "Read-only file system" in lines[0] and "nothing was replaced" in lines[0]
     assert _hashes(w) == before
-    assert _cli(["validate", "a.usda"], w).returncode == 0
+    assert cli(["validate", "a.usda"], w).returncode == 0
     # the textures of the seed-2 asset under the seed-1 layer: one line naming the file
-    assert _cli(["generate", *TINY, "--seed", "2", "-o", "a.usda"], other).returncode == 0
+    assert cli(["generate", *TINY, "--seed", "2", "-o", "a.usda"], other).returncode == 0
     shutil.rmtree(w / "a_textures")
     shutil.copytree(other / "a_textures", w / "a_textures")
-    r = _cli(["validate", "a.usda"], w)
+    r = cli(["validate", "a.usda"], w)
     assert r.returncode == 1
     problems = [ln for ln in r.stdout.splitlines() if ln.startswith("  - ")]
     assert len(problems) == 1 and "a.usda" in problems[0] and "not the ones" in problems[0], r.stdout
 
 
-def test_usdz_does_not_need_tmpdir_and_a_file_size_limit_names_the_path(tmp_path):
+def test_usdz_does_not_need_tmpdir_and_a_file_size_limit_names_the_path(tmp_path, cli):
     import resource
 
     w = tmp_path / "w"
@@ -243,7 +261,7 @@ def test_usdz_does_not_need_tmpdir_and_a_file_size_limit_names_the_path(tmp_path
     (tmp_path / "tmpfile").write_text("TMPDIR is a file")
     env = {**os.environ, "TMPDIR": str(tmp_path / "tmpfile")}
     assert _cli(["generate", *TINY, "-o", "a.usdz"], w, env=env).returncode == 0
-    assert _cli(["validate", "a.usdz"], w).returncode == 0
+    assert cli(["validate", "a.usdz"], w).returncode == 0
     before = _hashes(w)
 
     def small_files():
