@@ -13,6 +13,11 @@ from woodgen_cli.main import main
 SAMPLES = sorted(p for p in (Path(__file__).parent.parent / "samples").glob("*.toml")
                  if p.name != "farm.toml")
 QUICK = ["--nodes", "2000", "--sections", "3", "--segments", "48", "--texture-size", "256"]
+#: Each preset runs the whole chain to a valid asset; whether the preset's spec
+#: reaches the asset does not depend on the texture size, the outline's
+#: segments or the number of Sections meshed (the preset's years, species,
+#: diameter and physics stay its own).
+PRESET_QUICK = ["--nodes", "2000", "--sections", "2", "--segments", "32", "--texture-size", "64"]
 
 
 @pytest.mark.slow
@@ -39,7 +44,7 @@ def test_default_writes_aged_log(tmp_path, monkeypatch, capsys):
 @pytest.mark.parametrize("preset", SAMPLES, ids=lambda p: p.stem)
 def test_presets_run(preset, tmp_path, capsys):
     out = tmp_path / "log.usdc"
-    assert main(["generate", str(preset), *QUICK, "-o", str(out), "--json"]) == 0
+    assert main(["generate", str(preset), *PRESET_QUICK, "-o", str(out), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     spec = load_preset(preset)
     assert summary["spec"]["species"] == spec.species
@@ -48,16 +53,29 @@ def test_presets_run(preset, tmp_path, capsys):
     assert validate_file(out) == []
 
 
-@pytest.mark.slow
-def test_flags_override_and_multiple_outputs(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def flags_run(tmp_path_factory):
+    """One run for the flag-override and --gltf-mode tests: a preset, flags that
+    override it, three outputs (USD text, GLB in morph mode, USDZ) and --json."""
+    import contextlib
+    import io
+
+    folder = tmp_path_factory.mktemp("flags")
     preset = Path(__file__).parent.parent / "samples" / "hinoki_5y.toml"
-    outs = [tmp_path / "a.usda", tmp_path / "a.glb", tmp_path / "a.usdz"]
+    outs = [folder / "a.usda", folder / "a.glb", folder / "a.usdz"]
     argv = ["generate", str(preset), *QUICK, "--species", "sugi", "--years", "2", "--length", "0.6",
-            "--json"]
+            "--gltf-mode", "morph", "--json"]
     for o in outs:
         argv += ["-o", str(o)]
-    assert main(argv) == 0
-    summary = json.loads(capsys.readouterr().out)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(argv) == 0
+    return folder, outs, json.loads(buf.getvalue())
+
+
+@pytest.mark.slow
+def test_flags_override_and_multiple_outputs(flags_run):
+    tmp_path, outs, summary = flags_run
     assert (summary["spec"]["species"], summary["spec"]["years"], summary["spec"]["length"]) == ("sugi", 2.0, 0.6)
     names = [Path(o["path"]).name for o in summary["outputs"]]
     assert [n for n in names if not n.endswith(".png")] == ["a.usda", "a.glb", "a.usdz"]
@@ -72,34 +90,49 @@ def test_flags_override_and_multiple_outputs(tmp_path, capsys):
         assert problems == [], problems
 
 
+@pytest.fixture(scope="module")
+def plain_run(tmp_path_factory):
+    """generate with the quick flags and no -q, its stdout and stderr captured
+    (not a terminal): (folder, stdout, stderr)."""
+    import contextlib
+    import io
+
+    folder = tmp_path_factory.mktemp("plain")
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        assert main(["generate", *QUICK, "-o", str(folder / "x.usdc"), "-o", str(folder / "x.glb")]) == 0
+    return folder, out.getvalue(), err.getvalue()
+
+
 @pytest.mark.slow
-def test_same_seed_byte_identical(tmp_path, capsys):
-    for sub in ("a", "b"):
-        (tmp_path / sub).mkdir()
-        assert main(["generate", *QUICK, "-q", "-o", str(tmp_path / sub / "x.usdc"),
-                     "-o", str(tmp_path / sub / "x.glb")]) == 0
+def test_same_seed_byte_identical(plain_run, tmp_path, capsys):
+    """A second run of the same inputs (with -q) writes the same bytes as the
+    plain run; another seed writes other bytes."""
+    a = plain_run[0]
+    (tmp_path / "b").mkdir()
+    assert main(["generate", *QUICK, "-q", "-o", str(tmp_path / "b" / "x.usdc"),
+                 "-o", str(tmp_path / "b" / "x.glb")]) == 0
     for ext in ("usdc", "glb"):
-        assert (tmp_path / "a" / f"x.{ext}").read_bytes() == (tmp_path / "b" / f"x.{ext}").read_bytes()
+        assert (a / f"x.{ext}").read_bytes() == (tmp_path / "b" / f"x.{ext}").read_bytes()
     (tmp_path / "c").mkdir()
     assert main(["generate", *QUICK, "-q", "--seed", "2", "-o", str(tmp_path / "c" / "x.usdc")]) == 0
-    assert (tmp_path / "c" / "x.usdc").read_bytes() != (tmp_path / "a" / "x.usdc").read_bytes()
+    assert (tmp_path / "c" / "x.usdc").read_bytes() != (a / "x.usdc").read_bytes()
     assert capsys.readouterr().out == ""
 
 
 @pytest.mark.slow
-def test_quiet_on_pipe(tmp_path, capsys):
-    assert main(["generate", *QUICK, "-o", str(tmp_path / "x.usda")]) == 0
-    out, err = capsys.readouterr()
+def test_quiet_on_pipe(plain_run):
+    _, out, err = plain_run
     assert "wrote" in out and err == ""  # no progress bar when not a terminal
 
 
 @pytest.mark.slow
-def test_gltf_morph_mode_from_cli(tmp_path, capsys):
-    """--gltf-mode morph builds the stable topology for the GLB while USD keeps varying."""
+def test_gltf_morph_mode_from_cli(flags_run):
+    """--gltf-mode morph builds the stable topology for the GLB while USD keeps
+    varying (the flags run's .usda and morph-mode .glb)."""
     import pygltflib
 
-    glb, usd = tmp_path / "m.glb", tmp_path / "m.usda"
-    assert main(["generate", *QUICK, "--gltf-mode", "morph", "-q", "-o", str(glb), "-o", str(usd)]) == 0
+    _, (usd, glb, _), _ = flags_run
     doc = pygltflib.GLTF2().load(str(glb))
     assert len(doc.meshes) == 1 and len(doc.meshes[0].primitives[0].targets) == 3  # Sections 1..3
     assert validate_file(glb) == [] and validate_file(usd) == []
@@ -111,18 +144,30 @@ def _usd_mesh(stage):
     return UsdGeom.Mesh(stage.GetPrimAtPath(stage.GetDefaultPrim().GetPath().AppendPath("geo/log")))
 
 
+@pytest.fixture(scope="module")
+def timed_run(tmp_path_factory):
+    """An animated USD and GLB over 3 years at 6 frames per Section, for the
+    --frames-per-section test and as the animation the --age test's static
+    assets are compared with."""
+    folder = tmp_path_factory.mktemp("timed")
+    usd, glb = folder / "t.usdc", folder / "t.glb"
+    assert main(["generate", *QUICK, "--years", "3", "--frames-per-section", "6", "-q", "-o", str(usd),
+                 "-o", str(glb)]) == 0
+    return usd, glb
+
+
 @pytest.mark.slow
-def test_age_writes_static_usd_and_glb(tmp_path, capsys):
+def test_age_writes_static_usd_and_glb(timed_run, tmp_path, capsys):
     """--age Y: every output is one static asset of the Section nearest Y years
-    (USD too: no time samples, no animated variant), the same Section in both."""
+    (USD too: no time samples, no animated variant), the same Section in both,
+    with the animated run's geometry of that Section."""
     import numpy as np
     import pygltflib
     from pxr import Usd
 
     from usd_mesh_checks import check_closed_exact
 
-    anim = tmp_path / "anim.usdc"
-    assert main(["generate", *QUICK, "--years", "3", "-q", "-o", str(anim)]) == 0
+    anim = timed_run[0]  # --frames-per-section 6: Section k at time code 6 k
     s_usd, s_glb = tmp_path / "s.usda", tmp_path / "s.glb"
     assert main(["generate", *QUICK, "--years", "3", "--age", "1.2", "-q",
                  "-o", str(s_usd), "-o", str(s_glb)]) == 0
@@ -139,7 +184,7 @@ def test_age_writes_static_usd_and_glb(tmp_path, capsys):
     check_closed_exact(mesh, Usd.TimeCode.Default())
     a_stage = Usd.Stage.Open(str(anim))
     a_mesh = _usd_mesh(a_stage)
-    t = Usd.TimeCode(k * 12)
+    t = Usd.TimeCode(k * 6)
     np.testing.assert_array_equal(np.asarray(mesh.GetPointsAttr().Get()),
                                   np.asarray(a_mesh.GetPointsAttr().Get(t)))
     np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get()),
@@ -150,16 +195,14 @@ def test_age_writes_static_usd_and_glb(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_frames_per_section_timing_usd_and_glb(tmp_path, capsys):
+def test_frames_per_section_timing_usd_and_glb(timed_run):
     """--frames-per-section N: Section k at time code k*N in USD (24 time codes and
     frames a second) and at k*N/24 s in the GLB's animation."""
     import numpy as np
     import pygltflib
     from pxr import Usd
 
-    usd, glb = tmp_path / "t.usda", tmp_path / "t.glb"
-    assert main(["generate", *QUICK, "--frames-per-section", "6", "-q", "-o", str(usd),
-                 "-o", str(glb)]) == 0
+    usd, glb = timed_run
     stage = Usd.Stage.Open(str(usd))
     assert stage.GetTimeCodesPerSecond() == stage.GetFramesPerSecond() == 24
     assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (0, 3 * 6)
