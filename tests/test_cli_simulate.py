@@ -22,6 +22,31 @@ def api_run():
     return woodgen.simulate(Spec(species="hinoki", diameter=0.3, years=2, sections=6, nodes=2500, seed=3))
 
 
+@pytest.fixture
+def reuse_api_run(api_run, monkeypatch):
+    """The CLI's ``simulate`` returns the module's API run when the CLI asks for
+    exactly its spec (and nothing else: no lattice or options given); any other
+    spec is simulated for real. simulate() is deterministic (test_simulation),
+    so the table and the previews see what their own run would give, a flag the
+    CLI read wrong still shows (another spec: a real run), and the module
+    simulates 2 times instead of 5. The --json test keeps a run of its own: it
+    is the one that checks the CLI's run equals the API's."""
+    import woodgen.simulation.run as run
+
+    real = run.simulate
+
+    def simulate(spec, progress=None, **kw):
+        if spec != api_run.spec or kw:
+            return real(spec, progress, **kw)
+        n = len(api_run.states) - 1
+        for k in range(1, n + 1):
+            if progress is not None:
+                progress(k, n)
+        return api_run
+
+    monkeypatch.setattr(run, "simulate", simulate)
+
+
 @pytest.fixture(scope="module")
 def json_out(api_run):
     import contextlib
@@ -70,7 +95,7 @@ def test_simulate_json_reports_the_solver_work_and_time(json_out, api_run):
     assert t["factor applications"] > 0.0 and t["local updates"] > 0.0
 
 
-def test_simulate_table(capsys, api_run):
+def test_simulate_table(capsys, api_run, reuse_api_run):
     """Without --json: a header, one row a Section with its broken springs, and
     the totals."""
     assert main(["simulate", *ARGS]) == 0
@@ -110,7 +135,7 @@ def test_preview_lattice_png(tmp_path, capsys):
     assert [p.name for p in tmp_path.iterdir()] == ["lattice.png"]  # no temporary left
 
 
-def test_preview_contact_sheet_shows_cracks_and_moisture(tmp_path, capsys):
+def test_preview_contact_sheet_shows_cracks_and_moisture(tmp_path, capsys, reuse_api_run):
     """--sheet 3 --moisture: three labelled panels, Sections 0, half-way and last;
     the last panel has crack pixels, the first none (the green log), and the
     moisture tint makes the green log's panel differ from the plain one."""
