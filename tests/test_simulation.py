@@ -317,10 +317,18 @@ def _broken_density(lat, broken, zone):
 
 
 @pytest.fixture(scope="module")
-def moist_runs():
+def moist_run_2():
+    """moist_run with seed 2 (shared by moist_runs and the Section-count test)."""
+    return woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=2))
+
+
+@pytest.fixture(scope="module")
+def moist_runs(moist_run, moist_run_2):
     """Default preset (hinoki, moisture schedule: T > R shrinkage and a moisture
-    gradient), 3,000 nodes x 12 Sections, seeds 1-6."""
-    return [woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=sd)) for sd in range(1, 7)]
+    gradient), 3,000 nodes x 12 Sections, seeds 1-6 (seeds 1 and 2 are the
+    module's moist_run and moist_run_2: the same specs, simulated once)."""
+    return [moist_run, moist_run_2] + [woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=sd))
+                                       for sd in range(3, 7)]
 
 
 @pytest.mark.slow
@@ -596,13 +604,14 @@ def test_mechanical_steps_split_long_sections():
     assert max(ts[0] - st[0][0] for st in mechanical_steps(5.0, 7, MECH_STEP_DAYS) for ts in st) < 1.0
 
 
-def test_section_count_samples_the_output_without_changing_the_physics():
+def test_section_count_samples_the_output_without_changing_the_physics(moist_run_2):
     """12 Sections over 5 years are solved in the same 60 monthly steps as 60
     Sections: every fifth state of the 60-Section run is the 12-Section run's, to
     the bit, and so are its cracks. (Before the mechanical steps, 12 Sections solved 12
     states and cracked less.)"""
     base = Spec(nodes=3000, years=5, seed=2)
-    coarse = woodgen.simulate(base.replace(sections=12))
+    coarse = moist_run_2
+    assert coarse.spec == base.replace(sections=12)
     fine = woodgen.simulate(base.replace(sections=60))
     assert int(coarse.states[-1].broken.sum()) > 50
     assert coarse.states[1].n_steps == 5 and fine.states[1].n_steps == 1
