@@ -1,4 +1,4 @@
-"""Fixtures shared by the solver tests."""
+"""Fixtures shared by the solver tests, and runs several test modules read."""
 
 import numpy as np
 import pytest
@@ -20,3 +20,13 @@ def small():
     full = directional_shrinkage(lat, 0.034, 0.064)
     g = -0.3 * full * lat.rest_length                # anisotropic shrink, some heterogeneity
     return lat, solver, k, g
+
+
+@pytest.fixture(scope="session")
+def default_run_3000():
+    """The default preset (hinoki, moisture schedule) on 3,000 nodes x 12 Sections
+    over 5 years, seed 1: simulated once for the modules that only read it
+    (test_simulation's moist_run, test_cracks' run). Do not modify it."""
+    from woodgen.spec import Spec
+
+    return woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=1))

@@ -297,12 +297,10 @@ def test_bfs_forest_matches_scipy_breadth_first_order():
 
 
 @pytest.fixture(scope="module")
-def run():
-    """Default preset (hinoki, moisture schedule), 3,000 nodes x 12 Sections."""
-    import woodgen
-    from woodgen.spec import Spec
-
-    return woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=1))
+def run(default_run_3000):
+    """Default preset (hinoki, moisture schedule), 3,000 nodes x 12 Sections
+    (conftest's session run, shared with test_simulation)."""
+    return default_run_3000
 
 
 def _jumps(cracks):

@@ -305,9 +305,10 @@ def test_anisotropic_shrink_cracks_radially_and_wider_outside(thesis_runs):
 
 
 @pytest.fixture(scope="module")
-def moist_run():
-    """Default preset (hinoki, moisture schedule), small lattice."""
-    return woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=1))
+def moist_run(default_run_3000):
+    """Default preset (hinoki, moisture schedule), small lattice: 3,000 nodes x
+    12 Sections, seed 1 (conftest's session run, shared with test_cracks)."""
+    return default_run_3000
 
 
 def _broken_density(lat, broken, zone):
