@@ -65,7 +65,7 @@ def test_generate_killed_in_usd_export_leaves_nothing_the_next_run_keeps(tmp_pat
                                                    "second_textures"]
 
 
-def test_generate_removes_only_what_woodgen_marked(tmp_path):
+def test_generate_removes_only_what_woodgen_marked(tmp_path, cli):
     """Files and folders named like woodgen's leftovers but not made by it survive a
     generate byte for byte; a dead run's marked staging folder and probe go."""
     from woodgen.ownership import MARKER, marker_text
@@ -85,9 +85,8 @@ def test_generate_removes_only_what_woodgen_marked(tmp_path):
     stale.mkdir()
     (stale / MARKER).write_text(marker_text(dead + 100000))
     (stale / "log.usda").write_text("#usda 1.0\n")
-    r = subprocess.run([sys.executable, "-m", "woodgen_cli", "generate", "--nodes", "2000",
-                        "--sections", "2", "--years", "0.5", "--segments", "16", "--texture-size", "64",
-                        "-q", "-o", "log.usda"], capture_output=True, text=True, cwd=w, timeout=300)
+    r = cli(["generate", "--nodes", "2000", "--sections", "2", "--years", "0.5", "--segments", "16",
+             "--texture-size", "64", "-q", "-o", "log.usda"], w)
     assert r.returncode == 0, r.stderr
     assert not stale.exists()
     after = {str(p.relative_to(w)): p.read_bytes() if p.is_file() else None for p in sorted(w.rglob("*"))
