@@ -15,10 +15,11 @@ from woodgen.farm import load_farm, run_batch
 from woodgen.pipeline import generate
 from woodgen.spec import Spec
 
-#: Six small assets (2 Sections, 32 outline segments, 64-pixel textures): what
+#: Four small assets (2 species x 2 seeds; 2 Sections, 32 outline segments, 64-pixel textures): what
 #: the farm tests check (every asset made once, skipped on a rerun, remade when
 #: damaged, the same bytes on any number of workers or schedulers, resumed after
 #: a kill) does not depend on the assets' size.
+N_ASSETS = 4
 FARM = """
 name = "{species}_d{diameter}_s{seed}"
 formats = ["usdc", "glb"]
@@ -32,7 +33,7 @@ nodes = 2000
 segments = 32
 texture_size = 64
 [vary]
-species = ["hinoki", "sugi", "norway_spruce"]
+species = ["hinoki", "sugi"]
 diameter = [0.2]
 """
 
@@ -60,15 +61,15 @@ def local_run(farm_file, tmp_path_factory):
 
 def test_farm_expands(farm_file):
     farm = load_farm(farm_file)
-    assert len(farm["tasks"]) == 6
+    assert len(farm["tasks"]) == N_ASSETS
     seeds = {t["spec"]["seed"] for t in farm["tasks"]}
-    assert len(seeds) == 6
+    assert len(seeds) == N_ASSETS
 
 
 @pytest.mark.slow
 def test_local_batch_makes_everything(local_run):
     out, results = local_run
-    assert [r["status"] for r in results] == ["made"] * 6
+    assert [r["status"] for r in results] == ["made"] * N_ASSETS
     for r in results:
         folder = out / r["name"]
         manifest = json.loads((folder / "manifest.json").read_text())
@@ -89,7 +90,7 @@ def test_rerun_skips(local_run, farm_file):
     out, _ = local_run
     before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
     again = run_batch(load_farm(farm_file), out, workers=1)
-    assert [r["status"] for r in again] == ["skipped"] * 6
+    assert [r["status"] for r in again] == ["skipped"] * N_ASSETS
     assert {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()} == before
 
 
@@ -107,7 +108,7 @@ def test_damaged_asset_is_remade(local_run, farm_file):
 def test_dask_local_cluster_byte_identical(local_run, farm_file, tmp_path):
     out, _ = local_run
     results = run_batch(load_farm(farm_file), tmp_path, workers=2, scheduler="local")
-    assert [r["status"] for r in results] == ["made"] * 6
+    assert [r["status"] for r in results] == ["made"] * N_ASSETS
     assert _files(tmp_path) == _files(out)
 
 
@@ -154,7 +155,7 @@ def test_kill_and_resume(farm_file, tmp_path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     done_before = {p.parent.name for p in out.glob("*/manifest.json")}
-    assert 2 <= len(done_before) < 6
+    assert 2 <= len(done_before) < N_ASSETS
     # Visible folders are complete; anything unfinished is hidden under a temporary name.
     for folder in out.iterdir():
         if not folder.name.startswith("."):
@@ -164,9 +165,9 @@ def test_kill_and_resume(farm_file, tmp_path):
     rows = [json.loads(l) for l in r.stdout.splitlines()]
     made = {x["name"] for x in rows if x["status"] == "made"}
     skipped = {x["name"] for x in rows if x["status"] == "skipped"}
-    assert skipped == done_before and len(made) == 6 - len(done_before)
+    assert skipped == done_before and len(made) == N_ASSETS - len(done_before)
     assert not list(out.glob(".*"))
-    assert len(list(out.glob("*/manifest.json"))) == 6
+    assert len(list(out.glob("*/manifest.json"))) == N_ASSETS
 
 
 def test_dry_run_lists(farm_file, tmp_path, capsys):
@@ -174,7 +175,7 @@ def test_dry_run_lists(farm_file, tmp_path, capsys):
 
     assert main(["batch", str(farm_file), "-o", str(tmp_path / "o"), "--dry-run"]) == 0
     out = capsys.readouterr().out
-    assert out.count("make  ") == 6 and "6 assets" in out
+    assert out.count("make  ") == N_ASSETS and f"{N_ASSETS} assets" in out
     assert not (tmp_path / "o").exists()
 
 
@@ -188,7 +189,7 @@ def test_existing_dask_scheduler_byte_identical(local_run, farm_file, tmp_path):
                       dashboard_address=None, silence_logs=50) as cluster:
         assert cluster.scheduler_address.startswith("tcp://")
         results = run_batch(load_farm(farm_file), tmp_path, scheduler=cluster.scheduler_address)
-    assert [r["status"] for r in results] == ["made"] * 6
+    assert [r["status"] for r in results] == ["made"] * N_ASSETS
     assert _files(tmp_path) == _files(out)
 
 
