@@ -90,7 +90,9 @@ def run(request, tmp_path_factory):
     from woodgen.pipeline import generate
 
     d = tmp_path_factory.mktemp(request.param)
-    spec = Spec(nodes=2000, sections=3, texture_size=64, layout=request.param)
+    # a short, coarse log (1 year, 32 outline segments instead of the default 5
+    # years and 256): which files an output writes does not depend on either
+    spec = Spec(nodes=2000, sections=3, years=1.0, segments=32, texture_size=64, layout=request.param)
     alone = [d / ext[1:] / f"a{ext}" for ext in EXTENSIONS]
     both = [d / "both" / "a.usda", d / "both" / "a.usdc"]
     for p in alone + both:
