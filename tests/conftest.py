@@ -30,3 +30,27 @@ def default_run_3000():
     from woodgen.spec import Spec
 
     return woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=1))
+
+
+@pytest.fixture
+def cli(capfd, monkeypatch):
+    """``woodgen ...`` run in this process (``woodgen_cli.main.main``) in folder
+    ``cwd``: ``cli("generate", "-o", "a.usda", cwd=folder)`` or ``cli([...], cwd)``,
+    returning ``returncode``, ``stdout`` and ``stderr`` (captured at the file
+    descriptors). For the tests of what the command prints, refuses and leaves
+    behind, not of its process (no signal, limit or environment of its own):
+    saves a Python start, the imports and the kernels' cache load per call."""
+    from types import SimpleNamespace
+
+    from woodgen_cli.main import main
+
+    def run(*args, cwd=None):
+        if args and isinstance(args[0], (list, tuple)):  # cli([...], cwd)
+            args, cwd = tuple(args[0]), args[1] if len(args) > 1 else cwd
+        monkeypatch.chdir(cwd)
+        capfd.readouterr()
+        code = main(list(args))
+        out, err = capfd.readouterr()
+        return SimpleNamespace(returncode=code, stdout=out, stderr=err)
+
+    return run

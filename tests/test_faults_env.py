@@ -29,26 +29,6 @@ def _woodgen(*args, cwd, limits=(), env=None):
                           env=env)
 
 
-@pytest.fixture
-def cli(capfd, monkeypatch):
-    """``woodgen ...`` run in this process (``woodgen_cli.main.main``) in folder
-    ``cwd``, for the tests of what the command prints and returns, not of the
-    process (no limits, no environment of its own): saves a Python start and
-    the imports per call. Output is captured at the file descriptors."""
-    from types import SimpleNamespace
-
-    from woodgen_cli.main import main
-
-    def run(*args, cwd):
-        monkeypatch.chdir(cwd)
-        capfd.readouterr()
-        code = main(list(args))
-        out, err = capfd.readouterr()
-        return SimpleNamespace(returncode=code, stdout=out, stderr=err)
-
-    return run
-
-
 def _one_line(r, *words):
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()

@@ -188,26 +188,6 @@ def _cli(args, cwd, **kw):
                           cwd=cwd, timeout=300, **kw)
 
 
-@pytest.fixture
-def cli(capfd, monkeypatch):
-    """``woodgen ...`` in this process (``woodgen_cli.main.main``) in folder ``cwd``,
-    output captured at the file descriptors: for the calls whose process is not
-    what is tested (no signal, limit or environment of its own); saves a Python
-    start, the imports and the kernels' cache load per call."""
-    from types import SimpleNamespace
-
-    from woodgen_cli.main import main
-
-    def run(args, cwd):
-        monkeypatch.chdir(cwd)
-        capfd.readouterr()
-        code = main(list(args))
-        out, err = capfd.readouterr()
-        return SimpleNamespace(returncode=code, stdout=out, stderr=err)
-
-    return run
-
-
 def _hashes(folder):
     import hashlib
 

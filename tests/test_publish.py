@@ -166,27 +166,6 @@ with pub.Publication([Path(sys.argv[1]) / "a.usdc"]):
 """
 
 
-@pytest.fixture
-def cli(capfd, monkeypatch):
-    """``woodgen ...`` run in this process (``woodgen_cli.main.main``) in folder
-    ``cwd``: these tests are about what the command refuses and leaves behind,
-    not about its process (the lock holder stays a process of its own). Saves a
-    Python start and the imports (~2-3 s) per call; output captured at the file
-    descriptors."""
-    from types import SimpleNamespace
-
-    from woodgen_cli.main import main
-
-    def run(*args, cwd):
-        monkeypatch.chdir(cwd)
-        capfd.readouterr()
-        code = main(list(args))
-        out, err = capfd.readouterr()
-        return SimpleNamespace(returncode=code, stdout=out, stderr=err)
-
-    return run
-
-
 TINY = ("--nodes", "2000", "--sections", "3", "--texture-size", "64", "-q")
 
 

@@ -38,6 +38,9 @@ def check_outputs(outputs, spec=None) -> list[Path]:
         raise WoodgenError("no output given")
     for p in paths:
         check_extension(p)
+        if any(ord(c) < 32 or ord(c) == 127 for c in str(p)):
+            # USD asset paths cannot hold them (and a folder would be made for nothing)
+            raise WoodgenError(f"cannot write {p}: the path holds a control character")
         check_writable(p, missing_ok=True)
     check_collisions(paths, Spec() if spec is None else spec)
     return paths
