@@ -8,13 +8,14 @@ strip that opens at Section 2); an end-to-end test uses the real pipeline when
 
 from __future__ import annotations
 
-import json
 import struct
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import trimesh
+
+from glb_reader import Glb
 
 from woodgen.appearance.colour import mean_lightness_chroma, srgb_to_linear, vertex_colours
 from woodgen.errors import WoodgenError
@@ -97,50 +98,6 @@ def files(tmp_path_factory, seq, spec):
     out["varying"] = d / "varying.glb"
     gltf.write(synthetic_sequence(stable=False), spec, out["varying"], result=res)
     return out
-
-
-# a small independent GLB reader --------------------------------------------------
-
-_NP = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
-_N = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
-
-
-class Glb:
-    def __init__(self, path):
-        data = open(path, "rb").read()
-        magic, version, total = struct.unpack_from("<4sII", data, 0)
-        assert magic == b"glTF" and version == 2 and total == len(data)
-        jlen, jtype = struct.unpack_from("<I4s", data, 12)
-        assert jtype == b"JSON" and jlen % 4 == 0
-        self.doc = json.loads(data[20:20 + jlen])
-        blen, btype = struct.unpack_from("<I4s", data, 20 + jlen)
-        assert btype == b"BIN\0" and blen % 4 == 0
-        self.bin = data[28 + jlen:28 + jlen + blen]
-        assert 28 + jlen + blen == len(data)
-
-    def image(self, texture_index):
-        """A texture's image, decoded (H, W, C) uint8."""
-        import io
-
-        from PIL import Image
-
-        tex = self.doc["textures"][texture_index]
-        img = self.doc["images"][tex["extensions"]["EXT_texture_webp"]["source"]]
-        v = self.doc["bufferViews"][img["bufferView"]]
-        raw = self.bin[v.get("byteOffset", 0):v.get("byteOffset", 0) + v["byteLength"]]
-        assert img["mimeType"] == "image/webp"
-        return np.asarray(Image.open(io.BytesIO(raw)))
-
-    def acc(self, i, normalize=True):
-        a = self.doc["accessors"][i]
-        v = self.doc["bufferViews"][a["bufferView"]]
-        n = _N[a["type"]]
-        dt = np.dtype(_NP[a["componentType"]]).newbyteorder("<")
-        arr = np.frombuffer(self.bin, dt, a["count"] * n, v.get("byteOffset", 0) + a.get("byteOffset", 0))
-        arr = arr.reshape(a["count"], n) if n > 1 else arr
-        if a.get("normalized") and normalize:
-            arr = arr.astype(np.float64) / np.iinfo(dt).max
-        return arr
 
 
 def step_sample(keys, values, t):
@@ -579,9 +536,9 @@ def _check_pipeline_files(run):
         assert prim["material"] == 0 and len(g.doc["materials"]) == 1
         mat = g.doc["materials"][0]
         pbr = mat["pbrMetallicRoughness"]
-        base = g.image(pbr["baseColorTexture"]["index"])
-        mr = g.image(pbr["metallicRoughnessTexture"]["index"])
-        nrm = g.image(mat["normalTexture"]["index"])
+        base = g.texture_image(pbr["baseColorTexture"]["index"])
+        mr = g.texture_image(pbr["metallicRoughnessTexture"]["index"])
+        nrm = g.texture_image(mat["normalTexture"]["index"])
         assert base.shape[2] == 3 and mr.shape == base.shape and nrm.shape == base.shape
         # metallic 0 everywhere: by the factor (lossy WebP leaves a few levels in B)
         assert mat["pbrMetallicRoughness"]["metallicFactor"] == 0.0 and mr[..., 2].mean() < 2
