@@ -23,13 +23,13 @@ from ._colour_kernels import fractions, fresh, lab_to_linear, latewood, rough, w
 from .params import A_DEPTH, A_HW, A_LABEL, A_OPEN, A_RING, A_UP, N_BLOTCH, N_FINE, N_STAIN, N_STREAK
 
 
-@njit(cache=True, nogil=True)
-def raster(px, attr, out, cover):
-    """Rasterise triangles px (T, 3, 2) in pixel units (pixel (i, j) centre at
-    (i + 0.5, j + 0.5)) with per-corner attributes attr (T, 3, C) into out
-    (H, W, C); cover (H, W) is set to 1. Later triangles win on shared pixels."""
+@njit(cache=True, inline="always")
+def _scan(px, attr, out, tri, bary, cover, gather):
+    """The one triangle scan of :func:`raster` and :func:`raster_index`: each
+    pixel centre inside triangle t (barycentric a, b, c >= -1e-9) gets, with
+    ``gather``, t's attributes interpolated into out, else t and (a, b, c) into
+    tri and bary; cover is set to 1. Later triangles win on shared pixels."""
     H, W = cover.shape
-    C = attr.shape[2]
     for t in range(px.shape[0]):
         x0, y0 = px[t, 0, 0], px[t, 0, 1]
         x1, y1 = px[t, 1, 0], px[t, 1, 1]
@@ -50,44 +50,33 @@ def raster(px, attr, out, cover):
                 c = 1.0 - a - b
                 if a < -1e-9 or b < -1e-9 or c < -1e-9:
                     continue
-                for k in range(C):
-                    out[j, i, k] = a * attr[t, 0, k] + b * attr[t, 1, k] + c * attr[t, 2, k]
+                if gather:
+                    for k in range(attr.shape[2]):
+                        out[j, i, k] = a * attr[t, 0, k] + b * attr[t, 1, k] + c * attr[t, 2, k]
+                else:
+                    tri[j, i] = t
+                    bary[j, i, 0] = a
+                    bary[j, i, 1] = b
+                    bary[j, i, 2] = c
                 cover[j, i] = 1
+
+
+@njit(cache=True, nogil=True)
+def raster(px, attr, out, cover):
+    """Rasterise triangles px (T, 3, 2) in pixel units (pixel (i, j) centre at
+    (i + 0.5, j + 0.5)) with per-corner attributes attr (T, 3, C) into out
+    (H, W, C); cover (H, W) is set to 1. Later triangles win on shared pixels."""
+    _scan(px, attr, out, np.zeros((0, 0), np.int32), np.zeros((0, 0, 3)), cover, True)
 
 
 @njit(cache=True, nogil=True)
 def raster_index(px, tri, bary, cover):
     """:func:`raster`'s coverage without the attributes: the triangle (row of px)
     that wins each pixel into tri (H, W) int32 and its barycentric weights into
-    bary (H, W, 3), the same test and the same arithmetic, so that
-    :func:`raster_gather` of it equals :func:`raster` to the bit. Meshes that share
-    their faces and UVs (the stable topology's Sections) rasterise once."""
-    H, W = cover.shape
-    for t in range(px.shape[0]):
-        x0, y0 = px[t, 0, 0], px[t, 0, 1]
-        x1, y1 = px[t, 1, 0], px[t, 1, 1]
-        x2, y2 = px[t, 2, 0], px[t, 2, 1]
-        den = (y1 - y2) * (x0 - x2) + (x2 - x1) * (y0 - y2)
-        if abs(den) < 1e-18:
-            continue
-        xmin = max(int(np.floor(min(x0, x1, x2) - 0.5)), 0)
-        xmax = min(int(np.ceil(max(x0, x1, x2) - 0.5)), W - 1)
-        ymin = max(int(np.floor(min(y0, y1, y2) - 0.5)), 0)
-        ymax = min(int(np.ceil(max(y0, y1, y2) - 0.5)), H - 1)
-        for j in range(ymin, ymax + 1):
-            py = j + 0.5
-            for i in range(xmin, xmax + 1):
-                pxx = i + 0.5
-                a = ((y1 - y2) * (pxx - x2) + (x2 - x1) * (py - y2)) / den
-                b = ((y2 - y0) * (pxx - x2) + (x0 - x2) * (py - y2)) / den
-                c = 1.0 - a - b
-                if a < -1e-9 or b < -1e-9 or c < -1e-9:
-                    continue
-                tri[j, i] = t
-                bary[j, i, 0] = a
-                bary[j, i, 1] = b
-                bary[j, i, 2] = c
-                cover[j, i] = 1
+    bary (H, W, 3), by the same scan (:func:`_scan`), so that :func:`raster_gather`
+    of it equals :func:`raster` to the bit. Meshes that share their faces and UVs
+    (the stable topology's Sections) rasterise once."""
+    _scan(px, np.zeros((0, 3, 1)), np.zeros((0, 0, 1), np.float32), tri, bary, cover, False)
 
 
 @njit(cache=True, nogil=True)
