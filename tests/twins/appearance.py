@@ -106,10 +106,9 @@ lab_to_linear_loop_np = lab_to_linear_np  # the loop's twin: the vectorised one
 # the texture baker (_texture_kernels)
 
 
-def raster_np(px, attr, H, W):
-    """numpy twin of :func:`raster`: (out (H, W, C) float32, cover (H, W) uint8)."""
-    out = np.zeros((H, W, attr.shape[2]), np.float32)
-    cover = np.zeros((H, W), np.uint8)
+def _scan_np(px, H, W):
+    """Each triangle t of px that is not degenerate, with its (H, W) mask of
+    pixel centres inside it and their barycentric weights a, b, c."""
     jj, ii = np.mgrid[0:H, 0:W]
     cx, cy = ii + 0.5, jj + 0.5
     for t in range(len(px)):
@@ -120,7 +119,14 @@ def raster_np(px, attr, H, W):
         a = ((y1 - y2) * (cx - x2) + (x2 - x1) * (cy - y2)) / den
         b = ((y2 - y0) * (cx - x2) + (x0 - x2) * (cy - y2)) / den
         c = 1.0 - a - b
-        inside = (a >= -1e-9) & (b >= -1e-9) & (c >= -1e-9)
+        yield t, (a >= -1e-9) & (b >= -1e-9) & (c >= -1e-9), a, b, c
+
+
+def raster_np(px, attr, H, W):
+    """numpy twin of :func:`raster`: (out (H, W, C) float32, cover (H, W) uint8)."""
+    out = np.zeros((H, W, attr.shape[2]), np.float32)
+    cover = np.zeros((H, W), np.uint8)
+    for t, inside, a, b, c in _scan_np(px, H, W):
         for k in range(attr.shape[2]):
             out[..., k] = np.where(inside, a * attr[t, 0, k] + b * attr[t, 1, k] + c * attr[t, 2, k], out[..., k])
         cover[inside] = 1
@@ -132,17 +138,7 @@ def raster_index_np(px, H, W):
     tri = np.zeros((H, W), np.int32)
     bary = np.zeros((H, W, 3))
     cover = np.zeros((H, W), np.uint8)
-    jj, ii = np.mgrid[0:H, 0:W]
-    cx, cy = ii + 0.5, jj + 0.5
-    for t in range(len(px)):
-        (x0, y0), (x1, y1), (x2, y2) = px[t]
-        den = (y1 - y2) * (x0 - x2) + (x2 - x1) * (y0 - y2)
-        if abs(den) < 1e-18:
-            continue
-        a = ((y1 - y2) * (cx - x2) + (x2 - x1) * (cy - y2)) / den
-        b = ((y2 - y0) * (cx - x2) + (x0 - x2) * (cy - y2)) / den
-        c = 1.0 - a - b
-        inside = (a >= -1e-9) & (b >= -1e-9) & (c >= -1e-9)
+    for t, inside, a, b, c in _scan_np(px, H, W):
         tri[inside] = t
         bary[inside] = np.stack([a, b, c], axis=-1)[inside]
         cover[inside] = 1
