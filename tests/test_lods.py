@@ -264,3 +264,19 @@ def _glb_json(path) -> dict:
     raw = open(path, "rb").read()
     n = struct.unpack("<I", raw[12:16])[0]
     return json.loads(raw[20:20 + n])
+
+
+def test_lods_without_meshoptimizer_refused_before_the_run(tmp_path, capsys, monkeypatch):
+    """Without meshoptimizer (the 'meshopt' extra), --lods 4 fails in one line
+    before any work and writes nothing; --lods 1 does not need it."""
+    import sys
+
+    from woodgen_cli.main import main
+
+    monkeypatch.setitem(sys.modules, "meshoptimizer", None)  # import raises ImportError
+    monkeypatch.setitem(sys.modules, "meshoptimizer._loader", None)
+    out = tmp_path / "a.usda"
+    assert main(["generate", "--lods", "4", "-q", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "meshoptimizer" in err[0] and "woodgen[meshopt]" in err[0]
+    assert list(tmp_path.iterdir()) == []

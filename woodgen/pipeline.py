@@ -64,10 +64,12 @@ TEXEL_BYTES_HELD = 7
 TEXEL_BYTES_BAKING = 160
 
 
-def check_libraries(paths=()) -> None:
-    """Load the heavy libraries the outputs ``paths`` need (:data:`HEAVY_LIBRARIES`);
-    :class:`WoodgenError` naming the library and the cause when one cannot be
-    loaded, or when the address-space limit leaves too little room to load them."""
+def check_libraries(paths=(), spec=None) -> None:
+    """Load the heavy libraries the outputs ``paths`` need (:data:`HEAVY_LIBRARIES`),
+    and the optional ones ``spec``'s options need (the GLB's geometry codec,
+    meshoptimizer for levels of detail); :class:`WoodgenError` naming the library
+    and the cause when one cannot be loaded, or when the address-space limit
+    leaves too little room to load them."""
     import importlib
 
     from .io import error_text
@@ -89,6 +91,16 @@ def check_libraries(paths=()) -> None:
                     f"room to load it" if limit is not None else "")
             raise WoodgenError(f"cannot load {name} ({module}): "
                                f"{error_text(exc).split(': ', 1)[-1]}{hint}") from None
+    if spec is None:
+        return
+    if "gltf" in _format_keys(paths):
+        from .export.gltf_codecs import check_codec
+
+        check_codec(spec.gltf_compression)
+    if int(spec.lods) > 1:
+        from .mesh.lod import check_simplifier
+
+        check_simplifier()
 
 
 def _format_keys(paths) -> set[str]:
@@ -270,7 +282,8 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     -------
     dict
         ``outputs`` (path, bytes, sha256), ``timings`` (seconds per stage),
-        ``cracks`` (statistics of the last Section), ``spec`` and ``input_hash``.
+        ``asset`` (static or not, its Section and age), ``cracks`` (statistics of
+        that Section: the last one of an animated asset), ``spec`` and ``input_hash``.
     """
     from .spec import require_spec
 
@@ -278,15 +291,7 @@ def generate(spec, outputs, progress=None, section: int | None = None,
     check_static(spec, section, age)
     paths = check_outputs(outputs, spec)
     static = section is not None or age is not None
-    check_libraries(paths)
-    if "gltf" in _format_keys(paths):
-        from .export.gltf_codecs import check_codec
-
-        check_codec(spec.gltf_compression)  # a missing codec fails now, not after the run
-    if int(spec.lods) > 1:
-        from .mesh.lod import check_simplifier
-
-        check_simplifier()
+    check_libraries(paths, spec)  # a missing library fails now, not after the run
     check_memory(spec, paths, static)
 
     from .io import make_folders, remove_empty_folders

@@ -170,8 +170,7 @@ def _same_edges(a, b) -> bool:
     """Whether :func:`_edge_segments` of a and b are the same (given :func:`_same_faces`)."""
     return a is b or (np.array_equal(a.vertex_label, b.vertex_label)
                       and np.array_equal(np.asarray(a.meta["uv_raw"])[:, 0], np.asarray(b.meta["uv_raw"])[:, 0])
-                      and np.array_equal(_shut(a) if _shut(a) is not None else False,
-                                         _shut(b) if _shut(b) is not None else False))
+                      and np.array_equal(a.meta.get("shut", False), b.meta.get("shut", False)))
 
 
 # --------------------------------------------------------------------------
