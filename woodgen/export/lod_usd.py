@@ -32,41 +32,11 @@ def mesh_name(level: int) -> str:
     return "log" if level == 0 else f"log_lod{int(level)}"
 
 
-def author_levels(usd, geo, root, path, result, meshes, spec, static, look, atlas_keys=(),
-                  uv_grid=None) -> None:
-    """Author levels 1 .. ``spec.lods - 1`` beside ``geo``'s level-0 mesh and the
-    ``lod`` variant set on ``root`` (the entry layer's model root). ``usd`` is the
-    writer module (:mod:`woodgen.export.usd`), whose authoring functions build each
-    level's mesh as they build level 0's (passed in, not imported: the writer
-    imports this module); ``atlas_keys`` and ``uv_grid``: the Section atlas's tiles
-    and grid, as for level 0. Nothing when ``spec.lods`` is 1."""
-    if int(spec.lods) <= 1:
-        return
-    from ..mesh.lod import default_ratios, lods_for
-    from .lod_gltf import level_look
-
-    levels = lods_for(meshes, default_ratios(int(spec.lods)))
-    geo_path = geo.mesh_path.GetParentPath()
-    for k, seq in enumerate(levels[1:], 1):
-        holdings = usd._holdings(seq, spec, static)
-        layout, prepared = usd._prepared(seq, spec, level_look(look, seq), holdings[1], uv_grid)
-        mesh_path = _author_mesh(usd, geo.stage, geo_path.AppendChild(mesh_name(k)), layout, geo.material)
-        level_geo = geo._replace(mesh_path=mesh_path, layout=layout, prepared=prepared)
-        usd._author_variants(level_geo, root, path, result, seq, spec, static, holdings, look.textured,
-                             atlas_keys)
-    _author_variant_set(root, geo_path, len(levels))
-
-
-def _author_mesh(usd, stage, mesh_path, layout, material):
-    from pxr import UsdGeom, UsdShade
-
-    mesh = UsdGeom.Mesh.Define(stage, mesh_path)
-    usd._author_mesh_static(mesh, layout)
-    UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(material)
-    return mesh_path
-
-
-def _author_variant_set(root, geo_path, n: int) -> None:
+def author_variant_set(root, geo_path, n: int) -> None:
+    """The ``lod`` variant set on ``root`` for ``n`` levels under ``geo_path``
+    (each variant deactivates every other level's mesh), selected ``lod0``.
+    The levels' meshes are authored by the USD writer (:mod:`woodgen.export.usd`,
+    ``_author_levels``) with its own code for level 0."""
     stage = root.GetStage()
     vset = root.GetVariantSets().AddVariantSet(LOD_VARIANT_SET)
     for k in range(n):

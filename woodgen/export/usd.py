@@ -127,7 +127,6 @@ from __future__ import annotations
 
 import re
 import struct
-import sys
 import zipfile
 from pathlib import Path
 from typing import NamedTuple
@@ -403,11 +402,35 @@ def _build(path: Path, result, meshes, spec, static, look):
     _author_variants(geo, root, path, result, meshes, spec, static, (ages, used, variants, selection),
                      look.textured, anim)
     # levels of detail (spec.lods > 1): geo/log_lod<k> and the 'lod' variant set
-    from . import lod_usd
-
-    lod_usd.author_levels(sys.modules[__name__], geo, root, path, result, meshes, spec, static, look,
-                          anim, uv_grid)
+    _author_levels(geo, root, path, result, meshes, spec, static, look, anim, uv_grid)
     return entry_layer, payload_layer, (textures, anim, still, files)
+
+
+def _author_levels(geo, root, path, result, meshes, spec, static, look, atlas_keys, uv_grid) -> None:
+    """Levels 1 .. ``spec.lods - 1`` beside ``geo``'s level-0 mesh, each authored
+    as level 0 is (primvars, subsets, material, every age variant and time
+    sample; the Section atlas's tiles and grid of level 0), and the ``lod``
+    variant set on ``root`` (:mod:`.lod_usd`). Nothing when ``spec.lods`` is 1."""
+    if int(spec.lods) <= 1:
+        return
+    from pxr import UsdGeom, UsdShade
+
+    from ..mesh.lod import default_ratios, lods_for
+    from . import lod_usd
+    from .lod_gltf import level_look
+
+    levels = lods_for(meshes, default_ratios(int(spec.lods)))
+    geo_path = geo.mesh_path.GetParentPath()
+    for k, seq in enumerate(levels[1:], 1):
+        holdings = _holdings(seq, spec, static)
+        layout, prepared = _prepared(seq, spec, level_look(look, seq), holdings[1], uv_grid)
+        mesh = UsdGeom.Mesh.Define(geo.stage, geo_path.AppendChild(lod_usd.mesh_name(k)))
+        _author_mesh_static(mesh, layout)
+        UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(geo.material)
+        level_geo = geo._replace(mesh_path=mesh.GetPath(), layout=layout, prepared=prepared)
+        _author_variants(level_geo, root, path, result, seq, spec, static, holdings, look.textured,
+                         atlas_keys)
+    lod_usd.author_variant_set(root, geo_path, len(levels))
 
 
 def _new_stage(tag, spec, meshes, static):
