@@ -1,4 +1,4 @@
-"""Levels of detail (woodgen.mesh.lod, woodgen.export.lod_usd / lod_gltf).
+"""Levels of detail (woodgen.mesh.lod, woodgen.export.lod_usd, woodgen.export.gltf).
 
 Geometry over a sweep (species, diameters, ages, seeds, both topologies) on the
 synthetic simulation (real lattice, hand-made radial checks: fast): triangle

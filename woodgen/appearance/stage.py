@@ -21,6 +21,12 @@ class Look:
     textures: dict = field(default_factory=dict)  # (mesh index, size) -> textures.TextureSet
     colours: dict = field(default_factory=dict)  # mesh index -> (V, 3) float32 linear sRGB
 
+    def for_level(self, seq) -> "Look":
+        """This look for a level of detail's meshes (:func:`woodgen.mesh.lod.lods_for`):
+        the same textures, the vertex colours of the kept vertices (``meta['lod_source']``)."""
+        colours = {i: c[seq.meshes[i].meta["lod_source"]] for i, c in self.colours.items()}
+        return Look(textured=self.textured, textures=self.textures, colours=colours)
+
 
 @dataclass(frozen=True)
 class LookRequest:

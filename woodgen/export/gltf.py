@@ -138,6 +138,19 @@ evenly spaced subset that always keeps the first and last Section is written
 ``colour_bits=8`` halves the colour attribute (normalized unsigned byte; 8-bit
 linear colour bands visibly in dark tones, so 16 is the default).
 
+Levels of detail
+----------------
+With ``spec.lods`` = n > 1, level k (1 .. n - 1) is written beside the file as
+:func:`woodgen.export.gltf_format.lod_path` (``<stem>_lod<k>.glb``) by this
+writer, from the level's meshes (:func:`woodgen.mesh.lod.lods_for`), the same
+textures (the simplifier keeps the original vertices and their UVs) and the
+vertex colours of the kept vertices (:meth:`woodgen.appearance.stage.Look.for_level`).
+Each level file is a complete asset (same animation and material; its
+``asset.extras`` spec says ``lods = 1``). One file per level rather than
+``MSFT_lod``: the Khronos validator does not check MSFT_lod (it reports
+UNSUPPORTED_EXTENSION, an info), so the levels inside such a file would go
+unvalidated; an engine streams or picks the levels as separate assets anyway.
+
 Validation: every layout and compression passes the Khronos glTF-Validator
 (2.0.0-dev.3.10) with zero errors and zero warnings. Its infos: it cannot decode
 Draco or meshopt (UNSUPPORTED_EXTENSION), so it checks their JSON and not the
@@ -164,6 +177,7 @@ from ..errors import WoodgenError
 from ..io import atomic_write
 from ..mesh.sequence import pick_section
 from . import atlas as section_atlas, texturing
+from .gltf_format import lod_path
 
 #: Largest edge of the GLB's atlas, texels (mobile GPUs' common limit; the
 #: USD atlas goes to :data:`woodgen.export.atlas.MAX_SIZE`).
@@ -1064,8 +1078,8 @@ def write(meshes, spec, path, *, result, look=None, section=None, age=None,
         Geometry compression (module docstring, "Compression"); by default the
         spec's ``gltf_compression``.
 
-    Returns ``[path]``, then the levels of detail (``spec.lods`` > 1,
-    :mod:`woodgen.export.lod_gltf`). Raises :class:`WoodgenError` for bad parameters or an
+    Returns ``[path]``, then the levels of detail (``spec.lods`` > 1, module
+    docstring, "Levels of detail"). Raises :class:`WoodgenError` for bad parameters or an
     unwritable path.
     """
     mode = spec.gltf_mode if mode is None else mode
@@ -1077,11 +1091,16 @@ def write(meshes, spec, path, *, result, look=None, section=None, age=None,
     with atomic_write(path) as tmp:
         with open(tmp, "wb") as fh:
             fh.write(data)
-    # levels of detail (spec.lods > 1): <stem>_lod<k>.glb beside it
-    from .lod_gltf import write_levels
+    written = [Path(path)]
+    if int(spec.lods) > 1:  # levels of detail: <stem>_lod<k>.glb beside it (module docstring)
+        from ..mesh.lod import default_ratios, lods_for
 
-    return [Path(path)] + write_levels(write, meshes, spec, path, result=result, look=look, section=section,
-                                       age=age, mode=mode, max_sections=max_sections,
-                                       seconds_per_section=seconds_per_section, interpolation=interpolation,
-                                       colour_bits=colour_bits, node_visibility=node_visibility,
-                                       shader_attributes=shader_attributes, compression=compression)
+        one = spec.replace(lods=1)
+        for k, seq in enumerate(lods_for(meshes, default_ratios(int(spec.lods)))[1:], 1):
+            written += write(seq, one, lod_path(path, k), result=result,
+                             look=None if look is None else look.for_level(seq), section=section, age=age,
+                             mode=mode, max_sections=max_sections, seconds_per_section=seconds_per_section,
+                             interpolation=interpolation, colour_bits=colour_bits,
+                             node_visibility=node_visibility, shader_attributes=shader_attributes,
+                             compression=compression)
+    return written

@@ -2,7 +2,7 @@
 
 woodgen writes binary glTF (``.glb``), textures embedded: one file, and with
 ``spec.lods = n > 1`` one more per level of detail beside it,
-``<stem>_lod1.glb`` .. ``<stem>_lod<n-1>.glb`` (:mod:`woodgen.export.lod_gltf`).
+``<stem>_lod1.glb`` .. ``<stem>_lod<n-1>.glb`` (:mod:`woodgen.export.gltf`, "Levels of detail").
 The tools also read ``.gltf`` (JSON) files.
 """
 

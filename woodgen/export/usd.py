@@ -417,13 +417,12 @@ def _author_levels(geo, root, path, result, meshes, spec, static, look, atlas_ke
 
     from ..mesh.lod import default_ratios, lods_for
     from . import lod_usd
-    from .lod_gltf import level_look
 
     levels = lods_for(meshes, default_ratios(int(spec.lods)))
     geo_path = geo.mesh_path.GetParentPath()
     for k, seq in enumerate(levels[1:], 1):
         holdings = _holdings(seq, spec, static)
-        layout, prepared = _prepared(seq, spec, level_look(look, seq), holdings[1], uv_grid)
+        layout, prepared = _prepared(seq, spec, look.for_level(seq), holdings[1], uv_grid)
         mesh = UsdGeom.Mesh.Define(geo.stage, geo_path.AppendChild(lod_usd.mesh_name(k)))
         _author_mesh_static(mesh, layout)
         UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(geo.material)
