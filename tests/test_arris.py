@@ -253,6 +253,29 @@ def test_volume_drop_is_the_fillet(case):
     assert dv == pytest.approx(expected, rel=0.1), (dv, expected)
 
 
+@pytest.mark.parametrize("case", [c for c in CASES if c[6]], ids=lambda c: f"{c[0]}-{c[3]:g}y")
+def test_rows_cost_a_ring_of_quads_not_a_fan_of_cuts(case):
+    """The arris rows are in the prism's side and the crack cutters before the
+    boolean, so the planes cut no long sliver: the side gains at most the rows'
+    quads (2 triangles an outline segment a row, both ends) and a few per crack
+    mouth, and the whole mesh stays under 1.6x the square one. (Slicing the
+    boolean's side after the fact gave 6.4x the side's and 2.9x all triangles
+    on the spruce case.)"""
+    got = _get(case, "varying")
+    res, spec = got["result"], got["spec"]
+    last = len(res.states) - 1
+    m = got["varying"].meshes[-1]
+    sq = build_meshes(res, dataclasses.replace(spec, arris_rate=0.0), "varying", sections=[last]).meshes[0]
+    rows = m.meta["arris"]["rows"]
+    assert rows > 0
+    planes = 2 * (rows + 1)
+    n_side = int(np.sum(m.face_label == SIDE))
+    n_side_sq = int(np.sum(sq.face_label == SIDE))
+    mouths = len(m.meta["cracks"])
+    assert n_side <= n_side_sq + planes * (2 * spec.segments + 8 * mouths), (n_side, n_side_sq, planes)
+    assert len(m.faces) < 1.6 * len(sq.faces), (len(m.faces), len(sq.faces))
+
+
 @pytest.mark.parametrize("b_frac", [0.0, 0.2, 0.5, 0.8, 1.0])
 @pytest.mark.parametrize("seed", [1, 7])
 def test_map_is_orientation_preserving(b_frac, seed):

@@ -44,12 +44,20 @@ at the outline rounds with the side). The mouths' edges along the end face
 (crack wall meeting end face) are not rounded in the mesh: the normal map does
 that (:mod:`woodgen.appearance.textures`).
 
-Rows: the mesh is sliced at the planes ``a = k B / n`` (k = 1..n) and
-``a = 2 B`` at each end (:func:`rows`, with the stem form's planes), ``n =``
+Rows: the mesh has rows at the planes ``a = k B / n`` (k = 1..n) and
+``a = 2 B`` at each end (:meth:`Arris.planes`), ``n =``
 :data:`ROWS` or fewer so rows stay :data:`SLIVER_ROWS` quantisation steps apart
-(a radius under two such steps is not put in the mesh at all). At the default
-(256 outline segments) that is 2 x 5 rows, 2,560 side triangles, plus the
-crack walls they cut.
+(a radius under two such steps is not put in the mesh at all). They are built
+in before the boolean: the prism's side has a ring of vertices at each plane
+(each strip between two its own manifold3d original id, so the boolean's
+simplification keeps them) and each crack cutter's lobe a row there
+(:func:`.crack_volumes._lobe_rows`); the slicer after the boolean
+(:func:`.form.slice_at_knots`, with the stem form's planes) then finds their
+vertices on the planes and cuts only what crosses between. At the default (256
+outline segments) that is 2 x 4 rows of quads, 4,096 side triangles, and a few
+more at each crack mouth: a Norway spruce 0.3 m x 1 m at 10 years has 1.34x the
+square log's triangles (slicing the boolean's long side slivers instead gave
+2.9x).
 """
 
 from __future__ import annotations

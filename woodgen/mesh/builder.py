@@ -194,13 +194,18 @@ def _build(result, state, cracks, spec, stable: bool = False) -> _Built:
     # crack points about 1.5 outline segments apart (crack_detail caps the count)
     ds_target = 1.5 * perim / len(outline)
 
-    log, base_id = _log_solid(outline, pith, L, diameter, state)
+    # arris rows near each end (woodgen.mesh.arris): in the prism's side and in the
+    # crack cutters' rows before the boolean, so the side is not a fan of long
+    # slivers that the planes would cut many times over (see the module docstring)
+    arris = resolve_arris(spec, state.time)
+    rings = arris.planes()
+    log, base_id, side_ids = _log_solid(outline, pith, L, diameter, state, rings)
     uncracked_volume = log.volume()
 
     shapes = []
     for cr in sorted(cracks, key=lambda c: c.id):
-        shapes += _crack_shape(cr, pos, lat, spec, pith, radius, ds_target)
-    id_to_label = {base_id: SIDE, base_id + 1: END}
+        shapes += _crack_shape(cr, pos, lat, spec, pith, radius, ds_target, rows=rings)
+    id_to_label = {base_id + 1: END, **dict.fromkeys(side_ids, SIDE)}
     cutters, id_to_crack = _crack_cutters(shapes)
     id_to_label.update(dict.fromkeys(id_to_crack, CRACK))
     solid = log - _union_cutters(cutters) if cutters else log
@@ -215,9 +220,9 @@ def _build(result, state, cracks, spec, stable: bool = False) -> _Built:
     # then every vertex mapped
     form = resolve_form(spec, lat.positions[_pith_node(lat)], diameter)
     planes = knots(form)
-    # arris rows near each end (woodgen.mesh.arris), with the stem form's planes
-    arris = resolve_arris(spec, state.time)
-    planes = np.union1d(planes, arris.planes())
+    # the arris rows, with the stem form's planes (a vertex already on a plane
+    # is not cut again)
+    planes = np.union1d(planes, rings)
     if len(planes):
         V, faces, face_label, face_crack, ukey = slice_at_knots(V, faces, face_label, face_crack, ukey, planes)
     V, faces, face_label, face_crack, ukey = _imprint_knots(lat, V, faces, face_label, face_crack, ukey, L)

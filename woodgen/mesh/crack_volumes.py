@@ -217,10 +217,12 @@ def _crack_rng(seed: int, cid: int):
 
 
 def _lobe_rows(e: float, extent: float, p_exp: float, q_exp: float, g0: float, L: float,
-               detail: int):
+               detail: int, rows=()):
     """Rows of one end lobe along the log: (xs, f width factor, g depth factor,
     pinched at its inner end). The lobe opens through the end face x = e L/2
-    (f = g = 1 there and beyond it) and closes ``extent`` into the log."""
+    (f = g = 1 there and beyond it) and closes ``extent`` into the log. ``rows``:
+    planes x = const (the arris rows, :mod:`.arris`) that get a row of their own
+    where they cross the lobe, so the planes later cut none of its walls."""
     margin = 0.02 * L
     end = 0.5 * L * e
     inner = end - e * extent
@@ -237,6 +239,14 @@ def _lobe_rows(e: float, extent: float, p_exp: float, q_exp: float, g0: float, L
     g = g0 + (1.0 - g0) * env ** (0.5 * q_exp)
     if pinch:
         f[-1] = 0.0
+    extra = e * (end - np.asarray(rows, float))  # the planes' distances from this end
+    extra = extra[(extra > 0.0) & (extra < d[-1])]
+    if len(extra):
+        # rows on the planes, interpolated between the lobe's own (the cutter's
+        # shape stays that of the rows without them, up to the spiral grain's
+        # turn between two rows)
+        dd = np.union1d(d, extra)
+        f, g, d = np.interp(dd, d, f), np.interp(dd, d, g), dd
     xs = end - e * d
     # one row outside the end face, at full width, so the end plane cuts the
     # simulated section exactly
@@ -249,8 +259,9 @@ def _lobe_rows(e: float, extent: float, p_exp: float, q_exp: float, g0: float, L
     return xs, f, g, False, pinch
 
 
-def _crack_shape(crack, positions, lattice, spec, pith, radius, ds_target) -> list:
-    """Closed cutter meshes of one crack, one per end lobe (see the module docstring)."""
+def _crack_shape(crack, positions, lattice, spec, pith, radius, ds_target, rows=()) -> list:
+    """Closed cutter meshes of one crack, one per end lobe (see the module
+    docstring); ``rows`` planes x = const each lobe gets rows at (:func:`_lobe_rows`)."""
     prep = _prep_polyline(crack, positions, lattice, spec.crack_detail, ds_target)
     if prep is None:
         return []
@@ -273,7 +284,7 @@ def _crack_shape(crack, positions, lattice, spec, pith, radius, ds_target) -> li
     beta = np.deg2rad(rng.uniform(-SPIRAL_GRAIN_DEG, SPIRAL_GRAIN_DEG))
     shapes = []
     for e, extent, p_exp, q_exp, g0 in lobes:
-        xs, f, g, pinch_lo, pinch_hi = _lobe_rows(e, extent, p_exp, q_exp, g0, L, spec.crack_detail)
+        xs, f, g, pinch_lo, pinch_hi = _lobe_rows(e, extent, p_exp, q_exp, g0, L, spec.crack_detail, rows)
         shapes.append(_lobe_cutter(crack, c, hw, s, surface, pith, radius, xs, f, g,
                                    pinch_lo, pinch_hi, beta, L))
     reach = [lb[1] for lb in lobes]

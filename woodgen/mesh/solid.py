@@ -27,8 +27,11 @@ END_LOOPS = (0.25, 0.5, 0.75)
 SNAP = float(2 ** 24)
 
 
-def _log_prism(outline: np.ndarray, pith: np.ndarray, L: float, diameter: float):
-    """Property vertices, triangles and merge vectors of the extruded outline."""
+def _log_prism(outline: np.ndarray, pith: np.ndarray, L: float, diameter: float, rings=()):
+    """Property vertices, triangles and merge vectors of the extruded outline, and
+    the side triangles' strip (0 .. len(rings)): the side is one band of quads
+    over the length, or one band between each two of the planes x = ``rings``
+    (strictly inside the log) and the ends."""
     n = len(outline)
     seg = np.hypot(*np.diff(np.vstack([outline, outline[:1]]), axis=0).T)
     u_side = np.concatenate([[0.0], np.cumsum(seg)]) / seg.sum()  # n+1 values, seam duplicate
@@ -48,7 +51,9 @@ def _log_prism(outline: np.ndarray, pith: np.ndarray, L: float, diameter: float)
         return sum(len(q) for q in blocks) - len(b)
 
     x0, x1 = -0.5 * L, 0.5 * L
+    xr = [float(x) for x in np.sort(np.asarray(rings, float)) if x0 < x < x1]
     sb = block(ring, x0, SIDE, u_side, 0.0)
+    mids = [block(ring, x, SIDE, u_side, x - x0) for x in xr]
     st = block(ring, x1, SIDE, u_side, L)
     loops = [pith + a * (outline - pith) for a in END_LOOPS] + [outline]
     end_uv = lambda p: p / diameter + 0.5  # noqa: E731
@@ -59,7 +64,10 @@ def _log_prism(outline: np.ndarray, pith: np.ndarray, L: float, diameter: float)
     props = np.concatenate(blocks)
     i = np.arange(n)
     j = i + 1
-    side = np.concatenate([np.stack([sb + i, sb + j, st + j], 1), np.stack([sb + i, st + j, st + i], 1)])
+    rows = [sb, *mids, st]
+    side = np.concatenate([np.concatenate([np.stack([a + i, a + j, b + j], 1), np.stack([a + i, b + j, b + i], 1)])
+                           for a, b in zip(rows[:-1], rows[1:])])
+    strip = np.repeat(np.arange(len(rows) - 1), 2 * n)
     inext = (i + 1) % n
     # top face (x = +L/2): counter-clockwise in (u, v), normal +x; the bottom one
     # is the same fan, reversed
@@ -73,28 +81,40 @@ def _log_prism(outline: np.ndarray, pith: np.ndarray, L: float, diameter: float)
     side_tris = side
     end_tris = np.concatenate(ends_b + ends_t)
     # merges: side rings (and the seam copy) onto the outer end loops
-    mf = np.concatenate([sb + np.arange(n + 1), st + np.arange(n + 1)])
-    mt = np.concatenate([eb[-1] + np.r_[np.arange(n), 0], et[-1] + np.r_[np.arange(n), 0]])
-    return props, side_tris, end_tris, mf, mt
+    mf = np.concatenate([sb + np.arange(n + 1), st + np.arange(n + 1)] + [[m + n] for m in mids])
+    mt = np.concatenate([eb[-1] + np.r_[np.arange(n), 0], et[-1] + np.r_[np.arange(n), 0]] + [[m] for m in mids])
+    # (the rings between: each one's seam copy onto its first point)
+    return props, side_tris, end_tris, mf, mt, strip
 
 
-def _log_solid(outline, pith, L: float, diameter: float, state):
-    """The uncracked log (the outline extruded over L) as a Manifold, and the first of
-    the two original ids of its side and end faces."""
+def _log_solid(outline, pith, L: float, diameter: float, state, rings=()):
+    """The uncracked log (the outline extruded over L) as a Manifold, and the
+    original ids of its faces: the side's first strip ``base_id``, the end faces
+    ``base_id + 1``, the side's later strips ``base_id + 2 ...`` (one per plane of
+    ``rings``; each strip its own id, so manifold3d's simplification, which
+    collapses edges only inside one original mesh, keeps the planes' vertices
+    through the boolean: see :func:`.builder._build`). Returns (log, base_id,
+    the side's ids)."""
     import manifold3d as m3
 
-    props, side_tris, end_tris, mf, mt = _log_prism(outline, pith, L, diameter)
-    base_id = m3.Manifold.reserve_ids(2)
+    props, side_tris, end_tris, mf, mt, strip = _log_prism(outline, pith, L, diameter, rings)
+    ns = int(strip.max()) + 1
+    base_id = m3.Manifold.reserve_ids(1 + ns)
+    side_ids = [base_id] + [base_id + 1 + k for k in range(1, ns)]
+    # runs: side strip 0, the end faces, side strips 1.. (strip 0 first keeps the
+    # ids and run order of a prism without rings)
+    tris = [side_tris[strip == 0], end_tris] + [side_tris[strip == k] for k in range(1, ns)]
+    counts = np.cumsum([0] + [len(t) for t in tris])
     log_mesh = m3.Mesh64(
         vert_properties=np.ascontiguousarray(props),
-        tri_verts=np.ascontiguousarray(np.concatenate([side_tris, end_tris]), dtype=np.uint32),
+        tri_verts=np.ascontiguousarray(np.concatenate(tris), dtype=np.uint32),
         merge_from_vert=mf.astype(np.uint32), merge_to_vert=mt.astype(np.uint32),
-        run_index=np.array([0, 3 * len(side_tris), 3 * (len(side_tris) + len(end_tris))], dtype=np.uint32),
-        run_original_id=np.array([base_id, base_id + 1], dtype=np.uint32))
+        run_index=(3 * counts).astype(np.uint32),
+        run_original_id=np.array([base_id, base_id + 1] + side_ids[1:], dtype=np.uint32))
     log = m3.Manifold(log_mesh)
     if log.status() != m3.Error.NoError:
         raise WoodgenError(f"Section {state.index}: the outline does not extrude to a closed solid ({log.status()})")
-    return log, base_id
+    return log, base_id, side_ids
 
 
 def _labelled_mesh(solid, id_to_label: dict, id_to_crack: dict):
