@@ -69,22 +69,46 @@ def _lin(hexval: str) -> np.ndarray:
     return ap.srgb_to_linear(ap.hex_to_srgb(hexval))
 
 
-def locate(lay, u: np.ndarray, x: np.ndarray):
+def locate(lay, u: np.ndarray, x: np.ndarray, full: bool = False):
     """(piece (n,), inside distance to the piece's edge (n,), m: negative outside
-    its rectangle) of points (u, x) by column and row."""
+    it, in a fissure) of points (u, x), by the layout's wandering fissures and
+    jagged ends (:class:`woodgen.simulation.bark.BarkLayout`). With ``full``
+    also the column fraction s and the depth factor of the nearest fissure."""
     perim, L = lay.perimeter, lay.length
-    u = np.mod(u, 1.0)
-    ncol = len(lay.col_tau)
-    j = np.clip(np.searchsorted(lay.col_u, u, side="right") - 1, 0, ncol - 1)
+    u = np.mod(np.asarray(u, float), 1.0)
+    x = np.asarray(x, float)
+    C = len(lay.col_tau)
+    # the column: by the fissures' mean positions, then one step either way
+    # (a fissure never wanders past half its columns' widths)
+    j = np.clip(np.searchsorted(lay.col_u, u, side="right") - 1, 0, C - 1)
+    for _ in range(2):
+        lo_c, hi_c = lay.curve_u(j, x), lay.curve_u(j + 1, x)
+        j = np.where(u < lo_c, j - 1, np.where(u >= hi_c, j + 1, j))
+        u = np.where(j < 0, u + 1.0, np.where(j >= C, u - 1.0, u))
+        j = np.mod(j, C)
+    s = lay.column_s(j, u, x)
+    # the piece: by the pieces' nominal starts in the column, then by the jagged ends
     key_p = lay.col + (lay.x0 + 0.5 * L) / (L * 1.000001)
     order = np.argsort(key_p, kind="stable")
     key_t = j + np.clip(x + 0.5 * L, 0.0, L) / (L * 1.000001)
     k = order[np.clip(np.searchsorted(key_p[order], key_t, side="right") - 1, 0, len(order) - 1)]
-    half = lay.fissure_u
-    du = np.minimum(u - (lay.col_u[lay.col[k]] + half), (lay.col_u[lay.col[k] + 1] - half) - u) * perim
-    xlo, xhi = lay.x_range()
-    dx = np.minimum(x - xlo[k], xhi[k] - x)
-    return k, np.minimum(du, dx)
+    P = len(lay.col)
+    for _ in range(2):
+        b0, b1 = lay.break_of[k, 0], lay.break_of[k, 1]
+        below = (b0 >= 0) & (x < lay.break_x(np.maximum(b0, 0), s))
+        above = (b1 >= 0) & (x >= lay.break_x(np.maximum(b1, 0), s))
+        k = np.clip(np.where(below, k - 1, np.where(above, k + 1, k)), 0, P - 1)
+    hl, hr = lay.half_u(j, x), lay.half_u(j + 1, x)
+    dl = (u - (lay.curve_u(j, x) + hl)) * perim
+    dr = ((lay.curve_u(j + 1, x) - hr) - u) * perim
+    lo, hi = lay.end_x(k, s)
+    dx = np.minimum(x - lo, hi - x)
+    d = np.minimum(np.minimum(dl, dr), dx)
+    if not full:
+        return k, d
+    depth = np.where(dl < dr, lay.depth(j, x), lay.depth(j + 1, x))
+    depth = np.where(dx < np.minimum(dl, dr), 1.0, depth)
+    return k, d, s, depth
 
 
 def _texel_uv(isl, rows, cols, size):
@@ -93,19 +117,37 @@ def _texel_uv(isl, rows, cols, size):
     return isl.to_raw(a)
 
 
+def _flakes(u_m, x_m, across: float, along: float, seed: int):
+    """(brightness 0..1, height 0..1, crack 0..1) of flakes: cells of a warped
+    brick grid ``across`` x ``along`` (m), each its own height and shade, split
+    by thin cracks along their borders."""
+    warp = vnoise(u_m / (2.0 * across), x_m / (1.5 * along), seed)
+    a = u_m / across + 0.8 * (warp - 0.5)
+    col = np.floor(a)
+    b = x_m / along + _hash(col.astype(np.int64) + (1 << 20), np.zeros_like(col, np.int64), seed + 1) \
+        + 0.6 * (vnoise(u_m / across, x_m / (0.7 * along), seed + 2) - 0.5)
+    row = np.floor(b)
+    fa, fb = a - col, b - row
+    e = np.minimum(np.minimum(fa, 1 - fa) * across, np.minimum(fb, 1 - fb) * along)
+    ci, ri = col.astype(np.int64) + (1 << 20), row.astype(np.int64) + (1 << 20)
+    crack = np.clip(1.0 - e / 0.0009, 0.0, 1.0)
+    return _hash(ci, ri, seed + 3), _hash(ci, ri, seed + 4), crack
+
+
 def _pattern(fig, u_m, x_m, seed, piece):
     """(relative brightness, height m, redness 0..1) of the crown pattern."""
     kind = fig["pattern"]
     t = float(fig["thickness"])
     pv = _hash(piece, np.zeros_like(piece), seed + 7)
     if kind == "strips":
-        f1 = vnoise(u_m / 0.0016, x_m / 0.06, seed)  # fibres along the log
+        f1 = vnoise(u_m / 0.0012, x_m / 0.15, seed)  # fibres along the log
+        gap = np.clip(1.0 - np.abs(vnoise(u_m / 0.003, x_m / 0.5, seed + 14) - 0.5) / 0.06, 0.0, 1.0)
         f2 = vnoise(u_m / 0.0045, x_m / 0.25, seed + 1)
         peel = vnoise(u_m / 0.012, x_m / 0.12, seed + 2)
         peeled = np.clip((peel - 0.62) / 0.08, 0.0, 1.0)
         f3 = vnoise(u_m / 0.0008, x_m / 0.03, seed + 6)
-        bright = 0.5 + 0.3 * f1 + 0.4 * f2 * f2 + 0.15 * f3 + 0.2 * peeled
-        height = 0.0009 * (f1 - 0.5) + 0.0005 * f2 + 0.0003 * f3 - 0.0008 * peeled
+        bright = 0.5 + 0.3 * f1 + 0.4 * f2 * f2 + 0.15 * f3 + 0.2 * peeled - 0.35 * gap
+        height = 0.0009 * (f1 - 0.5) + 0.0005 * f2 + 0.0003 * f3 - 0.0008 * peeled - 0.0007 * gap
         red = 0.7 * peeled
     elif kind == "plates":
         s = fig["piece_width"]
@@ -113,17 +155,17 @@ def _pattern(fig, u_m, x_m, seed, piece):
         layers = np.floor(fl * 4.0) / 4.0
         edge = np.abs(fl * 4.0 - np.round(fl * 4.0))
         fine = vnoise(u_m / 0.002, x_m / 0.002, seed + 3)
-        bright = 0.8 + 0.35 * layers + 0.12 * fine - 0.25 * np.clip(0.12 - edge, 0, 1) / 0.12
-        height = 0.0012 * layers + 0.0002 * fine
-        red = 0.45 * layers
-    else:  # ridges
-        f1 = vnoise(u_m / 0.003, x_m / 0.04, seed)
-        xc = vnoise(u_m / 0.01, x_m / 0.004, seed + 4)
-        checks = np.clip((xc - 0.78) / 0.06, 0.0, 1.0)
+        sb, sh, crack = _flakes(u_m, x_m, 0.22 * s, 0.16 * s, seed + 13)
+        bright = 0.75 + 0.3 * layers + 0.15 * sb + 0.12 * fine - 0.25 * np.clip(0.12 - edge, 0, 1) / 0.12 - 0.4 * crack
+        height = 0.0012 * layers + 0.0006 * sh + 0.0002 * fine - 0.0010 * crack
+        red = 0.45 * layers + 0.2 * crack
+    else:  # ridges: blocky flakes on the ridge's top, split by fine cracks, fibres along
+        f1 = vnoise(u_m / 0.003, x_m / 0.05, seed)
+        bright_f, height_f, crack = _flakes(u_m, x_m, 0.009, 0.03, seed + 12)
         fine = vnoise(u_m / 0.0015, x_m / 0.0015, seed + 5)
-        bright = 0.82 + 0.3 * f1 + 0.1 * fine - 0.35 * checks
-        height = 0.0009 * (f1 - 0.5) - 0.0008 * checks + 0.0002 * fine
-        red = 0.15 * f1
+        bright = 0.7 + 0.4 * bright_f + 0.15 * f1 + 0.1 * fine - 0.5 * crack
+        height = 0.0012 * height_f + 0.0004 * (f1 - 0.5) - 0.0012 * crack + 0.0002 * fine
+        red = 0.12 * f1 + 0.25 * crack
     # pieces differ: weathered or fresh-broken, redder or greyer (woodgen estimate)
     pr = _hash(piece, np.ones_like(piece), seed + 8)
     bright *= 0.7 + 0.6 * pv
@@ -164,17 +206,65 @@ def _island_fields(lay, fig, isl, size: int, seed: int, which: str):
     uv = _texel_uv(isl, rows.ravel(), cols.ravel(), size)
     if which == "side":
         uv[:, 1] -= 0.5 * lay.length  # the side's raw v is m from the -X end; the layout's x is centred
-    k, d = locate(lay, uv[:, 0], uv[:, 1])
+    k, d, _, depth = locate(lay, uv[:, 0], uv[:, 1], full=True)
     out = {"u": uv[:, 0], "x": uv[:, 1], "k": k}
-    if which == "bark":
-        bright, h, red = _pattern(fig, uv[:, 0] * lay.perimeter, uv[:, 1], seed, k)
-        out.update(d=d, bright=bright, h=h, red=red)
+    bright, h, red = _pattern(fig, uv[:, 0] * lay.perimeter, uv[:, 1], seed, k)
+    out.update(d=d, bright=bright, h=h, red=red, depth=depth)
     out = {n: a.reshape(nr, nc) for n, a in out.items()}
     with _FIELDS_LOCK:
         if len(_FIELDS) >= _FIELDS_MAX:
             _FIELDS.pop(next(iter(_FIELDS)))
         _FIELDS[key] = (out, (r0, c0))
     return out, (r0, c0)
+
+
+#: Side texels under attached bark within this of the piece's edge shade as the inner bark, m.
+SIDE_INNER_BAND = 0.0015
+#: Strips fray at their long edges: the frayed band's width (m) at the loosening onset and per year after it.
+FRAY_M, FRAY_M_PER_YEAR = 0.002, 0.0012
+
+
+def _shade(lay, fig, f: dict, outer, fissure, t: float, seed: int):
+    """(linear RGB (n, 3), roughness 8-bit (n,), height m (n,)) of bark texels
+    from their fields (:func:`_island_fields`): crowns (d >= 0) by the pattern,
+    darker towards the fissures by the fissure's depth there; walls (d < 0) from
+    the outer colour at the rim to the inner bark at the foot, deeper furrows
+    darker; strips fray at their long edges, more with age."""
+    k, d, bright, h, red, depth = (np.asarray(f[n]) for n in ("k", "d", "bright", "h", "red", "depth"))
+    d, bright, h, red, depth = (a.astype(np.float64) for a in (d, bright, h, red, depth))
+    u = f["u"].astype(np.float64)
+    x = f["x"].astype(np.float64)
+    crown = lay.crown[k]
+    u_m = u * lay.perimeter
+    pw = float(fig["piece_width"])
+    occl = np.clip(d / (0.25 * pw), 0.0, 1.0) ** (0.5 + depth)
+    base = outer[None, :] * (bright * (0.7 + 0.3 * occl))[:, None]
+    base = base * (1 - red[:, None] * 0.5) + fissure[None, :] * (red[:, None] * 0.5) * bright[:, None]
+    if fig["pattern"] == "strips":  # frayed edges: fibres parting from the strip, lighter and redder
+        fw = FRAY_M + FRAY_M_PER_YEAR * max(float(t) - 0.5 * float(fig["loosening_onset"]), 0.0)
+        fw = fw * (0.5 + vnoise(x / 0.07, u_m / 0.05, seed + 21))
+        fib = vnoise(u_m / 0.0009, x / 0.05, seed + 22)
+        fray = (d >= 0) & (d < fw)
+        parted = fray & (fib < 0.45)
+        base = np.where(parted[:, None], fissure[None, :] * 0.7, base)
+        lifted = fray & ~parted
+        base = np.where(lifted[:, None], base * 1.25 + 0.08 * fissure[None, :], base)
+        h = np.where(parted, h - 0.0008, np.where(lifted, h + 0.0004, h))
+    wall = np.clip(-d / np.maximum(crown, 1e-6), 0.0, 1.0)
+    inside = d >= 0
+    wcol = outer[None, :] * (1 - wall[:, None]) + fissure[None, :] * wall[:, None]
+    wcol = wcol * ((0.45 + 0.3 * vnoise(u_m / 0.002, x / 0.002, seed + 9)) * (1.25 - 0.45 * depth)
+                   * (0.8 + 0.4 * vnoise(u_m / 0.02, x / 0.15, seed + 10)))[:, None]
+    # outer bark bleaches and greys outdoors (woodgen estimate: a third of
+    # the way to its own grey within a few years, as weathered bark on
+    # downed logs reads greyer than fresh bark)
+    g = BARK_GREY * (1.0 - np.exp(-t / BARK_GREY_YEARS)) * np.clip(0.4 + 0.6 * bright - 0.3 * red, 0, 1)
+    lum = base @ np.array([0.2126, 0.7152, 0.0722])
+    base = base * (1 - g[:, None]) + (1.1 * lum)[:, None] * g[:, None]
+    lin = np.where(inside[:, None], base, wcol)
+    rough = np.where(inside, ROUGH_CROWN, ROUGH_FISSURE).astype(np.uint8)
+    hgt = np.where(inside, h, -0.0008 * wall * (0.5 + depth))
+    return lin, rough, hgt
 
 
 def apply(mesh, spec, size: int, img, cover, rgb8, rough8, height, t: float, species, table) -> None:
@@ -200,30 +290,10 @@ def apply(mesh, spec, size: int, img, cover, rgb8, rough8, height, t: float, spe
         if len(rows):
             f, (r0, c0) = _island_fields(lay, fig, isl, size, seed, "bark")
             rr, cc = rows - r0, cols - c0
-            k, d, bright, h, red = (f[n][rr, cc] for n in ("k", "d", "bright", "h", "red"))
-            d, bright, h, red = (a.astype(np.float64) for a in (d, bright, h, red))
-            u = f["u"][rr, cc].astype(np.float64)
-            x = f["x"][rr, cc].astype(np.float64)
-            crown = lay.crown[k]
-            u_m = u * lay.perimeter
-            occl = np.clip(d / (0.25 * float(fig["piece_width"])), 0.0, 1.0)
-            base = outer[None, :] * (bright * (0.75 + 0.25 * occl))[:, None]
-            base = base * (1 - red[:, None] * 0.5) + fissure[None, :] * (red[:, None] * 0.5) * bright[:, None]
-            # walls: below the crown by -d, outer colour at the rim to the inner bark at the foot
-            wall = np.clip(-d / np.maximum(crown, 1e-6), 0.0, 1.0)
-            inside = d >= 0
-            wcol = outer[None, :] * (1 - wall[:, None]) + fissure[None, :] * wall[:, None]
-            wcol = wcol * (0.55 + 0.3 * vnoise(u_m / 0.002, x / 0.002, seed + 9))[:, None]
-            # outer bark bleaches and greys outdoors (woodgen estimate: a third of
-            # the way to its own grey within a few years, as weathered bark on
-            # downed logs reads greyer than fresh bark)
-            g = BARK_GREY * (1.0 - np.exp(-t / BARK_GREY_YEARS)) * np.clip(0.4 + 0.6 * bright - 0.3 * red, 0, 1)
-            lum = base @ np.array([0.2126, 0.7152, 0.0722])
-            base = base * (1 - g[:, None]) + (1.1 * lum)[:, None] * g[:, None]
-            lin = np.where(inside[:, None], base, wcol)
+            lin, rough, hgt = _shade(lay, fig, {n: a[rr, cc] for n, a in f.items()}, outer, fissure, t, seed)
             rgb8[rows, cols] = to8(lin)
-            rough8[rows, cols] = np.where(inside, ROUGH_CROWN, ROUGH_FISSURE).astype(np.uint8)
-            height[rows, cols] = np.where(inside, h, -0.0008 * wall)
+            rough8[rows, cols] = rough
+            height[rows, cols] = hgt
     isl = atlas.island(("side",))
     if isl is not None:
         rows, cols = np.nonzero(covered & (lab == SIDE))
@@ -233,12 +303,19 @@ def apply(mesh, spec, size: int, img, cover, rgb8, rough8, height, t: float, spe
             k = f["k"][rr, cc]
             uv = np.stack([f["u"][rr, cc], f["x"][rr, cc]], axis=1).astype(np.float64)
             on = lay.fall[k] > t
-            # under attached bark: the inner bark (seen in fissures and at splits)
+            # under attached bark: the inner bark in the fissures and a band in from
+            # each piece's edge (seen in the fissures, at splits and under a lifting
+            # edge), the piece's own crown elsewhere (hidden at level 0; what the
+            # levels of detail without the shells show: woodgen.mesh.lod)
             inner = fissure * 0.6
+            sub = {n: a[rr, cc][on] for n, a in f.items()}
+            lin, rough, _ = _shade(lay, fig, sub, outer, fissure, t, seed)
+            band = (sub["d"] < SIDE_INNER_BAND)[:, None]
+            dark = inner[None, :] * (0.8 + 0.4 * vnoise(uv[on, 0] * lay.perimeter / 0.002,
+                                                        uv[on, 1] / 0.01, seed + 11))[:, None]
             ri, ci = rows[on], cols[on]
-            rgb8[ri, ci] = to8(inner[None, :] * (0.8 + 0.4 * vnoise(uv[on, 0] * lay.perimeter / 0.002,
-                                                                      uv[on, 1] / 0.01, seed + 11))[:, None])
-            rough8[ri, ci] = ROUGH_FISSURE
+            rgb8[ri, ci] = to8(np.where(band, dark, lin))
+            rough8[ri, ci] = np.where(band[:, 0], ROUGH_FISSURE, rough).astype(np.uint8)
             # bared: back towards fresh wood by the time since the piece fell
             off = ~on
             w = np.exp(-(t - lay.fall[k[off]]) / max(float(species.greying_time), 1e-6))

@@ -78,6 +78,8 @@ class BarkGeometry:
     uv: np.ndarray  # (V, 2) raw UV
     weld: np.ndarray  # (V,) local topological vertex id
     length: float
+    q: np.ndarray = None  # (V,) 0 on a piece's rim .. 1 at its middle (lifting: edges first)
+    shells: np.ndarray = None  # (S, 3) first local vertex, columns, rows of each shell's crown grid
 
 
 def mouths(lattice, positions, rest_u, perimeter: float) -> np.ndarray:
@@ -95,27 +97,32 @@ def mouths(lattice, positions, rest_u, perimeter: float) -> np.ndarray:
     return np.stack([u0 - m, u1 + m], axis=1) if len(i) else np.zeros((0, 2))
 
 
-def _cut(u0: float, u1: float, holes: np.ndarray, min_du: float) -> list:
-    """[u0, u1] less the intervals ``holes``, pieces narrower than min_du dropped."""
-    parts = [(u0, u1)]
-    for a, b in holes:
-        nxt = []
-        for p, q in parts:
-            if b <= p or a >= q:
-                nxt.append((p, q))
-                continue
-            if a > p:
-                nxt.append((p, a))
-            if b < q:
-                nxt.append((b, q))
-        parts = nxt
-    return [(p, q) for p, q in parts if q - p >= min_du]
+def _cut(left: np.ndarray, right: np.ndarray, holes: np.ndarray, min_du: float) -> list:
+    """The band between the edge curves ``left`` and ``right`` (arc fractions at
+    each row) less the check mouths ``holes`` (constant arc intervals, also one
+    turn on): [(left, right, left is a mouth, right is a mouth)], parts
+    narrower than ``min_du`` anywhere dropped."""
+    parts = [(left, right, False, False)]
+    for a0, b0 in holes:
+        for a, b in ((a0, b0), (a0 + 1.0, b0 + 1.0), (a0 - 1.0, b0 - 1.0)):
+            nxt = []
+            for p, q, mp, mq in parts:
+                if b <= p.min() or a >= q.max():
+                    nxt.append((p, q, mp, mq))
+                    continue
+                if a > p.min():
+                    nxt.append((p, np.minimum(q, a), mp, True))
+                if b < q.max():
+                    nxt.append((np.maximum(p, b), q, True, mq))
+            parts = nxt
+    return [t for t in parts if (t[1] - t[0]).min() >= min_du]
 
 
-def _profile(pattern: str, d: np.ndarray, width: float, relief: float) -> np.ndarray:
-    """Crown height over the thickness (0..1) at distance d (m) from the piece's
-    nearest edge: strips flat with narrow bevels, plates flat-topped with rounded
-    shoulders, ridges peaked (a crest along the middle)."""
+def _profile(pattern: str, d: np.ndarray, width: float, relief) -> np.ndarray:
+    """Crown height over the thickness (0..1) at distance d (m) from an edge
+    whose fissure is ``relief`` of the thickness deep: strips flat with narrow
+    bevels, plates flat-topped with rounded shoulders, ridges peaked (a crest
+    along the middle)."""
     reach = {"strips": 0.18, "plates": 0.3, "ridges": 0.5}[pattern] * width
     s = np.clip(d / max(reach, 1e-9), 0.0, 1.0)
     shape = s ** 0.8 if pattern == "ridges" else 1.0 - (1.0 - s) ** 2
@@ -138,104 +145,195 @@ def build(layout, lattice, mouth_positions, ring: int, form_planes=(), keep=None
     holes = mouths(lattice, mouth_positions, rest_u, perim)
     du_grid = 1.0 / max(int(ring), 8)
     planes = np.asarray(form_planes, float)
-    U, H, X, PIECE, DEPTH, UV, WELD, F = [], [], [], [], [], [], [], []
-    nv = 0
-    nw = 0
-    xlo, xhi = layout.x_range()
+    out = {n: [] for n in ("u", "h", "x", "depth", "uv", "weld", "faces", "piece", "q", "shells")}
+    nv = nw = 0
+    step = min(ROW_SPACING, L / 12.0)
     for k in range(len(layout.col)):
         if keep is not None and not keep[k]:
             continue
-        ua, ub = layout.u_range(k)
-        x0, x1 = float(xlo[k]), float(xhi[k])
+        j = int(layout.col[k])
         crown = float(layout.crown[k])
-        for u0, u1 in _cut(ua, ub, holes, MIN_WIDTH / perim):
-            width = min((u1 - u0) * perim, x1 - x0)
-            inner = np.arange(np.floor(u0 / du_grid) + 1, np.ceil(u1 / du_grid)) * du_grid
-            inner = inner[(inner > u0 + 0.3 * du_grid) & (inner < u1 - 0.3 * du_grid)]
-            # the crest: a column through the middle (a ridge's peak is there)
-            mid = 0.5 * (u0 + u1)
-            inner = np.sort(np.append(inner[np.abs(inner - mid) > 0.3 * du_grid], mid))
-            us = np.concatenate([[u0], inner, [u1]])
-            bevel = min(0.25 * width, 0.5 * (x1 - x0))
-            n_rows = max(int(np.ceil((x1 - x0 - 2 * bevel) / min(ROW_SPACING, L / 12.0))), 1)
-            xs = np.concatenate([[x0], np.linspace(x0 + bevel, x1 - bevel, n_rows + 1), [x1],
-                                 planes[(planes > x0 + 1e-4) & (planes < x1 - 1e-4)]])
-            xs = np.unique(np.round(xs, 9))
-            g = _shell(us, xs, perim, crown, relief, pattern, width)
-            U.append(g[0]); H.append(g[1]); X.append(g[2]); DEPTH.append(g[3]); UV.append(g[4])
-            WELD.append(g[5] + nw); F.append(g[6] + nv)
-            PIECE.append(np.full(len(g[0]), k, np.int64))
+        # nominal ends (the cross fissures' mean x) and how far their jags reach
+        s_probe = np.linspace(0.0, 1.0, 13)
+        xa_s, xb_s = layout.end_x(k, s_probe)
+        xa_hi, xb_lo = float(xa_s.max()), float(xb_s.min())
+        xa_nom, xb_nom = float(xa_s.mean()), float(xb_s.mean())
+        length = xb_lo - xa_hi
+        # rows: the ends' jagged lines, then rows at fixed x between their reaches
+        ul, ur = layout.piece_u(k, 0.5 * (xa_nom + xb_nom))
+        width0 = float(ur - ul) * perim
+        bevel = min(0.2 * width0, 0.3 * max(length, 0.0))
+        lo, hi = xa_hi + bevel, xb_lo - bevel
+        if hi - lo < 1e-4:
+            inner_x = np.array([0.5 * (xa_hi + xb_lo)])
+        else:
+            n_rows = max(int(np.ceil((hi - lo) / step)), 1)
+            extra = planes[(planes > lo + 1e-4) & (planes < hi - 1e-4)]
+            if not layout.wander_smooth:  # the plates' fissures kink at their nodes
+                nodes = -0.5 * L + (np.arange(layout.wander_nodes.shape[1]) - 1) * layout.wander_step
+                extra = np.concatenate([extra, nodes[(nodes > lo + 1e-3) & (nodes < hi - 1e-3)]])
+            inner_x = np.unique(np.round(np.concatenate([np.linspace(lo, hi, n_rows + 1), extra]), 9))
+        x_rows = np.concatenate([[xa_nom], inner_x, [xb_nom]])  # where the edges are evaluated
+        left, right = layout.piece_u(k, x_rows)
+        for pl, pr, mouth_l, mouth_r in _cut(left, right, holes, MIN_WIDTH / perim):
+            wmax = float((pr - pl).max())
+            nc = max(int(np.ceil(wmax / du_grid)), 2)
+            nc += nc % 2  # an odd count of columns: one through the middle (a ridge's crest)
+            nc += 1
+            s = np.linspace(0.0, 1.0, nc)
+            uu = pl[None, :] + s[:, None] * (pr - pl)[None, :]  # (nc, nr)
+            xx = np.broadcast_to(x_rows[None, :], uu.shape).copy()
+            # the end rows on the jagged cross fissures (by the column fraction there)
+            for r, which in ((0, 0), (-1, 1)):
+                sc = layout.column_s(j, uu[:, r], x_rows[r])
+                xx[:, r] = layout.end_x(np.full(nc, k), sc)[which]
+            g = _shell(uu, xx, perim, crown, relief, pattern, layout, j, mouth_l, mouth_r, width0)
+            out["u"].append(g[0]); out["h"].append(g[1]); out["x"].append(g[2]); out["depth"].append(g[3])
+            out["uv"].append(g[4]); out["weld"].append(g[5] + nw); out["faces"].append(g[6] + nv)
+            out["q"].append(g[7])
+            out["piece"].append(np.full(len(g[0]), k, np.int64))
+            out["shells"].append([nv, nc, uu.shape[1]])
             nv += len(g[0])
             nw += int(g[5].max()) + 1
-    if not U:
+    if not out["u"]:
         z = np.zeros(0)
         return BarkGeometry(z, z, z, np.zeros(0, np.int64), z, np.zeros((0, 3), np.int64),
-                            np.zeros((0, 2)), np.zeros(0, np.int64), L)
-    return BarkGeometry(np.concatenate(U), np.concatenate(H), np.concatenate(X), np.concatenate(PIECE),
-                        np.concatenate(DEPTH), np.concatenate(F).astype(np.int64), np.concatenate(UV),
-                        np.concatenate(WELD), L)
+                            np.zeros((0, 2)), np.zeros(0, np.int64), L, z, np.zeros((0, 3), np.int64))
+    cat = {n: np.concatenate(v) for n, v in out.items() if n != "shells"}
+    return BarkGeometry(cat["u"], cat["h"], cat["x"], cat["piece"], cat["depth"], cat["faces"].astype(np.int64),
+                        cat["uv"], cat["weld"], L, cat["q"], np.asarray(out["shells"], np.int64))
 
 
-def _shell(us, xs, perim, crown, relief, pattern, width):
-    """One piece's closed shell over the grid us x xs: (u, h, x, depth, uv, weld, faces)."""
-    nc, nr = len(us), len(xs)
-    uu, xx = np.meshgrid(us, xs, indexing="ij")  # (nc, nr)
-    d = np.minimum(np.minimum(uu - us[0], us[-1] - uu) * perim, np.minimum(xx - xs[0], xs[-1] - xx))
-    h = crown * _profile(pattern, d, width, relief)
+def rim_order(nc: int, nr: int) -> np.ndarray:
+    """Grid ids (column-major over nc x nr) of a crown grid's boundary loop,
+    counter-clockwise in (u, x)."""
     grid = np.arange(nc * nr).reshape(nc, nr)
-    # rim: the grid's boundary loop, counter-clockwise in (u, x)
-    rim = np.concatenate([grid[:, 0], grid[-1, 1:], grid[-2::-1, -1], grid[0, -2:0:-1]])
-    n_rim = len(rim)
-    fu, fx, fh = uu.ravel(), xx.ravel(), h.ravel()
-    cu, cx = 0.5 * (us[0] + us[-1]), 0.5 * (xs[0] + xs[-1])
-    # crown quads, two triangles each; orientation fixed below
-    a = grid[:-1, :-1].ravel(); b = grid[1:, :-1].ravel(); c = grid[1:, 1:].ravel(); e = grid[:-1, 1:].ravel()
-    faces = [np.stack([a, b, c], 1), np.stack([a, c, e], 1)]
+    return np.concatenate([grid[:, 0], grid[-1, 1:], grid[-2::-1, -1], grid[0, -2:0:-1]])
+
+
+def shell_faces(cols: np.ndarray, rows: np.ndarray, nc: int, nr: int) -> np.ndarray:
+    """Faces (local to one shell, as :func:`_shell` lays its vertices out) of
+    the closed shell over the sub-grid ``cols`` x ``rows`` of its crown grid
+    (both ascending, each holding the first and last): crown quads, the walls
+    round the sub-grid's rim, the underside a ladder between its two long edges
+    and a fan at each end row. Level 0 is every column and row; the levels of
+    detail (:mod:`.lod`) take fewer, of the same vertices."""
+    cols, rows = np.asarray(cols, np.int64), np.asarray(rows, np.int64)
+    m, n = len(cols), len(rows)
     n0 = nc * nr
-    # walls: rim top copies (n0 .. n0+n_rim) and rim foot (.. +2 n_rim)
-    top = n0 + np.arange(n_rim)
-    foot = n0 + n_rim + np.arange(n_rim)
-    nxt = np.roll(np.arange(n_rim), -1)
+    rim = rim_order(nc, nr)
+    n_rim = len(rim)
+    rimpos = np.full(n0, -1, np.int64)
+    rimpos[rim] = np.arange(n_rim)
+    G = cols[:, None] * nr + rows[None, :]  # (m, n) grid ids of the sub-grid
+    a, b, c, e = G[:-1, :-1].ravel(), G[1:, :-1].ravel(), G[1:, 1:].ravel(), G[:-1, 1:].ravel()
+    faces = [np.stack([a, b, c], 1), np.stack([a, c, e], 1)]
+    sub_rim = np.concatenate([G[:, 0], G[-1, 1:], G[-2::-1, -1], G[0, -2:0:-1]])
+    rp = rimpos[sub_rim]
+    top, foot = n0 + rp, n0 + n_rim + rp
+    nxt = np.roll(np.arange(len(sub_rim)), -1)
     faces += [np.stack([top, foot[nxt], top[nxt]], 1), np.stack([top, foot, foot[nxt]], 1)]
-    # underside: foot copies (.. +3 n_rim) and a centre
-    under = n0 + 2 * n_rim + np.arange(n_rim)
-    centre = n0 + 3 * n_rim
-    faces += [np.stack([np.full(n_rim, centre), under[nxt], under], 1)]
+    und = lambda g: n0 + 2 * n_rim + rimpos[g]  # noqa: E731
+    mid = (m - 1) // 2
+    tri = []
+    # bottom end: the jagged row 0 against the corners of the next row
+    for i in range(m - 1):
+        apex = G[0, 1] if i < mid else G[-1, 1]
+        tri.append((G[i, 0], apex, G[i + 1, 0]))
+    tri.append((G[mid, 0], G[0, 1], G[-1, 1]))
+    # the ladder between the long edges
+    for r in range(1, n - 2):
+        tri.append((G[0, r], G[0, r + 1], G[-1, r + 1]))
+        tri.append((G[0, r], G[-1, r + 1], G[-1, r]))
+    # top end
+    T = n - 1
+    for i in range(m - 1):
+        apex = G[0, T - 1] if i < mid else G[-1, T - 1]
+        tri.append((apex, G[i, T], G[i + 1, T]))
+    tri.append((G[0, T - 1], G[mid, T], G[-1, T - 1]))
+    faces.append(und(np.asarray(tri, np.int64)))
+    return np.concatenate(faces).astype(np.int64)
+
+
+def _shell(uu, xx, perim, crown, relief, pattern, layout, j, mouth_l, mouth_r, width0):
+    """One piece's closed shell over the mapped grid ``uu``, ``xx`` (nc, nr):
+    (u, h, x, depth, uv, weld, faces, q)."""
+    nc, nr = uu.shape
+    s = np.linspace(0.0, 1.0, nc)[:, None]
+    wrow = (uu[-1] - uu[0])[None, :] * perim  # (1, nr) width at each row, m
+    d_l, d_r = s * wrow, (1.0 - s) * wrow
+    d_a = xx - xx[:, :1]
+    d_b = xx[:, -1:] - xx
+    x_mid = xx[nc // 2]
+    # each edge's fissure depth: its own along x (a broken mouth edge is full depth)
+    rl = np.ones(nr) * relief if mouth_l else relief * layout.depth(j, x_mid)
+    rr = np.ones(nr) * relief if mouth_r else relief * layout.depth(j + 1, x_mid)
+    width = float(np.median(wrow))
+    prof = np.minimum.reduce([_profile(pattern, d_l, width, rl[None, :]), _profile(pattern, d_r, width, rr[None, :]),
+                              _profile(pattern, d_a, width, relief), _profile(pattern, d_b, width, relief)])
+    h = crown * prof
+    qd = np.minimum.reduce([d_l, d_r, d_a, d_b]) / max(0.5 * width, 1e-9)
+    q_grid = np.clip(qd, 0.0, 1.0)
+    rim = rim_order(nc, nr)
+    n_rim = len(rim)
+    fu, fx, fh, fq = uu.ravel(), xx.ravel(), h.ravel(), q_grid.ravel()
+    n0 = nc * nr
+    faces = shell_faces(np.arange(nc), np.arange(nr), nc, nr)
     ru, rx = fu[rim], fx[rim]
-    # the wall foot's UV pushed out from the piece by the wall's height
-    out_u = np.sign(np.round((ru - cu) / max(us[-1] - us[0], 1e-12) * 2.0, 6)) * (np.isclose(ru, us[0]) | np.isclose(ru, us[-1]))
-    out_x = np.sign(np.round((rx - cx) / max(xs[-1] - xs[0], 1e-12) * 2.0, 6)) * (np.isclose(rx, xs[0]) | np.isclose(rx, xs[-1]))
+    ci, ri = rim // nr, rim % nr
+    # the wall foot's UV pushed out from the piece by the wall's height, across its edge
+    out_u = np.where(ci == 0, -1.0, np.where(ci == nc - 1, 1.0, 0.0))
+    out_x = np.where(ri == 0, -1.0, np.where(ri == nr - 1, 1.0, 0.0))
     wall_h = fh[rim] + INNER_OFFSET
-    u = np.concatenate([fu, ru, ru, ru, [cu]])
-    x = np.concatenate([fx, rx, rx, rx, [cx]])
-    hh = np.concatenate([fh, fh[rim], np.full(2 * n_rim, -INNER_OFFSET), [-INNER_OFFSET]])
-    depth = np.concatenate([np.zeros(n0 + n_rim), np.full(2 * n_rim + 1, 0.0)])
+    u = np.concatenate([fu, ru, ru, ru])
+    x = np.concatenate([fx, rx, rx, rx])
+    hh = np.concatenate([fh, fh[rim], np.full(2 * n_rim, -INNER_OFFSET)])
+    q = np.concatenate([fq, fq[rim], fq[rim], fq[rim]])
+    depth = np.zeros(n0 + 3 * n_rim)
+    cu, cx = float(fu.mean()), float(fx.mean())
     uv = np.stack([u, x], 1).copy()
+    foot = n0 + n_rim + np.arange(n_rim)
+    under = n0 + 2 * n_rim + np.arange(n_rim)
     uv[foot, 0] = ru + out_u * wall_h / perim
     uv[foot, 1] = rx + out_x * wall_h
     uv[under, 0] = cu + (ru - cu) * UNDERSIDE_UV
     uv[under, 1] = cx + (rx - cx) * UNDERSIDE_UV
-    uv[centre] = (cu, cx)
-    weld = np.concatenate([np.arange(n0), rim, n0 + np.arange(n_rim), n0 + np.arange(n_rim), [n0 + n_rim]])
-    faces = np.concatenate(faces).astype(np.int64)
-    return u, hh, x, depth, uv, weld, faces
+    weld = np.concatenate([np.arange(n0), rim, n0 + np.arange(n_rim), n0 + np.arange(n_rim)])
+    return u, hh, x, depth, uv, weld, faces, q
 
 
-def place(geom: BarkGeometry, lattice, positions, pith, attached=None) -> tuple[np.ndarray, np.ndarray]:
+def lift_offsets(geom: BarkGeometry, phase: np.ndarray, lift_max: float) -> np.ndarray:
+    """(V,) outward offset (m) of each bark vertex of a loosening piece: its
+    piece's phase p (0..1, :meth:`~woodgen.simulation.bark.BarkLayout.lift_phase`)
+    lifts a point ``q`` (0 on the rim, 1 in the middle) by ``lift_max * p ** (1 + 2 q)``:
+    the edges first and most, the middle later; rising with p at every point,
+    and every copy of a point (crown, wall, foot, underside) by the same amount,
+    so the shell moves out along its rays, closed, away from the wood."""
+    if geom.q is None or not len(geom.u):
+        return np.zeros(len(geom.u))
+    p = np.asarray(phase, float)[geom.piece]
+    return np.where(p > 0, lift_max * p ** (1.0 + 2.0 * geom.q), 0.0)
+
+
+def place(geom: BarkGeometry, lattice, positions, pith, attached=None, lift=None) -> tuple[np.ndarray, np.ndarray]:
     """(plane points (V, 2), axial positions (V,)) of the bark's vertices at node
     ``positions`` (straight frame, before the stem form). ``attached``: (P,) bool
-    per layout piece; pieces not attached are sunk (stable topology)."""
+    per layout piece; pieces not attached are sunk (stable topology). ``lift``:
+    (V,) outward offsets of loosening pieces (:func:`lift_offsets`), m."""
     from ..simulation.bark import rest_arc
 
     b = np.asarray(lattice.boundary)
     rest_u = rest_arc(lattice)
     cur = np.asarray(positions, float)[b]
     nb = len(b)
-    i = np.clip(np.searchsorted(rest_u, geom.u, side="right") - 1, 0, nb - 1)
+    uw = np.mod(geom.u, 1.0)  # the pieces across the side's seam wrap round
+    i = np.clip(np.searchsorted(rest_u, uw, side="right") - 1, 0, nb - 1)
     u_next = np.where(i + 1 < nb, rest_u[np.minimum(i + 1, nb - 1)], 1.0)
-    f = np.clip((geom.u - rest_u[i]) / np.maximum(u_next - rest_u[i], 1e-15), 0.0, 1.0)
+    f = np.clip((uw - rest_u[i]) / np.maximum(u_next - rest_u[i], 1e-15), 0.0, 1.0)
     p = cur[i] * (1.0 - f)[:, None] + cur[(i + 1) % nb] * f[:, None]
     h = geom.h.copy()
+    if lift is not None and len(h):
+        h = h + np.asarray(lift, float)
     x = geom.x.copy()
     if attached is not None and len(h):
         gone = ~np.asarray(attached, bool)[geom.piece]
@@ -268,3 +366,12 @@ def face_attached(bark, faces, t, n_vertices) -> np.ndarray:
     p = piece[faces[:, 0]]
     att = lay.attached(t)
     return np.where(p >= 0, att[np.maximum(p, 0)], True)
+
+
+def bark_shells(bark) -> np.ndarray:
+    """(S, 3) int: each bark shell's first vertex in the mesh, and its crown
+    grid's columns and rows (``meta['bark_shells']``, for :mod:`.lod`)."""
+    geom, _, first = bark
+    sh = np.asarray(geom.shells if geom.shells is not None else np.zeros((0, 3)), np.int64).reshape(-1, 3).copy()
+    sh[:, 0] += int(first)
+    return sh

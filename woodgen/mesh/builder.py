@@ -77,7 +77,7 @@ from .endcaps import retriangulate_end_faces
 from .form import knots, resolve_form, slice_at_knots
 from .geometry import _vertex_normals, resample_outline, to_3d
 from .bark import build as build_bark
-from .bark import face_attached, orient
+from .bark import bark_shells, face_attached, lift_offsets, orient
 from .bark import place as place_bark
 from .labels import BARK, CRACK, END, SIDE
 from .sampling import _lattice_attributes, _pith_node
@@ -272,6 +272,7 @@ def _build(result, state, cracks, spec, stable: bool = False) -> _Built:
                          for sh in shapes if sh.info is not None]})
     if bark is not None:
         mesh.meta["bark_attached"] = face_attached(bark, faces, state.time, len(verts3))
+        mesh.meta["bark_shells"] = bark_shells(bark)
     return _Built(mesh, centre, delta, vcrack, shapes, (uvx[:, 0:2].copy(), uvx[:, 2].copy()), form, bark, arris)
 
 
@@ -294,7 +295,8 @@ def _bark_part(result, state, spec, planes, pos, pith, diameter, L, stable):
         if not thin or p - thin[-1] >= L / 12.0:
             thin.append(p)
     geom = build_bark(lay, result.lattice, pos, ring, thin, keep=None if stable else lay.attached(t))
-    p2, xb = place_bark(geom, result.lattice, pos, pith, lay.attached(t) if stable else None)
+    lift = lift_offsets(geom, lay.lift_phase(t), 1e-3 * lay.lift_mm())  # loosening pieces lift first
+    p2, xb = place_bark(geom, result.lattice, pos, pith, lay.attached(t) if stable else None, lift)
     return geom, lay, p2, xb
 
 

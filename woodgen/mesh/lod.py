@@ -64,7 +64,7 @@ import numbers
 import numpy as np
 
 from ..errors import WoodgenError
-from .labels import CRACK, END, SIDE
+from .labels import BARK, CRACK, END, SIDE
 from .sequence import MeshSequence, SectionMesh
 
 #: Triangle fractions of the default chain: full, a quarter, a sixteenth, then
@@ -92,7 +92,7 @@ MAX_ERROR_OF_DIAMETER = 0.1
 _ERROR_ABSOLUTE = 1 << 2
 #: Per-vertex meta arrays re-indexed with the vertices.
 _VERTEX_META = ("crack_id", "weld", "uv_raw", "wall_side", "ring_pos")
-_FACE_META = ("face_crack",)
+_FACE_META = ("face_crack", "bark_attached")
 
 
 def check_ratios(ratios) -> tuple[float, ...]:
@@ -148,7 +148,9 @@ def build_lods(meshes: MeshSequence, ratios=DEFAULT_RATIOS) -> list[MeshSequence
         if ratio == 0.0:  # the floor: the log as a textured prism (module docstring)
             out.append(_floor_level(meshes, level))
             continue
-        if meshes.stable:
+        if meshes.meshes[-1].meta.get("bark_shells") is not None:  # bark: its shells coarsened apart
+            level_meshes = _bark_level(meshes, ratio, level)
+        elif meshes.stable:
             faces = _checked_faces(meshes.meshes, _target(meshes.meshes[-1], ratio))
             level_meshes = [_subset(m, faces, level) for m in meshes.meshes]
             for m in level_meshes[1:]:  # one face list for every Section, as in level 0
@@ -157,6 +159,103 @@ def build_lods(meshes: MeshSequence, ratios=DEFAULT_RATIOS) -> list[MeshSequence
             level_meshes = [_subset(m, _checked_faces([m], _target(m, ratio)), level)
                             for m in meshes.meshes]
         out.append(MeshSequence(meshes=level_meshes, topology=meshes.topology, times=meshes.times))
+    return out
+
+
+#: A level's triangles over level 0's, at most, with bark: its ratio, or this
+#: share for the sixteenth and below (the simplified wood takes its share first,
+#: the bark's shells what is left).
+BARK_LEVEL_SHARE = {0.25: 0.25, 0.0625: 0.09}
+
+
+def _wood_only(m: SectionMesh) -> SectionMesh:
+    """``m`` with its bark shells' faces left out (same vertices)."""
+    from dataclasses import replace
+
+    keep = np.asarray(m.face_label) != BARK
+    meta = dict(m.meta)
+    for k in _FACE_META:
+        if k in meta and meta[k] is not None and len(meta[k]) == len(m.faces):
+            meta[k] = np.asarray(meta[k])[keep]
+    return replace(m, faces=m.faces[keep], face_label=m.face_label[keep], meta=meta)
+
+
+def bark_shell_faces(m: SectionMesh, budget: int, coarse: bool) -> np.ndarray:
+    """(F', 3) faces over ``m``'s vertices: its bark shells (``meta['bark_shells']``,
+    :func:`woodgen.mesh.bark.shell_faces`) on sub-grids of their own crown
+    grids, within ``budget`` triangles. Every shell first gets the smallest
+    closed shell (its corners and one middle row: 20 triangles), the largest
+    pieces first while the budget lasts (pieces left out show as the side's
+    texture, which carries their crown); then, unless ``coarse``, the largest
+    are refined to their middle column and every third row while it lasts.
+    Deterministic (ties by shell order)."""
+    from .bark import shell_faces
+
+    shells = np.asarray(m.meta["bark_shells"], np.int64).reshape(-1, 3)
+    if not len(shells):
+        return np.zeros((0, 3), np.int32)
+    uvr = np.asarray(m.meta.get("uv_raw", m.uv), float)
+    area = np.array([np.ptp(uvr[o:o + nc * nr, 0]) * np.ptp(uvr[o:o + nc * nr, 1]) for o, nc, nr in shells])
+    order = np.argsort(-area, kind="stable")
+
+    def sub(nc, nr, fine):
+        mid = np.arange(1, nr - 1)
+        if fine:
+            cols = np.unique([0, (nc - 1) // 2, nc - 1])
+            rows = np.unique(np.concatenate([[0], mid[::3], [nr - 1]]))
+        else:
+            cols = np.array([0, nc - 1])
+            rows = np.array([0, mid[len(mid) // 2], nr - 1])
+        return cols, rows
+
+    def cost(nc, nr, fine):
+        cols, rows = sub(nc, nr, fine)
+        a, b = len(cols), len(rows)
+        return 2 * (a - 1) * (b - 1) + 2 * (2 * a + 2 * b - 4) + 2 * (a - 1) + 2 + 2 * (b - 3)
+
+    tier = np.zeros(len(shells), np.int64)  # 0 left out, 1 smallest, 2 refined
+    left = int(budget)
+    for i in order:
+        c = cost(shells[i, 1], shells[i, 2], False)
+        if c <= left:
+            tier[i], left = 1, left - c
+    if not coarse:
+        for i in order:
+            if tier[i] == 1:
+                extra = cost(shells[i, 1], shells[i, 2], True) - cost(shells[i, 1], shells[i, 2], False)
+                if extra <= left:
+                    tier[i], left = 2, left - extra
+    out = [shell_faces(*sub(nc, nr, tier[i] == 2), nc, nr) + o
+           for i, (o, nc, nr) in enumerate(shells) if tier[i]]
+    if not out:
+        return np.zeros((0, 3), np.int32)
+    # wound as level 0's shells are (woodgen.mesh.bark.orient flips them all or none)
+    f0 = m.faces[np.asarray(m.face_label) == BARK]
+    first = shell_faces(np.arange(shells[0, 1]), np.arange(shells[0, 2]), shells[0, 1], shells[0, 2])[0] + shells[0, 0]
+    flip = not any((np.roll(first, r) == f0[:1]).all() for r in range(3)) if len(f0) else False
+    faces = np.concatenate(out)
+    return (faces[:, ::-1] if flip else faces).astype(np.int32)
+
+
+def _bark_level(meshes: MeshSequence, ratio: float, level: int) -> list:
+    """Level ``ratio`` of a log with bark: the wood simplified as without bark
+    (its own share of its triangles), the shells by :func:`bark_shell_faces`
+    in what is left of :data:`BARK_LEVEL_SHARE` of level 0's triangles."""
+    share = BARK_LEVEL_SHARE.get(ratio, ratio)
+    secs = meshes.meshes
+    groups = [secs] if meshes.stable else [[m] for m in secs]
+    out = []
+    for group in groups:
+        ref = group[-1]
+        wood = [_wood_only(m) for m in group]
+        wf = _checked_faces(wood, _target(wood[-1], ratio))
+        budget = int(share * len(ref.faces)) - len(wf)
+        bf = bark_shell_faces(ref, max(budget, 0), coarse=ratio < 0.25)
+        faces = np.concatenate([wf, bf]).astype(np.int32)
+        lm = [_subset(m, faces, level) for m in group]
+        for m in lm[1:]:
+            m.faces = lm[0].faces
+        out += lm
     return out
 
 
@@ -578,6 +677,7 @@ def _subset(m: SectionMesh, faces: np.ndarray, level: int) -> SectionMesh:
             meta[k] = np.asarray(meta[k])[src_face]
     meta["lod_level"] = int(level)
     meta["lod_source"] = used.astype(np.int32)
+    meta.pop("bark_shells", None)  # indices of level 0's vertices
     return SectionMesh(section=m.section, time=m.time, vertices=m.vertices[used], faces=new_faces,
                        normals=m.normals[used], uv=m.uv[used], face_label=m.face_label[src_face],
                        vertex_label=m.vertex_label[used], radius_norm=m.radius_norm[used],

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bark import face_attached, place
+from .bark import bark_shells, face_attached, lift_offsets, place
 from .geometry import _vertex_normals, resample_outline, to_3d, to_plane
 from .labels import CRACK
 from .sampling import _locator, _pith_node
@@ -109,7 +109,8 @@ def _build_stable(result, built, secs) -> list:
             xk = xs
             if bark is not None:
                 b0 = bark[2]
-                pb, xb = place(bark[0], lat, pk, pk[_pith_node(lat)], bark[1].attached(st.time))
+                lift = lift_offsets(bark[0], bark[1].lift_phase(st.time), 1e-3 * bark[1].lift_mm())
+                pb, xb = place(bark[0], lat, pk, pk[_pith_node(lat)], bark[1].attached(st.time), lift)
                 p2 = p2.copy()
                 p2[b0:] = pb
                 xk = np.array(xs, float, copy=True)
@@ -140,7 +141,8 @@ def _build_stable(result, built, secs) -> list:
                   "pith": pk[_pith_node(lat)].copy(),
                   "end_faces_kept": fm.meta.get("end_faces_kept", 0),
                   "arris": _arris_meta(built, st.time),
-                  **({"bark_attached": face_attached(bark, fm.faces, st.time, V)} if bark is not None else {})}))
+                  **({"bark_attached": face_attached(bark, fm.faces, st.time, V),
+                      "bark_shells": bark_shells(bark)} if bark is not None else {})}))
     return meshes
 
 

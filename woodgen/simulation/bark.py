@@ -39,6 +39,29 @@ at time t: ``(1 - fissure share) * exp(-max(0, t - onset) / tau_j)``. A
 function of the lattice, the figures and the seed only (not the log's length),
 so the simulation stays independent of the mesh's length and the forked
 moisture process computes the same bits.
+
+Outlines (what makes the pieces read as bark, not staves). The fissures are
+not lines of constant ``u``: fissure j's centre is a seeded curve
+``curve_u(j, x) = col_u[j] + amp_j * n_j(x)`` of x (:meth:`BarkLayout.curve_u`;
+``n_j`` a Catmull-Rom spline through seeded node values in [-1, 1], every
+:data:`WANDER` wavelength of the pattern; piecewise linear for plates, whose
+fissures kink where the plates' ends meet them), shared by the two pieces on
+either side of it, so a fissure stays a fissure. Its width and depth vary
+along it (:meth:`BarkLayout.half_u`, :meth:`BarkLayout.depth`): for ridges
+from near nothing (two ridges merge, then part again: anastomosing furrows) to
+half again the species' width. Amplitudes are bounded so a column never
+narrows below :data:`MIN_COLUMN_SHARE` of its width. The ends of the pieces
+(the cross fissures along each column) are slanted, jagged lines
+(:meth:`BarkLayout.break_x`: a seeded slope and jag nodes across the column),
+shared by the two pieces they part; where a column's cross fissure meets the
+fissure beside it the two form a T or, slanted, a Y, never an X (neighbouring
+columns break at independent x). None of this moves the columns, the fall
+times or the drying (the fissure share the cover uses is the mean's).
+
+Lifting: a piece loosens before it falls. Over :data:`LIFT_YEARS` before its
+fall (from half the onset at the earliest) its phase (:meth:`BarkLayout.lift_phase`) grows from 0 to 1, and the mesh
+lifts it off the wood by up to the pattern's :data:`LIFT_MM`, edges first
+(:mod:`woodgen.mesh.bark`).
 """
 
 from __future__ import annotations
@@ -58,6 +81,27 @@ ROW_SHADOW_SIGMA = 0.6
 COLUMN_TAU_SIGMA = 0.35
 #: Relative spread of the crown thickness between pieces (uniform +-).
 THICKNESS_SPREAD = 0.12
+#: Spread of the fracture's stress shadow round the log per pattern (log-normal
+#: sigma): ridges and plates vary more in width than the fibrous strips.
+PATTERN_SHADOW_SIGMA = {"ridges": 0.55, "plates": 0.5, "strips": 0.4}
+#: Wander of the fissure centre lines: (wavelength over the piece length or
+#: width, amplitude over the narrower neighbouring column's width).
+WANDER = {"ridges": (("length", 0.35), 0.32), "plates": (("length", 0.5), 0.22),
+          "strips": (("length", 0.5), 0.16)}
+#: Range of a fissure's width factor along it (over the species' width); the
+#: depth factor follows it (a narrow furrow is shallow: two ridges merging).
+FISSURE_WIDTH_RANGE = {"ridges": (0.05, 1.7), "plates": (0.55, 1.45), "strips": (0.4, 1.3)}
+#: No column is narrower anywhere than this share of its mean width.
+MIN_COLUMN_SHARE = 0.35
+#: Ends of pieces: largest slope of a cross fissure across its column (m/m),
+#: and the jag's amplitude over the column's width; jag nodes across a column.
+BREAK_SLOPE = {"ridges": 0.25, "plates": 0.35, "strips": 0.3}
+BREAK_JAG = {"ridges": 0.12, "plates": 0.08, "strips": 0.18}
+BREAK_NODES = 6
+#: A piece loosens this long before it falls (years), lifting off the wood by
+#: up to this much (mm) at its edges.
+LIFT_YEARS = 1.25
+LIFT_MM = {"ridges": 3.0, "plates": 3.5, "strips": 5.0}
 
 
 def rest_arc(lattice) -> np.ndarray:
@@ -105,6 +149,103 @@ class BarkLayout:
     fall: np.ndarray
     perimeter: float  # m (green)
     length: float
+    # outlines (module docstring): fissure curves, their widths, the pieces' ends
+    wander_amp: np.ndarray = None  # (C,) amplitude of fissure j's centre line, arc fraction
+    wander_nodes: np.ndarray = None  # (C, K) node values in [-1, 1]
+    wander_step: float = 1.0  # m between nodes
+    wander_smooth: bool = True  # Catmull-Rom (else piecewise linear)
+    width_nodes: np.ndarray = None  # (C, K) width factor of fissure j along x
+    break_of: np.ndarray = None  # (P, 2) cross fissure at each piece's start and end (-1: the log's end)
+    break_x0: np.ndarray = None  # (B,) nominal x of each cross fissure
+    break_dev: np.ndarray = None  # (B, BREAK_NODES) its x offset (m) at evenly spaced s across the column
+
+    @property
+    def pattern(self) -> str:
+        return self.figures.get("pattern", "ridges")
+
+    def _spline(self, nodes: np.ndarray, j, x) -> np.ndarray:
+        """Interpolate ``nodes[j]`` at x (node i at ``-L/2 + (i - 1) * step``)."""
+        t = (np.asarray(x, float) + 0.5 * self.length) / self.wander_step + 1.0
+        K = nodes.shape[1]
+        i = np.clip(np.floor(t).astype(np.int64), 1, K - 3)
+        f = np.clip(t - i, 0.0, 1.0)
+        j = np.asarray(j, np.int64) % nodes.shape[0]
+        p1, p2 = nodes[j, i], nodes[j, i + 1]
+        if not self.wander_smooth:
+            return p1 + (p2 - p1) * f
+        p0, p3 = nodes[j, i - 1], nodes[j, i + 2]
+        v = 0.5 * ((2 * p1) + (-p0 + p2) * f + (2 * p0 - 5 * p1 + 4 * p2 - p3) * f * f
+                   + (-p0 + 3 * p1 - 3 * p2 + p3) * f ** 3)
+        return np.clip(v, -1.0, 1.0) if nodes is self.wander_nodes else v
+
+    def curve_u(self, j, x) -> np.ndarray:
+        """Arc fraction of fissure j's centre line at x (j = C is fissure 0 one turn on)."""
+        j = np.asarray(j, np.int64)
+        C = len(self.col_tau)
+        base = np.where(j >= C, 1.0, 0.0) + self.col_u[j % C]
+        if self.wander_amp is None:
+            return base + 0.0 * np.asarray(x, float)
+        return base + self.wander_amp[j % C] * self._spline(self.wander_nodes, j % C, x)
+
+    def width_factor(self, j, x) -> np.ndarray:
+        """Width of fissure j at x over the species' fissure width."""
+        if self.width_nodes is None:
+            return np.ones(np.broadcast(np.asarray(j), np.asarray(x)).shape)
+        lo, hi = FISSURE_WIDTH_RANGE[self.pattern]
+        return np.clip(self._spline(self.width_nodes, np.asarray(j) % len(self.col_tau), x), lo, hi)
+
+    def half_u(self, j, x) -> np.ndarray:
+        """Half the width of fissure j at x, arc fraction."""
+        return self.fissure_u * self.width_factor(j, x)
+
+    def depth(self, j, x) -> np.ndarray:
+        """Depth factor of fissure j at x (1: the species' relief; less where the furrow narrows)."""
+        return np.clip(self.width_factor(j, x), 0.0, 1.0) ** 0.6
+
+    def piece_u(self, k, x) -> tuple:
+        """(left, right) arc fraction of piece k's long edges at x (its fissures' walls)."""
+        c = np.asarray(self.col, np.int64)[k]
+        return (self.curve_u(c, x) + self.half_u(c, x), self.curve_u(c + 1, x) - self.half_u(c + 1, x))
+
+    def break_x(self, b, s) -> np.ndarray:
+        """x of cross fissure b at column fraction s (0 at the column's left fissure, 1 at its right)."""
+        b = np.asarray(b, np.int64)
+        s = np.clip(np.asarray(s, float), 0.0, 1.0)
+        if self.break_dev is None:
+            return self.break_x0[b] + 0.0 * s
+        n = self.break_dev.shape[1]
+        t = s * (n - 1)
+        i = np.clip(np.floor(t).astype(np.int64), 0, n - 2)
+        f = t - i
+        d = self.break_dev[b, i] * (1 - f) + self.break_dev[b, i + 1] * f
+        return self.break_x0[b] + d
+
+    def column_s(self, j, u, x) -> np.ndarray:
+        """Column fraction of arc fraction u at x in column j (0 on its left fissure's centre, 1 on its right's)."""
+        a, b = self.curve_u(j, x), self.curve_u(np.asarray(j) + 1, x)
+        return (np.asarray(u, float) - a) / np.maximum(b - a, 1e-12)
+
+    def end_x(self, k, s) -> tuple:
+        """(start, end) x of piece k at column fraction s: its cross fissures less half
+        their width (the log's ends where it has none)."""
+        half = 0.5 * self.figures["fissure_width"]
+        k = np.asarray(k, np.int64)
+        b0, b1 = self.break_of[k, 0], self.break_of[k, 1]
+        lo = np.where(b0 >= 0, self.break_x(np.maximum(b0, 0), s) + half, -0.5 * self.length)
+        hi = np.where(b1 >= 0, self.break_x(np.maximum(b1, 0), s) - half, 0.5 * self.length)
+        return lo, hi
+
+    def lift_phase(self, t: float) -> np.ndarray:
+        """(P,) how far each piece has loosened at t: 0 until :data:`LIFT_YEARS`
+        before its fall (and never before half the loosening onset: fresh bark
+        is tight), rising linearly to 1 at it (0 again once fallen)."""
+        t = float(t)
+        start = np.maximum(self.fall - LIFT_YEARS, 0.5 * float(self.figures["loosening_onset"]))
+        p = np.clip((t - start) / np.maximum(self.fall - start, 1e-9), 0.0, 1.0)
+        return np.where(self.fall > t, p, 0.0)
+
+    def lift_mm(self) -> float:
+        return LIFT_MM[self.pattern]
 
     @property
     def fissure_u(self) -> float:
@@ -154,7 +295,7 @@ def columns(figures: dict, diameter: float, seed: int) -> tuple[np.ndarray, np.n
     rng = np.random.default_rng([int(seed), 0xBA4C])
     perim = np.pi * float(diameter)
     w = min(float(figures["piece_width"]), perim / 3.0)
-    b = _breaks(rng, perim, w) / perim
+    b = _breaks(rng, perim, w, PATTERN_SHADOW_SIGMA.get(figures.get("pattern"), SHADOW_SIGMA)) / perim
     b = b[(b > 0.5 * PARKING * w / perim) & (b < 1.0 - 0.5 * PARKING * w / perim)]
     col_u = np.concatenate([[0.0], b, [1.0]])
     tau = float(figures["loosening_time"]) * np.exp(
@@ -192,8 +333,67 @@ def layout(figures: dict, diameter: float, length: float, seed: int) -> BarkLayo
         w = length_of[sel] / length_of[sel].sum()
         q = np.cumsum(w) - w + rng.uniform(0.0, 1.0, len(sel)) * w
         fall[sel] = onset + col_tau[j] * -np.log1p(-np.minimum(q, 1.0 - 1e-12))
-    return BarkLayout(figures=dict(figures), col_u=col_u, col_tau=col_tau, col=col, x0=x0, x1=x1,
-                      crown=crown, fall=fall, perimeter=np.pi * float(diameter), length=L)
+    lay = BarkLayout(figures=dict(figures), col_u=col_u, col_tau=col_tau, col=col, x0=x0, x1=x1,
+                     crown=crown, fall=fall, perimeter=np.pi * float(diameter), length=L)
+    _outlines(lay, int(seed))
+    return lay
+
+
+def _outlines(lay: BarkLayout, seed: int) -> None:
+    """The fissure curves, their widths and the pieces' jagged ends (module
+    docstring), in place; their own random stream (the columns and falls are
+    unchanged by them)."""
+    rng = np.random.default_rng([int(seed), 0xBA4E])
+    fig, pat = lay.figures, lay.pattern
+    L, perim = lay.length, lay.perimeter
+    C = len(lay.col_tau)
+    width = np.diff(lay.col_u)  # (C,) column j between fissure j and j + 1
+    (_, lam_share), amp_share = WANDER[pat]
+    lam = max(lam_share * float(fig["piece_length"]), 0.12)
+    lam = min(lam, max(L / 3.0, 0.05))
+    K = int(np.ceil(L / lam)) + 4
+    lay.wander_step, lay.wander_smooth = lam, pat != "plates"
+    lay.wander_nodes = rng.uniform(-1.0, 1.0, (C, K))
+    lo, hi = FISSURE_WIDTH_RANGE[pat]
+    lay.width_nodes = rng.uniform(lo, hi, (C, K))
+    # fissure j lies between columns j - 1 and j: its amplitude by the narrower
+    left = np.roll(width, 1)
+    amp = amp_share * np.minimum(left, width)
+    if C < 2:
+        amp[:] = 0.0
+    lay.wander_amp = amp
+    # no column narrower than MIN_COLUMN_SHARE of its width anywhere (sampled
+    # at an eighth of the wavelength; the amplitudes either side shrink)
+    xs = np.linspace(-0.5 * L, 0.5 * L, int(np.ceil(8 * L / lam)) + 1)
+    j = np.arange(C)[:, None]
+    for _ in range(12):
+        lo_u, hi_u = lay.curve_u(j, xs) + lay.half_u(j, xs), lay.curve_u(j + 1, xs) - lay.half_u(j + 1, xs)
+        short = (hi_u - lo_u).min(axis=1) < MIN_COLUMN_SHARE * width
+        if not short.any():
+            break
+        f = np.where(short, 0.7, 1.0)
+        lay.wander_amp = lay.wander_amp * np.minimum(f, np.roll(f, 1))
+        if _ >= 8:  # and the fissures beside it narrow too
+            lay.width_nodes[short] = np.minimum(lay.width_nodes[short], 1.0)
+            lay.width_nodes[np.roll(short, 1)] = np.minimum(lay.width_nodes[np.roll(short, 1)], 1.0)
+    # the pieces' ends: a cross fissure between consecutive pieces of a column
+    P = len(lay.col)
+    lay.break_of = np.full((P, 2), -1, np.int64)
+    nxt = np.flatnonzero((lay.col[1:] == lay.col[:-1]))  # piece k ends where k + 1 starts
+    B = len(nxt)
+    lay.break_of[nxt, 1] = np.arange(B)
+    lay.break_of[nxt + 1, 0] = np.arange(B)
+    lay.break_x0 = lay.x1[nxt].astype(float).copy()
+    w_m = width[lay.col[nxt]] * perim
+    s = np.linspace(0.0, 1.0, BREAK_NODES)
+    slope = rng.uniform(-1.0, 1.0, B) * BREAK_SLOPE[pat]
+    jag = rng.uniform(-1.0, 1.0, (B, BREAK_NODES)) * BREAK_JAG[pat]
+    dev = (slope[:, None] * (s[None, :] - 0.5) + jag) * w_m[:, None]
+    # no end strays more than a quarter of the shorter piece it parts
+    reach = 0.25 * np.minimum(lay.x1[nxt] - lay.x0[nxt], lay.x1[nxt + 1] - lay.x0[nxt + 1])
+    big = np.abs(dev).max(axis=1)
+    dev *= np.minimum(1.0, reach / np.maximum(big, 1e-12))[:, None]
+    lay.break_dev = dev
 
 
 class BarkCover:
