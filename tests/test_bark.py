@@ -315,3 +315,222 @@ def test_cli_bark_flags(capsys):
     code = main(["generate", "--bark-pattern", "zebra"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and "bark_pattern must be one of" in err and len(err.splitlines()) == 1
+
+
+# --------------------------------------------------------------------------
+# the look (issue 28): wandering fissures, irregular widths, jagged ends,
+# T/Y junctions, lifting before falling, levels of detail
+
+
+PATTERN_SPECIES = ["white_oak", "douglas_fir", "scots_pine", "norway_spruce", "hinoki", "sugi"]
+
+
+def _layout(species, diameter, length, seed):
+    fig = Spec(species=species, diameter=diameter, bark="on").resolved_bark()
+    return fig, B.layout(fig, diameter, length, seed)
+
+
+@pytest.mark.parametrize("species", PATTERN_SPECIES)
+@pytest.mark.parametrize("diameter,length,seed", [(0.2, 1.0, 1), (0.45, 2.5, 7)])
+def test_fissures_wander_and_widths_spread(species, diameter, length, seed):
+    """Fissure centre lines are curves of x, not straight: most deviate from
+    their mean line by millimetres; the pieces' widths (between the walls of
+    the two fissures either side, sampled along the log) spread, and never
+    close (a column keeps MIN_COLUMN_SHARE of its width)."""
+    fig, lay = _layout(species, diameter, length, seed)
+    x = np.linspace(-0.5 * length, 0.5 * length, 400)
+    C = len(lay.col_tau)
+    j = np.arange(C)[:, None]
+    cu = lay.curve_u(j, x) * lay.perimeter
+    dev = cu - cu.mean(axis=1, keepdims=True)
+    wander = np.ptp(dev, axis=1)  # m, each fissure's sideways range
+    assert np.median(wander) > 0.15 * fig["piece_width"], np.median(wander)
+    w = (lay.curve_u(j + 1, x) - lay.half_u(j + 1, x) - lay.curve_u(j, x) - lay.half_u(j, x)) * lay.perimeter
+    assert w.min() > 0.0
+    assert (w.min(axis=1) >= B.MIN_COLUMN_SHARE * np.diff(lay.col_u) * lay.perimeter - 1e-9).all()
+    cv = w.std() / w.mean()
+    assert cv > 0.25, cv
+    assert np.percentile(w, 95) / np.percentile(w, 5) > 2.0
+    # fissure widths vary along each fissure
+    wf = lay.width_factor(j, x)
+    assert np.median(np.ptp(wf, axis=1)) > 0.3
+    if fig["pattern"] == "ridges":  # furrows that nearly close: two ridges merge
+        assert (wf.min(axis=1) < 0.3).mean() > 0.3
+
+
+@pytest.mark.parametrize("species", ["scots_pine", "norway_spruce", "douglas_fir", "akamatsu", "karamatsu"])
+@pytest.mark.parametrize("seed", [2, 9])
+def test_plate_junctions_are_t_and_y_not_x(species, seed):
+    """Where a column's cross fissure (a piece's end) meets the fissure beside
+    it, the neighbouring column has no cross fissure at the same place (an X
+    junction, a grid); and the cross fissures are slanted and jagged, not at
+    right angles to the log."""
+    fig, lay = _layout(species, 0.4, 2.0, seed)
+    C = len(lay.col_tau)
+    B_ = len(lay.break_x0)
+    assert B_ > 2 * C  # plates: many pieces a column
+    col_of = np.empty(B_, np.int64)
+    k_end = np.flatnonzero(lay.break_of[:, 1] >= 0)
+    col_of[lay.break_of[k_end, 1]] = lay.col[k_end]
+    right = lay.break_x(np.arange(B_), np.ones(B_))  # where each meets its column's right fissure
+    left = lay.break_x(np.arange(B_), np.zeros(B_))
+    x_count = 0
+    for b in range(B_):
+        nb = np.flatnonzero(col_of == (col_of[b] + 1) % C)
+        if len(nb) and np.abs(left[nb] - right[b]).min() < fig["fissure_width"]:
+            x_count += 1
+    assert x_count / B_ < 0.25, x_count / B_  # chance alone: a grid would be near 1
+    # slanted: the angle of each cross fissure's chord against the circumference
+    w = np.diff(lay.col_u)[col_of] * lay.perimeter
+    ang = np.degrees(np.arctan2(np.abs(right - left), w))
+    assert np.median(ang) > 3.0 and np.percentile(ang, 90) > 8.0
+    # jagged: off its chord in the middle
+    s = np.linspace(0, 1, 11)
+    xs = np.stack([lay.break_x(np.full(11, b), s) for b in range(B_)])
+    chord = left[:, None] + (right - left)[:, None] * s[None, :]
+    assert np.median(np.abs(xs - chord).max(axis=1)) > 0.002
+
+
+@pytest.mark.parametrize("species", ["white_oak", "scots_pine", "hinoki"])
+def test_texture_follows_the_outlines(species):
+    """The textures' piece lookup (woodgen.appearance.bark.locate) puts every
+    crown vertex of the shells in its own piece, inside it, and the walls' feet
+    (unfolded into the fissures) outside it."""
+    from woodgen.appearance.bark import locate
+    from woodgen.mesh import bark as MB
+
+    spec = BASE.replace(species=species, years=0.5, sections=2)
+    run = synthetic_result(spec, n_cracks=0)
+    fig = spec.resolved_bark()
+    lay = B.layout(fig, spec.diameter, spec.length, spec.seed)
+    lat = run.lattice
+    geom = MB.build(lay, lat, np.asarray(lat.positions, float), 48)
+    crown = geom.h > 0
+    k, d = locate(lay, geom.u[crown], geom.x[crown])
+    assert (k == geom.piece[crown]).mean() > 0.995
+    assert np.percentile(d, 1) > -2e-4
+    # the wall feet's UVs: outside the piece, in the fissure
+    foot = (geom.h < 0) & ~np.isclose(geom.uv[:, 0], geom.u)
+    _, dfoot = locate(lay, geom.uv[foot, 0], geom.uv[foot, 1])
+    assert (dfoot < 1e-4).mean() > 0.95
+
+
+def _offsets_by_shell(m):
+    """(component per bark vertex, radial offset off the wood outline per bark vertex)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    pith = np.asarray(m.meta["pith"], float)
+    outline = np.asarray(m.meta["outline"], float) - pith
+    ang_o = np.arctan2(outline[:, 1], outline[:, 0])
+    order = np.argsort(ang_o)
+    r_o = np.hypot(*outline.T)[order]
+    sel = np.flatnonzero(m.vertex_label == BARK)
+    p = np.c_[-m.vertices[sel, 2], m.vertices[sel, 1]] - pith
+    r_wood = np.interp(np.arctan2(p[:, 1], p[:, 0]), ang_o[order], r_o, period=2 * np.pi)
+    w = np.asarray(m.meta["weld"])
+    fb = w[m.faces[m.face_label == BARK]]
+    n = int(w.max()) + 1
+    g = coo_matrix((np.ones(2 * len(fb)), (np.r_[fb[:, 0], fb[:, 1]], np.r_[fb[:, 1], fb[:, 2]])), shape=(n, n))
+    _, comp = connected_components(g, directed=False)
+    return comp[w[sel]], np.hypot(*p.T) - r_wood
+
+
+@pytest.fixture(scope="module")
+def lifting_run():
+    spec = BASE.replace(species="hinoki", years=4.0, sections=8, topology="stable")
+    run = synthetic_result(spec, n_cracks=2)
+    return spec, build_meshes(run, spec)
+
+
+def test_pieces_lift_before_they_fall(lifting_run):
+    """Stable topology (one vertex set): each shell's highest lift off its
+    Section-0 place grows monotonically over the Sections before it falls
+    (sinks), by millimetres for the pieces about to fall, edges more than the
+    middle; no bark point goes below its attached foot (into the wood)."""
+    from woodgen.mesh import bark as MB
+
+    spec, seq = lifting_run
+    comps, offs = zip(*(_offsets_by_shell(m) for m in seq.meshes))
+    comp = comps[0]
+    assert all((c == comp).all() for c in comps)
+    offs = np.stack(offs)  # (S, V)
+    n = comp.max() + 1
+    lift = np.zeros((len(offs), n))
+    for s in range(len(offs)):
+        np.maximum.at(lift[s], comp, offs[s] - offs[0])
+    low = np.zeros((len(offs), n))
+    for s in range(len(offs)):
+        np.minimum.at(low[s], comp, offs[s] - offs[0])
+    fallen = low < -0.001  # sunk under the wood: the piece has fallen
+    lifted_any = 0
+    for c in np.unique(comp):
+        f = np.flatnonzero(fallen[:, c])
+        until = f[0] if len(f) else len(offs)
+        seq_c = lift[:until, c]
+        assert np.all(np.diff(seq_c) >= -2e-5), (c, seq_c)
+        assert (low[:until, c] > -2e-5).all()  # never into the wood while attached
+        if len(f) and until >= 2 and seq_c[-1] > 0.001:
+            lifted_any += 1
+    assert lifted_any >= 3, lifted_any
+    assert lift.max() <= 1e-3 * max(B.LIFT_MM.values()) + 1e-6
+    assert all(_open_edges(m) == 0 for m in seq.meshes)
+    # edges first: the phase law lifts a rim point more than a middle one
+    geom = MB.BarkGeometry(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2, np.int64), np.zeros(2),
+                           np.zeros((0, 3), np.int64), np.zeros((2, 2)), np.arange(2), 1.0, q=np.array([0.0, 1.0]))
+    for p in (0.2, 0.5, 0.8):
+        lo_, mid_ = MB.lift_offsets(geom, np.array([p]), 0.004)
+        assert lo_ > mid_ > 0
+
+
+def test_lifting_in_the_varying_topology():
+    """Varying topology: a piece's highest point above the crown's thickness
+    grows Section by Section until it is gone."""
+    spec = BASE.replace(species="sugi", years=4.0, sections=6, topology="varying")
+    seq = build_meshes(synthetic_result(spec, n_cracks=2), spec)
+    fig = spec.resolved_bark()
+    lay = B.layout(fig, spec.diameter, spec.length, spec.seed)
+    tops = []
+    for m in seq.meshes:
+        assert _open_edges(m) == 0
+        comp, off = _offsets_by_shell(m)
+        assert off.min() > -0.002
+        top = np.zeros(comp.max() + 1)
+        np.maximum.at(top, comp, off)
+        tops.append(np.percentile(top[np.unique(comp)], 99))
+    # lifting pieces stand above the crowns' spread once loosening starts
+    want = fig["thickness"] * (1 + B.THICKNESS_SPREAD)
+    assert tops[0] <= want * 1.05
+    phases = [lay.lift_phase(m.time).max() for m in seq.meshes]
+    assert max(phases) > 0.5
+    assert max(tops) > want + 0.001
+
+
+@pytest.mark.parametrize("species,topology", [("hinoki", "stable"), ("white_oak", "varying"), ("scots_pine", "stable")])
+def test_bark_simplifies_with_the_levels_of_detail(species, topology):
+    """With bark, level 2 keeps under 10 % of level 0's triangles (the shells
+    coarsened to sub-grids of their own vertices, the smallest pieces left to
+    the texture), every level closed; the floor is the prism without shells."""
+    from woodgen.mesh.lod import build_lods, is_closed
+
+    spec = BASE.replace(species=species, years=3.0, sections=2, topology=topology, segments=128)
+    seq = build_meshes(synthetic_result(spec, n_cracks=3), spec)
+    levels = build_lods(seq)
+    for i in range(len(seq.meshes)):
+        n = [len(lv.meshes[i].faces) for lv in levels]
+        bark = [int((lv.meshes[i].face_label == BARK).sum()) for lv in levels]
+        assert all(is_closed(lv.meshes[i]) for lv in levels)
+        assert n[1] <= 0.27 * n[0] and bark[1] > 0, n
+        assert n[2] <= 0.10 * n[0] and bark[2] > 0, n
+        assert bark[3] == 0 and n[3] <= 400
+        assert _open_edges(levels[2].meshes[i]) == 0
+
+
+def test_outlines_are_deterministic():
+    for sp in ("white_oak", "scots_pine", "hinoki"):
+        _, a = _layout(sp, 0.3, 1.2, 5)
+        _, b = _layout(sp, 0.3, 1.2, 5)
+        for name in ("wander_amp", "wander_nodes", "width_nodes", "break_x0", "break_dev", "fall"):
+            assert np.array_equal(getattr(a, name), getattr(b, name))
+        _, c = _layout(sp, 0.3, 1.2, 6)
+        assert not np.array_equal(a.wander_nodes, c.wander_nodes)

@@ -38,6 +38,8 @@ from .params import A_LABEL
 
 #: Greying of the outer bark outdoors: share of the way to grey, and its time, years.
 BARK_GREY, BARK_GREY_YEARS = 0.45, 2.5
+#: Spread of the crown's brightness between pieces (weathered or fresh-broken), by pattern.
+PIECE_SHADE = {"ridges": 0.3, "plates": 0.5, "strips": 0.4}
 #: Roughness of bark crowns and fissures (8-bit).
 ROUGH_CROWN, ROUGH_FISSURE = 232, 250
 
@@ -163,12 +165,12 @@ def _pattern(fig, u_m, x_m, seed, piece):
         f1 = vnoise(u_m / 0.003, x_m / 0.05, seed)
         bright_f, height_f, crack = _flakes(u_m, x_m, 0.009, 0.03, seed + 12)
         fine = vnoise(u_m / 0.0015, x_m / 0.0015, seed + 5)
-        bright = 0.7 + 0.4 * bright_f + 0.15 * f1 + 0.1 * fine - 0.5 * crack
+        bright = 0.8 + 0.25 * bright_f + 0.2 * f1 + 0.08 * fine - 0.3 * crack
         height = 0.0012 * height_f + 0.0004 * (f1 - 0.5) - 0.0012 * crack + 0.0002 * fine
         red = 0.12 * f1 + 0.25 * crack
     # pieces differ: weathered or fresh-broken, redder or greyer (woodgen estimate)
     pr = _hash(piece, np.ones_like(piece), seed + 8)
-    bright *= 0.7 + 0.6 * pv
+    bright *= 1.0 + PIECE_SHADE[kind] * (pv - 0.5)
     red = np.clip(red + 0.5 * (pr - 0.5), 0.0, 1.0)
     return bright, np.minimum(height, 0.3 * t), red
 
