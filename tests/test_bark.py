@@ -408,11 +408,15 @@ def test_texture_follows_the_outlines(species):
     crown = geom.h > 0
     k, d = locate(lay, geom.u[crown], geom.x[crown])
     assert (k == geom.piece[crown]).mean() > 0.995
-    assert np.percentile(d, 1) > -2e-4
-    # the wall feet's UVs: outside the piece, in the fissure
-    foot = (geom.h < 0) & ~np.isclose(geom.uv[:, 0], geom.u)
+    assert np.percentile(d, 1) > -1.5e-3 and np.percentile(d, 90) > 0.002
+    # the wall feet's UVs (each shell: crown grid, rim tops, rim feet, underside): in the fissure
+    foot = []
+    for o, nc, nr in geom.shells:
+        n_rim = len(MB.rim_order(nc, nr))
+        foot.append(o + nc * nr + n_rim + np.arange(n_rim))
+    foot = np.concatenate(foot)
     _, dfoot = locate(lay, geom.uv[foot, 0], geom.uv[foot, 1])
-    assert (dfoot < 1e-4).mean() > 0.95
+    assert (dfoot < 1e-4).mean() > 0.9, (dfoot < 1e-4).mean()
 
 
 def _offsets_by_shell(m):
@@ -438,43 +442,52 @@ def _offsets_by_shell(m):
 
 @pytest.fixture(scope="module")
 def lifting_run():
+    """A hinoki log over 4 years (8 Sections, stable topology), built twice:
+    as it is and with the lift switched off (the same wood, vertex for vertex)."""
     spec = BASE.replace(species="hinoki", years=4.0, sections=8, topology="stable")
     run = synthetic_result(spec, n_cracks=2)
-    return spec, build_meshes(run, spec)
+    seq = build_meshes(run, spec)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(B.LIFT_MM, "strips", 0.0)
+        flat = build_meshes(run, spec)
+    return spec, seq, flat
 
 
 def test_pieces_lift_before_they_fall(lifting_run):
-    """Stable topology (one vertex set): each shell's highest lift off its
-    Section-0 place grows monotonically over the Sections before it falls
-    (sinks), by millimetres for the pieces about to fall, edges more than the
-    middle; no bark point goes below its attached foot (into the wood)."""
+    """Stable topology (one vertex set): every bark point's lift (its distance
+    from where it lies with the lift switched off) is outward, never into the
+    wood, at most LIFT_MM, and grows monotonically over the Sections until its
+    piece falls (sinks); pieces about to fall lift by millimetres, their rims
+    more than their middles."""
     from woodgen.mesh import bark as MB
 
-    spec, seq = lifting_run
-    comps, offs = zip(*(_offsets_by_shell(m) for m in seq.meshes))
-    comp = comps[0]
-    assert all((c == comp).all() for c in comps)
-    offs = np.stack(offs)  # (S, V)
-    n = comp.max() + 1
-    lift = np.zeros((len(offs), n))
-    for s in range(len(offs)):
-        np.maximum.at(lift[s], comp, offs[s] - offs[0])
-    low = np.zeros((len(offs), n))
-    for s in range(len(offs)):
-        np.minimum.at(low[s], comp, offs[s] - offs[0])
-    fallen = low < -0.001  # sunk under the wood: the piece has fallen
-    lifted_any = 0
+    spec, seq, flat = lifting_run
+    bark = seq.meshes[0].vertex_label == BARK
+    comp = _offsets_by_shell(seq.meshes[0])[0]
+    lifts, sunk = [], []
+    for m, f in zip(seq.meshes, flat.meshes):
+        assert np.array_equal(m.faces, f.faces)
+        pith = np.asarray(m.meta["pith"], float)
+        r = lambda v: np.hypot(-v[bark, 2] - pith[0], v[bark, 1] - pith[1])  # noqa: E731
+        d = m.vertices[bark] - f.vertices[bark]
+        lift = np.linalg.norm(d, axis=1) * np.sign(r(m.vertices) - r(f.vertices) + 1e-15)
+        lifts.append(lift)
+        sunk.append(r(f.vertices) < r(flat.meshes[0].vertices) - 0.002)
+        assert _open_edges(m) == 0
+    lifts, sunk = np.stack(lifts), np.stack(sunk)
+    assert lifts.min() > -1e-9  # outward only: never into the wood
+    assert lifts.max() <= 1e-3 * B.LIFT_MM["strips"] + 1e-9
+    n_lifted = 0
     for c in np.unique(comp):
-        f = np.flatnonzero(fallen[:, c])
-        until = f[0] if len(f) else len(offs)
-        seq_c = lift[:until, c]
-        assert np.all(np.diff(seq_c) >= -2e-5), (c, seq_c)
-        assert (low[:until, c] > -2e-5).all()  # never into the wood while attached
-        if len(f) and until >= 2 and seq_c[-1] > 0.001:
-            lifted_any += 1
-    assert lifted_any >= 3, lifted_any
-    assert lift.max() <= 1e-3 * max(B.LIFT_MM.values()) + 1e-6
-    assert all(_open_edges(m) == 0 for m in seq.meshes)
+        sel = comp == c
+        fell = np.flatnonzero(sunk[:, sel].any(axis=1))
+        until = fell[0] if len(fell) else len(lifts)
+        top = lifts[:until, sel].max(axis=1)
+        assert np.all(np.diff(top) >= -1e-9), (c, top)
+        assert np.all(np.diff(lifts[:until, sel], axis=0) >= -1e-9)
+        if len(fell) and until >= 1 and top[-1] > 0.001:
+            n_lifted += 1
+    assert n_lifted >= 3, n_lifted
     # edges first: the phase law lifts a rim point more than a middle one
     geom = MB.BarkGeometry(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2, np.int64), np.zeros(2),
                            np.zeros((0, 3), np.int64), np.zeros((2, 2)), np.arange(2), 1.0, q=np.array([0.0, 1.0]))

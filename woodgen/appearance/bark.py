@@ -75,7 +75,7 @@ def locate(lay, u: np.ndarray, x: np.ndarray, full: bool = False):
     """(piece (n,), inside distance to the piece's edge (n,), m: negative outside
     it, in a fissure) of points (u, x), by the layout's wandering fissures and
     jagged ends (:class:`woodgen.simulation.bark.BarkLayout`). With ``full``
-    also the column fraction s and the depth factor of the nearest fissure."""
+    also the column fraction s, the depth factor and the half width (m) of the nearest fissure."""
     perim, L = lay.perimeter, lay.length
     u = np.mod(np.asarray(u, float), 1.0)
     x = np.asarray(x, float)
@@ -108,9 +108,12 @@ def locate(lay, u: np.ndarray, x: np.ndarray, full: bool = False):
     d = np.minimum(np.minimum(dl, dr), dx)
     if not full:
         return k, d
-    depth = np.where(dl < dr, lay.depth(j, x), lay.depth(j + 1, x))
-    depth = np.where(dx < np.minimum(dl, dr), 1.0, depth)
-    return k, d, s, depth
+    near_l = dl < dr
+    depth = np.where(near_l, lay.depth(j, x), lay.depth(j + 1, x))
+    cross = dx < np.minimum(dl, dr)
+    depth = np.where(cross, 1.0, depth)
+    half = np.where(cross, lay.fissure_u, np.where(near_l, hl, hr)) * perim
+    return k, d, s, depth, half
 
 
 def _texel_uv(isl, rows, cols, size):
@@ -208,10 +211,10 @@ def _island_fields(lay, fig, isl, size: int, seed: int, which: str):
     uv = _texel_uv(isl, rows.ravel(), cols.ravel(), size)
     if which == "side":
         uv[:, 1] -= 0.5 * lay.length  # the side's raw v is m from the -X end; the layout's x is centred
-    k, d, _, depth = locate(lay, uv[:, 0], uv[:, 1], full=True)
+    k, d, _, depth, half = locate(lay, uv[:, 0], uv[:, 1], full=True)
     out = {"u": uv[:, 0], "x": uv[:, 1], "k": k}
     bright, h, red = _pattern(fig, uv[:, 0] * lay.perimeter, uv[:, 1], seed, k)
-    out.update(d=d, bright=bright, h=h, red=red, depth=depth)
+    out.update(d=d, bright=bright, h=h, red=red, depth=depth, half=half)
     out = {n: a.reshape(nr, nc) for n, a in out.items()}
     with _FIELDS_LOCK:
         if len(_FIELDS) >= _FIELDS_MAX:
@@ -252,7 +255,8 @@ def _shade(lay, fig, f: dict, outer, fissure, t: float, seed: int):
         lifted = fray & ~parted
         base = np.where(lifted[:, None], base * 1.25 + 0.08 * fissure[None, :], base)
         h = np.where(parted, h - 0.0008, np.where(lifted, h + 0.0004, h))
-    wall = np.clip(-d / np.maximum(crown, 1e-6), 0.0, 1.0)
+    # the wall's UVs span 0.9 of the half fissure (woodgen.mesh.bark): rim to foot
+    wall = np.clip(-d / np.maximum(0.9 * np.asarray(f["half"], float), 1e-5), 0.0, 1.0)
     inside = d >= 0
     wcol = outer[None, :] * (1 - wall[:, None]) + fissure[None, :] * wall[:, None]
     wcol = wcol * ((0.45 + 0.3 * vnoise(u_m / 0.002, x / 0.002, seed + 9)) * (1.25 - 0.45 * depth)

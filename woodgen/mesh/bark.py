@@ -284,7 +284,14 @@ def _shell(uu, xx, perim, crown, relief, pattern, layout, j, mouth_l, mouth_r, w
     # the wall foot's UV pushed out from the piece by the wall's height, across its edge
     out_u = np.where(ci == 0, -1.0, np.where(ci == nc - 1, 1.0, 0.0))
     out_x = np.where(ri == 0, -1.0, np.where(ri == nr - 1, 1.0, 0.0))
-    wall_h = fh[rim] + INNER_OFFSET
+    # pushed at most nine tenths of the half fissure there, so the foot's texels
+    # stay in its own fissure (woodgen.appearance.bark shades the wall by it)
+    half_l = np.full(n_rim, MOUTH_MARGIN) if mouth_l else layout.half_u(j, rx) * perim
+    half_r = np.full(n_rim, MOUTH_MARGIN) if mouth_r else layout.half_u(j + 1, rx) * perim
+    half_end = 0.5 * float(layout.figures["fissure_width"])
+    room = np.where(ci == 0, half_l, np.where(ci == nc - 1, half_r, np.inf))
+    room = np.minimum(room, np.where((ri == 0) | (ri == nr - 1), half_end, np.inf))
+    wall_h = np.minimum(fh[rim] + INNER_OFFSET, 0.9 * room)
     u = np.concatenate([fu, ru, ru, ru])
     x = np.concatenate([fx, rx, rx, rx])
     hh = np.concatenate([fh, fh[rim], np.full(2 * n_rim, -INNER_OFFSET)])
