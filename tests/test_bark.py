@@ -407,7 +407,9 @@ def test_texture_follows_the_outlines(species):
     geom = MB.build(lay, lat, np.asarray(lat.positions, float), 48)
     crown = geom.h > 0
     k, d = locate(lay, geom.u[crown], geom.x[crown])
-    assert (k == geom.piece[crown]).mean() > 0.995
+    inner = geom.q[crown] > 0.05  # off the rim (a rim point lies on the edge itself)
+    assert (k == geom.piece[crown])[inner].mean() > 0.995
+    assert (k == geom.piece[crown]).mean() > 0.97
     assert np.percentile(d, 1) > -1.5e-3 and np.percentile(d, 90) > 0.002
     # the wall feet's UVs (each shell: crown grid, rim tops, rim feet, underside): in the fissure
     foot = []

@@ -39,7 +39,7 @@ from .params import A_LABEL
 #: Greying of the outer bark outdoors: share of the way to grey, and its time, years.
 BARK_GREY, BARK_GREY_YEARS = 0.45, 2.5
 #: Spread of the crown's brightness between pieces (weathered or fresh-broken), by pattern.
-PIECE_SHADE = {"ridges": 0.3, "plates": 0.5, "strips": 0.4}
+PIECE_SHADE = {"ridges": 0.3, "plates": 0.45, "strips": 0.25}
 #: Roughness of bark crowns and fissures (8-bit).
 ROUGH_CROWN, ROUGH_FISSURE = 232, 250
 
@@ -82,7 +82,9 @@ def locate(lay, u: np.ndarray, x: np.ndarray, full: bool = False):
     C = len(lay.col_tau)
     # the column: by the fissures' mean positions, then one step either way
     # (a fissure never wanders past half its columns' widths)
-    j = np.clip(np.searchsorted(lay.col_u, u, side="right") - 1, 0, C - 1)
+    u0 = np.mod(u - lay.spiral * x, 1.0)  # the fissures' mean lines wind round by the spiral
+    j = np.clip(np.searchsorted(lay.col_u, u0, side="right") - 1, 0, C - 1)
+    u = np.where(u - u0 > 0.5, u - 1.0, np.where(u0 - u > 0.5, u + 1.0, u))
     for _ in range(2):
         lo_c, hi_c = lay.curve_u(j, x), lay.curve_u(j + 1, x)
         j = np.where(u < lo_c, j - 1, np.where(u >= hi_c, j + 1, j))
@@ -145,13 +147,13 @@ def _pattern(fig, u_m, x_m, seed, piece):
     t = float(fig["thickness"])
     pv = _hash(piece, np.zeros_like(piece), seed + 7)
     if kind == "strips":
-        f1 = vnoise(u_m / 0.0012, x_m / 0.15, seed)  # fibres along the log
-        gap = np.clip(1.0 - np.abs(vnoise(u_m / 0.003, x_m / 0.5, seed + 14) - 0.5) / 0.06, 0.0, 1.0)
+        f1 = vnoise(u_m / 0.003, x_m / 0.2, seed)  # fibres along the log
+        gap = np.clip(1.0 - np.abs(vnoise(u_m / 0.007, x_m / 0.45, seed + 14) - 0.5) / 0.05, 0.0, 1.0)
         f2 = vnoise(u_m / 0.0045, x_m / 0.25, seed + 1)
         peel = vnoise(u_m / 0.012, x_m / 0.12, seed + 2)
         peeled = np.clip((peel - 0.62) / 0.08, 0.0, 1.0)
         f3 = vnoise(u_m / 0.0008, x_m / 0.03, seed + 6)
-        bright = 0.5 + 0.3 * f1 + 0.4 * f2 * f2 + 0.15 * f3 + 0.2 * peeled - 0.35 * gap
+        bright = 0.45 + 0.45 * f1 + 0.35 * f2 * f2 + 0.15 * f3 + 0.25 * peeled - 0.45 * gap
         height = 0.0009 * (f1 - 0.5) + 0.0005 * f2 + 0.0003 * f3 - 0.0008 * peeled - 0.0007 * gap
         red = 0.7 * peeled
     elif kind == "plates":

@@ -5,16 +5,26 @@ two of its faces) lying on the wood's side surface, appended to the log's mesh
 after the boolean and end caps (the log stays one closed solid; the pieces are
 more closed components of the same mesh, labelled :data:`~.labels.BARK`):
 
-* **crown**: a grid over the piece's ``(u, x)`` rectangle (columns about
-  ``perimeter / ring`` apart, rows at most :data:`ROW_SPACING` and ``L / 12``
-  apart, plus the stem form's slicing planes, so the bark bends with the
-  stem), lifted radially off the outline by a profile per pattern: the crown
-  at the species' thickness, falling by ``relief`` of it towards the piece's
-  edges (the fissures between pieces are V-grooves whose walls are bark);
+* **crown**: a grid mapped onto the piece's outline (:mod:`woodgen.simulation.bark`:
+  its long edges are the walls of the wandering fissures either side, its
+  ends the jagged cross fissures): columns at even fractions across the piece
+  (about ``perimeter / ring`` apart, an odd count, so one runs along the
+  middle), rows at fixed x at most :data:`ROW_SPACING` and ``L / 12`` apart
+  (plus the stem form's slicing planes, so the bark bends with the stem, and
+  the plates' fissure kinks), its first and last row on the jagged ends;
+  lifted radially off the outline by a profile per pattern: the crown at the
+  piece's thickness, falling towards each edge by ``relief`` times that
+  fissure's depth there (a furrow that narrows is shallow: ridges merge);
 * **walls** round the piece's edge, from the crown's rim down to
   :data:`INNER_OFFSET` below the wood surface (so no gap opens where the wood's
   outline and the bark's chords differ by a fraction of a millimetre);
-* **underside**: a fan over the rim at that depth (never seen).
+* **underside** at that depth (never seen): a ladder between the two long
+  edges and a fan at each end (:func:`shell_faces`, which also makes the
+  coarser shells of the levels of detail from sub-grids of the same vertices).
+
+Lifting: a piece about to fall (:meth:`~woodgen.simulation.bark.BarkLayout.lift_phase`)
+is moved out along its rays by :func:`lift_offsets`, rims first, every copy
+of a point by the same amount, so the shell stays closed and never enters the wood.
 
 Points follow the wood: a point at ``(u, h, x)`` is the outline point at rest
 arc fraction ``u`` (between its two boundary nodes, at this Section's node

@@ -86,17 +86,20 @@ THICKNESS_SPREAD = 0.12
 PATTERN_SHADOW_SIGMA = {"ridges": 0.55, "plates": 0.5, "strips": 0.4}
 #: Wander of the fissure centre lines: (wavelength over the piece length or
 #: width, amplitude over the narrower neighbouring column's width).
-WANDER = {"ridges": (("length", 0.35), 0.32), "plates": (("length", 0.5), 0.22),
+WANDER = {"ridges": (("length", 0.35), 0.32), "plates": (("length", 0.4), 0.3),
           "strips": (("length", 0.5), 0.16)}
 #: Range of a fissure's width factor along it (over the species' width); the
 #: depth factor follows it (a narrow furrow is shallow: two ridges merging).
-FISSURE_WIDTH_RANGE = {"ridges": (0.05, 1.7), "plates": (0.55, 1.45), "strips": (0.4, 1.3)}
+FISSURE_WIDTH_RANGE = {"ridges": (0.05, 1.7), "plates": (0.08, 1.6), "strips": (0.3, 1.3)}
 #: No column is narrower anywhere than this share of its mean width.
 MIN_COLUMN_SHARE = 0.35
 #: Ends of pieces: largest slope of a cross fissure across its column (m/m),
 #: and the jag's amplitude over the column's width; jag nodes across a column.
-BREAK_SLOPE = {"ridges": 0.25, "plates": 0.35, "strips": 0.3}
-BREAK_JAG = {"ridges": 0.12, "plates": 0.08, "strips": 0.18}
+BREAK_SLOPE = {"ridges": 0.25, "plates": 0.5, "strips": 0.6}
+BREAK_JAG = {"ridges": 0.12, "plates": 0.1, "strips": 0.35}
+#: Spiral grain of the strips: the fissures' slope round the log, degrees (woodgen
+#: estimate: hinoki and sugi bark strips wind slightly round the stem).
+SPIRAL_DEGREES = {"strips": 2.5}
 BREAK_NODES = 6
 #: A piece loosens this long before it falls (years), lifting off the wood by
 #: up to this much (mm) at its edges.
@@ -158,6 +161,7 @@ class BarkLayout:
     break_of: np.ndarray = None  # (P, 2) cross fissure at each piece's start and end (-1: the log's end)
     break_x0: np.ndarray = None  # (B,) nominal x of each cross fissure
     break_dev: np.ndarray = None  # (B, BREAK_NODES) its x offset (m) at evenly spaced s across the column
+    spiral: float = 0.0  # arc fraction per m along the log every fissure drifts by (spiral grain)
 
     @property
     def pattern(self) -> str:
@@ -183,9 +187,10 @@ class BarkLayout:
         j = np.asarray(j, np.int64)
         C = len(self.col_tau)
         base = np.where(j >= C, 1.0, 0.0) + self.col_u[j % C]
+        x = np.asarray(x, float)
         if self.wander_amp is None:
-            return base + 0.0 * np.asarray(x, float)
-        return base + self.wander_amp[j % C] * self._spline(self.wander_nodes, j % C, x)
+            return base + 0.0 * x
+        return base + self.spiral * x + self.wander_amp[j % C] * self._spline(self.wander_nodes, j % C, x)
 
     def width_factor(self, j, x) -> np.ndarray:
         """Width of fissure j at x over the species' fissure width."""
@@ -362,6 +367,7 @@ def _outlines(lay: BarkLayout, seed: int) -> None:
     if C < 2:
         amp[:] = 0.0
     lay.wander_amp = amp
+    lay.spiral = float(np.tan(np.radians(SPIRAL_DEGREES.get(pat, 0.0)))) / perim
     # no column narrower than MIN_COLUMN_SHARE of its width anywhere (sampled
     # at an eighth of the wavelength; the amplitudes either side shrink)
     xs = np.linspace(-0.5 * L, 0.5 * L, int(np.ceil(8 * L / lam)) + 1)
