@@ -124,7 +124,7 @@ def _texel_uv(isl, rows, cols, size):
     return isl.to_raw(a)
 
 
-def _flakes(u_m, x_m, across: float, along: float, seed: int):
+def _flakes(u_m, x_m, across: float, along: float, seed: int, crack_w: float = 0.0009):
     """(brightness 0..1, height 0..1, crack 0..1) of flakes: cells of a warped
     brick grid ``across`` x ``along`` (m), each its own height and shade, split
     by thin cracks along their borders."""
@@ -137,7 +137,7 @@ def _flakes(u_m, x_m, across: float, along: float, seed: int):
     fa, fb = a - col, b - row
     e = np.minimum(np.minimum(fa, 1 - fa) * across, np.minimum(fb, 1 - fb) * along)
     ci, ri = col.astype(np.int64) + (1 << 20), row.astype(np.int64) + (1 << 20)
-    crack = np.clip(1.0 - e / 0.0009, 0.0, 1.0)
+    crack = np.clip(1.0 - e / crack_w, 0.0, 1.0)
     return _hash(ci, ri, seed + 3), _hash(ci, ri, seed + 4), crack
 
 
@@ -168,10 +168,10 @@ def _pattern(fig, u_m, x_m, seed, piece):
         red = 0.45 * layers + 0.2 * crack
     else:  # ridges: blocky flakes on the ridge's top, split by fine cracks, fibres along
         f1 = vnoise(u_m / 0.003, x_m / 0.05, seed)
-        bright_f, height_f, crack = _flakes(u_m, x_m, 0.009, 0.03, seed + 12)
+        bright_f, height_f, crack = _flakes(u_m, x_m, 0.012, 0.045, seed + 12, 0.0016)
         fine = vnoise(u_m / 0.0015, x_m / 0.0015, seed + 5)
-        bright = 0.8 + 0.25 * bright_f + 0.2 * f1 + 0.08 * fine - 0.3 * crack
-        height = 0.0012 * height_f + 0.0004 * (f1 - 0.5) - 0.0012 * crack + 0.0002 * fine
+        bright = 0.78 + 0.35 * bright_f + 0.15 * f1 + 0.08 * fine - 0.45 * crack
+        height = 0.0018 * height_f + 0.0004 * (f1 - 0.5) - 0.0015 * crack + 0.0002 * fine
         red = 0.12 * f1 + 0.25 * crack
     # pieces differ: weathered or fresh-broken, redder or greyer (woodgen estimate)
     pr = _hash(piece, np.ones_like(piece), seed + 8)

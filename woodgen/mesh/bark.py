@@ -131,11 +131,11 @@ def _cut(left: np.ndarray, right: np.ndarray, holes: np.ndarray, min_du: float) 
 def _profile(pattern: str, d: np.ndarray, width: float, relief) -> np.ndarray:
     """Crown height over the thickness (0..1) at distance d (m) from an edge
     whose fissure is ``relief`` of the thickness deep: strips flat with narrow
-    bevels, plates flat-topped with rounded shoulders, ridges peaked (a crest
-    along the middle)."""
-    reach = {"strips": 0.18, "plates": 0.3, "ridges": 0.5}[pattern] * width
+    bevels, plates flat-topped with rounded shoulders, ridges blocky (a broad
+    top between steep shoulders; the flakes on it are in the textures)."""
+    reach = {"strips": 0.18, "plates": 0.3, "ridges": 0.4}[pattern] * width
     s = np.clip(d / max(reach, 1e-9), 0.0, 1.0)
-    shape = s ** 0.8 if pattern == "ridges" else 1.0 - (1.0 - s) ** 2
+    shape = 1.0 - (1.0 - s) ** 3 if pattern == "ridges" else 1.0 - (1.0 - s) ** 2
     return 1.0 - relief * (1.0 - shape)
 
 
