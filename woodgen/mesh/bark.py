@@ -187,7 +187,8 @@ def build(layout, lattice, mouth_positions, ring: int, form_planes=(), keep=None
         left, right = layout.piece_u(k, x_rows)
         for pl, pr, mouth_l, mouth_r in _cut(left, right, holes, MIN_WIDTH / perim):
             wmax = float((pr - pl).max())
-            nc = max(int(np.ceil(wmax / du_grid)), 2)
+            # at least 5 columns for ridges (a broad top between two shoulders; 3 make a saw-tooth)
+            nc = max(int(np.ceil(wmax / du_grid)), 4 if pattern == "ridges" else 2)
             nc += nc % 2  # an odd count of columns: one through the middle (a ridge's crest)
             nc += 1
             s = np.linspace(0.0, 1.0, nc)
