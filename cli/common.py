@@ -113,8 +113,8 @@ def add_spec_flags(parser: argparse.ArgumentParser, only: tuple[str, ...] | None
     if only is None or "bark" in only:
         group = parser.add_argument_group("bark")
         group.add_argument("--bark", dest="bark", nargs="?", const="on", default=None,
-                           help="bark on the log: on (the flag alone), off (the default), peeled (debarked, as off) "
-                                "or auto (the species' default: on for every bundled species)")
+                           help="bark on the log: auto (the default: the species' choice, on for every bundled species), "
+                                "on (the flag alone), off or peeled (a debarked log, wood only)")
         group.add_argument("--no-bark", dest="bark", action="store_const", const="off",
                            help="a debarked log (as --bark off)")
 

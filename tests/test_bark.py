@@ -310,7 +310,7 @@ def test_cli_bark_flags(capsys):
     assert spec_from_args(p.parse_args(["--no-bark"])).bark == "off"
     assert spec_from_args(p.parse_args(["--bark"])).bark == "on"
     assert spec_from_args(p.parse_args(["--bark", "peeled"])).bark == "peeled"
-    assert spec_from_args(p.parse_args([])).bark == "off"  # opt-in for now (woodgen.spec)
+    assert spec_from_args(p.parse_args([])).bark == "auto"  # the species' choice (woodgen.spec)
     assert spec_from_args(p.parse_args(["--bark", "auto"])).resolved_bark() is not None
     code = main(["generate", "--bark-pattern", "zebra"])
     err = capsys.readouterr().err.strip()

@@ -36,8 +36,11 @@ SILHOUETTE = {1: 0.02, 2: 0.05, 3: 0.06}
 
 
 def _case(species, diameter, years, seed, topology, cracks):
+    # debarked: the triangle budgets, label sets and the floor prism here are the
+    # wood's; the default log's bark shells do not yet decimate to 1/16 nor reach the
+    # floor (tests/test_bark_default.py, test_lods_of_the_default_log_*)
     spec = Spec(species=species, diameter=diameter, years=years, seed=seed, nodes=4000,
-                sections=3, texture_size=64, segments=256)
+                sections=3, texture_size=64, segments=256, bark="off")
     result = synthetic_result(spec, n_cracks=cracks)
     meshes = build_meshes(result, spec, topology)
     return spec, result, meshes, build_lods(meshes, DEFAULT_RATIOS)

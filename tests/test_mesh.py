@@ -24,8 +24,11 @@ from woodgen.mesh.geometry import PLANE_TO_3D, resample_outline, to_3d, to_plane
 from woodgen.mesh.sequence import slice_plane
 
 #: The straight prism these tests measure against the simulated section (the stem
-#: form, which shapes it, has its own tests: tests/test_stem_form.py).
-CYLINDER = dict(taper=0.0, ovality=1.0, sweep=0.0)
+#: form, which shapes it, has its own tests: tests/test_stem_form.py), debarked: the
+#: volumes, end-face openings, slice areas and vertex identities here are the wood's
+#: (the default log's bark shells, closed at every Section in both topologies, are
+#: tested in tests/test_bark.py and tests/test_bark_default.py).
+CYLINDER = dict(taper=0.0, ovality=1.0, sweep=0.0, bark="off")
 SPEC = Spec(nodes=4000, sections=6, seed=3, **CYLINDER)
 
 

@@ -103,10 +103,12 @@ def test_the_run_hands_its_options_down():
 
 def test_the_budget_stops_a_run_naming_section_and_budget():
     """A tiny iteration budget stops the run in its first Section with one
-    BudgetExceeded line naming the Section and the budget."""
+    BudgetExceeded line naming the Section and the budget. Debarked: the bare
+    wood dries (and loads the lattice) from the first Section; in bark the first
+    loaded Section comes later (the next test)."""
     import woodgen
 
-    spec = Spec(nodes=2000, sections=3, years=1, seed=2)
+    spec = Spec(nodes=2000, sections=3, years=1, seed=2, bark="off")
     opt = Options.of(step_budget=1, moisture_process=False)
     with pytest.raises(BudgetExceeded) as e:
         woodgen.simulate(spec, options=opt)
@@ -117,3 +119,25 @@ def test_the_budget_stops_a_run_naming_section_and_budget():
     assert isinstance(e.value, WoodgenError) and "\n" not in msg
     assert msg.startswith("Section 1:") and f"budget of {budget:,} " in msg and "step_budget = 1 " in msg
     assert e.value.section == 1 and e.value.budget == budget
+
+
+def test_the_budget_stops_the_default_log_in_bark_at_its_first_loaded_section():
+    """The default log (in bark, which slows the drying): the same one-line
+    BudgetExceeded naming the Section it stopped in and the budget, and the run of
+    the Sections before it, at the same ages, completes within the budget."""
+    import woodgen
+
+    spec = Spec(nodes=2000, sections=3, years=1, seed=2)
+    assert spec.resolved_bark() is not None
+    opt = Options.of(step_budget=1, moisture_process=False)
+    with pytest.raises(BudgetExceeded) as e:
+        woodgen.simulate(spec, options=opt)
+    msg, k = str(e.value), e.value.section
+    budget = opt.numerics.section_budget(4, woodgen.simulation.lattice_for(spec).n_nodes)
+    assert isinstance(e.value, WoodgenError) and "\n" not in msg
+    assert 1 <= k <= spec.sections and msg.startswith(f"Section {k}:")
+    assert f"budget of {budget:,} " in msg and e.value.budget == budget
+    if k > 1:
+        before = spec.replace(sections=k - 1, years=spec.years * (k - 1) / spec.sections)
+        res = woodgen.simulate(before, options=opt)
+        assert len(res.states) == k

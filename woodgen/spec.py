@@ -146,10 +146,9 @@ class Spec:
     directions; 0 square), ``end_marks`` ('circular' saw arcs, 'chainsaw'
     grooves or 'none', in the end faces' normal map).
     Bark (:mod:`woodgen.simulation.bark`; None: the species' figure, ``[bark]``
-    in its file): ``bark`` ('off', the default for now: the debarked log of
-    earlier versions, whose simulation and meshes the tests and twins hold;
-    'on'; 'auto': the species' default, on for every bundled species; or
-    'peeled', the same as 'off'), ``bark_thickness`` (m, single
+    in its file): ``bark`` ('auto', the default: the species' choice, the
+    ``default`` of its ``[bark]`` table, on for every bundled species; 'on';
+    'off': the debarked log, wood only; or 'peeled', the same as 'off'), ``bark_thickness`` (m, single
     thickness at the log's diameter), ``bark_pattern`` ('strips', 'plates',
     'ridges'), ``bark_loosening_time`` (years, e-folding time of the attached
     bark area outdoors after the loosening onset).
@@ -208,7 +207,7 @@ class Spec:
     knot_density: float | None = None
     knot_size: float | None = None
     # bark (woodgen.simulation.bark, woodgen.mesh.bark; checked in _validate_bark) --
-    bark: str = "off"
+    bark: str = "auto"
     bark_thickness: float | None = None
     bark_pattern: str | None = None
     bark_loosening_time: float | None = None
