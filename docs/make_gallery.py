@@ -16,7 +16,7 @@ generated and rendered. Every asset is cached under ``--cache`` by its arguments
 a hash of woodgen's source (a change to woodgen's code re-renders everything, as
 it should: the pictures would be stale); every tile by its asset, view and render
 settings. Each row generates ONE static asset (``--age``) at the default log's
-settings (hinoki, 0.3 m x 1.0 m, 5 years, 10,000 nodes, 24 Sections, 2048 texels) with
+settings (hinoki in bark, 0.3 m x 1.0 m, 5 years, 10,000 nodes, 24 Sections, 2048 texels) with
 only the row's flags changed. The sheets are written into ``docs/images/`` as
 ``gallery_<group>.png``.
 """
@@ -124,9 +124,11 @@ ROWS = (
     Row("ends", "no saw marks, detail", (*FRESH, "--end-marks", "none"), ("end",),
         "the centre of the end face at twice the size", zoom=2),
     # --- to add when their flags land (issue 28) --------------------------------------
+    # bark is on by default (Spec.bark 'auto', the species' choice): uncomment with the
+    # next render (tests/test_gallery.py wants each group's sheet in docs/gallery.md)
     # Row("bark", "bark (default)", FRESH, ("hero", "side"), "bark on the side, fresh"),
-    # Row("bark", "no bark", (*FRESH, "--no-bark"), ("hero",), "debarked log"),
-    # Row("bark", "bark, 5 years", (*AGED, "--bark"), ("hero", "side"), "bark loosened with age"),
+    # Row("bark", "no bark", (*FRESH, "--bark", "off"), ("hero", "side"), "debarked log (--no-bark)"),
+    # Row("bark", "bark, 5 years (default)", AGED, ("hero", "side"), "bark loosened and partly fallen"),
     # Row("knots", "knots (default)", AGED, ("side", "end"), "knots on the side, checks at knots"),
     # Row("knots", "no knots", (*AGED, "--knots", "0"), ("side",), "a clear log"),  # flag name: see the knots branch
 )

@@ -122,7 +122,7 @@ Default, ``mode="nodes"`` (scale switch): an animated asset through the ages.
 Shader attributes
 -----------------
 ``shader_attributes=True`` adds application-specific float attributes
-``_LABEL`` (0 side, 1 end grain, 2 crack, 4 knot), ``_KNOT`` (1 on a knot's
+``_LABEL`` (0 side, 1 end grain, 2 crack, 3 bark, 4 knot), ``_KNOT`` (1 on a knot's
 faces, :data:`KNOT_ATTRIBUTE`), ``_RADIUS_NORM``, ``_RING_PHASE``,
 ``_HEARTWOOD`` and ``_CRACK_SECTION`` (opening Section, -1 off cracks), so an
 end-grain shader can draw rings: three.js, Babylon.js and Blender keep them
