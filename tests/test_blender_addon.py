@@ -190,6 +190,7 @@ def test_custom_properties(session):
         assert spec[key] == LOG[key if key != "lods" else "lods"]
     assert spec["frames_per_section"] == LOG["fps"] and spec["up_axis"] == "Z"
     assert (spec["stem_position"], spec["end_marks"]) == ("butt", "chainsaw")
+    assert spec["bark"] == "auto"  # the dialog's default: the species' choice (bark on)
     assert spec["pith_offset"] == pytest.approx(0.15) and spec["taper"] is None
     assert p["woodgen_input_hash"] == woodgen.Spec.from_mapping(spec).input_hash()
     assert p["woodgen_version"] == woodgen.__version__

@@ -119,6 +119,12 @@ class LogParameters:
                             items=[("circular", "Circular saw", "arcs of a circular saw on the end faces"),
                                    ("chainsaw", "Chainsaw", "grooves of a chainsaw"),
                                    ("none", "None", "smooth end faces")])
+    bark: EnumProperty(name="Bark", default="auto",
+                       items=[("auto", "Species' default", "the species' choice: bark on every bundled species "
+                                                           "(default)"),
+                              ("on", "On", "bark on the side, loosening and falling with age"),
+                              ("off", "Off", "a debarked log, wood only"),
+                              ("peeled", "Peeled", "a debarked log (as off)")])
     # the species' figures unless switched on (woodgen takes the species' value when unset)
     use_taper: BoolProperty(name="Taper", default=False, description="set the taper instead of the species'")
     taper: FloatProperty(name="Taper", default=0.01, min=0.0, max=0.05,
@@ -146,7 +152,7 @@ class LogParameters:
              "sections": "--sections", "nodes": "--nodes", "seed": "--seed", "schedule": "--schedule",
              "climate": "--climate", "frames_per_section": "--frames-per-section", "lods": "--lods",
              "texture_size": "--texture-size", "stem_position": "--stem-position",
-             "end_angle": "--end-angle", "end_marks": "--end-marks"}
+             "end_angle": "--end-angle", "end_marks": "--end-marks", "bark": "--bark"}
     #: Figures passed only when their use_<name> switch is on (else the species').
     OPTIONAL = {"taper": "--taper", "ovality": "--ovality", "sweep": "--sweep",
                 "pith_offset": "--pith-offset", "reaction_wood": "--reaction-wood",
@@ -216,7 +222,7 @@ class LogParameters:
         col.prop(self, "texture_size")
         col.prop(self, "fast")
         col = layout.column(align=True, heading="Form")
-        for name in ("stem_position", "end_angle", "end_marks"):
+        for name in ("stem_position", "end_angle", "end_marks", "bark"):
             col.prop(self, name)
         for name in self.OPTIONAL:
             row = col.row(align=True)
