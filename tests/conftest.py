@@ -36,6 +36,16 @@ def default_run_3000():
     return woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=1))
 
 
+@pytest.fixture(scope="session")
+def debarked_run_3000():
+    """default_run_3000 debarked (``bark='off'``), for the expectations of the bare
+    side's drying and checking, which the default log's bark slows and delays
+    (test_simulation's moist_run_debarked, test_cracks' run_debarked). Do not modify it."""
+    from woodgen.spec import Spec
+
+    return woodgen.simulate(Spec(nodes=3000, sections=12, years=5, seed=1, bark="off"))
+
+
 @pytest.fixture
 def cli(capfd, monkeypatch):
     """``woodgen ...`` run in this process (``woodgen_cli.main.main``) in folder

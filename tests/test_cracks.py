@@ -311,6 +311,15 @@ def run(default_run_3000):
     return default_run_3000
 
 
+@pytest.fixture(scope="module")
+def run_debarked(debarked_run_3000):
+    """``run`` debarked (``bark='off'``; conftest's session run, shared with
+    test_simulation): the first year's V-shaped surface checks and the widths
+    measured against the flank separation are those of the bare side, whose checks
+    open from the first Section (in bark no check reaches the surface in Section 1)."""
+    return debarked_run_3000
+
+
 def _jumps(cracks):
     """Relative jumps |w[i+1] - w[i]| / max(w[i], w[i+1]) between neighbouring
     points of every crack (pairs where both are 0 left out)."""
@@ -348,13 +357,14 @@ def _outer_third(c):
     return s[np.argmax(c.width)] <= s[-1] / 3.0
 
 
-def test_surface_checks_are_widest_at_the_bark(run):
+def test_surface_checks_are_widest_at_the_bark(run_debarked):
     """While the shell dries (the first year: the outer wood in tension) surface
     checks are V-shaped: width at the mouth >= width at the tip in at least 80 %
     of them (measured 16 of the 18 of 3 points or more in Sections 1-2). Later the seasons swell the shell and close many mouths (width 0 at the
     bark, open below, as the flank positions give); the main check (the widest
     crack reaching the bark) is widest at the mouth end in every Section: mouth
     >= tip and its widest point within the outer third of its length."""
+    run = run_debarked
     v = []
     for st in run.states[1:]:
         if st.time <= 1.0:
@@ -364,6 +374,21 @@ def test_surface_checks_are_widest_at_the_bark(run):
         assert main.width[0] >= main.width[-1], st.index
         assert _outer_third(main), st.index
     assert len(v) >= 10 and np.mean(v) >= 0.8, v
+
+
+def test_in_bark_the_surface_checks_open_later_and_are_widest_at_the_bark(run, run_debarked):
+    """The default log, in bark: the first check to reach the surface opens later
+    than on the debarked log (the bark slows the side's drying), and from then on
+    the main check is widest at the mouth end in every Section, as debarked."""
+    def first_surface(res):
+        return next(st.index for st in res.states[1:] if any(c.reaches_surface for c in st.cracks))
+
+    k = first_surface(run)
+    assert k > first_surface(run_debarked)
+    for st in run.states[k:]:
+        main = max((c for c in st.cracks if c.reaches_surface), key=lambda c: c.width.max())
+        assert main.width[0] >= main.width[-1], st.index
+        assert _outer_third(main), st.index
 
 
 def _flank_separation(lat, pos, broken, c, i, offset=2.0):
@@ -403,7 +428,7 @@ def _flank_separation(lat, pos, broken, c, i, offset=2.0):
     return max(float(n @ (xb - xa - f @ (qb - qa))), 0.0)
 
 
-def test_width_equals_the_flank_separation_from_node_positions(run):
+def test_width_equals_the_flank_separation_from_node_positions(run_debarked):
     """At every point of the three widest cracks of the last Section the width
     matches the flank separation computed independently from the node positions
     (:func:`_flank_separation`: another normal, affine fits instead of the
@@ -411,6 +436,7 @@ def test_width_equals_the_flank_separation_from_node_positions(run):
     the crack's widest opening and 80 % of the points within 15 % (measured 3 %
     and 90 %; the rest are points where one of the two estimates samples a
     flank on another crack or across a sharp bend)."""
+    run = run_debarked
     lat = run.lattice
     st = run.states[-1]
     pos = st.positions.astype(float)

@@ -372,14 +372,19 @@ def test_sapwood_cracks_more_than_heartwood(moist_run):
     assert sap > 2 * heart, (sap, heart)
 
 
-def test_surface_dries_first_and_first_cracks_open_at_the_surface(moist_run):
-    res = moist_run
+@pytest.fixture(scope="module")
+def moist_run_debarked(debarked_run_3000):
+    """moist_run debarked (``bark='off'``): the bare side's drying, which the bark
+    slows (conftest's session run, shared with test_cracks)."""
+    return debarked_run_3000
+
+
+def _surface_first(res, gap_share):
     lat = res.lattice
     mean, amp = res.spec.climate_emc
     s1 = res.states[1]
     emc = emc_at(s1.time, mean, amp)
-    # after the first Section the bark side is near the air's EMC, the core still green
-    assert s1.mc_surface - emc < 0.25 * (s1.mc_core - emc)
+    assert s1.mc_surface - emc < gap_share * (s1.mc_core - emc)
     assert s1.mc_core > res.spec.resolved_species().fsp
     for st in res.states[1:]:
         if st.time <= 1.0:   # later, winter rewetting can make the bark side wetter
@@ -388,6 +393,25 @@ def test_surface_dries_first_and_first_cracks_open_at_the_surface(moist_run):
     b = np.flatnonzero(res.break_section == first)
     rn = 0.5 * (lat.radius_norm[lat.springs[b, 0]] + lat.radius_norm[lat.springs[b, 1]])
     assert np.median(rn) > 0.8
+    return (s1.mc_surface - emc) / (s1.mc_core - emc)
+
+
+def test_surface_dries_first_and_first_cracks_open_at_the_surface(moist_run_debarked):
+    """Debarked: after the first Section the bare side is near the air's EMC (within a
+    quarter of the core's gap), the core still green; the first checks at the surface."""
+    assert moist_run_debarked.spec.resolved_bark() is None
+    _surface_first(moist_run_debarked, 0.25)
+
+
+def test_in_bark_the_surface_still_dries_first_but_slower(moist_run, moist_run_debarked):
+    """The default log, in bark: the side still dries first and the first checks open
+    at the surface, but after the first Section the side's moisture gap is a larger
+    share of the core's than on the debarked log (the bark's resistance)."""
+    assert moist_run.spec.resolved_bark() is not None
+    share = _surface_first(moist_run, 1.0)
+    s1 = moist_run_debarked.states[1]
+    emc = emc_at(s1.time, *moist_run_debarked.spec.climate_emc)
+    assert share > 1.2 * (s1.mc_surface - emc) / (s1.mc_core - emc)
 
 
 def test_broken_never_decreases_and_residual_below_tolerance(moist_run):
