@@ -219,6 +219,27 @@ def test_usd_bark_subset_at_section_0(written, species):
 
 
 @pytest.mark.parametrize("species", EXPORT_IDS)
+def test_usd_round_trip_of_the_default_log(written, species):
+    """Every Section of the default log read back: points, faces and the surface
+    labels (bark among them) as built."""
+    from pxr import Usd, UsdGeom
+
+    from usd_mesh_checks import per_corner
+
+    w = written[species]["a"]
+    stage = Usd.Stage.Open(str(w["usda"]))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath(stage.GetDefaultPrim().GetPath().AppendPath("geo/log")))
+    fps = written[species]["spec"].frames_per_section
+    for m in w["seq"].meshes:
+        t = Usd.TimeCode(m.section * fps)
+        wv, wf = m.welded()
+        np.testing.assert_allclose(np.asarray(mesh.GetPointsAttr().Get(t)), wv, atol=2e-7)
+        np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get(t)), wf.ravel())
+        np.testing.assert_array_equal(per_corner(mesh, "surfaceLabel", t), np.repeat(m.face_label, 3))
+    assert np.any(w["seq"].meshes[0].face_label == BARK)
+
+
+@pytest.mark.parametrize("species", EXPORT_IDS)
 def test_gltf_label_3_at_section_0(written, species):
     from glb_reader import Glb
 

@@ -489,12 +489,15 @@ def _write_all(d, result, meshes, spec, varying=None):
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    """The real mesh builder on its own synthetic result (real lattice, radial checks)."""
+    """The real mesh builder on its own synthetic result (real lattice, radial checks).
+    Debarked: the side's texels, read back, lose chroma as the bare side weathers
+    (under the default log's bark the side stays covered; the default's glTF is read
+    back and validated in tests/test_bark.py and tests/test_bark_default.py)."""
     from synthetic_simulation import synthetic_result
     from woodgen.mesh import build_meshes
 
     spec = Spec(nodes=3000, sections=4, years=2.0, seed=3, topology="stable", segments=64,
-                texture_size=256, gltf_compression="none")
+                texture_size=256, gltf_compression="none", bark="off")
     result = synthetic_result(spec)
     meshes = build_meshes(result, spec, topology="stable")
     varying = build_meshes(result, spec, topology="varying")
@@ -504,12 +507,12 @@ def built(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def real(tmp_path_factory):
-    """A tiny real run: simulate (3,000 nodes, 4 Sections) and mesh."""
+    """A tiny real run: simulate (3,000 nodes, 4 Sections) and mesh; debarked, as ``built``."""
     from woodgen.mesh import build_meshes
     from woodgen.simulation.run import simulate
 
     spec = Spec(nodes=3000, sections=4, years=2.0, seed=3, topology="stable", segments=64,
-                texture_size=256, gltf_compression="none")
+                texture_size=256, gltf_compression="none", bark="off")
     result = simulate(spec)
     meshes = build_meshes(result, spec, topology="stable")
     files = _write_all(tmp_path_factory.mktemp("gltf_real"), result, meshes, spec)

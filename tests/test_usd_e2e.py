@@ -26,8 +26,11 @@ AGES = (0.0, 1.0, 2.0)
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
+    # debarked: the round trip's colour check is the bare wood's greying (under the
+    # default log's bark the side stays covered); the default's USD round trip, in bark,
+    # is tests/test_bark_default.py's test_usd_round_trip_of_the_default_log
     spec = Spec(nodes=3000, sections=4, years=2.0, segments=64, crack_detail=16, age_variants=AGES,
-                texture_size=256)
+                texture_size=256, bark="off")
     result = simulate(spec)
     d = tmp_path_factory.mktemp("e2e")
     out = {}
