@@ -43,6 +43,10 @@ def _spec(case, **kw):
     sp, d, L, y, seed, rate, straight = case
     extra = dict(STRAIGHT) if straight else {}
     extra.update(kw)
+    # debarked: the side's end rows, the turned faces against the unrounded wood
+    # (_unrounded rebuilds the wood only) and the fillet volume are the wood's; the
+    # arris under the default log's bark is not measured here
+    extra.setdefault("bark", "off")
     return Spec(species=sp, diameter=d, length=L, years=y, seed=seed, nodes=2000, sections=3,
                 arris_rate=rate, **extra)
 
