@@ -22,7 +22,10 @@ from woodgen.mesh.sampling import _pith_node
 from woodgen.mesh.sequence import slice_plane
 from woodgen.species import load_form, species_keys
 
-BASE = dict(nodes=3000, sections=3, segments=96, crack_detail=16, texture_size=64)
+#: Debarked: the taper, ovality, sweep and flare are measured on the wood's slices (the
+#: default log's bark shells on the species' form, closed and validated, are
+#: tests/test_bark_default.py's).
+BASE = dict(nodes=3000, sections=3, segments=96, crack_detail=16, texture_size=64, bark="off")
 #: (species, diameter m, length m, years, seed, stem position, form overrides)
 CASES = {
     "hinoki_middle": ("hinoki", 0.3, 1.0, 5.0, 3, "middle", dict(taper=0.02, ovality=1.12, sweep=0.012)),
