@@ -169,7 +169,8 @@ def first_check_shares(seeds=range(5), species="hinoki") -> np.ndarray:
     that area's share of the section)."""
     out = []
     for seed in seeds:
-        spec = Spec(species=species, nodes=2000, years=0.25, sections=3, seed=seed)
+        # debarked: the bare side checks within the first months (in bark no check yet)
+        spec = Spec(species=species, nodes=2000, years=0.25, sections=3, seed=seed, bark="off")
         kf = _one_knot(spec)
         lat = _lattice(spec, kf)
         tree = cKDTree(lat.positions[lat.knot >= 0])
@@ -209,8 +210,9 @@ def test_first_checks_start_at_knots_more_often_than_by_chance(first_checks):
 
 @pytest.fixture(scope="module")
 def knotty_run():
+    # debarked: the knots' ovals on the bare side (under the default log's bark they are covered)
     spec = Spec(species="norway_spruce", nodes=2000, years=0.5, sections=2, seed=0, knot_density=1.5,
-                texture_size=128, segments=128, crack_detail=16)
+                texture_size=128, segments=128, crack_detail=16, bark="off")
     return spec, simulate(spec)
 
 
