@@ -13,7 +13,10 @@ from synthetic_simulation import synthetic_result
 from woodgen.mesh import CRACK, END, SIDE, build_section_mesh
 from woodgen.appearance.textures import bake, rasterise, vertex_tangents
 
-SPEC = Spec(nodes=4000, sections=6, seed=3, years=10.0)
+#: Debarked: the side's weathering over ten years and the wood's three islands (under
+#: the default log's bark the side is covered; the bark's own island is
+#: tests/test_bark.py's and tests/test_bark_default.py's).
+SPEC = Spec(nodes=4000, sections=6, seed=3, years=10.0, bark="off")
 SIZE = 1024
 
 
