@@ -33,9 +33,11 @@ LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 @pytest.fixture(scope="module")
 def asset(tmp_path_factory):
-    """A small aged log: 2,000 nodes, 4 Sections over 3 years (time codes 0-4)."""
+    """A small aged log: 2,000 nodes, 4 Sections over 3 years (time codes 0-4).
+    Debarked: the tiles measure the bare wood's greying and checks, and the label
+    masks colour side, end grain and crack only (bark, label 3, renders black)."""
     out = tmp_path_factory.mktemp("asset") / "a.usdc"
-    generate(woodgen.Spec(nodes=2000, sections=4, years=3, segments=64, seed=1, texture_size=512),
+    generate(woodgen.Spec(nodes=2000, sections=4, years=3, segments=64, seed=1, texture_size=512, bark="off"),
              [out, out.with_suffix(".glb")])
     return out
 
