@@ -69,6 +69,9 @@ SPEC_FLAGS.update({
     "--knot-density": ("knot_density", float, "factor on the species' branches per whorl / per m (0-5; 0: none)"),
     "--knot-size": ("knot_size", float, "factor on the species' branch diameter (0.2-3)"),
 })
+#: Branch stubs (woodgen.simulation.knots.branch_stubs): ``--branch-stubs species|off|<mm>``
+#: sets ``branch_stubs`` and, for a length, ``branch_stub_length`` (:func:`_branch_stubs`).
+STUB_FLAG_FIELDS = ("branch_stubs", "branch_stub_length")
 #: Bark (woodgen.simulation.bark, woodgen.mesh.bark); unset: the species' figures.
 #: ``--bark`` alone is 'on' and ``--no-bark`` 'off' (:func:`add_spec_flags`).
 SPEC_FLAGS.update({
@@ -91,6 +94,17 @@ def _arris_rate(value: str):
         return float(text)
     except ValueError:
         return value
+
+
+def _branch_stubs(value: str) -> dict:
+    """``--branch-stubs``: 'species' or 'off' as such; a number is a stub length in
+    mm for every knot on the side; anything else is passed on as given, for the
+    spec's one-line error."""
+    text = value.strip().lower()
+    try:
+        return {"branch_stubs": "species", "branch_stub_length": float(text) * 1e-3}
+    except ValueError:
+        return {"branch_stubs": value}
 
 
 def _lods(value: str):
@@ -117,6 +131,11 @@ def add_spec_flags(parser: argparse.ArgumentParser, only: tuple[str, ...] | None
                                 "or auto (the species' default: on for every bundled species)")
         group.add_argument("--no-bark", dest="bark", action="store_const", const="off",
                            help="a debarked log (as --bark off)")
+    if only is None or "branch_stubs" in only:
+        parser.add_argument("--branch-stubs", dest="branch_stubs_flag", type=_branch_stubs, default=None,
+                            metavar="species|off|MM",
+                            help="branch stubs where knots reach the side: species (default: the species' "
+                                 "chance and length), off, or a length in mm for every knot on the side")
 
 
 def add_fast_flag(parser: argparse.ArgumentParser) -> None:
@@ -136,6 +155,8 @@ def spec_from_args(args: argparse.Namespace, base: Spec | None = None) -> Spec:
     for dest in BARK_FLAG_FIELDS:
         if getattr(args, dest, None) is not None:
             overrides[dest] = getattr(args, dest)
+    if getattr(args, "branch_stubs_flag", None) is not None:
+        overrides.update(args.branch_stubs_flag)
     preset = getattr(args, "preset", None)
     if getattr(args, "fast", False):
         from woodgen.spec import fast

@@ -207,6 +207,10 @@ class Spec:
     knots: str = "on"
     knot_density: float | None = None
     knot_size: float | None = None
+    # branch stubs where knots reach the side (woodgen.simulation.knots.branch_stubs,
+    # woodgen.mesh.stubs): 'species' or 'off'; a length (m) gives every knot on the side one
+    branch_stubs: str = "species"
+    branch_stub_length: float | None = None
     # bark (woodgen.simulation.bark, woodgen.mesh.bark; checked in _validate_bark) --
     bark: str = "off"
     bark_thickness: float | None = None
@@ -599,6 +603,7 @@ def _validate(s: Spec) -> None:
            f"gltf_mode must be one of {', '.join(GLTF_MODES)}, got '{s.gltf_mode}'")
     _validate_form(s)
     _validate_knots(s)
+    _validate_stubs(s)
     _validate_bark(s)
     _check_ranges(s, ARRIS_RANGES)
 
@@ -615,6 +620,19 @@ def _validate_knots(s: Spec) -> None:
     """The knot fields: one :class:`SpecError` line each."""
     _check(s.knots in KNOT_MODES, f"knots must be one of {', '.join(KNOT_MODES)}, got '{s.knots}'")
     _check_ranges(s, KNOT_RANGES, _KNOT_WHY)
+
+
+#: Range of the branch stub length override, m (woodgen.simulation.knots.branch_stubs).
+STUB_RANGES = {"branch_stub_length": (0.001, 0.3)}
+
+
+def _validate_stubs(s: Spec) -> None:
+    """The branch stub fields: one :class:`SpecError` line each."""
+    from .simulation.knots import STUB_MODES
+
+    _check(s.branch_stubs in STUB_MODES,
+           f"branch_stubs must be one of {', '.join(STUB_MODES)}, got '{s.branch_stubs}'")
+    _check_ranges(s, STUB_RANGES, {"branch_stub_length": "m above the wood; 1 mm to 30 cm"})
 
 
 #: Bark choices: the species' default, on, off, peeled (debarked: the same as off).

@@ -425,6 +425,31 @@ def load_knots(key: str) -> dict:
     return out
 
 
+#: The ``[branch_stubs]`` table of a species file (:func:`woodgen.simulation.knots.branch_stubs`):
+#: TOML key -> (name in :func:`load_stubs`, factor to SI, plausible SI range).
+STUB_FIELDS = {
+    "sound_stub_chance": ("sound_chance", 1.0, (0.0, 1.0)),
+    "sound_stub_length_mm": ("sound_length", 1e-3, (0.0, 0.1)),
+    "dead_stub_chance": ("dead_chance", 1.0, (0.0, 1.0)),
+    "dead_stub_length_mm": ("dead_length", 1e-3, (0.0, 0.3)),
+}
+
+
+@lru_cache(maxsize=None)
+def load_stubs(key: str) -> dict:
+    """The branch stubs of a bundled species (its ``[branch_stubs]`` table), SI:
+    ``sound_chance``, ``sound_length`` (m), ``dead_chance``, ``dead_length`` (m),
+    and ``sources``; one :class:`WoodgenError` line for a missing, unsourced or
+    implausible figure."""
+    origin, doc = _species_doc(key)
+    table = doc.get("branch_stubs")
+    if not isinstance(table, dict):
+        raise WoodgenError(f"{origin}: missing the [branch_stubs] table (branch stubs)")
+    out, sources = _table_figures(table, STUB_FIELDS, "branch_stubs", origin)
+    out["sources"] = sources
+    return out
+
+
 #: The ``[bark]`` table of a species file (woodgen.simulation.bark, woodgen.mesh.bark,
 #: woodgen.appearance.bark): numeric TOML key -> (name in :func:`load_bark`, factor to
 #: SI, plausible SI range).

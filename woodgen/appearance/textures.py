@@ -208,6 +208,11 @@ def _mesh_attributes(mesh, section_times) -> np.ndarray:
     a[:, A_OPEN] = opened
     a[:, A_S] = raw[:, 0]  # side: arc fraction; crack: m from the mouth
     a[:, A_X] = mesh.vertices[:, 0]
+    sx = mesh.meta.get("stub_sx")
+    if sx is not None:  # branch stubs take the knot's texture off the side (woodgen.mesh.stubs)
+        on = np.isfinite(sx[:, 0])
+        a[on, A_S] = sx[on, 0]
+        a[on, A_X] = sx[on, 1]
     return a
 
 

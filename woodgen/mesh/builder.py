@@ -79,7 +79,7 @@ from .geometry import _vertex_normals, resample_outline, to_3d
 from .bark import build as build_bark
 from .bark import face_attached, orient
 from .bark import place as place_bark
-from .labels import BARK, CRACK, END, SIDE
+from .labels import BARK, CRACK, END, KNOT, SIDE
 from .sampling import _lattice_attributes, _pith_node
 from .sequence import MeshSequence, SectionMesh
 from .solid import _labelled_mesh, _log_solid, _split_fields, _split_vertices
@@ -164,6 +164,7 @@ class _Built:
     form: object = None  # the StemForm that shapes them (woodgen.mesh.form)
     bark: tuple = None  # (BarkGeometry, BarkLayout, first bark vertex) or None (woodgen.mesh.bark)
     arris: object = None  # the Arris that rounds the end edges (woodgen.mesh.arris)
+    stubs: tuple = None  # (StubGeometry, first stub vertex) or None (woodgen.mesh.stubs)
 
 
 def _imprint_knots(lat, V, faces, face_label, face_crack, ukey, L):
@@ -254,7 +255,43 @@ def _build(result, state, cracks, spec, stable: bool = False) -> _Built:
         ring_phase = np.concatenate([ring_phase, np.zeros(nb, ring_phase.dtype)])
         crack_section = np.concatenate([crack_section, np.full(nb, -1, crack_section.dtype)])
         bark = (geom, layout, first)
-    atlas_uv, atlas = build_atlas(uvs, vlabel, uvx[:, 2], vcrack, wall_side, perim, diameter)
+    island = vlabel.copy()
+    stub_sx = None
+    stubs = _stub_part(result, state, spec, pos, pith, perim, radius, L)
+    if stubs is not None:
+        from .stubs import orient as orient_stubs
+        from .uvatlas import STUB_ISLAND
+
+        sg, p2s, xst = stubs
+        vs = to_3d(*form.apply(p2s, xst))
+        first, ns = len(verts3), len(vs)
+        sg.faces = orient_stubs(vs, sg.faces, sg.stub)
+        fs = sg.faces + first
+        verts3 = np.vstack([verts3, vs])
+        normals = np.vstack([normals, _vertex_normals(vs, sg.faces)]).astype(normals.dtype)
+        faces = np.vstack([faces, fs]).astype(faces.dtype)
+        face_label = np.concatenate([face_label, np.full(len(fs), KNOT, face_label.dtype)])
+        face_crack = np.concatenate([face_crack, np.full(len(fs), -1, face_crack.dtype)])
+        vlabel = np.concatenate([vlabel, np.full(ns, KNOT, vlabel.dtype)])
+        island = np.concatenate([island, np.full(ns, STUB_ISLAND, island.dtype)])
+        vcrack = np.concatenate([vcrack, np.full(ns, -1, vcrack.dtype)])
+        weld = np.concatenate([weld, (sg.weld + (int(weld.max()) + 1 if len(weld) else 0)).astype(weld.dtype)])
+        uvs = np.vstack([uvs, sg.uv.astype(uvs.dtype)])
+        uvx = np.vstack([uvx, np.c_[p2s, xst].astype(uvx.dtype)])
+        centre = np.vstack([centre, p2s.astype(centre.dtype)])
+        delta = np.vstack([delta, np.zeros((ns, 2), delta.dtype)])
+        wall_side = np.concatenate([wall_side, np.zeros(ns, wall_side.dtype)])
+        rn = np.concatenate([rn, np.ones(ns, rn.dtype)])
+        side_ring = ringpos[vlabel[:first] == SIDE]
+        ringpos = np.concatenate([ringpos, np.full(ns, float(np.median(side_ring)) if len(side_ring) else 0.0,
+                                                   ringpos.dtype)])
+        hwood = np.concatenate([hwood, np.zeros(ns, hwood.dtype)])
+        ring_phase = np.concatenate([ring_phase, np.zeros(ns, ring_phase.dtype)])
+        crack_section = np.concatenate([crack_section, np.full(ns, -1, crack_section.dtype)])
+        stub_sx = np.full((len(verts3), 2), np.nan)
+        stub_sx[first:] = sg.sx
+        stubs = (sg, first)
+    atlas_uv, atlas = build_atlas(uvs, island, uvx[:, 2], vcrack, wall_side, perim, diameter)
     mesh = SectionMesh(
         section=int(state.index), time=float(state.time), vertices=verts3, faces=faces,
         normals=normals, uv=atlas_uv, face_label=face_label, vertex_label=vlabel,
@@ -272,7 +309,34 @@ def _build(result, state, cracks, spec, stable: bool = False) -> _Built:
                          for sh in shapes if sh.info is not None]})
     if bark is not None:
         mesh.meta["bark_attached"] = face_attached(bark, faces, state.time, len(verts3))
-    return _Built(mesh, centre, delta, vcrack, shapes, (uvx[:, 0:2].copy(), uvx[:, 2].copy()), form, bark, arris)
+    if stubs is not None:
+        mesh.meta["island_label"] = island
+        mesh.meta["stub_sx"] = stub_sx
+    return _Built(mesh, centre, delta, vcrack, shapes, (uvx[:, 0:2].copy(), uvx[:, 2].copy()), form, bark, arris,
+                  stubs)
+
+
+def _stub_part(result, state, spec, pos, pith, perim, radius, L):
+    """(StubGeometry, plane points, axial positions) of the log's branch stubs at
+    this Section (:mod:`.stubs`), or None when it has none."""
+    lat = result.lattice
+    kf = getattr(lat, "knots", None)
+    if kf is None or len(kf) == 0 or lat.growth is None:
+        return None
+    from ..simulation.knots import branch_stubs, stub_params
+    from .stubs import build as build_stubs
+    from .stubs import place as place_stubs
+
+    params = stub_params(spec.species, spec)
+    figures = spec.resolved_bark() if hasattr(spec, "resolved_bark") else None
+    bark_t = float(figures["thickness"]) if figures is not None else 0.0
+    geom = build_stubs(branch_stubs(kf, params, int(spec.seed)), lat,
+                       lambda xy: lat.growth.from_xy(np.asarray(xy, float))[1], L, perim, radius,
+                       bark_t, int(spec.seed))
+    if geom is None:
+        return None
+    p2, xs = place_stubs(geom, lat, pos, pith)
+    return geom, p2, xs
 
 
 def _bark_part(result, state, spec, planes, pos, pith, diameter, L, stable):

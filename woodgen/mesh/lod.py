@@ -91,7 +91,7 @@ _UV_WEIGHT, _NORMAL_WEIGHT = 1.0, 0.5
 MAX_ERROR_OF_DIAMETER = 0.1
 _ERROR_ABSOLUTE = 1 << 2
 #: Per-vertex meta arrays re-indexed with the vertices.
-_VERTEX_META = ("crack_id", "weld", "uv_raw", "wall_side", "ring_pos")
+_VERTEX_META = ("crack_id", "weld", "uv_raw", "wall_side", "ring_pos", "island_label", "stub_sx")
 _FACE_META = ("face_crack",)
 
 

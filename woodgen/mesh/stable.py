@@ -66,6 +66,9 @@ def _build_stable(result, built, secs) -> list:
     if bark is not None:  # bark points are placed on the outline (woodgen.mesh.bark), not the lattice
         b0 = bark[2]
         anchor[b0:] = np.asarray(last.positions, float)[_pith_node(lat)]
+    stubs = getattr(built, "stubs", None)
+    if stubs is not None:  # so are the branch stubs' (woodgen.mesh.stubs), after the bark
+        anchor[stubs[1]:] = np.asarray(last.positions, float)[_pith_node(lat)]
     delta = np.where(rep_crack[:, None], built.delta[rep], 0.0)
     cid = np.where(rep_crack, built.crack_id[rep], -1)
     pos_last = np.asarray(last.positions, float)
@@ -111,13 +114,21 @@ def _build_stable(result, built, secs) -> list:
                 b0 = bark[2]
                 pb, xb = place(bark[0], lat, pk, pk[_pith_node(lat)], bark[1].attached(st.time))
                 p2 = p2.copy()
-                p2[b0:] = pb
+                p2[b0:b0 + len(pb)] = pb
                 xk = np.array(xs, float, copy=True)
-                xk[b0:] = xb
+                xk[b0:b0 + len(xb)] = xb
+            if stubs is not None:
+                from .stubs import place as place_stubs
+
+                ps, xst = place_stubs(stubs[0], lat, pk, pk[_pith_node(lat)])
+                p2 = p2.copy()
+                p2[stubs[1]:] = ps
+                xk = np.array(xk, float, copy=True)
+                xk[stubs[1]:] = xst
             arris = getattr(built, "arris", None)
             if arris is not None and arris.rows:  # this Section's rounding (woodgen.mesh.arris)
                 # the wood's vertices only (the bark's pieces, after them, keep their ends)
-                nw = bark[2] if bark is not None else len(p2)
+                nw = min(bark[2] if bark is not None else len(p2), stubs[1] if stubs is not None else len(p2))
                 outline_s = resample_outline(pk[lat.boundary], len(fm.meta["outline"]))
                 pw, xw = arris.apply(p2[:nw], xk[:nw], st.time, outline_s, pk[_pith_node(lat)])
                 p2 = np.vstack([pw, p2[nw:]])
@@ -140,7 +151,8 @@ def _build_stable(result, built, secs) -> list:
                   "pith": pk[_pith_node(lat)].copy(),
                   "end_faces_kept": fm.meta.get("end_faces_kept", 0),
                   "arris": _arris_meta(built, st.time),
-                  **({"bark_attached": face_attached(bark, fm.faces, st.time, V)} if bark is not None else {})}))
+                  **({"bark_attached": face_attached(bark, fm.faces, st.time, V)} if bark is not None else {}),
+                  **({k: fm.meta[k] for k in ("island_label", "stub_sx") if k in fm.meta})}))
     return meshes
 
 

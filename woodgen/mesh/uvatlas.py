@@ -12,7 +12,11 @@ Islands, each a rectangle in metres of real surface:
   along the log, at :data:`CRACK_DENSITY` times the side's density;
 * **bark** (``('bark',)``, when the log has bark, :mod:`.bark`): the bark's
   crowns at the side's parametrisation (around x along), its walls unfolded
-  into the fissures, at the side's texel density.
+  into the fissures, at the side's texel density;
+* **stubs** (``('stub',)``, when the log has branch stubs, :mod:`.stubs`): each
+  stub's wall unrolled and its end cap, in metres, at the side's density (the
+  builder passes :data:`STUB_ISLAND` for their vertices, labelled KNOT; the
+  mesh keeps it as ``meta['island_label']``).
 
 Why those densities: at one density for all, the walls of a checked log's
 cracks took 70 % of the islands' area (white oak 0.45 m x 1.5 m, 8 years: walls
@@ -49,6 +53,9 @@ CRACK_DENSITY = 0.5
 #: Gap between islands and to the texture's border, as a fraction of the texture
 #: (8 texels at 2048).
 PADDING = 8.0 / 2048.0
+#: Island code of the branch stubs' vertices (:mod:`.stubs`; their label is KNOT):
+#: the builder passes it in place of the label where a vertex's island is not its label's.
+STUB_ISLAND = 5
 
 
 
@@ -91,12 +98,13 @@ def island_keys(label: np.ndarray, x: np.ndarray, crack_id: np.ndarray, wall_sid
     label = np.asarray(label)
     # knots lie in the side's island (woodgen.mesh.knot_faces)
     code = np.where(np.isin(label, (SIDE, KNOT)), 0, np.where(label == END, np.where(np.asarray(x) > 0, 2, 1),
-                                                             np.where(label == BARK, 4, 3)))
+                                                             np.where(label == BARK, 4,
+                                                                      np.where(label == STUB_ISLAND, 5, 3))))
     side = np.where(np.asarray(wall_side) >= 0, 1, -1)
     rows = np.stack([code, np.where(code == 3, crack_id, 0), np.where(code == 3, side, 0)], axis=1)
     uniq, inv = np.unique(rows, axis=0, return_inverse=True)
     names = [("side",) if c == 0 else ("end", -1) if c == 1 else ("end", 1) if c == 2 else ("bark",) if c == 4
-             else ("crack", int(k), int(sd)) for c, k, sd in uniq.tolist()]
+             else ("stub",) if c == 5 else ("crack", int(k), int(sd)) for c, k, sd in uniq.tolist()]
     return [names[i] for i in inv.reshape(-1)]
 
 
@@ -147,7 +155,7 @@ def shared_atlas(meshes) -> None:
     Section's mesh (what a DCC that reads only the default texture shows)."""
     rows = []
     for m in meshes:
-        rows.append((np.asarray(m.meta["uv_raw"], float), m.vertex_label, m.vertices[:, 0],
+        rows.append((np.asarray(m.meta["uv_raw"], float), m.meta.get("island_label", m.vertex_label), m.vertices[:, 0],
                      m.meta["crack_id"], m.meta["wall_side"]))
     uv = np.concatenate([r[0] for r in rows])
     label = np.concatenate([r[1] for r in rows])
@@ -178,6 +186,7 @@ def build_atlas(raw_uv: np.ndarray, label: np.ndarray, x: np.ndarray, crack_id: 
     for i, k in enumerate(keys):
         groups.setdefault(k, []).append(i)
     order_key = lambda k: ((0, 0, 0) if k[0] == "side" else (0, 1, 0) if k[0] == "bark"  # noqa: E731
+                           else (0, 2, 0) if k[0] == "stub"
                            else ((1, k[1], 0) if k[0] == "end" else (2, k[1], k[2])))
     names = sorted(groups, key=order_key)
     raw_min, metres, per_raw = [], [], []
@@ -190,6 +199,10 @@ def build_atlas(raw_uv: np.ndarray, label: np.ndarray, x: np.ndarray, crack_id: 
         elif k[0] == "bark":
             lo, hi = uv.min(axis=0), uv.max(axis=0)
             m_per_raw = np.array([perimeter, 1.0])
+            dens = 1.0
+        elif k[0] == "stub":  # metres round and along the stubs (woodgen.mesh.stubs)
+            lo, hi = uv.min(axis=0), uv.max(axis=0)
+            m_per_raw = np.array([1.0, 1.0])
             dens = 1.0
         elif k[0] == "end":
             lo, hi = uv.min(axis=0), uv.max(axis=0)

@@ -276,3 +276,70 @@ def knot_field_for(spec, ring_radii: np.ndarray) -> KnotField:
     """The :class:`KnotField` of a :class:`~woodgen.spec.Spec` (its species' branching
     with the spec's knot fields, its length and seed) on rings ``ring_radii``."""
     return knot_field(knot_params(spec.species, spec), ring_radii, spec.length, spec.seed)
+
+
+# --- branch stubs -------------------------------------------------------------------
+
+#: Choices of ``spec.branch_stubs``: the species' stubs (``[branch_stubs]`` in its file) or none.
+STUB_MODES = ("species", "off")
+
+
+@dataclass(frozen=True)
+class StubParams:
+    """How the branches of a species were cut or broke off where they leave the
+    log's side (SI units): a knot reaching the side keeps a stub of its branch
+    with chance ``*_chance``, standing ``*_length`` proud of the wood (mean;
+    uniform +-50 % round it). Sound knots (live branches at felling) were
+    limbed: short stubs, cut flush with the side. Dead knots carry the dead
+    branch's broken stub: longer, jagged, shortened as the stem's rings close
+    over it (to 0 at the occlusion ring). ``length`` set: every knot reaching
+    the side has a stub of that length (a log's override)."""
+
+    sound_chance: float
+    sound_length: float
+    dead_chance: float
+    dead_length: float
+    length: float | None = None
+
+
+def stub_params(species_key: str, spec=None) -> StubParams | None:
+    """The species' :class:`StubParams` with a spec's ``branch_stubs`` ('off':
+    None) and ``branch_stub_length`` (m, every knot on the side gets a stub that
+    long) applied."""
+    from ..species import load_stubs
+
+    if spec is not None and getattr(spec, "branch_stubs", "species") == "off":
+        return None
+    k = load_stubs(species_key)
+    length = getattr(spec, "branch_stub_length", None) if spec is not None else None
+    return StubParams(sound_chance=k["sound_chance"], sound_length=k["sound_length"],
+                      dead_chance=k["dead_chance"], dead_length=k["dead_length"],
+                      length=None if length is None else float(length))
+
+
+def branch_stubs(field: KnotField, params: StubParams | None, seed: int) -> list[dict]:
+    """The branch stubs standing proud of the side: one dict per knot that keeps
+    one (:meth:`KnotField.surface_ovals`' keys, plus ``angle``, the insertion
+    angle, radians, ``length``, m above the
+    wood surface, and ``jag``, 0 for a cut stub, up to 1 for a broken one; the
+    draw is seeded per knot, so a knot keeps its stub whatever the others do)."""
+    if params is None or len(field) == 0:
+        return []
+    out = []
+    occ, dr = field.occlusion_r, field.death_r
+    R = field.R
+    for ov in field.surface_ovals():
+        b = ov["knot"]
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5354, int(b)]))
+        p, f = rng.uniform(), rng.uniform(0.5, 1.5)
+        if params.length is not None:
+            length, keep = params.length, True
+        elif ov["dead"]:
+            # the stub shortens as the rings close over it: to 0 at the occlusion ring
+            left = np.clip((occ[b] - R) / max(occ[b] - dr[b], 1e-9), 0.0, 1.0)
+            length, keep = params.dead_length * f * min(1.0, 2.0 * left), p < params.dead_chance
+        else:
+            length, keep = params.sound_length * f, p < params.sound_chance
+        if keep and length >= 1e-3:
+            out.append({**ov, "angle": float(field.angle[b]), "length": float(length), "jag": float(rng.uniform(0.6, 1.0)) if ov["dead"] else 0.0})
+    return out
