@@ -225,7 +225,10 @@ def _side_angle_z(mesh, lattice):
 
     raw = np.asarray(mesh.meta["uv_raw"], float)
     u_tab, phi_tab = _side_angles(mesh, lattice)
-    f = mesh.faces[mesh.face_label == KNOT]
+    from woodgen.mesh.stubs import stub_faces
+
+    # the knots' ovals on the side (the branch stubs, tests/test_stubs.py, have their own island)
+    f = mesh.faces[(mesh.face_label == KNOT) & ~stub_faces(mesh)]
     u = raw[f, 0]
     # a face across the seam: its u wraps
     u = np.where(u.max(1, keepdims=True) - u > 0.5, u + 1.0, u).mean(1) % 1.0

@@ -253,3 +253,13 @@ def orient(verts3: np.ndarray, faces: np.ndarray, stub_of_vertex: np.ndarray) ->
     out = faces.copy()
     out[flip] = out[flip][:, [0, 2, 1]]
     return out
+
+
+def stub_faces(mesh) -> np.ndarray:
+    """(F,) bool: the faces of a mesh's branch stubs (its ``('stub',)`` island)."""
+    from .uvatlas import STUB_ISLAND
+
+    isl = mesh.meta.get("island_label")
+    if isl is None:
+        return np.zeros(len(mesh.faces), bool)
+    return np.asarray(isl)[np.asarray(mesh.faces)[:, 0]] == STUB_ISLAND
