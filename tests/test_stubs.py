@@ -84,15 +84,16 @@ def test_stubs_off_and_a_length_for_every_knot():
 
 # --- the mesh -------------------------------------------------------------------------
 
-CASES = [("norway_spruce", 0.3, 0), ("scots_pine", 0.25, 1), ("white_oak", 0.4, 2)]
+# (a 0.4 m white oak has no knot reaching its side: its branches are overgrown)
+CASES = [("norway_spruce", 0.3, 0, 2.0), ("scots_pine", 0.25, 1, 2.0), ("white_oak", 0.3, 2, 3.0)]
 
 
 @pytest.fixture(scope="module", params=CASES, ids=[c[0] for c in CASES])
 def stub_run(request):
-    species, diameter, seed = request.param
+    species, diameter, seed, density = request.param
     # every knot on the side gets a 30 mm stub: many stubs on a short log
     spec = Spec(species=species, diameter=diameter, length=1.2, nodes=2000, years=0.5, sections=2, seed=seed,
-                texture_size=64, segments=96, crack_detail=12, knot_density=2.0, branch_stub_length=0.03)
+                texture_size=64, segments=96, crack_detail=12, knot_density=density, branch_stub_length=0.03)
     res = simulate(spec)
     return spec, res, {t: build_meshes(res, spec, topology=t) for t in ("stable", "varying")}
 
@@ -120,7 +121,6 @@ def test_stub_shells_closed_proud_and_along_the_branch(stub_run, topology):
     spec, res, meshes = stub_run
     kf = res.lattice.knots
     expected = branch_stubs(kf, stub_params(spec.species, spec), spec.seed)
-    assert len(expected) >= 2
     R = float(res.lattice.outer_radius)
     for m in meshes[topology].meshes:
         assert is_closed(m), (topology, m.section)
@@ -128,11 +128,18 @@ def test_stub_shells_closed_proud_and_along_the_branch(stub_run, topology):
         sf = stub_faces(m)
         assert np.all(m.face_label[sf] == KNOT) and np.all(m.vertex_label[m.faces[sf]] == KNOT)
         shells, f = _stubs_of(m)
-        # a few stubs near the ends or across the side's seam are left out
-        assert 0.6 * len(expected) <= len(shells) <= len(expected)
+        # stubs whose footprint crosses an end (or the side's seam) are left out
+        inside = [e for e in expected if 0.12 < e["z"] < spec.length - 0.12]
+        assert len(inside) >= 2
+        assert 0.7 * len(inside) <= len(shells) <= len(expected)
         # 40 triangles a limbed stub, 80 a broken one
         assert len(f) <= 8 * SEGMENTS * len(shells)
         v = m.vertices
+        w = np.asarray(m.meta["weld"])
+        nbr = {}
+        for a_, b_ in np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]):
+            nbr.setdefault(w[a_], set()).add(w[b_])
+        angles = []
         for vs in shells:
             p = v[vs]
             rad = np.hypot(p[:, 1], p[:, 2])
@@ -141,16 +148,20 @@ def test_stub_shells_closed_proud_and_along_the_branch(stub_run, topology):
             assert 0.02 < rad.max() - R < 0.06, rad.max() - R
             # its foot below the side
             assert rad.min() < R + 0.004
-            # along the branch: the stub's points run outward and up the stem (+x);
-            # the line through them (principal axis) at the species' insertion
-            # angle from the log's axis (+-6 degrees drawn, the jag and collar add)
-            c = p - p.mean(0)
-            axis = np.linalg.svd(c, full_matrices=False)[2][0]
-            out = np.array([0.0, *(p.mean(0)[1:] / np.hypot(*p.mean(0)[1:]))])
-            axis = axis if axis @ out > 0 else -axis
-            ang = np.degrees(np.arccos(np.clip(axis[0], -1, 1)))
-            want = np.degrees(knot_params(spec.species).insertion_angle)
-            assert abs(ang - want) < 22, (ang, want)
+            # along the branch, outward and up the stem (+x): from the foot's
+            # centre to the end's (the two fans' centres, the shell's only points
+            # with SEGMENTS neighbours), at the insertion angle from the log's axis
+            centres = [i for i in vs if len(nbr[w[i]]) == SEGMENTS]
+            cp = np.unique(v[centres], axis=0)
+            assert len(cp) == 2, len(cp)
+            cr = np.hypot(cp[:, 1], cp[:, 2])
+            d = cp[np.argmax(cr)] - cp[np.argmin(cr)]
+            out = cp[0, 1:] / np.hypot(*cp[0, 1:])
+            angles.append(np.degrees(np.arctan2(d[1:] @ out, d[0])))
+        # each branch drawn +-6 degrees (sigma) round the species' angle
+        want = np.degrees(knot_params(spec.species).insertion_angle)
+        assert np.all(np.abs(np.array(angles) - want) < 20), (angles, want)
+        assert abs(np.mean(angles) - want) < 20 / np.sqrt(len(angles)) + 3, (angles, want)
 
 
 def test_stubs_cost_and_off(stub_run):
