@@ -205,6 +205,66 @@ def test_first_checks_start_at_knots_more_often_than_by_chance(first_checks):
     assert (with_knot > chance).sum() >= 3, first_checks
 
 
+def crack_paths_round_a_knot(species, seeds=range(3), years=0.5):
+    """Over ``seeds``, the last Section's broken springs in a section with one knot
+    (:func:`_one_knot`) and in the same lattice without knotwood (the knot moves
+    no node, so the springs are the same): per lattice (knotted, clear), the
+    share of the broken springs inside the knot's region over that region's
+    share of all springs (1: as likely as anywhere), and the cracks' mean angle
+    to the radial direction (degrees; a broken spring at theta to the radial
+    direction is a crack at 90 - theta to it) at the broken springs within one
+    knot diameter of the knot (outside it) and more than three diameters away."""
+    inside = {0: [], 1: []}
+    near = {0: [], 1: []}
+    far = {0: [], 1: []}
+    share = []
+    for seed in seeds:
+        spec = Spec(species=species, nodes=2000, years=years, sections=3, seed=seed)
+        kf = _one_knot(spec)
+        lat = _lattice(spec, kf)
+        region = lat.knot_spring == 1
+        dist = cKDTree(lat.positions[lat.knot >= 0]).query(lat.spring_midpoints())[0]
+        d = float(kf.diameter[0])
+        is_near = (dist <= d) & ~region
+        is_far = dist > 3.0 * d
+        share.append(region.mean())
+        for k, L in enumerate((lat, _lattice(spec, None))):
+            br = np.asarray(simulate(spec, lattice=L, classify=False).states[-1].broken, bool)
+            ang = np.degrees(np.arcsin(np.sqrt(np.clip(L.cos2_theta, 0.0, 1.0))))
+            inside[k].append((br & region).sum() / max(br.sum(), 1))
+            near[k] += ang[br & is_near].tolist()
+            far[k] += ang[br & is_far].tolist()
+    share = float(np.mean(share))
+    return {k: {"inside": float(np.mean(inside[k])) / share, "near": np.array(near[k]),
+                "far": np.array(far[k])} for k in (0, 1)}
+
+
+@pytest.fixture(scope="module", params=["hinoki", "norway_spruce", "white_oak"])
+def crack_paths(request):
+    return request.param, crack_paths_round_a_knot(request.param)
+
+
+def test_checks_run_round_knots_not_through_them(crack_paths):
+    """Knotwood is strong along the branch and its boundary weak, so checks
+    deflect round a knot: near it they run further off the radial direction
+    than far from it and than in the same lattice without knotwood, and they
+    cross the knot far less often than its area share."""
+    species, r = crack_paths
+    knot, clear = r[0], r[1]
+    # measured (0.5 years, 2,000 nodes, seeds 0-2 and 3-5): the broken springs in the
+    # knot's region over its share 0.00-0.05 (chance: 1; without knotwood 0.00-0.84);
+    # the cracks' angle to the radial direction within a knot diameter of the knot
+    # 28-38 degrees (hinoki, spruce, Scots pine; oak 28-33), far from it 11-13 (oak
+    # 18-23), and 7-22 in that place without knotwood (oak 19-21)
+    assert knot["inside"] < 0.2, knot["inside"]
+    assert len(knot["near"]) >= 20 and len(knot["far"]) >= 20
+    assert knot["near"].mean() > knot["far"].mean() + 6.0, (knot["near"].mean(), knot["far"].mean())
+    if len(clear["near"]) >= 5:
+        assert knot["near"].mean() > clear["near"].mean() + 5.0, (knot["near"].mean(), clear["near"].mean())
+    # far from the knot the cracks are the clear lattice's
+    assert abs(knot["far"].mean() - clear["far"].mean()) < 5.0
+
+
 # --- the mesh ---------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
