@@ -333,6 +333,93 @@ def test_knots_off_leaves_no_knot_faces(knotty_run):
     assert not (m.face_label == KNOT).any()
 
 
+# --- KNOT on the end faces -----------------------------------------------------------
+
+#: (species, seed, knot density) whose knots cross the simulated section (found by
+#: locating a 0.3 m section's points: 3-12 % of it knotwood)
+END_KNOT_CASES = [("norway_spruce", 7, 2.0), ("white_oak", 8, 3.0), ("scots_pine", 6, 2.0), ("hinoki", 2, 2.0)]
+
+
+@pytest.fixture(scope="module", params=END_KNOT_CASES, ids=[c[0] for c in END_KNOT_CASES])
+def end_knot_run(request):
+    species, seed, density = request.param
+    spec = Spec(species=species, nodes=2000, years=0.5, sections=2, seed=seed, knot_density=density,
+                texture_size=64, segments=128, crack_detail=16, branch_stubs="off",
+                taper=0.0, ovality=1.0, sweep=0.0)  # a straight log: its points are the section's
+    res = simulate(spec)
+    return spec, res, {t: build_meshes(res, spec, topology=t) for t in ("stable", "varying")}
+
+
+@pytest.mark.parametrize("topology", ["stable", "varying"])
+def test_end_faces_label_their_knots(end_knot_run, topology):
+    from woodgen.mesh.knot_faces import end_faces, end_knot_faces
+    from woodgen.mesh.labels import END
+    from woodgen.mesh.lod import is_closed
+    from woodgen.mesh.geometry import to_plane
+
+    spec, res, meshes = end_knot_run
+    lat = res.lattice
+    for m in meshes[topology].meshes:
+        assert is_closed(m)
+        assert np.all(m.vertex_label[m.faces] == m.face_label[:, None])
+        ek = end_knot_faces(m)
+        assert ek.sum() >= 2
+        ends = end_faces(m)
+        p, x = to_plane(m.vertices)
+        r, phi = lat.growth.from_xy(p[m.faces].mean(1))
+        inside = lat.knots.locate(r, phi, SECTION_Z)[0] >= 0
+        # the end faces' knot triangles lie in knots; END ones in a knot only where
+        # they touch the rim or a crack (they keep the side's and walls' END copies)
+        w = np.asarray(m.meta["weld"])
+        touches = np.zeros(int(w.max()) + 1, bool)
+        touches[w[m.faces[~ends]].ravel()] = True
+        rim = touches[w[m.faces]].any(1)
+        assert inside[ek].mean() > 0.7, inside[ek].mean()
+        end_only = (m.face_label == END) & ~rim
+        # (the stable topology's labels are its last Section's: earlier points moved)
+        assert (inside & end_only).sum() <= 0.1 * ek.sum() + 1, ((inside & end_only).sum(), ek.sum())
+        # their area: the knots' share of the end faces
+        area = 0.5 * np.linalg.norm(np.cross(*(m.vertices[m.faces[:, 1:]] - m.vertices[m.faces[:, :1]]).transpose(1, 0, 2)),
+                                    axis=1)
+        share_faces = area[ek].sum() / area[ends].sum()
+        # the knots' true share of the end faces: area-weighted points on them, located
+        rng = np.random.default_rng(0)
+        fi = rng.choice(np.flatnonzero(ends), 4000, p=area[ends] / area[ends].sum())
+        b = rng.dirichlet(np.ones(3), 4000)
+        pts = (p[m.faces[fi]] * b[:, :, None]).sum(1)
+        r, phi = lat.growth.from_xy(pts)
+        share_true = (lat.knots.locate(r, phi, SECTION_Z)[0] >= 0).mean()
+        assert share_true > 0.005
+        # labelled by majority on the end cap's triangles (with the knots' outline
+        # points among their vertices; coarse inside): measured 0.46 (Scots pine, a
+        # whorl's knots side by side) to about 1.5 of the true share
+        assert 0.4 * share_true < share_faces < 2.0 * share_true, (share_faces, share_true)
+        # their corners stay in the end faces' islands (the end grain's texels)
+        atlas = m.meta["atlas"]
+        for sgn in (-1, 1):
+            f = ek & (np.sign(x[m.faces[:, 0]]) == sgn)
+            isl = atlas.island(("end", sgn))
+            uv = m.uv[m.faces[f]].reshape(-1, 2)
+            assert np.all(uv >= isl.offset - 1e-6) and np.all(uv <= isl.offset + isl.size + 1e-6)
+
+
+def test_end_knots_in_the_usd_knot_subset_and_the_bake(end_knot_run, tmp_path):
+    from pxr import Usd, UsdGeom
+
+    from woodgen.export import exporter_for
+    from woodgen.mesh.knot_faces import end_knot_faces
+
+    spec, res, meshes = end_knot_run
+    seq = meshes[spec.topology]
+    path = tmp_path / "a.usda"
+    exporter_for(path).write(seq, spec, path, result=res)
+    stage = Usd.Stage.Open(str(path))
+    prim = next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and p.GetName() == "log")
+    subs = {s.GetPrim().GetName(): s for s in UsdGeom.Subset.GetGeomSubsets(UsdGeom.Imageable(prim))}
+    knot = set(np.asarray(subs["knot"].GetIndicesAttr().Get()).tolist())
+    assert set(np.flatnonzero(end_knot_faces(seq.meshes[-1])).tolist()) <= knot
+
+
 # --- export -------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")

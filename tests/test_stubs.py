@@ -235,13 +235,21 @@ def test_usd_knot_subset_holds_the_stubs_and_validators_clean(written):
     from woodgen.tools.validate import check_file
 
     spec, paths = written
-    res = simulate(spec)
-    m = build_meshes(res, spec, topology=spec.topology).meshes[-1]
     stage = Usd.Stage.Open(str(paths[0]))
-    mesh = next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and p.GetName() == "log")
-    subs = {s.GetPrim().GetName(): s for s in UsdGeom.Subset.GetGeomSubsets(UsdGeom.Imageable(mesh))}
-    knot = set(np.asarray(subs["knot"].GetIndicesAttr().Get()).tolist())
-    assert set(np.flatnonzero(stub_faces(m)).tolist()) <= knot
+    prim = next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and p.GetName() == "log")
+    mesh = UsdGeom.Mesh(prim)
+    subs = {s.GetPrim().GetName(): s for s in UsdGeom.Subset.GetGeomSubsets(UsdGeom.Imageable(prim))}
+    knot = np.zeros(len(mesh.GetFaceVertexCountsAttr().Get()), bool)
+    knot[np.asarray(subs["knot"].GetIndicesAttr().Get())] = True
+    label = np.asarray(UsdGeom.PrimvarsAPI(prim).GetPrimvar("surfaceLabel").ComputeFlattened())
+    np.testing.assert_array_equal(label == KNOT, knot)
+    for t in (stage.GetStartTimeCode(), stage.GetEndTimeCode()):
+        pts = np.asarray(mesh.GetPointsAttr().Get(t), float)
+        idx = np.asarray(mesh.GetFaceVertexIndicesAttr().Get()).reshape(-1, 3)
+        # faces standing more than 1 cm proud of the side are the stubs': all KNOT
+        rad = np.hypot(pts[:, 1], pts[:, 2])[idx].max(1)
+        proud = rad > 0.5 * spec.diameter + 0.012
+        assert proud.sum() >= 20 and knot[proud].all()
     for p in paths:
         report = check_file(p)
         assert report.problems == [], (p.name, report.problems)

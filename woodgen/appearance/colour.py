@@ -170,6 +170,11 @@ def vertex_colours(mesh, species, section_times: np.ndarray) -> np.ndarray:
     from ..mesh.labels import BARK, SIDE
 
     label = np.asarray(mesh.vertex_label)
+    isl = mesh.meta.get("island_label") if isinstance(getattr(mesh, "meta", None), dict) else None
+    if isl is not None:  # a knot's corners on an end face are end grain (woodgen.mesh.knot_faces)
+        from ..mesh.labels import END, KNOT
+
+        label = np.where((label == KNOT) & (np.asarray(isl) == END), END, label).astype(mesh.vertex_label.dtype)
     bark = label == BARK
     if bark.any():  # bark: its species colour (woodgen.appearance.bark); the wood kernels know wood labels
         label = np.where(bark, SIDE, label).astype(mesh.vertex_label.dtype)

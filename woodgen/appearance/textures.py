@@ -194,8 +194,8 @@ def _mesh_attributes(mesh, section_times) -> np.ndarray:
     """(V, 9) per-vertex attributes for the raster."""
     V = len(mesh.vertices)
     raw = np.asarray(mesh.meta["uv_raw"], float)
-    # knots are side wood to the kernels (woodgen.appearance.knots draws them)
-    label = np.where(mesh.vertex_label == KNOT, SIDE, mesh.vertex_label).astype(float)
+    # knots are side (or end-grain) wood to the kernels (woodgen.appearance.knots draws them)
+    label = _surface_labels(mesh).astype(float)
     opened = np.where(mesh.crack_section >= 0,
                       np.asarray(section_times)[np.maximum(mesh.crack_section, 0)], 0.0)
     a = np.zeros((V, 9))
@@ -304,15 +304,38 @@ def _texel_metres(mesh, size: int, label_img: np.ndarray) -> np.ndarray:
     return side / density(np.rint(label_img))
 
 
+def _surface_labels(mesh) -> np.ndarray:
+    """(V,) the label each vertex is shaded as: a knot's corners on the side and
+    the branch stubs' (woodgen.mesh.stubs) SIDE, a knot's on an end face END
+    (``meta['island_label']``, woodgen.mesh.knot_faces)."""
+    from ..mesh.uvatlas import STUB_ISLAND
+
+    lab = np.asarray(mesh.meta.get("island_label", mesh.vertex_label))
+    return np.where(np.isin(lab, (KNOT, STUB_ISLAND)), SIDE, lab).astype(np.asarray(mesh.vertex_label).dtype)
+
+
+def _face_surfaces(mesh) -> np.ndarray:
+    """(F,) each face's label for the edges of the surfaces: a knot on an end
+    face END, a branch stub's faces -1 (closed shells with no edge)."""
+    from ..mesh.knot_faces import end_knot_faces
+    from ..mesh.stubs import stub_faces
+
+    fl = np.asarray(mesh.face_label).astype(np.int64)
+    if "island_label" in mesh.meta:
+        fl[end_knot_faces(mesh)] = END
+        fl[stub_faces(mesh)] = -1
+    return fl
+
+
 def _boundary_edges(mesh, labels) -> np.ndarray:
     """(E, 2) vertex pairs of the edges that exactly one face labelled ``labels``
     has, in the faces' order: a function of the faces and face labels only."""
-    f = np.asarray(mesh.faces)[np.isin(mesh.face_label, labels)]
+    f = np.asarray(mesh.faces)[np.isin(_face_surfaces(mesh), labels)]
     if len(f) == 0:
         return np.zeros((0, 2), np.int64)
-    if KNOT in labels and SIDE in labels:
-        # a knot's corners are copies of the side's (woodgen.mesh.knot_faces): the
-        # oval's outline is no edge of the side
+    if (KNOT in labels and SIDE in labels) or END in labels:
+        # a knot's corners are copies of the side's or the end face's
+        # (woodgen.mesh.knot_faces): the oval's outline is no edge of the surface
         f = _knot_twins(mesh)[f]
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]).astype(np.int64)
     # an undirected edge as one integer (smaller vertex * V + larger): a 1-D
@@ -323,8 +346,8 @@ def _boundary_edges(mesh, labels) -> np.ndarray:
 
 
 def _knot_twins(mesh) -> np.ndarray:
-    """(V,) each vertex's index, a KNOT vertex's replaced by its SIDE copy (the
-    same topological vertex and raw UV), where there is one."""
+    """(V,) each vertex's index, a KNOT vertex's replaced by its SIDE (or END)
+    copy (the same topological vertex and raw UV), where there is one."""
     lab = np.asarray(mesh.vertex_label)
     out = np.arange(len(lab))
     knot = np.flatnonzero(lab == KNOT)
@@ -332,7 +355,7 @@ def _knot_twins(mesh) -> np.ndarray:
     if len(knot) == 0 or weld is None:
         return out
     weld = np.asarray(weld)
-    side = np.flatnonzero(lab == SIDE)
+    side = np.flatnonzero(np.isin(lab, (SIDE, END)))
     raw = np.round(np.asarray(mesh.meta["uv_raw"], float) * 1e7).astype(np.int64)
     key = lambda i: weld[i].astype(np.int64) * 1_000_003 + raw[i, 0] * 7 + raw[i, 1]  # noqa: E731
     ks, order = key(side), None
@@ -630,8 +653,10 @@ def vertex_tangents(mesh, flip_v: bool = False) -> np.ndarray:
         np.add.at(B, f[:, k], tdir)
     # the side and the end faces have analytic frames: u around the log
     # (counter-clockwise in the section), v along it; ends: section u and v
-    lab = np.asarray(mesh.vertex_label)
-    side, end = np.isin(lab, (SIDE, KNOT)), lab == END
+    lab = _surface_labels(mesh)
+    side, end = lab == SIDE, lab == END
+    if "stub_sx" in mesh.meta:  # the branch stubs' frames are their own (woodgen.mesh.stubs)
+        side &= ~np.isfinite(np.asarray(mesh.meta["stub_sx"])[:, 0])
     T[side] = np.c_[np.zeros(side.sum()), -n[side, 2], n[side, 1]]
     B[side] = [-1.0 if flip_v else 1.0, 0.0, 0.0]
     T[end] = [0.0, 0.0, -1.0]

@@ -206,8 +206,10 @@ def _build(result, state, cracks, spec, stable: bool = False) -> _Built:
     id_to_label.update(dict.fromkeys(id_to_crack, CRACK))
     solid = log - _union_cutters(cutters) if cutters else log
     vp, tv, face_label, face_crack, mfrom, mto = _labelled_mesh(solid, id_to_label, id_to_crack)
+    from .knot_faces import knot_outline_points
+
     vp, tv, face_label, face_crack, mfrom, mto, end_kept = retriangulate_end_faces(
-        vp, tv, face_label, face_crack, mfrom, mto, L, diameter, pith)
+        vp, tv, face_label, face_crack, mfrom, mto, L, diameter, pith, points=knot_outline_points(lat))
 
     faces, face_label, face_crack, V, ukey = _split_vertices(
         vp, tv, face_label, face_crack, mfrom, mto)
@@ -222,6 +224,11 @@ def _build(result, state, cracks, spec, stable: bool = False) -> _Built:
     if len(planes):
         V, faces, face_label, face_crack, ukey = slice_at_knots(V, faces, face_label, face_crack, ukey, planes)
     V, faces, face_label, face_crack, ukey = _imprint_knots(lat, V, faces, face_label, face_crack, ukey, L)
+    if getattr(lat, "knots", None) is not None and len(lat.knots):
+        from .knot_faces import label_end_knots
+
+        V, faces, face_label, face_crack, ukey = label_end_knots(V, faces, face_label, face_crack, ukey,
+                                                                 lat.knots, lat.growth, L)
     weld, vlabel, vcrack, uvs, centre, delta, uvx = _split_fields(V, ukey)
     rn, ringpos, hwood, ring_phase, crack_section = _lattice_attributes(
         lat, pos, uvx, cracks, vlabel, vcrack)
@@ -256,6 +263,8 @@ def _build(result, state, cracks, spec, stable: bool = False) -> _Built:
         crack_section = np.concatenate([crack_section, np.full(nb, -1, crack_section.dtype)])
         bark = (geom, layout, first)
     island = vlabel.copy()
+    # KNOT corners on the end faces (woodgen.mesh.knot_faces.label_end_knots) lie in their island
+    island[(vlabel == KNOT) & (np.abs(uvx[:, 2]) >= 0.5 * L - 1e-9)] = END
     stub_sx = None
     stubs = _stub_part(result, state, spec, pos, pith, perim, radius, L)
     if stubs is not None:
@@ -309,8 +318,9 @@ def _build(result, state, cracks, spec, stable: bool = False) -> _Built:
                          for sh in shapes if sh.info is not None]})
     if bark is not None:
         mesh.meta["bark_attached"] = face_attached(bark, faces, state.time, len(verts3))
-    if stubs is not None:
+    if stubs is not None or (island != vlabel).any():
         mesh.meta["island_label"] = island
+    if stubs is not None:
         mesh.meta["stub_sx"] = stub_sx
     return _Built(mesh, centre, delta, vcrack, shapes, (uvx[:, 0:2].copy(), uvx[:, 2].copy()), form, bark, arris,
                   stubs)

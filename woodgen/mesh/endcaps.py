@@ -454,7 +454,7 @@ def _face_boundary(vp, tv, sel, root, top):
     return broots, xy, edges, prop_of
 
 
-def _one_end(vp, tv, sel, root, x_end, top, diameter, pith, label_end, budget):
+def _one_end(vp, tv, sel, root, x_end, top, diameter, pith, label_end, budget, points=None):
     """New property rows and triangles for the end face made of faces ``sel``.
 
     Returns (rows, triangles, replaced): ``replaced`` are the faces of
@@ -493,6 +493,14 @@ def _one_end(vp, tv, sel, root, x_end, top, diameter, pith, label_end, budget):
         extra = np.asarray(pith, float)[None]
         if _Sizing(xy, edges, GROWTHS[0], radius).boundary_distance(extra)[0] < 1e-9 * radius:
             extra = extra[:0]  # a pith on the boundary is a boundary point already
+        if points is not None and len(points):
+            # more vertices (the knots' outlines, woodgen.mesh.knot_faces): inside,
+            # clear of the boundary and the pith
+            q = np.asarray(points, float)
+            bd = _Sizing(xy, edges, GROWTHS[0], radius).boundary_distance(q)
+            q = q[_inside(q, xy, edges) & (bd > 0.02 * radius)
+                  & (np.hypot(*(q - np.asarray(pith, float)).T) > 0.01 * radius)]
+            extra = np.vstack([extra, np.unique(q, axis=0)])
         try:
             P, T = _triangulate(xy, edges, extra, budget, radius)
         except RuntimeError:  # the pith on a boundary vertex it was not found at
@@ -524,7 +532,7 @@ def _one_end(vp, tv, sel, root, x_end, top, diameter, pith, label_end, budget):
 
 
 def retriangulate_end_faces(vp, tv, face_label, face_crack, mfrom, mto, length, diameter, pith,
-                            label_end: int = 1):
+                            label_end: int = 1, points=None):
     """Replace the boolean's end-face triangles by a graded quality triangulation.
 
     Parameters
@@ -534,6 +542,9 @@ def retriangulate_end_faces(vp, tv, face_label, face_crack, mfrom, mto, length, 
     mfrom, mto : manifold3d's merge vectors (topological identity of vertices)
     length, diameter : m (the end planes are x = +-length/2; planar end UV)
     pith : (2,) the pith's section position (inserted as a vertex)
+    points : (P, 2) or None, more section points inserted as vertices of both end
+        faces where they lie inside, clear of the boundary (the knots' outlines,
+        :func:`woodgen.mesh.knot_faces.knot_outline_points`)
 
     Returns
     -------
@@ -559,7 +570,7 @@ def retriangulate_end_faces(vp, tv, face_label, face_crack, mfrom, mto, length, 
         if len(sel) == 0:
             continue
         got = _one_end(np.concatenate(rows_all), tv, sel, root, x_end, top, diameter, pith, label_end,
-                       budget)
+                       budget, points)
         if got is None:
             kept += len(sel)
             continue

@@ -98,14 +98,15 @@ def imprint_knots(V, faces, face_label, face_crack, ukey, ovals, length: float, 
     return _canonical(V, faces, face_label, face_crack, ukey)
 
 
-def _split_knot_vertices(V, faces, face_label, ukey):
-    """Give the KNOT faces their own copies of their corners (label KNOT, the same
-    topological vertex, position, UV and attributes), so every corner carries its
-    face's label as everywhere else in the mesh; side-only vertices the knots took
-    over are dropped and the rest renumbered in order."""
+def _split_knot_vertices(V, faces, face_label, ukey, only=None):
+    """Give the KNOT faces (or the faces ``only``) their own copies of their
+    corners (label KNOT, the same topological vertex, position, UV and
+    attributes), so every corner carries its face's label as everywhere else in
+    the mesh; side-only vertices the knots took over are dropped and the rest
+    renumbered in order."""
     from .properties import _P_LABEL
 
-    kf = np.flatnonzero(face_label == KNOT)
+    kf = np.flatnonzero(face_label == KNOT) if only is None else np.asarray(only)
     if len(kf) == 0:
         return V, faces, ukey
     verts = np.unique(faces[kf])
@@ -209,3 +210,112 @@ def _canonical(V, faces, face_label, face_crack, ukey):
     faces = np.stack([faces[np.arange(len(faces)), (rot + q) % 3] for q in range(3)], axis=1)
     order = np.lexsort((faces[:, 2], faces[:, 1], faces[:, 0], face_crack, face_label))
     return V, faces[order].astype(np.int32), face_label[order], face_crack[order], ukey
+
+
+def label_end_knots(V, faces, face_label, face_crack, ukey, knot_field, growth, length: float):
+    """Label KNOT the end-face triangles most of which lies in a knot where it
+    crosses the simulated section (both end faces show it, as the bake draws
+    them: :func:`woodgen.appearance.knots._end`); triangles touching anything
+    but end faces (the rim, a crack's mouth) stay END, so the side, the crack
+    walls and the floor level of detail (:mod:`.lod`) keep their END copies.
+    The triangulation is not changed: the knot's outline is the end-cap
+    triangles' (about 2 mm at the rim of a 0.3 m log), the bake draws its exact
+    outline. The KNOT triangles get their own corners (label KNOT); their
+    island stays the end face's (the builder's ``meta['island_label']``).
+
+    Parameters and returns as :func:`imprint_knots` (``V`` before the stem
+    form, section coordinates in its first two columns), plus ``knot_field``
+    and ``growth`` (:class:`~woodgen.simulation.growth.GrowthField`: section
+    points to ring coordinates).
+    """
+    from ..simulation.knots import SECTION_Z
+    from .labels import END
+
+    face_label = np.asarray(face_label).copy()
+    if knot_field is None or len(knot_field) == 0 or growth is None:
+        return V, faces, face_label, face_crack, ukey
+    end = face_label == END
+    if not end.any():
+        return V, faces, face_label, face_crack, ukey
+    rank = np.asarray(ukey)[:, 0]
+    other = np.zeros(int(rank.max()) + 1, bool)
+    other[rank[faces[~end]].ravel()] = True
+    cand = np.flatnonzero(end & ~other[rank[faces]].any(axis=1))
+    if len(cand) == 0:
+        return V, faces, face_label, face_crack, ukey
+    # a triangle is the knot's when most of it is: of 7 points (corners, edge
+    # midpoints, centroid; weights 1, 1, 1, 2, 2, 2, 3 of 12) more than half in a knot
+    tri = np.asarray(V, float)[faces[cand], 0:2]
+    bary = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [.5, .5, 0], [0, .5, .5], [.5, 0, .5], [1 / 3, 1 / 3, 1 / 3]])
+    wts = np.array([1, 1, 1, 2, 2, 2, 3]) / 12.0
+    pts = np.einsum("kc,fcd->fkd", bary, tri).reshape(-1, 2)
+    r, phi = growth.from_xy(pts)
+    knot, _, _ = knot_field.locate(r, phi, SECTION_Z)
+    hit = cand[((knot >= 0).reshape(-1, len(wts)) * wts).sum(axis=1) > 0.5]
+    if len(hit) == 0:
+        return V, faces, face_label, face_crack, ukey
+    face_label[hit] = KNOT
+    V, faces, ukey = _split_knot_vertices(V, faces, face_label, ukey, only=hit)
+    return _canonical(V, faces, face_label, face_crack, ukey)
+
+
+def end_knot_faces(mesh) -> np.ndarray:
+    """(F,) bool: a mesh's KNOT faces on its end faces (:func:`label_end_knots`;
+    their island is the end face's)."""
+    from .labels import END
+
+    isl = mesh.meta.get("island_label")
+    if isl is None:
+        return np.zeros(len(mesh.faces), bool)
+    return (np.asarray(mesh.face_label) == KNOT) & (np.asarray(isl)[np.asarray(mesh.faces)[:, 0]] == END)
+
+
+def end_faces(mesh) -> np.ndarray:
+    """(F,) bool: every triangle of a mesh's end faces: END, and KNOT where a knot
+    crosses them."""
+    from .labels import END
+
+    return (np.asarray(mesh.face_label) == END) | end_knot_faces(mesh)
+
+
+#: Points on each knot's outline in the simulated section, put into the end caps'
+#: triangulation (:func:`knot_outline_points`).
+OUTLINE_POINTS = 10
+
+
+def knot_outline_points(lattice) -> np.ndarray:
+    """(P, 2) section points on the outline of every knot that crosses the
+    simulated section, and its centre: :data:`OUTLINE_POINTS` a knot, found by
+    marching out from the centroid of the knot's lattice nodes along evenly
+    spread directions to the last point :meth:`KnotField.locate` puts in the
+    knot. The end caps (:func:`woodgen.mesh.endcaps.retriangulate_end_faces`)
+    take them as extra vertices, so their triangles follow the outline that
+    :func:`label_end_knots` then labels (about 2 triangles a point)."""
+    from ..simulation.knots import SECTION_Z
+
+    kf = getattr(lattice, "knots", None)
+    growth = getattr(lattice, "growth", None)
+    if kf is None or len(kf) == 0 or growth is None or getattr(lattice, "knot", None) is None:
+        return np.zeros((0, 2))
+    knot = np.asarray(lattice.knot)
+    pos = np.asarray(lattice.positions, float)
+    out = []
+    psi = 2 * np.pi * (np.arange(OUTLINE_POINTS) + 0.5) / OUTLINE_POINTS
+    dirs = np.stack([np.cos(psi), np.sin(psi)], 1)
+    for b in np.unique(knot[knot >= 0]):
+        c0 = pos[knot == b].mean(axis=0)
+        reach = 3.0 * float(kf.diameter[b]) / max(np.cos(kf.angle[b]), 0.2)
+        t = np.linspace(0.0, reach, 96)
+        q = c0[None, None, :] + t[None, :, None] * dirs[:, None, :]
+        r, phi = growth.from_xy(q.reshape(-1, 2))
+        k = kf.locate(r, phi, SECTION_Z)[0].reshape(len(psi), len(t))
+        own = k == b
+        if not own[:, 0].all():
+            continue
+        # the first step out of the knot along each direction
+        last = np.argmin(np.c_[own, np.zeros((len(psi), 1), bool)], axis=1) - 1
+        out.append(q[np.arange(len(psi)), np.clip(last, 0, len(t) - 1)])
+        out.append(c0[None])
+    if not out:
+        return np.zeros((0, 2))
+    return np.round(np.concatenate(out), 9)
