@@ -26,7 +26,8 @@ from woodgen.mesh.sequence import slice_plane
 #: The straight prism these tests measure against the simulated section (the stem
 #: form, which shapes it, has its own tests: tests/test_stem_form.py).
 CYLINDER = dict(taper=0.0, ovality=1.0, sweep=0.0)
-SPEC = Spec(nodes=4000, sections=6, seed=3, **CYLINDER)
+# the wood alone: branch stubs (tests/test_stubs.py) add closed shells outside it
+SPEC = Spec(nodes=4000, sections=6, seed=3, branch_stubs="off", **CYLINDER)
 
 
 def _area(p):
@@ -542,8 +543,10 @@ def test_end_grain_triangles_have_quality(which, varying, real):
     gives, and the pith is a vertex of it."""
     meshes = varying.meshes if which == "synthetic" else real[2].meshes
     L = SPEC.length if which == "synthetic" else real[0].length
+    from woodgen.mesh.knot_faces import end_faces
+
     for m in (meshes[0], meshes[-1]):
-        end = m.face_label == END
+        end = end_faces(m)  # END, and KNOT where a knot crosses the end face
         A = _angles(m.vertices, m.faces[end])
         good = float(np.mean(A.min(axis=1) >= 15.0))
         assert good >= 0.9, (m.section, good)

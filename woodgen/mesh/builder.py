@@ -29,7 +29,9 @@ Pipeline, per Section (:func:`build_section_mesh`):
    planes, every vertex through one injective map).
 6. **Knots** (:mod:`.knot_faces`). Each branch knot's oval where it meets the side
    is imprinted into the side faces (local cuts across the log) and its faces
-   labelled KNOT.
+   labelled KNOT; the end caps take each knot's outline in the simulated section
+   as extra vertices (step 4) and their triangles in a knot are labelled KNOT
+   too (their island stays the end face's: ``meta['island_label']``).
 7. **Labels and attributes.** Every input vertex carries manifold3d vertex
    properties (:mod:`.properties`: surface label, crack id, UV, crack centre point
    and wall offset, wall side) that manifold3d interpolates onto the vertices its
@@ -49,6 +51,12 @@ Pipeline, per Section (:func:`build_section_mesh`):
    form map; label ``BARK``, their own atlas island. ``varying``: the pieces
    attached at the Section; ``stable``: all of them, fallen ones sunk below the
    wood surface (``meta['bark_attached']`` per face).
+
+8. **Branch stubs** (:mod:`.stubs`, ``spec.branch_stubs``). Where a knot's branch
+   was cut (sound knots, limbed) or broke off (dead knots), a closed shell
+   along the branch stands proud of the side (through the bark), appended
+   after the wood and the bark; label ``KNOT``, their own atlas island
+   (``('stub',)``), textured from the knot's oval (``meta['stub_sx']``).
 
 Frame: metres, +Y up, the log's axis along +X, centred on the origin (:mod:`.geometry`).
 The result is a :class:`.sequence.SectionMesh`.
