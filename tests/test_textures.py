@@ -41,13 +41,15 @@ def test_atlas_islands_do_not_overlap(meshes):
     m = meshes[-1]
     atlas = m.meta["atlas"]
     keys = {isl.key[0] for isl in atlas.islands}
-    assert keys == {"side", "end", "crack"}
+    # (and the branch stubs' island, woodgen.mesh.stubs, when the log has stubs)
+    assert keys - {"stub"} == {"side", "end", "crack"}
     assert sum(isl.key[0] == "end" for isl in atlas.islands) == 2
     # every face rasterised with its island's number: no texel is claimed twice
     ids = {isl.key: i for i, isl in enumerate(atlas.islands)}
     from woodgen.mesh.uvatlas import island_keys
 
-    vk = island_keys(m.vertex_label, m.vertices[:, 0], m.meta["crack_id"], m.meta["wall_side"])
+    vk = island_keys(m.meta.get("island_label", m.vertex_label), m.vertices[:, 0], m.meta["crack_id"],
+                     m.meta["wall_side"])
     face_island = np.array([ids[vk[f[0]]] for f in m.faces], float)
     count = np.zeros((1024, 1024))
     for i in range(len(atlas.islands)):

@@ -180,11 +180,13 @@ def build(stubs: list, lattice, angle_of, length: float, perimeter: float, radiu
         end_c, end_h, end_x = pts[-1]
         cu = u_off + circ + 1.2 * rad * COLLAR  # the end cap beside the wall in the island
         cap_uv = np.stack([cu + end_c, along[-1] * 0.5 + (end_x - end_x.mean()) * sa + 0.0 * end_h], 1)
-        foot_uv = np.stack([cu + 0.05 * foot_c, along[-1] * 0.5 + 0.05 * (foot_x - foot_x.mean())], 1)
+        # the hidden foot: a speck above the end cap (no texel of another face)
+        fv = along[-1] * 0.5 + 1.5 * COLLAR * rad
+        foot_uv = np.stack([cu + 0.05 * foot_c, fv + 0.05 * (foot_x - foot_x.mean())], 1)
         cc = np.concatenate([wall_c, foot_c, [0.0], end_c, [0.0]])
         hh = np.concatenate([wall_h, foot_h, [-INSET], end_h, [centre_h]])
         xx = np.concatenate([wall_x, foot_x, [x0 - INSET / np.tan(a)], end_x, [centre_x]])
-        uv = np.concatenate([wall_uv, foot_uv, [[cu, along[-1] * 0.5]], cap_uv, [[cu, along[-1] * 0.5]]])
+        uv = np.concatenate([wall_uv, foot_uv, [[cu, fv]], cap_uv, [[cu, along[-1] * 0.5]]])
         weld = np.concatenate([ring_w.ravel(), np.arange(n), [nr * n], (nr - 1) * n + np.arange(n), [nr * n + 1]])
         # faces (local): wall quads, foot fan (facing the wood), end fan (outwards)
         f = []
