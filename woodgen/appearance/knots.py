@@ -37,8 +37,13 @@ from .params import A_LABEL, A_S, A_X
 class KnotLook(NamedTuple):
     """The knots' look (estimates)."""
 
-    #: Linear-RGB factor of a sound knot's wood (darker, redder).
-    sound: tuple = (0.42, 0.30, 0.21)
+    #: Linear-RGB factor of a sound knot's wood (redder, a little darker: at 0.42 /
+    #: 0.30 / 0.21 a 2 cm knot read as a dark dot at 400 px; woodgen estimate).
+    sound: tuple = (0.72, 0.50, 0.34)
+    #: Linear-RGB factor of a sound knot's thin dark edge (the grain turning in
+    #: round it), and its width over the radius.
+    sound_rim: tuple = (0.45, 0.34, 0.26)
+    sound_rim_width: float = 0.1
     #: Linear-RGB factor of a dead knot's wood.
     dead: tuple = (0.28, 0.20, 0.15)
     #: Linear-RGB factor of the bark band round a dead knot, and its width over the radius.
@@ -143,6 +148,9 @@ def _side(mesh, lattice, kf, img, texel_m, rgb8, rough8, height, srgb8, lin_of, 
         if ov["dead"]:
             rim = inside & (rho > 1.0 - look.rim_width)
             fac[rim] = np.asarray(look.rim)
+        else:
+            rim = inside & (rho > 1.0 - look.sound_rim_width)
+            fac[rim] = np.asarray(look.sound_rim)
         # radial checks, opening with age
         ang = np.arctan2(dz / ov["half_z"], dt / ov["half_t"])
         groove = np.zeros(len(k))
