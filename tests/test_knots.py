@@ -381,19 +381,20 @@ def test_end_faces_label_their_knots(end_knot_run, topology):
         # their area: the knots' share of the end faces
         area = 0.5 * np.linalg.norm(np.cross(*(m.vertices[m.faces[:, 1:]] - m.vertices[m.faces[:, :1]]).transpose(1, 0, 2)),
                                     axis=1)
-        share_faces = area[ek].sum() / area[ends].sum()
-        # the knots' true share of the end faces: area-weighted points on them, located
+        # away from the rim's row of triangles (which stays END)
+        away = ends & ~rim
+        share_faces = area[ek].sum() / area[away].sum()
+        # the knots' true share there: area-weighted points, located
         rng = np.random.default_rng(0)
-        fi = rng.choice(np.flatnonzero(ends), 4000, p=area[ends] / area[ends].sum())
+        fi = rng.choice(np.flatnonzero(away), 4000, p=area[away] / area[away].sum())
         b = rng.dirichlet(np.ones(3), 4000)
         pts = (p[m.faces[fi]] * b[:, :, None]).sum(1)
         r, phi = lat.growth.from_xy(pts)
         share_true = (lat.knots.locate(r, phi, SECTION_Z)[0] >= 0).mean()
         assert share_true > 0.005
         # labelled by majority on the end cap's triangles (with the knots' outline
-        # points among their vertices; coarse inside): measured 0.46 (Scots pine, a
-        # whorl's knots side by side) to about 1.5 of the true share
-        assert 0.4 * share_true < share_faces < 2.0 * share_true, (share_faces, share_true)
+        # points among their vertices; coarse inside): within a factor 1.6
+        assert share_true / 1.6 < share_faces < 1.6 * share_true, (share_faces, share_true)
         # their corners stay in the end faces' islands (the end grain's texels)
         atlas = m.meta["atlas"]
         for sgn in (-1, 1):
