@@ -622,14 +622,14 @@ def _validate_knots(s: Spec) -> None:
     _check_ranges(s, KNOT_RANGES, _KNOT_WHY)
 
 
+#: Branch stub choices (woodgen.simulation.knots.branch_stubs): the species' or none.
+STUB_MODES = ("species", "off")
 #: Range of the branch stub length override, m (woodgen.simulation.knots.branch_stubs).
 STUB_RANGES = {"branch_stub_length": (0.001, 0.3)}
 
 
 def _validate_stubs(s: Spec) -> None:
     """The branch stub fields: one :class:`SpecError` line each."""
-    from .simulation.knots import STUB_MODES
-
     _check(s.branch_stubs in STUB_MODES,
            f"branch_stubs must be one of {', '.join(STUB_MODES)}, got '{s.branch_stubs}'")
     _check_ranges(s, STUB_RANGES, {"branch_stub_length": "m above the wood; 1 mm to 30 cm"})

@@ -280,8 +280,8 @@ def knot_field_for(spec, ring_radii: np.ndarray) -> KnotField:
 
 # --- branch stubs -------------------------------------------------------------------
 
-#: Choices of ``spec.branch_stubs``: the species' stubs (``[branch_stubs]`` in its file) or none.
-STUB_MODES = ("species", "off")
+# ``spec.branch_stubs``: 'species' (the ``[branch_stubs]`` table of its file) or 'off'
+# (woodgen.spec.STUB_MODES).
 
 
 @dataclass(frozen=True)
