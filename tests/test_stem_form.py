@@ -258,6 +258,11 @@ def test_closed_at_every_section(runs, name, topology):
         v, f = _closed(m)
         if m is not seq.meshes[0] and m is not seq.meshes[-1]:
             continue  # crossings: first and last Sections (the check is the slow part)
+        # the wood's faces: the branch stubs (woodgen.mesh.stubs) are closed shells
+        # whose foot is sunk 2 mm into the wood by design (as the bark's pieces are)
+        from woodgen.mesh.stubs import stub_faces
+
+        f = f[~stub_faces(m)]
         hits = self_intersections(v, f)
         if topology == "varying" or m is seq.meshes[-1]:
             assert len(hits) == 0, f"Section {m.section}: {len(hits)} crossing face pairs"

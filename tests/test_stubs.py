@@ -134,6 +134,12 @@ def test_stub_shells_closed_proud_and_along_the_branch(stub_run, topology):
         assert 0.7 * len(inside) <= len(shells) <= len(expected)
         # 40 triangles a limbed stub, 80 a broken one
         assert len(f) <= 8 * SEGMENTS * len(shells)
+        # each shell a valid surface and no two stubs through each other (each
+        # one's foot is sunk 2 mm into the wood by design)
+        from test_stem_form import self_intersections
+
+        vw, fw = m.welded()
+        assert len(self_intersections(vw, fw[stub_faces(m)])) == 0
         v = m.vertices
         w = np.asarray(m.meta["weld"])
         nbr = {}

@@ -100,7 +100,7 @@ def build(stubs: list, lattice, angle_of, length: float, perimeter: float, radiu
     section points -> ring-coordinate angles. ``length``, ``perimeter``,
     ``radius``: the log's (m). ``bark_thickness``: m of bark the stubs go
     through (0 on a debarked log). Stubs whose footprint would cross an end of
-    the log or the side's seam (u = 0/1) are left out."""
+    the log or the side's seam (u = 0/1), or an earlier stub's, are left out."""
     if not stubs:
         return None
     phi_tab, u_tab = _arc_of_angle(lattice, angle_of)
@@ -110,6 +110,7 @@ def build(stubs: list, lattice, angle_of, length: float, perimeter: float, radiu
     U, H, X, F, UV, SX, W, S = [], [], [], [], [], [], [], []
     nv = nw = 0
     u_off = 0.0
+    boxes = []
     for k, st in enumerate(stubs):
         a = float(np.clip(st["angle"], np.radians(20), np.radians(90)))
         rad = float(st["half_t"])
@@ -133,6 +134,13 @@ def build(stubs: list, lattice, angle_of, length: float, perimeter: float, radiu
         du = COLLAR * rad / perimeter * 1.5
         if not (du < u0 < 1.0 - du):
             continue
+        # a stub whose box on the side (round x along, m; with its lean up the stem)
+        # meets an earlier one's is left out: branches of a whorl side by side
+        box = (u0 * perimeter, x0 + 0.5 * top / np.tan(a), 1.1 * COLLAR * rad + 0.001,
+               COLLAR * rad / sa + 0.5 * top / np.tan(a) + 0.001)
+        if any(abs(box[0] - b[0]) < box[2] + b[2] and abs(box[1] - b[1]) < box[3] + b[3] for b in boxes):
+            continue
+        boxes.append(box)
         rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5355, int(st["knot"])]))
         # rings: (radius factor, height of the ring's h = const plane; the broken end's on its axis)
         if dead:
