@@ -206,6 +206,66 @@ def test_first_checks_start_at_knots_more_often_than_by_chance(first_checks):
     assert (with_knot > chance).sum() >= 3, first_checks
 
 
+def crack_paths_round_a_knot(species, seeds=range(3), years=0.5):
+    """Over ``seeds``, the last Section's broken springs in a section with one knot
+    (:func:`_one_knot`) and in the same lattice without knotwood (the knot moves
+    no node, so the springs are the same): per lattice (knotted, clear), the
+    share of the broken springs inside the knot's region over that region's
+    share of all springs (1: as likely as anywhere), and the cracks' mean angle
+    to the radial direction (degrees; a broken spring at theta to the radial
+    direction is a crack at 90 - theta to it) at the broken springs within one
+    knot diameter of the knot (outside it) and more than three diameters away."""
+    inside = {0: [], 1: []}
+    near = {0: [], 1: []}
+    far = {0: [], 1: []}
+    share = []
+    for seed in seeds:
+        spec = Spec(species=species, nodes=2000, years=years, sections=3, seed=seed)
+        kf = _one_knot(spec)
+        lat = _lattice(spec, kf)
+        region = lat.knot_spring == 1
+        dist = cKDTree(lat.positions[lat.knot >= 0]).query(lat.spring_midpoints())[0]
+        d = float(kf.diameter[0])
+        is_near = (dist <= d) & ~region
+        is_far = dist > 3.0 * d
+        share.append(region.mean())
+        for k, L in enumerate((lat, _lattice(spec, None))):
+            br = np.asarray(simulate(spec, lattice=L, classify=False).states[-1].broken, bool)
+            ang = np.degrees(np.arcsin(np.sqrt(np.clip(L.cos2_theta, 0.0, 1.0))))
+            inside[k].append((br & region).sum() / max(br.sum(), 1))
+            near[k] += ang[br & is_near].tolist()
+            far[k] += ang[br & is_far].tolist()
+    share = float(np.mean(share))
+    return {k: {"inside": float(np.mean(inside[k])) / share, "near": np.array(near[k]),
+                "far": np.array(far[k])} for k in (0, 1)}
+
+
+@pytest.fixture(scope="module", params=["hinoki", "norway_spruce", "white_oak"])
+def crack_paths(request):
+    return request.param, crack_paths_round_a_knot(request.param)
+
+
+def test_checks_run_round_knots_not_through_them(crack_paths):
+    """Knotwood is strong along the branch and its boundary weak, so checks
+    deflect round a knot: near it they run further off the radial direction
+    than far from it and than in the same lattice without knotwood, and they
+    cross the knot far less often than its area share."""
+    species, r = crack_paths
+    knot, clear = r[0], r[1]
+    # measured (0.5 years, 2,000 nodes, seeds 0-2 and 3-5): the broken springs in the
+    # knot's region over its share 0.00-0.05 (chance: 1; without knotwood 0.00-0.84);
+    # the cracks' angle to the radial direction within a knot diameter of the knot
+    # 28-38 degrees (hinoki, spruce, Scots pine; oak 28-33), far from it 11-13 (oak
+    # 18-23), and 7-22 in that place without knotwood (oak 19-21)
+    assert knot["inside"] < 0.2, knot["inside"]
+    assert len(knot["near"]) >= 20 and len(knot["far"]) >= 20
+    assert knot["near"].mean() > knot["far"].mean() + 6.0, (knot["near"].mean(), knot["far"].mean())
+    if len(clear["near"]) >= 5:
+        assert knot["near"].mean() > clear["near"].mean() + 5.0, (knot["near"].mean(), clear["near"].mean())
+    # far from the knot the cracks are the clear lattice's
+    assert abs(knot["far"].mean() - clear["far"].mean()) < 5.0
+
+
 # --- the mesh ---------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -227,7 +287,10 @@ def _side_angle_z(mesh, lattice):
 
     raw = np.asarray(mesh.meta["uv_raw"], float)
     u_tab, phi_tab = _side_angles(mesh, lattice)
-    f = mesh.faces[mesh.face_label == KNOT]
+    from woodgen.mesh.stubs import stub_faces
+
+    # the knots' ovals on the side (the branch stubs, tests/test_stubs.py, have their own island)
+    f = mesh.faces[(mesh.face_label == KNOT) & ~stub_faces(mesh)]
     u = raw[f, 0]
     # a face across the seam: its u wraps
     u = np.where(u.max(1, keepdims=True) - u > 0.5, u + 1.0, u).mean(1) % 1.0
@@ -270,6 +333,94 @@ def test_knots_off_leaves_no_knot_faces(knotty_run):
     assert len(res.lattice.knots) == 0 and not (res.lattice.knot >= 0).any()
     m = build_meshes(res, off.replace(sections=1), topology="stable").meshes[-1]
     assert not (m.face_label == KNOT).any()
+
+
+# --- KNOT on the end faces -----------------------------------------------------------
+
+#: (species, seed, knot density) whose knots cross the simulated section (found by
+#: locating a 0.3 m section's points: 3-12 % of it knotwood)
+END_KNOT_CASES = [("norway_spruce", 7, 2.0), ("white_oak", 8, 3.0), ("scots_pine", 6, 2.0), ("hinoki", 2, 2.0)]
+
+
+@pytest.fixture(scope="module", params=END_KNOT_CASES, ids=[c[0] for c in END_KNOT_CASES])
+def end_knot_run(request):
+    species, seed, density = request.param
+    spec = Spec(species=species, nodes=2000, years=0.5, sections=2, seed=seed, knot_density=density,
+                texture_size=64, segments=128, crack_detail=16, branch_stubs="off",
+                taper=0.0, ovality=1.0, sweep=0.0)  # a straight log: its points are the section's
+    res = simulate(spec)
+    return spec, res, {t: build_meshes(res, spec, topology=t) for t in ("stable", "varying")}
+
+
+@pytest.mark.parametrize("topology", ["stable", "varying"])
+def test_end_faces_label_their_knots(end_knot_run, topology):
+    from woodgen.mesh.knot_faces import end_faces, end_knot_faces
+    from woodgen.mesh.labels import END
+    from woodgen.mesh.lod import is_closed
+    from woodgen.mesh.geometry import to_plane
+
+    spec, res, meshes = end_knot_run
+    lat = res.lattice
+    for m in meshes[topology].meshes:
+        assert is_closed(m)
+        assert np.all(m.vertex_label[m.faces] == m.face_label[:, None])
+        ek = end_knot_faces(m)
+        assert ek.sum() >= 2
+        ends = end_faces(m)
+        p, x = to_plane(m.vertices)
+        r, phi = lat.growth.from_xy(p[m.faces].mean(1))
+        inside = lat.knots.locate(r, phi, SECTION_Z)[0] >= 0
+        # the end faces' knot triangles lie in knots; END ones in a knot only where
+        # they touch the rim or a crack (they keep the side's and walls' END copies)
+        w = np.asarray(m.meta["weld"])
+        touches = np.zeros(int(w.max()) + 1, bool)
+        touches[w[m.faces[~ends]].ravel()] = True
+        rim = touches[w[m.faces]].any(1)
+        assert inside[ek].mean() > 0.7, inside[ek].mean()
+        end_only = (m.face_label == END) & ~rim
+        # (the stable topology's labels are its last Section's: earlier points moved)
+        assert (inside & end_only).sum() <= 0.1 * ek.sum() + 1, ((inside & end_only).sum(), ek.sum())
+        # their area: the knots' share of the end faces
+        area = 0.5 * np.linalg.norm(np.cross(*(m.vertices[m.faces[:, 1:]] - m.vertices[m.faces[:, :1]]).transpose(1, 0, 2)),
+                                    axis=1)
+        # away from the rim's row of triangles (which stays END)
+        away = ends & ~rim
+        share_faces = area[ek].sum() / area[away].sum()
+        # the knots' true share there: area-weighted points, located
+        rng = np.random.default_rng(0)
+        fi = rng.choice(np.flatnonzero(away), 4000, p=area[away] / area[away].sum())
+        b = rng.dirichlet(np.ones(3), 4000)
+        pts = (p[m.faces[fi]] * b[:, :, None]).sum(1)
+        r, phi = lat.growth.from_xy(pts)
+        share_true = (lat.knots.locate(r, phi, SECTION_Z)[0] >= 0).mean()
+        assert share_true > 0.005
+        # labelled by majority on the end cap's triangles (with the knots' outline
+        # points among their vertices; coarse inside): within a factor 1.6
+        assert share_true / 1.6 < share_faces < 1.6 * share_true, (share_faces, share_true)
+        # their corners stay in the end faces' islands (the end grain's texels)
+        atlas = m.meta["atlas"]
+        for sgn in (-1, 1):
+            f = ek & (np.sign(x[m.faces[:, 0]]) == sgn)
+            isl = atlas.island(("end", sgn))
+            uv = m.uv[m.faces[f]].reshape(-1, 2)
+            assert np.all(uv >= isl.offset - 1e-6) and np.all(uv <= isl.offset + isl.size + 1e-6)
+
+
+def test_end_knots_in_the_usd_knot_subset_and_the_bake(end_knot_run, tmp_path):
+    from pxr import Usd, UsdGeom
+
+    from woodgen.export import exporter_for
+    from woodgen.mesh.knot_faces import end_knot_faces
+
+    spec, res, meshes = end_knot_run
+    seq = meshes[spec.topology]
+    path = tmp_path / "a.usda"
+    exporter_for(path).write(seq, spec, path, result=res)
+    stage = Usd.Stage.Open(str(path))
+    prim = next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and p.GetName() == "log")
+    subs = {s.GetPrim().GetName(): s for s in UsdGeom.Subset.GetGeomSubsets(UsdGeom.Imageable(prim))}
+    knot = set(np.asarray(subs["knot"].GetIndicesAttr().Get()).tolist())
+    assert set(np.flatnonzero(end_knot_faces(seq.meshes[-1])).tolist()) <= knot
 
 
 # --- export -------------------------------------------------------------------------
