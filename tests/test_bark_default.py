@@ -28,6 +28,7 @@ from woodgen.species import species_keys
 from woodgen.spec import Spec
 
 from synthetic_simulation import synthetic_result
+from test_bark import _open_edges
 
 ROOT = Path(__file__).resolve().parent.parent
 SPECIES = species_keys()
@@ -43,14 +44,6 @@ SMALL = dict(nodes=2000, sections=2, segments=40, crack_detail=12, texture_size=
 def _default(species, diameter, years, seed, **kw) -> Spec:
     """The species' default log at this size, age and seed: no bark argument."""
     return Spec(species=species, diameter=diameter, length=2.5 * diameter, years=years, seed=seed, **(SMALL | kw))
-
-
-def _open_edges(m) -> int:
-    w = np.asarray(m.meta["weld"])
-    f = w[m.faces]
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    _, c = np.unique(e, axis=0, return_counts=True)
-    return int((c != 2).sum())
 
 
 def _areas(v, faces):

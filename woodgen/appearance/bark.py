@@ -198,6 +198,15 @@ def _window(isl, size: int, pad: int = 2) -> tuple:
     return r0, c0, max(r1 - r0, 0), max(c1 - c0, 0)
 
 
+def _in_window(isl, size: int, rows: np.ndarray, cols: np.ndarray) -> tuple:
+    """The texels (rows, cols) inside an island's window (:func:`_window`): the
+    label image also marks texels of other islands with the same label (the
+    branch stubs' island shades as the side)."""
+    r0, c0, nr, nc = _window(isl, size)
+    keep = (rows >= r0) & (rows < r0 + nr) & (cols >= c0) & (cols < c0 + nc)
+    return rows[keep], cols[keep]
+
+
 def _island_fields(lay, fig, isl, size: int, seed: int, which: str):
     """({name: (rows, cols) array over the island's window}, (row0, col0)):
     ``u``, ``x`` (the layout's centred x), ``k`` (piece) and for the bark island
@@ -294,7 +303,7 @@ def apply(mesh, spec, size: int, img, cover, rgb8, rough8, height, t: float, spe
     covered = cover > 0
     isl = atlas.island(("bark",))
     if isl is not None:
-        rows, cols = np.nonzero(covered & (lab == BARK))
+        rows, cols = _in_window(isl, size, *np.nonzero(covered & (lab == BARK)))
         if len(rows):
             f, (r0, c0) = _island_fields(lay, fig, isl, size, seed, "bark")
             rr, cc = rows - r0, cols - c0
@@ -304,7 +313,7 @@ def apply(mesh, spec, size: int, img, cover, rgb8, rough8, height, t: float, spe
             height[rows, cols] = hgt
     isl = atlas.island(("side",))
     if isl is not None:
-        rows, cols = np.nonzero(covered & (lab == SIDE))
+        rows, cols = _in_window(isl, size, *np.nonzero(covered & (lab == SIDE)))
         if len(rows):
             f, (r0, c0) = _island_fields(lay, fig, isl, size, seed, "side")
             rr, cc = rows - r0, cols - c0

@@ -250,34 +250,20 @@ def _build(result, state, cracks, spec, stable: bool = False) -> _Built:
     verts3 = to_3d(*form.apply(*rounded))
     normals = _vertex_normals(verts3, faces)
     wall_side = ukey[:, 3].astype(np.int8)
+    arrays = dict(verts3=verts3, normals=normals, faces=faces, face_label=face_label, face_crack=face_crack,
+                  vlabel=vlabel, vcrack=vcrack, weld=weld, uvs=uvs, uvx=uvx, centre=centre, delta=delta,
+                  wall_side=wall_side, rn=rn, ringpos=ringpos, hwood=hwood, ring_phase=ring_phase,
+                  crack_section=crack_section)
     bark = _bark_part(result, state, spec, planes, pos, pith, diameter, L, stable)
     if bark is not None:
         geom, layout, p2b, xb = bark
         vb = to_3d(*form.apply(p2b, xb))
-        fb = orient(vb, geom.faces, geom.piece) + len(verts3)
-        nb, first = len(vb), len(verts3)
-        verts3 = np.vstack([verts3, vb])
-        normals = np.vstack([normals, _vertex_normals(vb, fb - first)]).astype(normals.dtype)
-        faces = np.vstack([faces, fb]).astype(faces.dtype)
-        face_label = np.concatenate([face_label, np.full(len(fb), BARK, face_label.dtype)])
-        face_crack = np.concatenate([face_crack, np.full(len(fb), -1, face_crack.dtype)])
-        vlabel = np.concatenate([vlabel, np.full(nb, BARK, vlabel.dtype)])
-        vcrack = np.concatenate([vcrack, np.full(nb, -1, vcrack.dtype)])
-        weld = np.concatenate([weld, (geom.weld + (int(weld.max()) + 1 if len(weld) else 0)).astype(weld.dtype)])
-        uvs = np.vstack([uvs, geom.uv.astype(uvs.dtype)])
-        uvx = np.vstack([uvx, np.c_[p2b, xb].astype(uvx.dtype)])
-        centre = np.vstack([centre, p2b.astype(centre.dtype)])
-        delta = np.vstack([delta, np.zeros((nb, 2), delta.dtype)])
-        wall_side = np.concatenate([wall_side, np.zeros(nb, wall_side.dtype)])
-        rn = np.concatenate([rn, np.ones(nb, rn.dtype)])
-        ringpos = np.concatenate([ringpos, np.zeros(nb, ringpos.dtype)])
-        hwood = np.concatenate([hwood, np.zeros(nb, hwood.dtype)])
-        ring_phase = np.concatenate([ring_phase, np.zeros(nb, ring_phase.dtype)])
-        crack_section = np.concatenate([crack_section, np.full(nb, -1, crack_section.dtype)])
+        first = _append_shells(arrays, vb, orient(vb, geom.faces, geom.piece), BARK, geom.weld, geom.uv,
+                               p2b, xb, 0.0)
         bark = (geom, layout, first)
-    island = vlabel.copy()
     # KNOT corners on the end faces (woodgen.mesh.knot_faces.label_end_knots) lie in their island
-    island[(vlabel == KNOT) & (np.abs(uvx[:, 2]) >= 0.5 * L - 1e-9)] = END
+    island = arrays["vlabel"].copy()
+    island[(island == KNOT) & (np.abs(arrays["uvx"][:, 2]) >= 0.5 * L - 1e-9)] = END
     stub_sx = None
     stubs = _stub_part(result, state, spec, pos, pith, perim, radius, L)
     if stubs is not None:
@@ -286,33 +272,16 @@ def _build(result, state, cracks, spec, stable: bool = False) -> _Built:
 
         sg, p2s, xst = stubs
         vs = to_3d(*form.apply(p2s, xst))
-        first, ns = len(verts3), len(vs)
         sg.faces = orient_stubs(vs, sg.faces, sg.stub)
-        fs = sg.faces + first
-        verts3 = np.vstack([verts3, vs])
-        normals = np.vstack([normals, _vertex_normals(vs, sg.faces)]).astype(normals.dtype)
-        faces = np.vstack([faces, fs]).astype(faces.dtype)
-        face_label = np.concatenate([face_label, np.full(len(fs), KNOT, face_label.dtype)])
-        face_crack = np.concatenate([face_crack, np.full(len(fs), -1, face_crack.dtype)])
-        vlabel = np.concatenate([vlabel, np.full(ns, KNOT, vlabel.dtype)])
-        island = np.concatenate([island, np.full(ns, STUB_ISLAND, island.dtype)])
-        vcrack = np.concatenate([vcrack, np.full(ns, -1, vcrack.dtype)])
-        weld = np.concatenate([weld, (sg.weld + (int(weld.max()) + 1 if len(weld) else 0)).astype(weld.dtype)])
-        uvs = np.vstack([uvs, sg.uv.astype(uvs.dtype)])
-        uvx = np.vstack([uvx, np.c_[p2s, xst].astype(uvx.dtype)])
-        centre = np.vstack([centre, p2s.astype(centre.dtype)])
-        delta = np.vstack([delta, np.zeros((ns, 2), delta.dtype)])
-        wall_side = np.concatenate([wall_side, np.zeros(ns, wall_side.dtype)])
-        rn = np.concatenate([rn, np.ones(ns, rn.dtype)])
-        side_ring = ringpos[vlabel[:first] == SIDE]
-        ringpos = np.concatenate([ringpos, np.full(ns, float(np.median(side_ring)) if len(side_ring) else 0.0,
-                                                   ringpos.dtype)])
-        hwood = np.concatenate([hwood, np.zeros(ns, hwood.dtype)])
-        ring_phase = np.concatenate([ring_phase, np.zeros(ns, ring_phase.dtype)])
-        crack_section = np.concatenate([crack_section, np.full(ns, -1, crack_section.dtype)])
-        stub_sx = np.full((len(verts3), 2), np.nan)
+        side_ring = arrays["ringpos"][arrays["vlabel"] == SIDE]
+        first = _append_shells(arrays, vs, sg.faces, KNOT, sg.weld, sg.uv, p2s, xst,
+                               float(np.median(side_ring)) if len(side_ring) else 0.0)
+        island = np.concatenate([island, np.full(len(vs), STUB_ISLAND, island.dtype)])
+        stub_sx = np.full((len(arrays["verts3"]), 2), np.nan)
         stub_sx[first:] = sg.sx
         stubs = (sg, first)
+    (verts3, normals, faces, face_label, face_crack, vlabel, vcrack, weld, uvs, uvx, centre, delta, wall_side, rn,
+     ringpos, hwood, ring_phase, crack_section) = arrays.values()
     atlas_uv, atlas = build_atlas(uvs, island, uvx[:, 2], vcrack, wall_side, perim, diameter)
     mesh = SectionMesh(
         section=int(state.index), time=float(state.time), vertices=verts3, faces=faces,
@@ -338,6 +307,41 @@ def _build(result, state, cracks, spec, stable: bool = False) -> _Built:
         mesh.meta["stub_sx"] = stub_sx
     return _Built(mesh, centre, delta, vcrack, shapes, (uvx[:, 0:2].copy(), uvx[:, 2].copy()), form, bark, arris,
                   stubs)
+
+
+def _append_shells(arrays: dict, verts: np.ndarray, faces: np.ndarray, label: int, weld, uv, p2, x,
+                   ring_pos: float) -> int:
+    """Append a part of closed shells outside the wood (the bark's pieces, the
+    branch stubs) to the mesh's arrays (``arrays``, in place): its 3D points,
+    local ``faces`` (oriented), label, local welds (after the mesh's), raw UVs,
+    plane points ``p2`` and axial positions ``x``; ring radius 1 (at the bark),
+    ring position ``ring_pos``, no heartwood, no crack. Returns the index of its
+    first vertex."""
+    first, n = len(arrays["verts3"]), len(verts)
+
+    def cat(key, block):
+        arrays[key] = np.concatenate([arrays[key], np.asarray(block).astype(arrays[key].dtype)])
+
+    w = arrays["weld"]
+    cat("verts3", verts)
+    cat("normals", _vertex_normals(verts, faces))
+    cat("faces", np.asarray(faces) + first)
+    cat("face_label", np.full(len(faces), label))
+    cat("face_crack", np.full(len(faces), -1))
+    cat("vlabel", np.full(n, label))
+    cat("vcrack", np.full(n, -1))
+    cat("weld", np.asarray(weld) + (int(w.max()) + 1 if len(w) else 0))
+    cat("uvs", uv)
+    cat("uvx", np.c_[p2, x])
+    cat("centre", p2)
+    cat("delta", np.zeros((n, 2)))
+    cat("wall_side", np.zeros(n))
+    cat("rn", np.ones(n))
+    cat("ringpos", np.full(n, ring_pos))
+    cat("hwood", np.zeros(n))
+    cat("ring_phase", np.zeros(n))
+    cat("crack_section", np.full(n, -1))
+    return first
 
 
 def _stub_part(result, state, spec, pos, pith, perim, radius, L):
