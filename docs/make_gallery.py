@@ -123,17 +123,32 @@ ROWS = (
         "the centre of the end face at twice the size", zoom=2),
     Row("ends", "no saw marks, detail", (*FRESH, "--end-marks", "none"), ("end",),
         "the centre of the end face at twice the size", zoom=2),
-    # --- to add when their flags land (issue 28) --------------------------------------
-    # bark is on by default (Spec.bark 'auto', the species' choice): uncomment with the
-    # next render (tests/test_gallery.py wants each group's sheet in docs/gallery.md)
-    # Row("bark", "bark (default)", FRESH, ("hero", "side"), "bark on the side, fresh"),
-    # Row("bark", "no bark", (*FRESH, "--bark", "off"), ("hero", "side"), "debarked log (--no-bark)"),
-    # Row("bark", "bark, 5 years (default)", AGED, ("hero", "side"), "bark loosened and partly fallen"),
-    # Row("knots", "knots (default)", AGED, ("side", "end"), "knots on the side, checks at knots"),
-    # Row("knots", "no knots", (*AGED, "--knots", "0"), ("side",), "a clear log"),  # flag name: see the knots branch
+    # --- bark (on by default: the species' choice), peeled; the three patterns ---------
+    Row("bark", "bark, fresh (default)", FRESH, ("hero", "side"),
+        "hinoki's long fibrous strips, just felled"),
+    Row("bark", "bark, 5 years (default)", AGED, ("hero", "side"),
+        "strips lifted, loosened and partly fallen; the bared wood greys"),
+    Row("bark", "peeled, 5 years", (*AGED, "--bark", "off"), ("hero", "side"),
+        "the debarked log (--no-bark, --bark peeled)"),
+    Row("bark", "white oak ridges", ("--species", "white_oak", "--diameter", "0.45", "--length", "1.5",
+                                     *FRESH), ("hero", "side"),
+        "white oak 0.45 m x 1.5 m: interlaced ridges"),
+    Row("bark", "Scots pine plates", ("--species", "scots_pine", *FRESH), ("hero", "side"),
+        "Scots pine: plates between fissures"),
+    # --- knots, branch stubs and the arris ------------------------------------------------
+    Row("knots", "knots and stubs", ("--species", "norway_spruce", *AGED, "--bark", "off"), ("side", "end"),
+        "Norway spruce, peeled: whorls of knots, branch stubs, checks at knots"),
+    Row("knots", "no knots", ("--species", "norway_spruce", *AGED, "--bark", "off", "--knots", "off"), ("side",),
+        "the same log without knots: a clear log"),
+    Row("knots", "stubs through bark", ("--species", "norway_spruce", *FRESH), ("hero",),
+        "the spruce in its bark, fresh: stubs stand out of the bark"),
+    Row("knots", "no stubs", ("--species", "norway_spruce", *AGED, "--bark", "off", "--branch-stubs", "off"),
+        ("side",), "knots flush with the side: limbed close"),
+    Row("knots", "rounded arris, 10 years", ("--years", "10", "--age", "10", "--bark", "off", "--arris-rate", "1"),
+        ("hero",), "end edges rounded in the mesh, 1 mm a year"),
 )
-# GROUPS["bark"] = ("gallery_bark", "Bark: fresh and aged, with and without", 2)
-# GROUPS["knots"] = ("gallery_knots", "Knots: side and end", 3)
+GROUPS["bark"] = ("gallery_bark", "Bark: fresh, aged and peeled; strips, ridges and plates", 2)
+GROUPS["knots"] = ("gallery_knots", "Knots, branch stubs and the rounded arris", 3)
 
 RENDER = {"samples": 12, "res": (400, 300), "seed": 0}
 
