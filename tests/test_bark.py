@@ -549,3 +549,27 @@ def test_outlines_are_deterministic():
             assert np.array_equal(getattr(a, name), getattr(b, name))
         _, c = _layout(sp, 0.3, 1.2, 6)
         assert not np.array_equal(a.wander_nodes, c.wander_nodes)
+
+
+@pytest.mark.parametrize("seed", [2155537564, 760488539])
+def test_a_short_log_without_cross_fissures_has_its_bark(seed, tmp_path):
+    """A 0.3 m sugi, whose strips are longer than the log: its layout has no cross
+    fissure at all (every piece runs end to end), and the mesh, the bake and the
+    export still work (the farm tests' small sugi failed with an IndexError)."""
+    from woodgen import generate
+    from woodgen.simulation.bark import layout
+
+    spec = Spec(species="sugi", nodes=2000, sections=2, years=0.5, segments=16, texture_size=64,
+                length=0.3, diameter=0.15, seed=seed, bark="on")
+    lay = layout(spec.resolved_bark(), spec.diameter, spec.length, seed)
+    assert len(lay.break_x0) == 0
+    lo, hi = lay.end_x(np.arange(len(lay.col)), 0.5)
+    assert np.all(lo == -0.5 * spec.length) and np.all(hi == 0.5 * spec.length)
+    out = tmp_path / "a.usdc"
+    generate(spec, [out])
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(out))
+    prim = next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and p.GetName() == "log")
+    subs = {s.GetPrim().GetName(): s for s in UsdGeom.Subset.GetGeomSubsets(UsdGeom.Imageable(prim))}
+    assert len(subs["bark"].GetIndicesAttr().Get()) > 0

@@ -220,7 +220,8 @@ def crack_paths_round_a_knot(species, seeds=range(3), years=0.5):
     far = {0: [], 1: []}
     share = []
     for seed in seeds:
-        spec = Spec(species=species, nodes=2000, years=years, sections=3, seed=seed)
+        # debarked: in bark the first half year opens too few checks to measure paths
+        spec = Spec(species=species, nodes=2000, years=years, sections=3, seed=seed, bark="off")
         kf = _one_knot(spec)
         lat = _lattice(spec, kf)
         region = lat.knot_spring == 1

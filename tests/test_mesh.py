@@ -28,9 +28,9 @@ from woodgen.mesh.sequence import slice_plane
 #: volumes, end-face openings, slice areas and vertex identities here are the wood's
 #: (the default log's bark shells, closed at every Section in both topologies, are
 #: tested in tests/test_bark.py and tests/test_bark_default.py).
-CYLINDER = dict(taper=0.0, ovality=1.0, sweep=0.0, bark="off")
 # the wood alone: branch stubs (tests/test_stubs.py) add closed shells outside it
-SPEC = Spec(nodes=4000, sections=6, seed=3, branch_stubs="off", **CYLINDER)
+CYLINDER = dict(taper=0.0, ovality=1.0, sweep=0.0, bark="off", branch_stubs="off")
+SPEC = Spec(nodes=4000, sections=6, seed=3, **CYLINDER)
 
 
 def _area(p):

@@ -93,7 +93,8 @@ def stub_run(request):
     species, diameter, seed, density = request.param
     # every knot on the side gets a 30 mm stub: many stubs on a short log
     spec = Spec(species=species, diameter=diameter, length=1.2, nodes=2000, years=0.5, sections=2, seed=seed,
-                texture_size=64, segments=96, crack_detail=12, knot_density=density, branch_stub_length=0.03)
+                texture_size=64, segments=96, crack_detail=12, knot_density=density, branch_stub_length=0.03,
+                bark="off")  # peeled: stubs proud of the wood (in bark: test_stubs_go_through_the_bark)
     res = simulate(spec)
     return spec, res, {t: build_meshes(res, spec, topology=t) for t in ("stable", "varying")}
 
@@ -228,7 +229,8 @@ def written(tmp_path_factory):
     from woodgen.pipeline import generate
 
     spec = Spec(species="norway_spruce", diameter=0.3, length=1.0, nodes=2000, years=0.5, sections=2, seed=0,
-                texture_size=64, segments=96, crack_detail=12, knot_density=2.0, branch_stub_length=0.03)
+                texture_size=64, segments=96, crack_detail=12, knot_density=2.0, branch_stub_length=0.03,
+                bark="off")  # peeled: the faces proud of the wood are the stubs' alone
     d = tmp_path_factory.mktemp("stubs")
     paths = [d / "a.usdc", d / "a.glb"]
     generate(spec, paths)

@@ -216,6 +216,8 @@ class BarkLayout:
         """x of cross fissure b at column fraction s (0 at the column's left fissure, 1 at its right)."""
         b = np.asarray(b, np.int64)
         s = np.clip(np.asarray(s, float), 0.0, 1.0)
+        if len(self.break_x0) == 0:  # no cross fissure on the log: callers mask these out
+            return np.zeros(np.broadcast(b, s).shape)
         if self.break_dev is None:
             return self.break_x0[b] + 0.0 * s
         n = self.break_dev.shape[1]
@@ -236,6 +238,9 @@ class BarkLayout:
         half = 0.5 * self.figures["fissure_width"]
         k = np.asarray(k, np.int64)
         b0, b1 = self.break_of[k, 0], self.break_of[k, 1]
+        if len(self.break_x0) == 0:  # no cross fissure on the log (short log, long pieces)
+            shape = np.broadcast(b0, np.asarray(s, float)).shape
+            return np.full(shape, -0.5 * self.length), np.full(shape, 0.5 * self.length)
         lo = np.where(b0 >= 0, self.break_x(np.maximum(b0, 0), s) + half, -0.5 * self.length)
         hi = np.where(b1 >= 0, self.break_x(np.maximum(b1, 0), s) - half, 0.5 * self.length)
         return lo, hi
