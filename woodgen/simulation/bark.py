@@ -66,6 +66,7 @@ lifts it off the wood by up to the pattern's :data:`LIFT_MM`, edges first
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -313,8 +314,32 @@ def columns(figures: dict, diameter: float, seed: int) -> tuple[np.ndarray, np.n
     return col_u, tau
 
 
+#: Layouts made (:func:`layout`), by their inputs: the mesh builder asks for the
+#: same log's at every Section and the bake at every Section's tile.
+_LAYOUTS: dict = {}
+_LAYOUTS_LOCK = threading.Lock()
+_LAYOUTS_MAX = 16
+
+
 def layout(figures: dict, diameter: float, length: float, seed: int) -> BarkLayout:
-    """The bark's pieces on a log of ``diameter`` and ``length`` (m)."""
+    """The bark's pieces on a log of ``diameter`` and ``length`` (m); made once
+    for each set of inputs (treat the result as read-only)."""
+    key = (tuple(sorted((k, v) for k, v in figures.items() if k != "sources")),
+           float(diameter), float(length), int(seed))
+    with _LAYOUTS_LOCK:
+        hit = _LAYOUTS.get(key)
+    if hit is not None:
+        return hit
+    lay = _make_layout(figures, diameter, length, seed)
+    with _LAYOUTS_LOCK:
+        if len(_LAYOUTS) >= _LAYOUTS_MAX:
+            _LAYOUTS.pop(next(iter(_LAYOUTS)))
+        _LAYOUTS[key] = lay
+    return lay
+
+
+def _make_layout(figures: dict, diameter: float, length: float, seed: int) -> BarkLayout:
+    """:func:`layout`, computed."""
     col_u, col_tau = columns(figures, diameter, seed)
     rng = np.random.default_rng([int(seed), 0xBA4D])
     L = float(length)
