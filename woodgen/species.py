@@ -348,6 +348,16 @@ def _species_doc(key: str) -> tuple[str, dict]:
         raise WoodgenError(f"{origin}: malformed TOML: {exc}") from None
 
 
+def _species_table(key: str, name: str, what: str) -> tuple[str, dict]:
+    """(origin, the ``[name]`` table) of a bundled species' file; one
+    :class:`WoodgenError` line when the table is missing (``what``: what it holds)."""
+    origin, doc = _species_doc(key)
+    table = doc.get(name)
+    if not isinstance(table, dict):
+        raise WoodgenError(f"{origin}: missing the [{name}] table ({what})")
+    return origin, table
+
+
 def _table_figures(table: dict, fields: dict, what: str, origin: str) -> tuple[dict, dict]:
     """({name: SI value}, {TOML key: source}) of a species table's numeric
     ``fields`` (TOML key -> (name, factor to SI, plausible SI range)): each needs a
@@ -379,10 +389,7 @@ def load_form(key: str) -> dict:
     fraction), ``flare_length`` (its e-folding length, in diameters), and
     ``sources`` (TOML key -> source). Raises :class:`WoodgenError` naming the file
     for a missing or unsourced figure or one outside its plausible range."""
-    origin, doc = _species_doc(key)
-    table = doc.get("form")
-    if not isinstance(table, dict):
-        raise WoodgenError(f"{origin}: missing the [form] table (stem form)")
+    origin, table = _species_table(key, "form", "stem form")
     out, sources = _table_figures(table, FORM_FIELDS, "form", origin)
     out["sources"] = sources
     return out
@@ -411,10 +418,7 @@ def load_knots(key: str) -> dict:
     stem axis), ``life_years``, ``occlusion_years``, and ``sources``. Raises
     :class:`WoodgenError` naming the file for a missing or unsourced figure or one
     outside its plausible range."""
-    origin, doc = _species_doc(key)
-    table = doc.get("knots")
-    if not isinstance(table, dict):
-        raise WoodgenError(f"{origin}: missing the [knots] table (branching)")
+    origin, table = _species_table(key, "knots", "branching")
     arr = table.get("arrangement")
     arr = arr.get("value") if isinstance(arr, dict) else arr
     if arr not in ("whorl", "scattered"):
@@ -441,10 +445,7 @@ def load_stubs(key: str) -> dict:
     ``sound_chance``, ``sound_length`` (m), ``dead_chance``, ``dead_length`` (m),
     and ``sources``; one :class:`WoodgenError` line for a missing, unsourced or
     implausible figure."""
-    origin, doc = _species_doc(key)
-    table = doc.get("branch_stubs")
-    if not isinstance(table, dict):
-        raise WoodgenError(f"{origin}: missing the [branch_stubs] table (branch stubs)")
+    origin, table = _species_table(key, "branch_stubs", "branch stubs")
     out, sources = _table_figures(table, STUB_FIELDS, "branch_stubs", origin)
     out["sources"] = sources
     return out
